@@ -1,0 +1,55 @@
+"""ivjax: guaranteed (interval) state and parameter estimation on JAX."""
+
+import jax as _jax
+
+_jax.config.update("jax_enable_x64", True)
+
+from .interval import (  # noqa: E402
+    Interval,
+    as_interval,
+    bisect,
+    box_width,
+    concatenate,
+    contains,
+    disjoint,
+    empty,
+    entire,
+    hull,
+    interior_subset,
+    intersect,
+    interval,
+    is_empty,
+    mag,
+    mid,
+    mig,
+    rad,
+    stack,
+    subset,
+    volume,
+    width,
+)
+from .elementary import (  # noqa: E402
+    abs,
+    acos,
+    asin,
+    atan,
+    cos,
+    cosh,
+    exp,
+    expm1,
+    log,
+    log1p,
+    maximum,
+    minimum,
+    pow,
+    pown,
+    rsqrt,
+    sin,
+    sinh,
+    sqr,
+    sqrt,
+    tan,
+    tanh,
+)
+
+__version__ = "0.1.0"

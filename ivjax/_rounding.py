@@ -1,0 +1,184 @@
+"""Outward rounding under XLA's round-to-nearest, flush-to-zero arithmetic.
+
+XLA has no directed rounding modes, and on CPU it runs with FTZ/DAZ set:
+subnormal inputs are read as zero and subnormal results are written as zero,
+in comparisons too. Everything rigorous in ivjax rests on the three facts
+below, written down once here.
+
+1. ``+ - * / sqrt`` are correctly rounded (IEEE 754), so the computed ``r``
+   and the exact ``v`` satisfy ``pred(r) <= v <= succ(r)`` whenever ``v`` is
+   normal.
+2. ``down(r) = r - (|r| * c + 2**-1022)`` with ``c = 2**-53 * (1 + 2**-52)``
+   is ``<= pred(r)``, and usually equal to it (a one-ulp widening, without
+   ``nextafter``, which compiles very slowly in XLA). Proof for normal
+   ``r = ±2**e (1 + f)``, ``ulp = 2**(e-52)``: the computed ``δ = fl(|r| c)``
+   satisfies ``δ > ulp/2``: the exact product is
+   ``2**(e-53) (1 + f)(1 + 2**-52)``, which exceeds ``2**(e-53)(1 + f)``
+   by ``2**(e-105)(1 + f)``, more than the half ulp of ``δ`` that rounding
+   may remove (``2**(e-106)``, or ``2**(e-105)`` when ``1 + f`` is close to 2);
+   and ``δ < 2 ulp``. So ``r - δ`` lies strictly beyond the midpoint between
+   ``r`` and ``pred(r)`` (also at a binade boundary, where the gap below
+   ``2**e`` is ``ulp/2``: then it lies below ``pred(r)`` itself), and
+   rounding to nearest, being monotone, returns ``pred(r)`` or less: never
+   ``r``, never a tie back to ``r``. Adding ``2**-1022`` (smallest normal)
+   only increases ``δ``; it covers results whose exact value was subnormal
+   and flushed to zero (then ``|v| < 2**-1022``). A difference that is
+   itself subnormal is flushed towards zero, still on the correct side for
+   ``r > 0``; for ``r <= 0`` the difference has magnitude ``>= 2**-1022``.
+   ``up`` is symmetric. An FMA contraction of ``r - |r| c`` by XLA computes
+   the exact ``r - |r| c``, for which the same argument holds.
+   ``down(+inf)`` would be ``inf - inf = nan``: an overflowed lower bound is
+   replaced by the largest finite double, which is below any exact value that
+   rounded to ``+inf``. This form compiles fast, unlike ``nextafter``.
+3. Subnormal *inputs* are read as zero by XLA, so they must never reach a
+   kernel: :func:`sanitize_lo` / :func:`sanitize_hi` round them outward to
+   ``0`` or ``+-2**-1022`` with integer bit tests (integer ops are not
+   flushed). Values computed inside XLA are never subnormal (FTZ), so only
+   user input needs this.
+
+Exactness. Many bounds are exact (``[1,3] - [-1,2] = [-1,4]``); widening them
+would lose the exact answers of the report's examples. :func:`sum_is_exact`
+and :func:`product_is_exact` decide exactness from the bit patterns of the
+operands and the result (no error-free transformations, which XLA may
+rewrite), and the callers skip the widening only when the test proves it.
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+EPS = 2.0**-53 * (1.0 + 2.0**-52)  # fl(|r| * EPS) is strictly between ulp(r)/2 and 2 ulp(r)
+TINY = 2.0**-1022  # smallest positive normal double
+MAX = float(np.finfo(np.float64).max)
+INF = float("inf")
+
+_MANT_MASK = (1 << 52) - 1
+_HIDDEN = 1 << 52
+
+
+def down(r):
+    """A double ``<= pred(r)``: rigorous lower bound of a round-to-nearest result."""
+    return jnp.where(r == INF, MAX, r - (jnp.abs(r) * EPS + TINY))
+
+
+def up(r):
+    """A double ``>= succ(r)``: rigorous upper bound of a round-to-nearest result."""
+    return jnp.where(r == -INF, -MAX, r + (jnp.abs(r) * EPS + TINY))
+
+
+def down_unless(r, exact):
+    return jnp.where(exact, r, down(r))
+
+
+def up_unless(r, exact):
+    return jnp.where(exact, r, up(r))
+
+
+# --- bit-level helpers (integer ops: immune to FTZ/DAZ) -------------------
+
+
+def _bits(x):
+    return lax.bitcast_convert_type(x, jnp.int64)
+
+
+def _biased_exponent(bits):
+    return (bits >> 52) & 0x7FF
+
+
+def _trailing_zeros(bits):
+    """Trailing zeros of the 53-bit significand (hidden bit included) of a normal double."""
+    m = (bits & _MANT_MASK) | _HIDDEN
+    lowest = m & (-m)
+    return 63 - lax.clz(lowest)
+
+
+def _lsb_exponent(x):
+    """Exponent of the lowest set bit of a normal double (``+big`` for zero)."""
+    b = _bits(x)
+    e = _biased_exponent(b)
+    lsb = e - 1075 + _trailing_zeros(b)
+    return jnp.where(x == 0, 1 << 20, lsb)
+
+
+def _significant_bits(x):
+    b = _bits(x)
+    return 53 - _trailing_zeros(b)
+
+
+def sum_is_exact(a, b, r):
+    """Whether the computed ``r = fl(a + b)`` equals the exact sum.
+
+    ``a`` and ``b`` are normal or zero (never subnormal, see module notes).
+    The exact sum is a multiple of ``2**min(lsb(a), lsb(b))`` and lies below
+    ``2**(e_r + 1)`` where ``e_r`` is the exponent of ``r`` (rounding to nearest
+    never lowers the binade), so it has at most 53 bits, hence is
+    representable and equals ``r``, when ``min lsb >= e_r - 52``. A zero
+    result is exact only for ``a == -b``: otherwise it may be a flushed
+    subnormal.
+    """
+    er = _biased_exponent(_bits(r))
+    lsb = jnp.minimum(_lsb_exponent(a), _lsb_exponent(b))
+    normal = jnp.isfinite(r) & (er >= 1)
+    return jnp.where(r == 0, a == -b, normal & (lsb >= er - 1075))
+
+
+def product_is_exact(a, b, r):
+    """Whether the computed ``r = fl(a * b)`` equals the exact product.
+
+    Exact when a factor is zero, or when the significands have at most 53
+    significant bits together and the result is a finite double of magnitude
+    above ``2**-1021`` (so the exact product was not in the subnormal range).
+    """
+    zero = (a == 0) | (b == 0)
+    fits = _significant_bits(a) + _significant_bits(b) <= 53
+    return zero | (fits & jnp.isfinite(r) & (jnp.abs(r) >= 2.0 * TINY))
+
+
+def sanitize_lo(x):
+    """Round subnormal lower bounds outward (to ``0`` or ``-2**-1022``)."""
+    if isinstance(x, np.ndarray) or np.isscalar(x):
+        x = np.asarray(x, dtype=np.float64)
+        sub = (x != 0) & (np.abs(x) < TINY)
+        return np.where(sub, np.where(x > 0, 0.0, -TINY), x)
+    b = _bits(x)
+    sub = (_biased_exponent(b) == 0) & ((b & _MANT_MASK) != 0)
+    return jnp.where(sub, jnp.where(b < 0, -TINY, 0.0), x)
+
+
+def sanitize_hi(x):
+    """Round subnormal upper bounds outward (to ``0`` or ``+2**-1022``)."""
+    if isinstance(x, np.ndarray) or np.isscalar(x):
+        x = np.asarray(x, dtype=np.float64)
+        sub = (x != 0) & (np.abs(x) < TINY)
+        return np.where(sub, np.where(x > 0, TINY, 0.0), x)
+    b = _bits(x)
+    sub = (_biased_exponent(b) == 0) & ((b & _MANT_MASK) != 0)
+    return jnp.where(sub, jnp.where(b < 0, 0.0, TINY), x)
+
+
+# --- exact rational constants, rounded outward once at import ------------
+
+
+def fraction_down(q: Fraction) -> float:
+    """Largest double ``<= q`` (Python's int/int division is correctly rounded)."""
+    f = q.numerator / q.denominator
+    if Fraction(f) > q:
+        f = float(np.nextafter(f, -np.inf))
+    return f
+
+
+def fraction_up(q: Fraction) -> float:
+    """Smallest double ``>= q``."""
+    f = q.numerator / q.denominator
+    if Fraction(f) < q:
+        f = float(np.nextafter(f, np.inf))
+    return f
+
+
+def enclose_fraction(q: Fraction) -> tuple[float, float]:
+    """Outward double enclosure of ``q``, subnormals rounded out (XLA reads them as 0)."""
+    return float(sanitize_lo(fraction_down(q))), float(sanitize_hi(fraction_up(q)))
