@@ -52,4 +52,6 @@ from .elementary import (  # noqa: E402
     tanh,
 )
 
+from .lift import LiftError, centered, lift  # noqa: E402
+
 __version__ = "0.1.0"

@@ -70,6 +70,15 @@ def up(r):
     return jnp.where(r == -INF, -MAX, r + (jnp.abs(r) * EPS + TINY))
 
 
+def down_finite(r):
+    """``down`` for values known finite (polynomial internals): no infinity test."""
+    return r - (jnp.abs(r) * EPS + TINY)
+
+
+def up_finite(r):
+    return r + (jnp.abs(r) * EPS + TINY)
+
+
 def down_unless(r, exact):
     return jnp.where(exact, r, down(r))
 

@@ -16,22 +16,29 @@ through the location of the extrema/poles, decided from the reduced
 arguments (an end point within rounding of an extremum counts the extremum
 in, which costs nothing: ``sin`` is flat there).
 
-================  ===================================================  =========================
-function          method                                               measured width (tests)
-================  ===================================================  =========================
-exp               ``x = n ln2 + r``, ``|r| <= 0.347``, Taylor deg 15    <= 6 ulp of the result
-log               ``x = 2^e m``, ``m ∈ [√½, √2]``, 2·atanh series       <= 6 ulp
-sin, cos          ``x = k π/2 + r`` (3-part π/2), Taylor in ``r²``      <= 6 ulp (+ abs 1e-300)
-tan               ``sin / cos`` of the end point                       <= 12 ulp
-atan              ``1/x`` if ``|x|>1``, 3 half-angle steps, series     <= 12 ulp
-tanh              ``E/(E+2)``, ``E = expm1(2|x|)``                     <= 12 ulp
-expm1, log1p      series near 0, else via exp / log                    <= 8 ulp
-sinh, cosh        via expm1 / exp                                      <= 12 ulp
-asin, acos        via atan and sqrt                                    <= 20 ulp
-sqrt              IEEE ``sqrt`` widened by one ulp each side           <= 2 ulp
-pow(x, y)         ``exp(y log x)`` (one occurrence of each variable)    error grows with ``|y log x|``
-================  ===================================================  =========================
+================  =====================================================  ==================
+function          method                                                 width excess (ulp)
+================  =====================================================  ==================
+exp               ``x = n ln2 + r``, ``|r| <= 0.347``, Taylor degree 15   <= 6
+expm1             series ``x Σ x^k/(k+1)!`` for ``|x| <= 1.1``, else exp-1 <= 8
+log               ``x = 2^e m``, ``m ∈ [√½, √2]``, ``2 atanh`` series      <= 8
+log1p             ``2 atanh(x/(2+x))`` near 0, else log(1 + x)            <= 12
+sin, cos          ``x = k π/2 + r`` (3-part π/2), Taylor in ``r²``        <= 7
+tan               ``sin / cos`` at the end points                          <= 16
+atan              ``1/x`` for ``|x|>1``, table ``atan(j/16)``, series     <= 5
+tanh              ``E/(E+2)`` or ``1 - 2/(E+2)``, ``E = expm1(2|x|)``     <= 9
+sinh              ``(E + E/(E+1))/2``, ``E = expm1(|x|)``                  <= 10
+cosh              ``(e + 1/e)/2``, ``e = exp(|x|)``                        <= 7
+asin, acos        via atan and sqrt                                      <= 9
+sqrt              IEEE ``sqrt`` widened by one ulp (exact squares exact)  <= 2
+pow(x, y)         ``exp(y log x)`` (one occurrence of each variable)      grows with ``|y log x|``
+================  =====================================================  ==================
 
+The last column is the largest excess over the true hull measured by the
+test-suite on random well-conditioned intervals (``tests/test_fuzz.py``
+asserts these bounds), in ulps of the true bound. Every widening step
+costs one ulp (see :mod:`ivjax._rounding`), so these are the sums of a few
+such steps.
 (ulps of the larger bound, for well-conditioned arguments; near zeros of
 ``sin``/``tan``/``log`` the error is absolute, of the order of the
 reduction's ``1e-16·|k|·2^-66``.) The test-suite checks every function for
@@ -56,7 +63,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ._rounding import INF, MAX, down, enclose_fraction, up
+from ._rounding import INF, MAX, down, down_finite, enclose_fraction, up, up_finite
 from .interval import (
     Interval,
     _with_empty,
@@ -225,15 +232,42 @@ def _sqrt_pair(a):
     return jnp.maximum(down(jnp.sqrt(lo)), 0.0), up(jnp.sqrt(jnp.maximum(a[1], 0.0)))
 
 
-def _horner(coeffs, z, nonneg_z: bool):
-    """``sum_k c_k z^k`` in interval arithmetic; ``coeffs = (lo[k], hi[k])`` arrays
-    (each entry may itself be an array, for per-element coefficient choice)."""
+def _horner(coeffs, z, nonneg_z: bool, choose=None, alt=None):
+    """``sum_k c_k z^k`` in interval arithmetic; ``coeffs = (lo[k], hi[k])``.
+
+    With ``choose`` (a boolean array) and ``alt`` (a second coefficient set
+    of the same length), element ``i`` uses ``alt`` where ``choose[i]``: one
+    polynomial pass serves two functions (sin/cos, exp/expm1), and the
+    per-step coefficient choice stays a scalar select that XLA fuses.
+    """
     clo, chi = coeffs
-    acc = (clo[-1], chi[-1])
+
+    def coef(k):
+        if choose is None:
+            return clo[k], chi[k]
+        return jnp.where(choose, alt[0][k], clo[k]), jnp.where(choose, alt[1][k], chi[k])
+
+    acc = coef(len(clo) - 1)
     for k in range(len(clo) - 2, -1, -1):
-        prod = _mul_nonneg(z, acc) if nonneg_z else _mul(z, acc)
-        acc = _add((clo[k], chi[k]), prod)
+        prod = _mul_nonneg_finite(z, acc) if nonneg_z else _mul_finite(z, acc)
+        c = coef(k)
+        acc = down_finite(c[0] + prod[0]), up_finite(c[1] + prod[1])
     return acc
+
+
+def _mul_nonneg_finite(p, q):
+    """``[p] * [q]``, ``p.lo >= 0``, finite operands (no zero/infinity special cases)."""
+    lo = jnp.where(q[0] >= 0, p[0], p[1]) * q[0]
+    hi = jnp.where(q[1] >= 0, p[1], p[0]) * q[1]
+    return down_finite(lo), up_finite(hi)
+
+
+def _mul_finite(a, b):
+    """General ``[a] * [b]`` for finite operands: four products, no exactness tests."""
+    p1, p2, p3, p4 = a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]
+    lo = jnp.minimum(jnp.minimum(p1, p2), jnp.minimum(p3, p4))
+    hi = jnp.maximum(jnp.maximum(p1, p2), jnp.maximum(p3, p4))
+    return down_finite(lo), up_finite(hi)
 
 
 def _pow2(n):
@@ -245,37 +279,67 @@ def _pow2(n):
 # --- point enclosures: x is an array of doubles, returns (lo, hi) ----------------------
 
 
-def _exp_point(x):
-    """Enclosure of ``exp(x)`` for every double ``x`` (±inf included)."""
+def _pad(coeffs, n):
+    lo, hi = coeffs
+    z = np.zeros(n - len(lo))
+    return np.concatenate([lo, z]), np.concatenate([hi, z])
+
+
+_NCOEF = max(_EXP_N, _EXPM1_N) + 1
+_EXP_CP = _pad(_EXP_C, _NCOEF)
+_EXPM1_CP = _pad(_EXPM1_C, _NCOEF)
+
+
+def _exp_family_point(x, minus_one: bool):
+    """Enclosure of ``exp(x)`` (``minus_one=False``) or ``expm1(x)`` for every double.
+
+    One polynomial per element: for ``expm1`` with ``|x| <= 1.1`` the series
+    ``x Σ x^k/(k+1)!`` (no cancellation), otherwise ``x = n ln2 + r`` with
+    ``|r| <= 0.347``, ``Σ r^k/k!``, an exact scaling by ``2^n`` and, for
+    ``expm1``, a final ``- 1`` (no harmful cancellation once ``|x| > 1.1``).
+    """
     xc = jnp.clip(x, -746.0, 710.0)
-    n = jnp.round(xc * _INV_LN2)
-    # n*c1 is exact (|n| <= 1077 < 2^22); the subtraction and the rest are rounded out.
-    t = n * _L2_1
-    r = (down(xc - t), up(xc - t))
-    r = _sub(r, _mul((n, n), (jnp.full_like(n, _L2_2), jnp.full_like(n, _L2_2))))
-    r = _sub(r, _mul((n, n), (jnp.full_like(n, _L2_3[0]), jnp.full_like(n, _L2_3[1]))))
-    p = _horner(_EXP_C, r, nonneg_z=False)
-    # p > 0; scale by 2^n in two exact halves, then widen once for under/overflow.
+    series = (jnp.abs(xc) <= _EXPM1_MAX) if minus_one else jnp.zeros(xc.shape, bool)
+    n = jnp.where(series, 0.0, jnp.round(xc * _INV_LN2))
+    # n c1 and n c2 are exact (|n| <= 1077 < 2^22, 31-bit parts); the rest is rounded out.
+    t = xc - n * _L2_1
+    r = (down(t), up(t))
+    r = (jnp.where(n == 0, xc, r[0]), jnp.where(n == 0, xc, r[1]))
+    c2 = n * _L2_2
+    r = (down(r[0] - c2), up(r[1] - c2))
+    c3 = (jnp.minimum(n * _L2_3[0], n * _L2_3[1]), jnp.maximum(n * _L2_3[0], n * _L2_3[1]))
+    r = _sub(r, (down(c3[0]), up(c3[1])))
+    r = (jnp.where(n == 0, xc, r[0]), jnp.where(n == 0, xc, r[1]))
+    if minus_one:
+        p = _horner(_EXP_CP, r, nonneg_z=False, choose=series, alt=_EXPM1_CP)
+    else:
+        p = _horner(_EXP_C, r, nonneg_z=False)  # p > 0 in both cases
+    # p * 2^n in two exact halves, then one outward step for under/overflow
     n1 = jnp.floor(n / 2)
-    n2 = n - n1
-    s1, s2 = _pow2(n1), _pow2(n2)
-    lo = jnp.maximum(down(p[0] * s1 * s2), 0.0)
-    hi = up(p[1] * s1 * s2)
-    lo = jnp.where(x == -INF, 0.0, jnp.where(x == INF, MAX, lo))
-    hi = jnp.where(x == -INF, 0.0, jnp.where(x == INF, INF, hi))
+    s = _pow2(n1) * _pow2(n - n1)
+    e_lo = jnp.maximum(down(p[0] * s), 0.0)
+    e_hi = up(p[1] * s)
+    if minus_one:
+        near = _mul_nonneg(p, r)
+        e_lo = jnp.maximum(down(e_lo - 1.0), -1.0)
+        e_hi = up(e_hi - 1.0)
+        lo = jnp.where(series, near[0], e_lo)
+        hi = jnp.where(series, near[1], e_hi)
+        at_neg_inf = -1.0
+    else:
+        lo, hi = e_lo, e_hi
+        at_neg_inf = 0.0
+    lo = jnp.where(x == -INF, at_neg_inf, jnp.where(x == INF, MAX, lo))
+    hi = jnp.where(x == -INF, at_neg_inf, jnp.where(x == INF, INF, hi))
     return lo, hi
 
 
+def _exp_point(x):
+    return _exp_family_point(x, minus_one=False)
+
+
 def _expm1_point(x):
-    """Enclosure of ``exp(x) - 1``: series for ``|x| <= 1.1`` (no cancellation), else exp - 1."""
-    small = jnp.abs(x) <= _EXPM1_MAX
-    xs = jnp.where(small, x, 0.0)
-    q = _horner(_EXPM1_C, (xs, xs), nonneg_z=False)
-    near = _mul_nonneg(q, (xs, xs))
-    e = _exp_point(jnp.where(small, 0.0, x))
-    far = (jnp.maximum(down(e[0] - 1.0), -1.0), up(e[1] - 1.0))
-    far = (far[0], jnp.where(x == INF, INF, far[1]))
-    return jnp.where(small, near[0], far[0]), jnp.where(small, near[1], far[1])
+    return _exp_family_point(x, minus_one=True)
 
 
 def _split_exponent(x):
@@ -345,11 +409,8 @@ def _sincos_reduced(k, r, shift):
     """Enclosure of ``sin(x + shift π/2)`` for ``x = k π/2 + r`` (one polynomial per element)."""
     q = jnp.mod(k + shift, 4.0)
     use_sin = (q == 0) | (q == 2)
-    col = (-1,) + (1,) * use_sin.ndim  # coefficient axis first, per-element choice
-    clo = jnp.where(use_sin[None], _SIN_C[0].reshape(col), _COS_C[0].reshape(col))
-    chi = jnp.where(use_sin[None], _SIN_C[1].reshape(col), _COS_C[1].reshape(col))
     z = _sqr_thin(r)
-    p = _horner((clo, chi), z, nonneg_z=True)
+    p = _horner(_COS_C, z, nonneg_z=True, choose=use_sin, alt=_SIN_C)
     s = _mul_nonneg(p, r)  # p ≈ 1 > 0
     lo = jnp.where(use_sin, s[0], p[0])
     hi = jnp.where(use_sin, s[1], p[1])
@@ -359,19 +420,21 @@ def _sincos_reduced(k, r, shift):
 
 
 def _stacked(point_fn, x: Interval):
-    """Run a point enclosure on both end points in one pass."""
-    both = jnp.stack([x.lo, x.hi])
-    lo, hi = point_fn(both)
-    return (lo[0], hi[0]), (lo[1], hi[1])
+    """Run a point enclosure on both end points.
+
+    (Evaluating a ``jnp.stack``-ed pair in one pass halves the program but
+    runs about 7 times slower on XLA CPU, which fuses it badly.)
+    """
+    return point_fn(x.lo), point_fn(x.hi)
 
 
 def _index_range(x: Interval):
     """Integers ``j`` with possibly ``x.lo <= j π/2 <= x.hi``: ``[J_lo, J_hi]`` and reductions."""
-    both = jnp.stack([x.lo, x.hi])
-    k, r = _trig_reduce(both)
-    j_lo = k[0] + (r[0][0] > 0)
-    j_hi = k[1] - (r[1][1] < 0)
-    return k, r, j_lo, j_hi
+    ka, ra = _trig_reduce(x.lo)
+    kb, rb = _trig_reduce(x.hi)
+    j_lo = ka + (ra[0] > 0)
+    j_hi = kb - (rb[1] < 0)
+    return (ka, kb), (ra, rb), j_lo, j_hi
 
 
 def _contains_residue(j_lo, j_hi, residue):
@@ -382,9 +445,10 @@ def _contains_residue(j_lo, j_hi, residue):
 
 def _sin_shifted(x: Interval, shift: int) -> Interval:
     k, r, j_lo, j_hi = _index_range(x)
-    lo_s, hi_s = _sincos_reduced(k, r, shift)
-    lo = jnp.minimum(lo_s[0], lo_s[1])
-    hi = jnp.maximum(hi_s[0], hi_s[1])
+    a = _sincos_reduced(k[0], r[0], shift)
+    b = _sincos_reduced(k[1], r[1], shift)
+    lo = jnp.minimum(a[0], b[0])
+    hi = jnp.maximum(a[1], b[1])
     # g(x) = sin(x + shift π/2) has its maxima at j π/2 with j + shift ≡ 1 (mod 4)
     has_max = _contains_residue(j_lo, j_hi, float((1 - shift) % 4))
     has_min = _contains_residue(j_lo, j_hi, float((3 - shift) % 4))
@@ -436,48 +500,45 @@ def _atan_point(x):
 
 
 def _tanh_point(x):
-    """``E/(E+2)``, ``E = expm1(2|x|)`` for ``|x| < 0.55``; else ``1 - 2/(exp(2|x|) + 1)``."""
+    """``tanh|x| = E/(E+2)`` with ``E = expm1(2|x|)`` near 0, ``1 - 2/(E+2)`` beyond
+    (both forms are free of cancellation where used)."""
     ax = jnp.minimum(jnp.abs(x), 40.0)
-    small = ax < 0.55
     two = (jnp.full_like(ax, 2.0), jnp.full_like(ax, 2.0))
-    one = (jnp.ones_like(ax), jnp.ones_like(ax))
-    e = _expm1_point(2.0 * jnp.where(small, ax, 0.0))
-    near = _div(e, _add(e, two))
-    ep = _exp_point(2.0 * jnp.where(small, 1.0, ax))
-    far = _sub(one, _div(two, _add(ep, one)))
+    e = _expm1_point(2.0 * ax)
+    e2 = _add(e, two)
+    near = _div(e, e2)
+    far = _sub((jnp.ones_like(ax),) * 2, _div(two, e2))
+    small = ax < 0.55
     lo = jnp.clip(jnp.where(small, near[0], far[0]), 0.0, 1.0)
     hi = jnp.clip(jnp.where(small, near[1], far[1]), 0.0, 1.0)
     neg = x < 0
     return jnp.where(neg, -hi, lo), jnp.where(neg, -lo, hi)
 
 
+_SINH_CLAMP = 709.0  # expm1 below this does not overflow
+
+
 def _sinh_point(x):
+    """``sinh|x| = (E + E/(E+1))/2``, ``E = expm1(|x|)``: two non-negative terms."""
     ax = jnp.abs(x)
-    small = ax <= _EXPM1_MAX
-    e = _expm1_point(jnp.where(small, ax, 0.0))
-    # sinh = (E + E/(E+1))/2 with E = expm1(|x|) >= 0: no cancellation
-    near = _add(e, _div(e, _add(e, (jnp.ones_like(ax), jnp.ones_like(ax)))))
-    big_arg = jnp.where(small, 1.0, jnp.minimum(ax, 800.0))
-    ep = _exp_point(big_arg)
-    em = _exp_point(-big_arg)
-    far = _sub(ep, em)
-    lo = jnp.where(small, near[0], far[0]) * 0.5
-    hi = jnp.where(small, near[1], far[1]) * 0.5
-    lo = jnp.maximum(lo, 0.0)
-    hi = jnp.where(ax == INF, INF, hi)
-    lo = jnp.where(ax == INF, MAX, lo)
+    a = jnp.minimum(ax, _SINH_CLAMP)
+    e = _expm1_point(a)
+    one = (jnp.ones_like(a),) * 2
+    s = _add(e, _div(e, _add(e, one)))
+    lo = jnp.maximum(s[0] * 0.5, 0.0)  # halving is exact (no underflow: s >= |x| or 0)
+    hi = jnp.where(ax > _SINH_CLAMP, INF, s[1] * 0.5)
     neg = x < 0
     return jnp.where(neg, -hi, lo), jnp.where(neg, -lo, hi)
 
 
 def _cosh_point(ax):
-    """``cosh`` at ``ax >= 0``."""
-    a = jnp.minimum(ax, 800.0)
-    ep = _exp_point(a)
-    em = _exp_point(-a)
-    s = _add(ep, em)
+    """``cosh(ax) = (e + 1/e)/2``, ``e = exp(ax)``, for ``ax >= 0``: two positive terms."""
+    a = jnp.minimum(ax, _SINH_CLAMP)
+    e = _exp_point(a)
+    one = (jnp.ones_like(a),) * 2
+    s = _add(e, _div(one, e))
     lo = jnp.maximum(s[0] * 0.5, 1.0)
-    hi = jnp.where(ax == INF, INF, s[1] * 0.5)
+    hi = jnp.where(ax > _SINH_CLAMP, INF, s[1] * 0.5)
     return lo, hi
 
 
@@ -488,9 +549,7 @@ def _asin_point(x):
     rt = _sqrt_pair(_mul(one_minus, one_plus))
     inner = (jnp.where(jnp.abs(x) < 1, x, 0.0),) * 2
     q = _div(inner, (jnp.where(jnp.abs(x) < 1, rt[0], 1.0), jnp.where(jnp.abs(x) < 1, rt[1], 1.0)))
-    both = jnp.stack([q[0], q[1]])
-    lo_a, hi_a = _atan_point(both)
-    lo, hi = lo_a[0], hi_a[1]
+    lo, hi = _atan_point(q[0])[0], _atan_point(q[1])[1]
     end = jnp.abs(x) == 1
     lo = jnp.where(end, jnp.where(x > 0, HALF_PI[0], -HALF_PI[1]), lo)
     hi = jnp.where(end, jnp.where(x > 0, HALF_PI[1], -HALF_PI[0]), hi)
@@ -504,9 +563,7 @@ def _acos_point(x):
     ok = x > -1
     q = _div(one_minus, (jnp.where(ok, one_plus[0], 1.0), jnp.where(ok, one_plus[1], 1.0)))
     rt = _sqrt_pair(q)
-    both = jnp.stack([rt[0], rt[1]])
-    lo_a, hi_a = _atan_point(both)
-    lo, hi = 2.0 * lo_a[0], 2.0 * hi_a[1]
+    lo, hi = 2.0 * _atan_point(rt[0])[0], 2.0 * _atan_point(rt[1])[1]
     lo = jnp.where(ok, jnp.maximum(lo, 0.0), PI[0])
     hi = jnp.where(ok, jnp.minimum(hi, PI[1]), PI[1])
     lo = jnp.where(x == 1, 0.0, lo)
@@ -670,10 +727,8 @@ def tan(x) -> Interval:
     """``tan([x])``: the whole line if ``[x]`` may contain a pole ``(2j+1) π/2``."""
     x = as_interval(x)
     k, r, j_lo, j_hi = _index_range(x)
-    s = _sincos_reduced(k, r, 0)
-    c = _sincos_reduced(k, r, 1)
-    t = _div(s, c)
-    lo, hi = t[0][0], t[1][1]
+    lo = _div(_sincos_reduced(k[0], r[0], 0), _sincos_reduced(k[0], r[0], 1))[0]
+    hi = _div(_sincos_reduced(k[1], r[1], 0), _sincos_reduced(k[1], r[1], 1))[1]
     pole = _contains_residue(j_lo, j_hi, 1.0) | _contains_residue(j_lo, j_hi, 3.0)
     too_big = ~((jnp.abs(x.lo) <= _TRIG_LIMIT) & (jnp.abs(x.hi) <= _TRIG_LIMIT))
     bad = pole | too_big

@@ -388,51 +388,60 @@ def mul_bounds(al, ah, bl, bh):
     return lo, hi
 
 
+def _quotient_exact(a, b, q):
+    """``q = fl(a / b)`` is exact iff ``q * b == a`` with an exact product."""
+    p = q * b
+    return (p == a) & product_is_exact(q, b, p) & jnp.isfinite(q) & (q != 0)
+
+
+def _div_down(a, b):
+    q = a / b
+    return down_unless(q, _quotient_exact(a, b, q))
+
+
+def _div_up(a, b):
+    q = a / b
+    return up_unless(q, _quotient_exact(a, b, q))
+
+
 def div_bounds(al, ah, bl, bh):
     """IEEE 1788 division: the hull of ``{x / y : x in [a], y in [b], y != 0}``.
 
-    Bounds are widened (no exactness shortcut: a quotient is rarely exact).
+    Quotients are widened unless ``q * b == a`` proves them exact.
     ``[b] = [0, 0]`` gives empty (returned as lo=+inf, hi=-inf).
     """
     pos = bl > 0
     neg = bh < 0
     a_nonneg = al >= 0
     a_nonpos = ah <= 0
-
-    # 0 not in [b]: choose the two bounding quotients by signs.
-    lo_pos = jnp.where(a_nonneg, al / bh, al / bl)
-    hi_pos = jnp.where(a_nonpos, ah / bh, ah / bl)
-    lo_neg = jnp.where(a_nonpos, ah / bl, ah / bh)
-    hi_neg = jnp.where(a_nonneg, al / bl, al / bh)
-    lo = jnp.where(pos, lo_pos, lo_neg)
-    hi = jnp.where(pos, hi_pos, hi_neg)
-    lo = down(lo)
-    hi = up(hi)
+    b_zero = (bl == 0) & (bh == 0)
+    zb = ~pos & ~neg
+    b_lo0 = (bl == 0) & (bh > 0)
+    b_hi0 = (bl < 0) & (bh == 0)
+    a_neg = ah < 0
+    a_pos = al > 0
+    # Two quotients in all: the numerator/denominator of each bound by case.
+    # 0 not in [b]: the classic sign table. 0 in [b] (one-sided): a ray, e.g.
+    # x < 0, [b] = [0, b] -> [-inf, x.hi / b.hi]; x > 0, [b] = [0, b] -> [x.lo / b.hi, inf].
+    lo_num = jnp.where(zb, jnp.where(a_neg, ah, al), jnp.where(pos, al, ah))
+    lo_den = jnp.where(zb, jnp.where(a_neg, bl, bh),
+                       jnp.where(pos, jnp.where(a_nonneg, bh, bl), jnp.where(a_nonpos, bl, bh)))
+    hi_num = jnp.where(zb, jnp.where(a_neg, ah, al), jnp.where(pos, ah, al))
+    hi_den = jnp.where(zb, jnp.where(a_neg, bh, bl),
+                       jnp.where(pos, jnp.where(a_nonpos, bh, bl), jnp.where(a_nonneg, bl, bh)))
+    lo = _div_down(lo_num, lo_den)
+    hi = _div_up(hi_num, hi_den)
     # sign of the quotient is certain in these cases: keep it (x/inf -> 0 exactly)
     nonneg_q = (pos & a_nonneg) | (neg & a_nonpos)
     nonpos_q = (pos & a_nonpos) | (neg & a_nonneg)
     lo = jnp.where(nonneg_q, jnp.maximum(lo, 0.0), lo)
     hi = jnp.where(nonpos_q, jnp.minimum(hi, 0.0), hi)
-
-    # 0 in [b]
-    zb = ~pos & ~neg
-    b_zero = (bl == 0) & (bh == 0)
-    a_neg = ah < 0
-    a_pos = al > 0
-    b_lo0 = (bl == 0) & (bh > 0)
-    b_hi0 = (bl < 0) & (bh == 0)
-    zlo = jnp.full_like(lo, -INF)
-    zhi = jnp.full_like(hi, INF)
-    # x < 0: [0, b] -> [-inf, x.hi / b.hi];  [b, 0] -> [x.hi / b.lo, inf]
-    zhi = jnp.where(a_neg & b_lo0, up(ah / bh), zhi)
-    zlo = jnp.where(a_neg & b_hi0, down(ah / bl), zlo)
-    # x > 0: [0, b] -> [x.lo / b.hi, inf];  [b, 0] -> [-inf, x.lo / b.lo]
-    zlo = jnp.where(a_pos & b_lo0, down(al / bh), zlo)
-    zhi = jnp.where(a_pos & b_hi0, up(al / bl), zhi)
-    zlo = jnp.where(b_zero, INF, zlo)
-    zhi = jnp.where(b_zero, -INF, zhi)
-    lo = jnp.where(zb, zlo, lo)
-    hi = jnp.where(zb, zhi, hi)
+    has_lo = (a_neg & b_hi0) | (a_pos & b_lo0)
+    has_hi = (a_neg & b_lo0) | (a_pos & b_hi0)
+    lo = jnp.where(zb & ~has_lo, -INF, lo)
+    hi = jnp.where(zb & ~has_hi, INF, hi)
+    lo = jnp.where(b_zero, INF, lo)
+    hi = jnp.where(b_zero, -INF, hi)
     return lo, hi
 
 
@@ -485,7 +494,7 @@ def width(x) -> jax.Array:
     """``hi - lo`` rounded up (``nan`` for the empty set, as IEEE 1788)."""
     x = as_interval(x)
     w = x.hi - x.lo
-    return jnp.where(is_empty(x), jnp.nan, jnp.where(w == 0, 0.0, up(w)))
+    return jnp.where(is_empty(x), jnp.nan, up_unless(w, sum_is_exact(x.hi, -x.lo, w)))
 
 
 def mid(x) -> jax.Array:
@@ -505,7 +514,9 @@ def rad(x) -> jax.Array:
     """Radius: an upper bound of ``max(mid - lo, hi - mid)``."""
     x = as_interval(x)
     m = mid(x)
-    return jnp.where(is_empty(x), jnp.nan, up(jnp.maximum(m - x.lo, x.hi - m)))
+    a, b = m - x.lo, x.hi - m
+    r = jnp.maximum(up_unless(a, sum_is_exact(m, -x.lo, a)), up_unless(b, sum_is_exact(x.hi, -m, b)))
+    return jnp.where(is_empty(x), jnp.nan, r)
 
 
 def mag(x) -> jax.Array:

@@ -1,0 +1,282 @@
+"""Interval core: construction, IEEE 1788 semantics, rounding, the report's examples."""
+
+from fractions import Fraction
+
+import jax
+import jax.numpy as jnp
+import mpmath
+import numpy as np
+import pytest
+
+import ivjax as iv
+from ivjax import Interval
+from ivjax.elementary import HALF_PI, LN2, PI
+
+mpmath.mp.dps = 60
+
+
+def ulp(x):
+    return float(np.spacing(abs(float(x))))
+
+
+def assert_encloses(res: Interval, exact_lo, exact_hi, max_ulps=4):
+    """``res`` contains ``[exact_lo, exact_hi]`` (rationals/mpf) with at most ``max_ulps`` excess per side."""
+    lo, hi = float(res.lo), float(res.hi)
+    assert mpmath.mpf(lo) <= mpmath.mpf(exact_lo), (lo, exact_lo)
+    assert mpmath.mpf(hi) >= mpmath.mpf(exact_hi), (hi, exact_hi)
+    assert float(mpmath.mpf(exact_lo) - mpmath.mpf(lo)) <= max_ulps * max(ulp(float(exact_lo)), 5e-324)
+    assert float(mpmath.mpf(hi) - mpmath.mpf(exact_hi)) <= max_ulps * max(ulp(float(exact_hi)), 5e-324)
+
+
+# --- construction --------------------------------------------------------------------
+
+
+def test_reversed_bounds_name_the_elements():
+    with pytest.raises(ValueError, match=r"\(1,\)"):
+        Interval(np.array([0.0, 2.0, 1.0]), np.array([1.0, 1.0, 2.0]))
+
+
+def test_nan_bounds_raise():
+    with pytest.raises(ValueError, match="NaN"):
+        Interval(np.array([0.0, np.nan]), np.array([1.0, 1.0]))
+
+
+def test_mismatched_shapes_raise():
+    with pytest.raises(ValueError, match="shapes"):
+        Interval(np.zeros(3), np.ones(2))
+
+
+def test_inside_jit_bad_elements_become_the_whole_line():
+    f = jax.jit(lambda lo, hi: Interval(lo, hi))
+    x = f(jnp.array([2.0, jnp.nan, 0.0]), jnp.array([1.0, 1.0, 1.0]))
+    np.testing.assert_array_equal(x.lo, [-np.inf, -np.inf, 0.0])
+    np.testing.assert_array_equal(x.hi, [np.inf, np.inf, 1.0])
+
+
+def test_decimal_string_is_enclosed_exactly():
+    x = iv.interval("0.1")
+    assert Fraction(float(x.lo)) < Fraction(1, 10) < Fraction(float(x.hi))
+    assert float(x.hi) == np.nextafter(float(x.lo), 1)
+    # a float is an exact point
+    p = iv.interval(0.1)
+    assert float(p.lo) == float(p.hi) == 0.1
+    big = iv.interval(3**40)
+    assert Fraction(float(big.lo)) <= 3**40 <= Fraction(float(big.hi))
+
+
+def test_constants_enclose_mpmath():
+    for enc, val in ((PI, mpmath.pi), (HALF_PI, mpmath.pi / 2), (LN2, mpmath.log(2))):
+        assert mpmath.mpf(enc[0]) <= val <= mpmath.mpf(enc[1])
+        assert enc[1] == np.nextafter(enc[0], 10)
+
+
+def test_atan_table_encloses_mpmath():
+    from ivjax.elementary import _ATAN_TABLE
+
+    for j in range(17):
+        v = mpmath.atan(mpmath.mpf(j) / 16)
+        assert mpmath.mpf(_ATAN_TABLE[0][j]) <= v <= mpmath.mpf(_ATAN_TABLE[1][j])
+
+
+# --- pytree / array behaviour ----------------------------------------------------------
+
+
+def test_pytree_jit_vmap_scan_and_indexing():
+    x = Interval(np.array([[0.0, 1.0], [2.0, 3.0]]), np.array([[1.0, 2.0], [3.0, 4.0]]))
+    assert x.shape == (2, 2)
+    assert float(x[1, 0].lo) == 2.0
+    y = jax.jit(lambda a: a * a + 1.0)(x)
+    z = jax.vmap(lambda a: a * a + 1.0)(x)
+    np.testing.assert_array_equal(y.lo, z.lo)
+    np.testing.assert_array_equal(y.hi, z.hi)
+
+    def step(c, _):
+        return c * 0.5, c.hi
+
+    c, hs = jax.lax.scan(step, x[0], None, length=3)
+    np.testing.assert_array_equal(hs[:, 1], [2.0, 1.0, 0.5])
+    boxes = iv.stack([x[0], x[1]])
+    assert boxes.shape == (2, 2)
+    assert (x + np.array([1.0, 2.0])).shape == (2, 2)  # broadcasting with points
+    assert (2.0 * x).shape == (2, 2) and (np.ones(2) - x).shape == (2, 2)
+
+
+# --- IEEE 1788 semantics ------------------------------------------------------------------
+
+
+def test_division_ieee1788():
+    d = Interval(1.0, 2.0) / Interval(0.0, 1.0)
+    assert float(d.lo) == 1.0 and float(d.hi) == np.inf
+    assert bool(iv.is_empty(Interval(1.0, 2.0) / Interval(0.0, 0.0)))
+    e = Interval(-1.0, 1.0) / Interval(-1.0, 1.0)
+    assert float(e.lo) == -np.inf and float(e.hi) == np.inf
+    f = Interval(-2.0, -1.0) / Interval(-1.0, 0.0)
+    assert float(f.lo) == 1.0 and float(f.hi) == np.inf
+    g = Interval(1.0, 3.0) / Interval(-1.0, 2.0)  # report II.1: the whole line
+    assert float(g.lo) == -np.inf and float(g.hi) == np.inf
+
+
+def test_empty_propagates_everywhere():
+    e = iv.empty()
+    x = Interval(1.0, 2.0)
+    for r in (e + x, x - e, e * x, x / e, -e, iv.sin(e), iv.exp(e), iv.log(e), iv.sqrt(e),
+              iv.atan(e), iv.tanh(e), iv.pown(e, 3), iv.sqr(e), iv.abs(e), iv.minimum(e, x),
+              iv.cos(e), iv.tan(e), iv.intersect(x, Interval(3.0, 4.0))):
+        assert bool(iv.is_empty(r))
+    assert float(iv.hull(e, x).lo) == 1.0
+    assert bool(iv.subset(e, x)) and bool(iv.disjoint(e, x))
+
+
+def test_zero_times_infinity_is_zero():
+    r = Interval(0.0, 1.0) * Interval(1.0, np.inf)
+    assert float(r.lo) == 0.0 and float(r.hi) == np.inf
+
+
+def test_set_functions():
+    x = Interval(-1.0, 3.0)
+    assert float(iv.width(x)) == 4.0 and float(iv.mid(x)) == 1.0 and float(iv.rad(x)) == 2.0
+    assert float(iv.mag(x)) == 3.0 and float(iv.mig(x)) == 0.0 and float(iv.mig(Interval(2.0, 3.0))) == 2.0
+    assert bool(iv.interior_subset(Interval(0.0, 1.0), x)) and not bool(iv.interior_subset(x, x))
+    assert bool(iv.subset(x, x)) and bool(iv.subset(x, iv.entire()))
+    assert float(iv.mid(iv.entire())) == 0.0
+    box = Interval(np.array([0.0, 0.0]), np.array([1.0, 4.0]))
+    left, right = iv.bisect(box)
+    np.testing.assert_array_equal(left.hi, [1.0, 2.0])
+    np.testing.assert_array_equal(right.lo, [0.0, 2.0])
+    assert float(iv.box_width(box)) == 4.0 and float(iv.volume(box)) == 4.0
+
+
+# --- rounding and subnormals -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("use_jit", [False, True])
+def test_subnormal_products_are_enclosed(use_jit):
+    def prod(a, b):
+        return Interval(a, a) * Interval(b, b)
+
+    f = jax.jit(prod) if use_jit else prod
+    r = f(1e-300, 1e-10)  # exact 1e-310 is subnormal; XLA computes 0
+    assert Fraction(float(r.lo)) <= Fraction(1e-300) * Fraction(1e-10) <= Fraction(float(r.hi))
+    assert float(r.hi) >= 2.0**-1022 and float(r.lo) <= 0.0
+    r2 = f(-1e-300, 1e-10)
+    assert float(r2.lo) <= -1e-310 and float(r2.hi) >= -1e-310
+
+
+@pytest.mark.parametrize("use_jit", [False, True])
+def test_subnormal_inputs_are_rounded_outward(use_jit):
+    make = jax.jit(lambda a: Interval(a, a)) if use_jit else (lambda a: Interval(a, a))
+    x = make(jnp.float64(1e-310))
+    assert float(x.lo) <= 1e-310 <= float(x.hi) and float(x.hi) == 2.0**-1022
+    y = make(jnp.float64(-1e-310)) * 1e300
+    assert float(y.lo) <= -1e-10 <= float(y.hi)
+
+
+def test_sum_of_tiny_differences():
+    r = jax.jit(lambda a, b: Interval(a, a) - Interval(b, b))(2.0**-1021 + 2.0**-1070, 2.0**-1021)
+    exact = Fraction(2.0**-1021 + 2.0**-1070) - Fraction(2.0**-1021)
+    assert Fraction(float(r.lo)) <= exact <= Fraction(float(r.hi))
+
+
+def test_widening_is_one_ulp():
+    # the nearest quotient q is widened to [pred(q), succ(q)]: two ulps, never more
+    r = Interval(1.0, 1.0) / Interval(3.0, 3.0)
+    assert float(r.hi) == np.nextafter(np.nextafter(float(r.lo), 2), 2)
+    assert Fraction(float(r.lo)) < Fraction(1, 3) < Fraction(float(r.hi))
+
+
+def test_overflow_is_enclosed():
+    r = Interval(1e200, 1e200) * Interval(1e200, 1e200)
+    assert float(r.lo) == np.finfo(float).max and float(r.hi) == np.inf
+
+
+# --- the report's examples (chapter II) -----------------------------------------------------------
+
+
+def test_example_II_1():
+    x, y = Interval(1.0, 3.0), Interval(-1.0, 2.0)
+    d, p = x - y, x * y
+    assert (float(d.lo), float(d.hi)) == (-1.0, 4.0)  # exact: proved by the bit test
+    assert (float(p.lo), float(p.hi)) == (-3.0, 6.0)
+
+
+def test_example_II_2():
+    assert_encloses(iv.exp(Interval(0.0, 1.0)), 1, mpmath.e)
+    assert bool(iv.is_empty(iv.log(Interval(-2.0, -1.0))))
+    s = iv.sqr(Interval(-2.0, 2.0))
+    assert (float(s.lo), float(s.hi)) == (0.0, 4.0)
+    r = iv.sqrt(Interval(-2.0, 4.0))
+    assert (float(r.lo), float(r.hi)) == (0.0, 2.0)
+    a = iv.abs(Interval(-2.0, 1.0))
+    assert (float(a.lo), float(a.hi)) == (0.0, 2.0)
+    two_pi_3 = iv.interval(2.0) * iv.Interval(*PI) / 3.0  # an enclosure of 2π/3
+    sn = iv.sin(Interval(0.0, float(two_pi_3.hi)))
+    assert float(sn.lo) == 0.0 and float(sn.hi) == 1.0
+    cs = iv.cos(Interval(0.0, float(two_pi_3.hi)))  # ⊇ [-1/2, 1], tight at the end point used
+    assert float(cs.hi) == 1.0 and float(cs.lo) <= -0.5
+    assert_encloses(cs, mpmath.cos(mpmath.mpf(float(two_pi_3.hi))), 1, max_ulps=6)
+
+
+def test_example_II_3():
+    x = Interval(-2.0, 1.0)
+    r = x * x + 3.0 * x + 2.0
+    assert (float(r.lo), float(r.hi)) == (-6.0, 9.0)
+    lifted = iv.lift(lambda v: v * v + 3 * v + 2)(x)
+    assert (float(lifted.lo), float(lifted.hi)) == (-6.0, 9.0)
+
+
+def test_example_II_5_kieffer():
+    x = Interval(-1.0, 1.0)
+    forms = {
+        "f1": (lambda v: v * (v + 1), (-2, 2)),
+        "f2": (lambda v: v * v + v, (-2, 2)),
+        "f3": (lambda v: v**2 + v, (-1, 2)),
+        "f4": (lambda v: (v + 0.5) ** 2 - 0.25, (-0.25, 2)),
+    }
+    for name, (f, (lo, hi)) in forms.items():
+        for r in (f(x), iv.lift(f)(x)):
+            assert_encloses(r, lo, hi, max_ulps=2)
+
+
+def test_sqr_is_not_x_times_x():
+    x = Interval(-1.0, 1.0)
+    assert float((x * x).lo) == -1.0 and float(iv.sqr(x).lo) == 0.0
+
+
+def test_pown_cases():
+    r = iv.pown(Interval(-1.0, 1.0), -2)
+    assert float(r.lo) == 1.0 and float(r.hi) == np.inf
+    r = iv.pown(Interval(-1.0, 1.0), -1)
+    assert float(r.lo) == -np.inf and float(r.hi) == np.inf
+    r = iv.pown(Interval(-2.0, 3.0), 3)
+    assert (float(r.lo), float(r.hi)) == (-8.0, 27.0)
+    r = iv.pown(Interval(-2.0, 3.0), 0)
+    assert (float(r.lo), float(r.hi)) == (1.0, 1.0)
+
+
+def test_trig_large_arguments_enclosed():
+    for x in (1e6, 123456.789, 1e9, 1e15, 1e300):
+        r = iv.sin(Interval(x, x))
+        v = mpmath.sin(mpmath.mpf(x))
+        assert mpmath.mpf(float(r.lo)) <= v <= mpmath.mpf(float(r.hi))
+    r = iv.sin(Interval(1e6, 1e6))
+    assert float(r.hi - r.lo) < 1e-15
+    r = iv.cos(Interval(1e300, 1e300))
+    assert (float(r.lo), float(r.hi)) == (-1.0, 1.0)
+
+
+def test_tan_poles_give_the_whole_line():
+    r = iv.tan(Interval(1.5, 1.6))
+    assert float(r.lo) == -np.inf and float(r.hi) == np.inf
+    r = iv.tan(Interval(-1.0, 1.0))
+    assert_encloses(r, -mpmath.tan(1), mpmath.tan(1), max_ulps=16)
+
+
+def test_domain_restrictions():
+    r = iv.log(Interval(0.0, 1.0))
+    assert float(r.lo) == -np.inf and float(r.hi) == 0.0
+    r = iv.asin(Interval(0.5, 3.0))
+    assert_encloses(r, mpmath.asin(0.5), mpmath.pi / 2, max_ulps=16)
+    assert bool(iv.is_empty(iv.acos(Interval(2.0, 3.0))))
+    assert bool(iv.is_empty(iv.sqrt(Interval(-3.0, -1.0))))
+    r = iv.pow(Interval(4.0, 9.0), Interval(0.5, 0.5))
+    assert_encloses(r, 2, 3, max_ulps=8)

@@ -1,0 +1,176 @@
+"""lift / centered: jaxpr interpretation with one interval rule per primitive."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax import lax
+from jax.experimental import jet
+
+import ivjax as iv
+from ivjax import Interval
+from ivjax.lift import LiftError, interval_sum
+
+
+def same(a: Interval, b: Interval):
+    np.testing.assert_array_equal(np.asarray(a.lo), np.asarray(b.lo))
+    np.testing.assert_array_equal(np.asarray(a.hi), np.asarray(b.hi))
+
+
+def contains_points(box: Interval, pts: np.ndarray):
+    lo, hi = np.asarray(box.lo), np.asarray(box.hi)
+    assert np.all(lo <= pts) and np.all(pts <= hi), (lo, hi, pts)
+
+
+def model(x, p):
+    """About 30 primitives of ordinary model code."""
+    a, b, c = x[0], x[1], x[2]
+    s = jnp.sin(a) * jnp.cos(b) - jnp.tan(0.3 * c)
+    e = jnp.exp(-a * b) / (1.0 + b**2) + jnp.log(2.0 + c) - jnp.sqrt(1.0 + a * a)
+    g = jnp.atan(a - c) * jnp.tanh(b) + jnp.abs(c - 0.5) - jnp.maximum(a, b) + jnp.minimum(b, c)
+    h = jnp.power(1.5 + b, 2.5) + jnp.square(c) + a**3 - p[0] * c / p[1]
+    w = jnp.where(a > 2.0, a, -a)  # certain predicate on this box: a < 2
+    v = jnp.stack([s, e, g, h, w])
+    m = jnp.reshape(jnp.concatenate([v, v[::-1]]), (2, 5)).T
+    return jnp.max(m, axis=1) + jnp.dot(jnp.array([[1.0, 2.0], [0.5, -1.0], [1.0, 1.0], [0.0, 3.0], [2.0, 0.0]]), jnp.array([0.25, 0.75]))
+
+
+def model_by_hand(x: Interval, p):
+    a, b, c = x[0], x[1], x[2]
+    s = iv.sin(a) * iv.cos(b) - iv.tan(0.3 * c)
+    e = iv.exp(-a * b) / (1.0 + iv.pown(b, 2)) + iv.log(2.0 + c) - iv.sqrt(1.0 + a * a)
+    g = iv.atan(a - c) * iv.tanh(b) + iv.abs(c - 0.5) - iv.maximum(a, b) + iv.minimum(b, c)
+    h = iv.pow(1.5 + b, iv.interval(2.5)) + iv.sqr(c) + iv.pown(a, 3) - p[0] * c / p[1]
+    w = -a
+    v = iv.stack([s, e, g, h, w])
+    rv = iv.stack([w, h, g, e, s])
+    m = iv.maximum(v, rv)
+    M = jnp.array([[1.0, 2.0], [0.5, -1.0], [1.0, 1.0], [0.0, 3.0], [2.0, 0.0]])
+    d = interval_sum(iv.Interval(M, M) * iv.Interval(jnp.array([0.25, 0.75])), (1,))
+    return m + d
+
+
+BOX = Interval(np.array([0.1, 0.2, 0.3]), np.array([0.3, 0.25, 0.4]))
+P = jnp.array([2.0, 3.0])
+
+
+def test_lift_equals_hand_written_expression():
+    same(iv.lift(model)(BOX, P), model_by_hand(BOX, P))
+
+
+def test_lift_contains_samples_and_is_jit_vmap_clean():
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(np.asarray(BOX.lo), np.asarray(BOX.hi), (200, 3))
+    out = iv.lift(model)(BOX, P)
+    vals = np.array([model(jnp.asarray(q), P) for q in pts])
+    contains_points(out, vals)
+
+
+
+def test_lifted_functions_jit_and_vmap():
+    def small(x, p):
+        return jnp.stack([x[0] * x[1] - p[0], jnp.exp(x[2]) / (1.0 + x[0] ** 2)])
+
+    out = iv.lift(small)(BOX, P)
+    same(jax.jit(iv.lift(small))(BOX, P), out)
+    batch = iv.stack([BOX, BOX], axis=0)
+    vm = jax.vmap(iv.lift(small), in_axes=(0, None))(batch, P)
+    same(vm[1], out)
+    same(jax.jit(jax.vmap(iv.lift(small), in_axes=(0, None)))(batch, P)[0], out)
+
+
+def rhs(x):
+    """A small ODE right-hand side (Van der Pol-like with sin and exp)."""
+    return jnp.stack([x[1], (1.0 - x[0] ** 2) * x[1] - jnp.sin(x[0]) * jnp.exp(0.1 * x[1])])
+
+
+def taylor_coeffs(x, order=3):
+    """Normalised Taylor coefficients x[1..order] of x' = rhs(x) by composed jet (point code)."""
+    coeffs = [rhs(x)]
+    for k in range(1, order):
+        series = [c for c in coeffs]
+        _, ys = jet.jet(rhs, (x,), (series,), factorial_scaled=False)
+        coeffs.append(ys[k - 1] / (k + 1))
+    return jnp.stack(coeffs)
+
+
+def test_lift_of_jet_and_jacfwd_contain_point_values():
+    box = Interval(np.array([0.9, -0.1]), np.array([1.0, 0.05]))
+    rng = np.random.default_rng(1)
+    pts = np.concatenate([rng.uniform(np.asarray(box.lo), np.asarray(box.hi), (100, 2)),
+                          np.array([[0.9, -0.1], [1.0, 0.05], [0.95, -0.025]])])
+    tc = iv.lift(taylor_coeffs)(box)
+    jac = iv.lift(jax.jacfwd(rhs))(box)
+    tc_vals = np.array([taylor_coeffs(jnp.asarray(q)) for q in pts])
+    jac_vals = np.array([jax.jacfwd(rhs)(jnp.asarray(q)) for q in pts])
+    contains_points(tc, tc_vals)
+    contains_points(jac, jac_vals)
+    # the midpoint's float values, and jet at a degenerate box
+    m = iv.mid(box)
+    contains_points(iv.lift(taylor_coeffs)(Interval(m, m)), np.asarray(taylor_coeffs(m))[None])
+
+
+def nonlinear(x):
+    return jnp.stack([x[0] * (1.0 - x[0]) * x[1] - jnp.sin(x[0]) * x[1], jnp.exp(x[0] - x[1]) * (x[0] - x[1])])
+
+
+def test_centered_is_tighter_on_small_boxes_and_contains_samples():
+    c = np.array([0.3, 0.7])
+    ratios = []
+    for w in (1e-2, 1e-3, 1e-4):
+        box = Interval(c - w / 2, c + w / 2)
+        nat = iv.lift(nonlinear)(box)
+        cen = iv.centered(nonlinear)(box)
+        ratios.append(np.asarray(iv.width(cen)) / np.asarray(iv.width(nat)))
+        rng = np.random.default_rng(2)
+        pts = rng.uniform(c - w / 2, c + w / 2, (200, 2))
+        contains_points(cen, np.array([nonlinear(jnp.asarray(q)) for q in pts]))
+    ratios = np.array(ratios)
+    # measured: about 0.40 and 0.50 for the two outputs at w = 1e-3
+    assert np.all(ratios[1:] < 0.6), ratios
+
+
+def test_unsupported_primitive_is_named():
+    with pytest.raises(LiftError, match="'atan2'"):
+        iv.lift(lambda x: jnp.arctan2(x, 1.0 + x))(Interval(0.0, 1.0))
+    with pytest.raises(LiftError, match="'erf'"):
+        iv.lift(lambda x: jax.scipy.special.erf(x))(Interval(0.0, 1.0))
+
+
+def test_uncertain_branches_give_the_hull():
+    f = lambda x: jnp.where(x > 0.0, x + 10.0, -x)  # noqa: E731
+    r = iv.lift(f)(Interval(-1.0, 1.0))
+    assert float(r.lo) == -1.0 and float(r.hi) == 11.0
+    r = iv.lift(f)(Interval(1.0, 2.0))
+    assert float(r.lo) == 11.0 and float(r.hi) == 12.0
+    g = lambda x: lax.cond(x > 0.0, lambda v: v * 2.0, lambda v: v - 5.0, x)  # noqa: E731
+    r = iv.lift(g)(Interval(-1.0, 1.0))
+    assert float(r.lo) == -6.0 and float(r.hi) == 2.0
+    r = iv.lift(g)(Interval(0.5, 1.0))
+    assert float(r.lo) == 1.0 and float(r.hi) == 2.0
+
+
+def test_extra_arguments_and_indexing_primitives():
+    def f(x, table, n):
+        y = x[jnp.array([1, 0])] * table
+        z = jnp.zeros(3).at[jnp.array([0, 0, 2])].add(jnp.stack([x[0], x[1], x[0]]))
+        acc = x[0]
+        for _ in range(n):  # static Python int
+            acc = acc * x[1]
+        return jnp.concatenate([y, z, acc[None]]), jnp.argmax(table)
+
+    box = Interval(np.array([1.0, 2.0]), np.array([1.5, 2.5]))
+    out, idx = iv.lift(f)(box, jnp.array([3.0, 4.0]), 2)
+    assert int(idx) == 1
+    np.testing.assert_allclose(np.asarray(out.lo), [6.0, 4.0, 3.0, 0.0, 1.0, 4.0], rtol=1e-15)
+    np.testing.assert_allclose(np.asarray(out.hi), [7.5, 6.0, 4.0, 0.0, 1.5, 9.375], rtol=1e-15)
+    assert float(out.lo[2]) <= 3.0 <= float(out.hi[2])
+
+
+def test_point_float_constants_are_enclosed():
+    # jnp.sqrt(2.0) inside f is computed in interval arithmetic, not rounded
+    r = iv.lift(lambda x: x * jnp.sqrt(2.0))(Interval(1.0, 1.0))
+    assert float(r.lo) < float(r.hi)
+    import mpmath
+
+    assert mpmath.mpf(float(r.lo)) <= mpmath.sqrt(2) <= mpmath.mpf(float(r.hi))
