@@ -1,0 +1,58 @@
+"""Matplotlib figures: pavings (inner / boundary / outer), 2-D projections.
+
+Colours follow the usual convention of set-membership tools: inner boxes
+red-free green, boundary yellow, rejected (outer) light blue.
+"""
+
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .paving import Paving
+
+__all__ = ["plot_paving"]
+
+COLORS = {"inner": "#4caf50", "boundary": "#ffd54f", "rejected": "#90caf9"}
+
+
+def _rects(ax, lo, hi, axes, color, label, edge):
+    from matplotlib.collections import PolyCollection
+
+    if lo is None or lo.shape[0] == 0:
+        return
+    i, j = axes
+    x0, x1, y0, y1 = lo[:, i], hi[:, i], lo[:, j], hi[:, j]
+    verts = np.stack([np.stack([x0, y0], 1), np.stack([x1, y0], 1), np.stack([x1, y1], 1), np.stack([x0, y1], 1)], 1)
+    ax.add_collection(PolyCollection(verts, facecolors=color, edgecolors=edge, linewidths=0.2, label=label))
+
+
+def plot_paving(paving: Paving, axes: Sequence[int] = (0, 1), ax=None, *, show_rejected: bool = True,
+                edges: Optional[str] = "k", title: Optional[str] = None, labels: Optional[Sequence[str]] = None):
+    """Draw a paving (or its projection onto two ``axes``) and return the matplotlib axes.
+
+    Boxes of a higher-dimensional paving are projected: projected inner
+    boxes lie in the projected set, and inner + boundary cover it.
+    """
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5, 5))
+    axes = tuple(axes) if paving.dim > 1 else (0, 0)
+    edge = edges if paving.n_boxes < 20000 else "none"
+    if show_rejected:
+        _rects(ax, paving.rejected_lo, paving.rejected_hi, axes, COLORS["rejected"], "rejected", edge)
+    _rects(ax, paving.boundary_lo, paving.boundary_hi, axes, COLORS["boundary"], "boundary", edge)
+    _rects(ax, paving.inner_lo, paving.inner_hi, axes, COLORS["inner"], "inner", edge)
+    i, j = axes
+    ax.set_xlim(paving.prior_lo[i], paving.prior_hi[i])
+    ax.set_ylim(paving.prior_lo[j], paving.prior_hi[j])
+    names = labels or [f"x{i}", f"x{j}"]
+    ax.set_xlabel(names[0])
+    ax.set_ylabel(names[1])
+    ax.set_aspect("auto")
+    ax.legend(loc="upper right", fontsize=7)
+    if title:
+        ax.set_title(title)
+    return ax
