@@ -168,29 +168,31 @@ def eval_jaxpr(jaxpr, consts, *args):
     for v, val in zip(jaxpr.invars, args):
         env[v] = val
     for eqn in jaxpr.eqns:
-        invals = [read(v) for v in eqn.invars]
-        name = eqn.primitive.name
-        all_points = all(_is_point(v) for v in invals)
-        if all_points and name not in RULES_HIGHER and (
-            name in EXACT_ON_POINTS
-            or not any(_is_float_dtype(v.aval.dtype) for v in list(eqn.invars) + list(eqn.outvars))
-        ):
-            outs = _bind(eqn, invals)
-        else:
-            rule = RULES.get(name)
-            if rule is None:
-                raise LiftError(
-                    f"ivjax.lift: no interval rule for primitive '{name}' "
-                    f"(equation: {eqn}). Rewrite that part of the model with supported operations, "
-                    f"or register a rule with ivjax.lift.register('{name}')."
-                )
-            outs = rule(eqn, invals)
-            if not isinstance(outs, (list, tuple)):
-                outs = [outs]
+        outs = eval_eqn(eqn, [read(v) for v in eqn.invars])
         for v, val in zip(eqn.outvars, outs):
             if type(v).__name__ != "DropVar":
                 env[v] = val
     return [read(v) for v in jaxpr.outvars]
+
+
+def eval_eqn(eqn, invals):
+    """One equation on points/intervals: exact point primitives bind, the rest use RULES."""
+    name = eqn.primitive.name
+    all_points = all(_is_point(v) for v in invals)
+    if all_points and name not in RULES_HIGHER and (
+        name in EXACT_ON_POINTS
+        or not any(_is_float_dtype(v.aval.dtype) for v in list(eqn.invars) + list(eqn.outvars))
+    ):
+        return _bind(eqn, invals)
+    rule = RULES.get(name)
+    if rule is None:
+        raise LiftError(
+            f"ivjax.lift: no interval rule for primitive '{name}' "
+            f"(equation: {eqn}). Rewrite that part of the model with supported operations, "
+            f"or register a rule with ivjax.lift.register('{name}')."
+        )
+    outs = rule(eqn, invals)
+    return list(outs) if isinstance(outs, (list, tuple)) else [outs]
 
 
 def _eval_closed(closed, *args):

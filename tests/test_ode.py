@@ -1,0 +1,225 @@
+"""Interval Taylor coefficients and validated integration (chapter III)."""
+
+import math
+from fractions import Fraction
+
+import jax
+import jax.numpy as jnp
+import mpmath
+import numpy as np
+import pytest
+from jax.experimental import jet
+
+import ivjax as iv
+from ivjax import Interval
+from ivjax.taylor import TaylorError, extend_time, ode_taylor_kernel, taylor_coefficients
+
+mpmath.mp.dps = 30
+
+
+def contains_exact(enc: Interval, values):
+    lo, hi = np.asarray(enc.lo), np.asarray(enc.hi)
+    for idx in np.ndindex(lo.shape):
+        v = values[idx] if not isinstance(values, (int, float, Fraction)) else values
+        assert mpmath.mpf(float(lo[idx])) <= mpmath.mpf(v) <= mpmath.mpf(float(hi[idx])), (idx, lo[idx], hi[idx], v)
+
+
+def point(*v):
+    a = np.array(v, dtype=float)
+    return Interval(a, a)
+
+
+# --- coefficients -------------------------------------------------------------------------
+
+
+def test_coefficients_exp_and_riccati():
+    c = taylor_coefficients(lambda x: x, point(1.0), 10)
+    contains_exact(c, np.array([[mpmath.mpf(1) / math.factorial(i)] for i in range(11)], dtype=object))
+    c = taylor_coefficients(lambda x: -x**2, point(1.0), 10)  # x = 1/(1+t)
+    contains_exact(c, np.array([[(-1) ** i] for i in range(11)], dtype=object))
+    c = taylor_coefficients(lambda x: -x * x, point(2.0), 6)  # x = 2/(1+2t): (-2)^i 2
+    contains_exact(c, np.array([[2 * (-2) ** i] for i in range(7)], dtype=object))
+
+
+def test_coefficients_rotation_and_lotka_volterra():
+    rot = lambda x: jnp.stack([x[1], -x[0]])  # noqa: E731
+    c = taylor_coefficients(rot, point(0.0, 1.0), 8)  # x = sin t, y = cos t
+    exact = np.array([[(mpmath.sin if False else lambda k: 0)(0)] * 2 for _ in range(9)], dtype=object)
+    for i in range(9):
+        exact[i, 0] = [0, 1, 0, -1][i % 4] / mpmath.mpf(math.factorial(i))
+        exact[i, 1] = [1, 0, -1, 0][i % 4] / mpmath.mpf(math.factorial(i))
+    contains_exact(c, exact)
+    # Lotka-Volterra against an mpmath Taylor expansion (recurrence in 30-digit arithmetic)
+    a, b = mpmath.mpf("1.5"), mpmath.mpf(3)
+    X, Y = [mpmath.mpf(5)], [mpmath.mpf(2)]
+    for i in range(6):
+        xy = sum(X[j] * Y[i - j] for j in range(i + 1))
+        X.append((a * X[i] - xy) / (i + 1))
+        Y.append((-b * Y[i] + xy) / (i + 1))
+    lv = lambda x, p: jnp.stack([p[0] * x[0] - x[0] * x[1], -p[1] * x[1] + x[0] * x[1]])  # noqa: E731
+    c = taylor_coefficients(lv, point(5.0, 2.0), 6, jnp.array([1.5, 3.0]))
+    contains_exact(c, np.array([[X[i], Y[i]] for i in range(7)], dtype=object))
+
+
+def smooth_rhs(x):
+    return jnp.stack([x[1] * jnp.exp(-0.2 * x[0]), -jnp.sin(x[0]) + jnp.log(2.0 + x[1] ** 2) / (1.0 + x[0] ** 2)
+                      + jnp.sqrt(3.0 + x[0]) - jnp.tanh(x[1])])
+
+
+def jet_coeffs(f, x0, order):
+    cs = [f(x0)]
+    for k in range(1, order):
+        _, ys = jet.jet(f, (x0,), (cs,), factorial_scaled=False)
+        cs.append(ys[k - 1] / (k + 1))
+    return jnp.stack(cs)
+
+
+def test_series_contain_jet_at_degenerate_boxes_and_cover_boxes():
+    x0 = jnp.array([0.7, -0.3])
+    ref = np.asarray(jet_coeffs(smooth_rhs, x0, 6))
+    c = taylor_coefficients(smooth_rhs, Interval(np.asarray(x0), np.asarray(x0)), 6)
+    lo, hi = np.asarray(c.lo)[1:], np.asarray(c.hi)[1:]
+    tol = 1e-14 * (1 + np.abs(ref))  # jet's float rounding, not ours
+    assert np.all(lo <= ref + tol) and np.all(ref - tol <= hi)
+    assert np.all(hi - lo < 1e-12 * (1 + np.abs(ref)))
+    box = Interval(np.array([0.6, -0.4]), np.array([0.8, -0.2]))
+    cb = taylor_coefficients(smooth_rhs, box, 5)
+    rng = np.random.default_rng(0)
+    for q in rng.uniform([0.6, -0.4], [0.8, -0.2], (20, 2)):
+        r = np.asarray(jet_coeffs(smooth_rhs, jnp.asarray(q), 5))
+        assert np.all(np.asarray(cb.lo)[1:] <= r + 1e-12) and np.all(r - 1e-12 <= np.asarray(cb.hi)[1:])
+
+
+def test_jacobians_from_the_variational_equation():
+    box = Interval(np.array([0.6, -0.4]), np.array([0.8, -0.2]))
+    _, J = ode_taylor_kernel(smooth_rhs, box, 4)
+    for q in np.random.default_rng(1).uniform([0.6, -0.4], [0.8, -0.2], (10, 2)):
+        ref = jax.jacfwd(lambda z: jnp.asarray(jet_coeffs(smooth_rhs, z, 4)))(jnp.asarray(q))
+        assert np.all(np.asarray(J.lo)[1:] <= ref + 1e-12) and np.all(ref - 1e-12 <= np.asarray(J.hi)[1:])
+
+
+def test_non_smooth_primitive_is_named():
+    with pytest.raises(TaylorError, match="'abs'"):
+        taylor_coefficients(lambda x: jnp.abs(x), point(1.0), 3)
+
+
+# --- containment of true trajectories -----------------------------------------------------------
+
+
+def mp_solve(f_mp, x0, t_end):
+    sol = mpmath.odefun(lambda t, y: f_mp(y), 0, [mpmath.mpf(float(v)) for v in x0])
+    return [float(v) for v in sol(mpmath.mpf(t_end))]
+
+
+def sample_corners(lo, hi, n_inner=3, seed=0):
+    lo, hi = np.asarray(lo), np.asarray(hi)
+    d = lo.shape[0]
+    corners = [lo + (hi - lo) * np.array([(k >> i) & 1 for i in range(d)]) for k in range(2**d)]
+    inner = list(np.random.default_rng(seed).uniform(lo, hi, (n_inner, d)))
+    return corners + inner + [(lo + hi) / 2]
+
+
+def check_contains(res, pts_at_end, k=-1):
+    lo, hi = np.asarray(res.boxes.lo)[k], np.asarray(res.boxes.hi)[k]
+    for p in pts_at_end:
+        assert np.all(lo <= p) and np.all(p <= hi), (lo, hi, p)
+
+
+def test_rotation_contains_closed_form_every_output():
+    rot = lambda x: jnp.stack([x[1], -x[0]])  # noqa: E731
+    x0 = Interval(np.array([-0.1, 0.9]), np.array([0.1, 1.1]))
+    t = np.linspace(0, 3.0, 13)
+    res = iv.integrate(rot, x0, t)
+    for q in sample_corners(x0.lo, x0.hi):
+        for k, tk in enumerate(t):
+            p = np.array([q[0] * np.cos(tk) + q[1] * np.sin(tk), -q[0] * np.sin(tk) + q[1] * np.cos(tk)])
+            lo, hi = np.asarray(res.boxes.lo)[k], np.asarray(res.boxes.hi)[k]
+            assert np.all(lo - 1e-15 <= p) and np.all(p <= hi + 1e-15)
+
+
+SYSTEMS = {
+    "van_der_pol": (lambda x: jnp.stack([x[1], (1 - x[0] ** 2) * x[1] - x[0]]),
+                    lambda y: [y[1], (1 - y[0] ** 2) * y[1] - y[0]], [1.4, 2.4], 1e-3, 1.0),
+    "lotka_volterra": (lambda x: jnp.stack([1.5 * x[0] - x[0] * x[1], -3 * x[1] + x[0] * x[1]]),
+                       lambda y: [mpmath.mpf("1.5") * y[0] - y[0] * y[1], -3 * y[1] + y[0] * y[1]], [5.0, 2.0], 1e-3, 0.5),
+    "sin_exp": (lambda x: jnp.stack([jnp.sin(x[1]), -jnp.exp(0.3 * x[0]) * x[1] - x[0]]),
+                lambda y: [mpmath.sin(y[1]), -mpmath.exp(mpmath.mpf("0.3") * y[0]) * y[1] - y[0]], [0.5, 0.5], 1e-2, 1.0),
+}
+
+
+@pytest.mark.parametrize("name", sorted(SYSTEMS))
+def test_containment_against_mpmath(name):
+    f, f_mp, c, w, t_end = SYSTEMS[name]
+    c = np.array(c)
+    x0 = Interval(c - w / 2, c + w / 2)
+    t = np.linspace(0, t_end, 11)
+    res = iv.integrate(f, x0, t)
+    check_contains(res, [mp_solve(f_mp, q, t_end) for q in sample_corners(x0.lo, x0.hi)])
+    # the middle output too
+    check_contains(res, [mp_solve(f_mp, q, t[5]) for q in sample_corners(x0.lo, x0.hi, 1)], k=5)
+
+
+def test_uncertain_parameter_and_backward_and_non_autonomous():
+    decay = lambda x, p: -p * x  # noqa: E731
+    x0 = Interval(np.array([1.0]), np.array([1.1]))
+    p = Interval(np.array([0.5]), np.array([0.6]))
+    res = iv.integrate(decay, x0, np.linspace(0, 1, 6), p=p)
+    for q in (1.0, 1.1):
+        for k in (0.5, 0.6):
+            v = q * math.exp(-k)
+            assert float(res.boxes.lo[-1, 0]) <= v <= float(res.boxes.hi[-1, 0])
+    # backward: from the box at t = 1 back to t = 0 of the rotation
+    rot = lambda x: jnp.stack([x[1], -x[0]])  # noqa: E731
+    x1 = Interval(np.array([0.4, 0.4]), np.array([0.5, 0.5]))
+    back = iv.integrate(rot, x1, np.linspace(1.0, 0.0, 5))
+    for q in sample_corners(x1.lo, x1.hi):
+        p0 = np.array([q[0] * np.cos(-1.0) + q[1] * np.sin(-1.0), -q[0] * np.sin(-1.0) + q[1] * np.cos(-1.0)])
+        check_contains(back, [p0])
+    # non-autonomous x' = -x + sin t through the extended state (x, t)
+    g = extend_time(lambda t, x: jnp.stack([-x[0] + jnp.sin(t)]))
+    z0 = Interval(np.array([1.0, 0.0]), np.array([1.0, 0.0]))
+    res = iv.integrate(g, z0, np.linspace(0, 2, 9))
+    exact = 1.5 * math.exp(-2) + 0.5 * (math.sin(2) - math.cos(2))  # x(t) = 1.5e^-t + (sin t - cos t)/2
+    assert float(res.boxes.lo[-1, 0]) <= exact <= float(res.boxes.hi[-1, 0])
+    assert float(res.boxes.lo[-1, 1]) <= 2.0 <= float(res.boxes.hi[-1, 1])
+
+
+def test_piecewise_constant_inputs():
+    f = lambda x, u: jnp.stack([-x[0] + u[0]])  # noqa: E731
+    t = np.linspace(0, 1, 3)
+    u = np.array([[1.0], [0.0]])
+    res = iv.integrate(f, point(0.0), t, u=u)
+    x_half = 1 - math.exp(-0.5)
+    exact = x_half * math.exp(-0.5)
+    assert float(res.boxes.lo[1, 0]) <= x_half <= float(res.boxes.hi[1, 0])
+    assert float(res.boxes.lo[-1, 0]) <= exact <= float(res.boxes.hi[-1, 0])
+
+
+# --- wrapping (report §III.3.2) ----------------------------------------------------------------
+
+
+def test_moore_wrapping_effect():
+    rot = lambda x: jnp.stack([x[1], -x[0]])  # noqa: E731
+    x0 = Interval(np.array([-0.1, 0.9]), np.array([0.1, 1.1]))
+    n = 40
+    h = 2 * np.pi / n
+    t = np.linspace(0, 2 * np.pi, n + 1)
+    widths = {m: np.asarray(iv.width(iv.integrate(rot, x0, t, method=m, order=8).boxes))
+              for m in ("box", "mean_value", "parallelepiped", "qr")}
+    # naive boxes: each step multiplies the width by Σ_{i<k} h^i/i! ≈ e^h, e^{2π} ≈ 535 over one turn
+    assert 0.9 * np.exp(2 * np.pi) < widths["box"][-1, 0] / 0.2 < 1.1 * np.exp(2 * np.pi)
+    # mean-value on boxes: (|cos h| + |sin h|)^n
+    assert abs(widths["mean_value"][-1, 0] / 0.2 / (abs(np.cos(h)) + abs(np.sin(h))) ** n - 1) < 0.05
+    # Lohner: within a few percent of the true hull 0.2 (|cos t| + |sin t|) all along
+    true = 0.2 * (np.abs(np.cos(t)) + np.abs(np.sin(t)))
+    for m in ("parallelepiped", "qr"):
+        ratio = widths[m][:, 0] / true
+        assert np.all(ratio >= 1.0 - 1e-12) and np.all(ratio < 1.03), (m, ratio.max())
+
+
+def test_blow_up_gives_a_clear_error():
+    with pytest.raises(iv.EnclosureError, match="t = 0.9"):
+        iv.integrate(lambda x: x**2, point(1.0), np.array([0.0, 0.5, 1.5]), order=6)
+    res = iv.integrate(lambda x: x**2, point(1.0), np.array([0.0, 0.5, 1.5]), order=6, raise_on_failure=False)
+    assert int(res.status) == iv.ode.ENCLOSURE_FAILED and 0.9 < float(res.fail_time) < 1.0
+    assert np.all(np.isfinite(np.asarray(res.boxes.lo)[:2]))
