@@ -52,7 +52,7 @@ import sys as _sys
 ivm = _sys.modules["ivjax.interval"]
 
 __all__ = ["integrate", "ODEResult", "EnclosureError", "a_priori_enclosure", "taylor_step_parts",
-           "mean_value_step", "lohner_step", "box_step", "OK", "ENCLOSURE_FAILED"]
+           "mean_value_step", "lohner_step", "box_step", "high_order_enclosure", "OK", "ENCLOSURE_FAILED"]
 
 OK, ENCLOSURE_FAILED = 0, 1
 
@@ -67,14 +67,17 @@ def _zero_to(h):
 
 
 def a_priori_enclosure(F: Callable, x: Interval, h, *, iterations: int = 8, rel: float = 0.1,
-                       abs_: float = 1e-9):
+                       abs_: float = 1e-9, operator: bool = False):
     """A box ``[x~]`` containing every solution from ``[x]`` over ``[0, h]``, and success flag.
 
-    ``F`` is an inclusion function of ``f`` (box -> box). Returns
-    ``(enclosure, ok)``; ``ok`` false means no enclosure was proved.
+    ``F`` is an inclusion function of ``f`` (box -> box); the test is
+    ``[x] + [0, h] F([x~]) ⊆ [x~]``. With ``operator=True``, ``F`` is the
+    whole operator (``[x~] -> enclosure``), as in :func:`high_order_enclosure`.
+    Returns ``(enclosure, ok)``; ``ok`` false means no enclosure was proved.
     """
     t = _zero_to(h)
-    first = ivm.add(x, ivm.mul(t, F(x)))
+    apply = F if operator else (lambda b: ivm.add(x, ivm.mul(t, F(b))))
+    first = apply(x)
 
     def inflate(b):
         w = b.hi - b.lo
@@ -84,13 +87,33 @@ def a_priori_enclosure(F: Callable, x: Interval, h, *, iterations: int = 8, rel:
     def body(_, carry):
         cand, found, enc = carry
         trial = inflate(cand)
-        img = ivm.add(x, ivm.mul(t, F(trial)))
+        img = apply(trial)
         ok = jnp.all(subset(img, trial)) & jnp.all(jnp.isfinite(img.lo) & jnp.isfinite(img.hi))
         new_enc = Interval._raw(jnp.where(found, enc.lo, img.lo), jnp.where(found, enc.hi, img.hi))
         return hull(img, cand), found | ok, new_enc
 
     cand, found, enc = lax.fori_loop(0, iterations, body, (first, jnp.array(False), first))
     return enc, found
+
+
+def high_order_enclosure(f: Callable, x: Interval, h, order: int, args, *, iterations: int = 8,
+                         rel: float = 0.1, abs_: float = 1e-9):
+    """The high-order a priori test (DESIGN §5):
+    ``[x_j] + Σ_{1<=i<k} [0,h]^i x[i]([x_j]) + [0,h]^k x[k]([x~]) ⊆ [x~]``.
+
+    It proves an enclosure for much longer steps than the first-order test
+    (the unknown enters only through the ``k``-th coefficient). Returns
+    ``(enclosure, ok)`` like :func:`a_priori_enclosure`.
+    """
+    t = _zero_to(h)
+    c = taylor_coefficients(f, x, order - 1, *args)
+    poly = _poly_in_h(c, t, order - 1)  # Σ_{i<k} [0,h]^i x[i]([x_j]), includes [x_j]
+    tk = el.pown(t, order)
+
+    def op(b):
+        return ivm.add(poly, ivm.mul(tk, taylor_coefficients(f, b, order, *args)[order]))
+
+    return a_priori_enclosure(op, x, h, iterations=iterations, rel=rel, abs_=abs_, operator=True)
 
 
 def _poly_in_h(coeffs: Interval, h, upto: int) -> Interval:
@@ -131,8 +154,10 @@ def mean_value_step(f, x: Interval, enc: Interval, h, order: int, args) -> Inter
     return ivm.add(v, matvec(S, ivm.sub(x, xh)))
 
 
-def _sorted_qr(M: jnp.ndarray) -> jnp.ndarray:
-    order = jnp.argsort(-jnp.linalg.norm(M, axis=0))
+def _sorted_qr(M: jnp.ndarray, r_width: jnp.ndarray) -> jnp.ndarray:
+    """Q of ``M`` with columns taken longest first, the length of column ``i``
+    being that of the parallelepiped's edge ``M[:, i] w([r_i])`` (Lohner's pivoting)."""
+    order = jnp.argsort(-jnp.linalg.norm(M * r_width[None, :], axis=0))
     Q, _ = jnp.linalg.qr(M[:, order])
     return Q
 
@@ -146,7 +171,7 @@ def lohner_step(f, state, enc: Interval, h, order: int, args, wrapping: str = "q
     x_new = ivm.add(v, matvec(SA, r))
     xh_new = mid(v)
     A_mid = mid(SA)
-    A_new = A_mid if wrapping == "parallelepiped" else _sorted_qr(A_mid)
+    A_new = A_mid if wrapping == "parallelepiped" else _sorted_qr(A_mid, r.hi - r.lo)
     B = verified_inverse(A_new)
     r_new = ivm.add(matvec(matmul(B, SA), r), matvec(B, ivm.sub(v, xh_new)))
     return (xh_new, A_new, r_new, x_new)
@@ -181,7 +206,8 @@ class ODEResult:
         return cls(*ch)
 
 
-def _integrate_one(f, x0: Interval, t, args_const, u, order, method, min_step, max_substeps, iterations):
+def _integrate_one(f, x0: Interval, t, args_const, u, order, method, min_step, max_substeps, iterations,
+                   enclosure):
     n = x0.shape[-1]
     F = lift(f)
     dts = jnp.diff(t)
@@ -197,7 +223,10 @@ def _integrate_one(f, x0: Interval, t, args_const, u, order, method, min_step, m
 
     def advance(state, h, args):
         x = state[3]
-        enc, ok = a_priori_enclosure(lambda b: F(b, *args), x, h, iterations=iterations)
+        if enclosure == "taylor":
+            enc, ok = high_order_enclosure(f, x, h, order, args, iterations=iterations)
+        else:
+            enc, ok = a_priori_enclosure(lambda b: F(b, *args), x, h, iterations=iterations)
         if method == "box":
             nxt = box_step(f, x, enc, h, order, args)
             new = (mid(nxt), state[1], state[2], nxt)
@@ -246,7 +275,7 @@ def _integrate_one(f, x0: Interval, t, args_const, u, order, method, min_step, m
 
 def integrate(f: Callable, x0, t, *, p=None, u=None, order: int = 8, method: str = "qr",
               min_step: float = 1e-8, max_substeps: int = 64, iterations: int = 8,
-              raise_on_failure: bool = True) -> ODEResult:
+              enclosure: str = "first_order", raise_on_failure: bool = True) -> ODEResult:
     """Guaranteed enclosures of the solutions of ``x' = f(x[, p][, u])`` from a box.
 
     Args:
@@ -261,6 +290,8 @@ def integrate(f: Callable, x0, t, *, p=None, u=None, order: int = 8, method: str
         method: ``"qr"`` (Lohner with QR), ``"parallelepiped"``, ``"mean_value"``
             or ``"box"`` (naive, wraps).
         min_step: below this step without an a priori enclosure, fail.
+        enclosure: ``"first_order"`` (``[x] + [0,h] f([x~]) ⊆ [x~]``) or
+            ``"taylor"`` (the high-order test: longer steps, more work per try).
         max_substeps: sub-steps allowed inside one output interval.
         raise_on_failure: raise :class:`EnclosureError` on failure (when the
             result is concrete); else only flag it in ``status``.
@@ -269,6 +300,8 @@ def integrate(f: Callable, x0, t, *, p=None, u=None, order: int = 8, method: str
         raise ValueError(f"method must be 'qr', 'parallelepiped', 'mean_value' or 'box', got {method!r}")
     if order < 1:
         raise ValueError("order must be >= 1")
+    if enclosure not in ("first_order", "taylor"):
+        raise ValueError(f"enclosure must be 'first_order' or 'taylor', got {enclosure!r}")
     x0 = as_interval(x0)
     t = jnp.asarray(t, dtype=jnp.float64)
     tn = np.asarray(t) if not isinstance(t, jax.core.Tracer) else None
@@ -300,7 +333,7 @@ def integrate(f: Callable, x0, t, *, p=None, u=None, order: int = 8, method: str
     uu = None if u is None else jnp.asarray(u, jnp.float64)
 
     def one(b):
-        return _integrate_one(fx, b, ts, args, uu, order, method, min_step, max_substeps, iterations)
+        return _integrate_one(fx, b, ts, args, uu, order, method, min_step, max_substeps, iterations, enclosure)
 
     if x0.ndim == 1:
         boxes, tubes, status, fail_t, steps = one(x0)

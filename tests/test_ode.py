@@ -223,3 +223,24 @@ def test_blow_up_gives_a_clear_error():
     res = iv.integrate(lambda x: x**2, point(1.0), np.array([0.0, 0.5, 1.5]), order=6, raise_on_failure=False)
     assert int(res.status) == iv.ode.ENCLOSURE_FAILED and 0.9 < float(res.fail_time) < 1.0
     assert np.all(np.isfinite(np.asarray(res.boxes.lo)[:2]))
+
+
+def test_high_order_enclosure_allows_long_steps_and_contains_the_flow():
+    rot = lambda x: jnp.stack([x[1], -x[0]])  # noqa: E731
+    x0 = Interval(np.array([-0.1, 0.9]), np.array([0.1, 1.1]))
+    t = np.linspace(0, 2 * np.pi, 9)  # h = π/4
+    first = iv.integrate(rot, x0, t, order=10)
+    high = iv.integrate(rot, x0, t, order=10, enclosure="taylor")
+    assert int(high.steps) == 8
+    # the high-order tube is much tighter than the first-order one (which is
+    # [x_j] + [0,h] f([x~]): a box around the whole arc, inflated)
+    w_first = np.asarray(iv.width(first.tube)).sum()
+    w_high = np.asarray(iv.width(high.tube)).sum()
+    assert w_high < 0.8 * w_first, (w_high, w_first)
+    for q in sample_corners(x0.lo, x0.hi):
+        for k, tk in enumerate(t):
+            p = np.array([q[0] * np.cos(tk) + q[1] * np.sin(tk), -q[0] * np.sin(tk) + q[1] * np.cos(tk)])
+            assert np.all(np.asarray(high.boxes.lo)[k] <= p) and np.all(p <= np.asarray(high.boxes.hi)[k])
+            tube = high.tube[k - 1] if k > 0 else None
+            if tube is not None:
+                assert np.all(np.asarray(tube.lo) <= p) and np.all(p <= np.asarray(tube.hi))
