@@ -48,20 +48,20 @@ def rk4_hull(f_np, x0_lo, x0_hi, t_end, n_pts=1000, h=1e-3):
     return x.max(0) - x.min(0)
 
 
-def widths_case(name, f, f_np, c, w, t_end, n_out, order, rows):
+def widths_case(name, f, f_np, c, w, t_end, n_out, order, rows, method="hybrid"):
     c = np.asarray(c, float)
     x0 = iv.Interval(c - w / 2, c + w / 2)
     t = np.linspace(0, t_end, n_out + 1)
-    run = jax.jit(lambda b: iv.integrate(f, b, t, order=order, raise_on_failure=False))
+    run = jax.jit(lambda b: iv.integrate(f, b, t, order=order, method=method, raise_on_failure=False))
     t0 = time.perf_counter(); r = jax.block_until_ready(run(x0)); first = time.perf_counter() - t0
     t0 = time.perf_counter(); r = jax.block_until_ready(run(x0)); warm = time.perf_counter() - t0
     width = np.asarray(r.boxes.hi[-1] - r.boxes.lo[-1])
     true = rk4_hull(f_np, c - w / 2, c + w / 2, t_end)
-    row = {"system": name, "t_end": t_end, "outputs": n_out, "order": order, "steps": int(r.steps),
+    row = {"system": name, "method": method, "t_end": t_end, "outputs": n_out, "order": order, "steps": int(r.steps),
            "status": int(r.status), "width": width.tolist(), "true_hull_width": true.tolist(),
            "ratio": (width / true).tolist(), "warm_s": warm, "compile_s": first - warm}
     rows.append(row)
-    print(f"{name:15s} t={t_end:5.3f} order {order:2d} steps {int(r.steps):4d}  width {np.array2string(width, precision=4)}"
+    print(f"{name:15s} {method:14s} t={t_end:5.3f} order {order:2d} steps {int(r.steps):4d}  width {np.array2string(width, precision=4)}"
           f"  true {np.array2string(true, precision=4)}  ratio {np.array2string(width / true, precision=3)}"
           f"  {warm:.3f} s (+{first - warm:.1f} s compile)")
 
@@ -96,9 +96,10 @@ def main():
     lv_np = lambda x: np.stack([1.5 * x[:, 0] - x[:, 0] * x[:, 1], -3 * x[:, 1] + x[:, 0] * x[:, 1]], 1)  # noqa: E731
     rot = lambda x: jnp.stack([x[1], -x[0]])  # noqa: E731
     rot_np = lambda x: np.stack([x[:, 1], -x[:, 0]], 1)  # noqa: E731
-    widths_case("van_der_pol", vdp, vdp_np, [1.4, 2.4], 1e-3, 5.0, 100, 8, rows)
-    widths_case("lotka_volterra", lv, lv_np, [5.0, 2.0], 1e-3, 5.0, 200, 8, rows)
-    widths_case("rotation", rot, rot_np, [0.0, 1.0], 0.2, 2 * np.pi, 40, 8, rows)
+    for method in ("hybrid", "qr", "parallelepiped"):
+        widths_case("van_der_pol", vdp, vdp_np, [1.4, 2.4], 1e-3, 5.0, 100, 8, rows, method)
+        widths_case("lotka_volterra", lv, lv_np, [5.0, 2.0], 1e-3, 5.0, 100, 8, rows, method)
+        widths_case("rotation", rot, rot_np, [0.0, 1.0], 0.2, 2 * np.pi, 40, 8, rows, method)
 
     with open(os.path.join(HERE, "..", "..", "shared", "data", "dornier28_standin.json")) as fh:
         consts = json.load(fh)["constants"]

@@ -388,6 +388,18 @@ def mul_bounds(al, ah, bl, bh):
     return lo, hi
 
 
+def mul_bounds_fast(al, ah, bl, bh):
+    """``[a] * [b]`` without the exactness proofs of :func:`mul_bounds` (bulk kernels:
+    Taylor recurrences, matrix products): always one ulp of widening, far smaller
+    programs. Still IEEE 1788 (``0 * inf = 0``) and sign-preserving."""
+    p = [_zero_safe_product(x, y) for x, y in ((al, bl), (al, bh), (ah, bl), (ah, bh))]
+    lo = down(jnp.minimum(jnp.minimum(p[0], p[1]), jnp.minimum(p[2], p[3])))
+    hi = up(jnp.maximum(jnp.maximum(p[0], p[1]), jnp.maximum(p[2], p[3])))
+    can_be_neg = ((al < 0) & (bh > 0)) | ((ah > 0) & (bl < 0))
+    can_be_pos = ((al < 0) & (bl < 0)) | ((ah > 0) & (bh > 0))
+    return jnp.where(can_be_neg, lo, jnp.maximum(lo, 0.0)), jnp.where(can_be_pos, hi, jnp.minimum(hi, 0.0))
+
+
 def _quotient_exact(a, b, q):
     """``q = fl(a / b)`` is exact iff ``q * b == a`` with an exact product."""
     p = q * b
@@ -464,6 +476,12 @@ def mul(x, y) -> Interval:
     """``[x] * [y]``: hull of the four endpoint products (IEEE 1788: ``0 * inf = 0``)."""
     x, y = _broadcast(as_interval(x), as_interval(y))
     return _with_empty(Interval._raw(*mul_bounds(x.lo, x.hi, y.lo, y.hi)), x, y)
+
+
+def mul_fast(x, y) -> Interval:
+    """``[x] * [y]`` like :func:`mul`, without proving exact products exact (smaller kernels)."""
+    x, y = _broadcast(as_interval(x), as_interval(y))
+    return _with_empty(Interval._raw(*mul_bounds_fast(x.lo, x.hi, y.lo, y.hi)), x, y)
 
 
 def div(x, y) -> Interval:

@@ -27,14 +27,14 @@ __all__ = ["matmul", "matvec", "verified_inverse"]
 def matmul(A, B) -> Interval:
     """Enclosure of ``A @ B`` for ``(m, k)`` and ``(k, n)`` interval/point matrices."""
     A, B = as_interval(A), as_interval(B)
-    prod = ivm.mul(Interval._raw(A.lo[:, :, None], A.hi[:, :, None]), Interval._raw(B.lo[None], B.hi[None]))
+    prod = ivm.mul_fast(Interval._raw(A.lo[:, :, None], A.hi[:, :, None]), Interval._raw(B.lo[None], B.hi[None]))
     return interval_sum(prod, (1,))
 
 
 def matvec(A, x) -> Interval:
     """Enclosure of ``A @ x`` for an ``(m, n)`` matrix and an ``(n,)`` vector."""
     A, x = as_interval(A), as_interval(x)
-    return interval_sum(ivm.mul(A, Interval._raw(x.lo[None, :], x.hi[None, :])), (1,))
+    return interval_sum(ivm.mul_fast(A, Interval._raw(x.lo[None, :], x.hi[None, :])), (1,))
 
 
 def _norm_inf_upper(M: Interval) -> jnp.ndarray:

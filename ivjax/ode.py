@@ -34,6 +34,7 @@ exact constants. Backward integration (decreasing ``t``) integrates
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Callable, Optional
 
@@ -124,14 +125,21 @@ def _poly_in_h(coeffs: Interval, h, upto: int) -> Interval:
     return acc
 
 
+def _coefficients_pair(f, a: Interval, b: Interval, order: int, args):
+    """Taylor coefficients ``0..order`` over two boxes in one (vmapped) interpreter run:
+    one program instead of two, which matters for compile time."""
+    both = Interval._raw(jnp.stack([a.lo, b.lo]), jnp.stack([a.hi, b.hi]))
+    c = jax.vmap(lambda z: taylor_coefficients(f, z, order, *args))(both)
+    return c[0], c[1]
+
+
 def taylor_step_parts(f: Callable, x: Interval, enc: Interval, h, order: int, args, with_jacobian: bool = True,
                       center=None):
     """``([v], [S], x̂)`` of one step (see module doc); ``center`` (default ``mid([x])``) must lie in ``[x]``."""
     xh = mid(x) if center is None else center
-    pt = taylor_coefficients(f, Interval._raw(xh, xh), order - 1, *args)
-    rem = taylor_coefficients(f, enc, order, *args)[order]
+    pt, re = _coefficients_pair(f, Interval._raw(xh, xh), enc, order, args)
     hk = el.pown(as_interval(h), order)
-    v = ivm.add(_poly_in_h(pt, h, order - 1), ivm.mul(hk, rem))
+    v = ivm.add(_poly_in_h(pt, h, order - 1), ivm.mul(hk, re[order]))
     if not with_jacobian:
         return v, None, xh
     _, J = ode_taylor_kernel(f, x, order - 1, *args)
@@ -143,9 +151,8 @@ def taylor_step_parts(f: Callable, x: Interval, enc: Interval, h, order: int, ar
 
 def box_step(f, x: Interval, enc: Interval, h, order: int, args) -> Interval:
     """Naive step on boxes: Taylor polynomial over ``[x_j]`` plus remainder (wraps)."""
-    c = taylor_coefficients(f, x, order - 1, *args)
-    rem = taylor_coefficients(f, enc, order, *args)[order]
-    return ivm.add(_poly_in_h(c, h, order - 1), ivm.mul(el.pown(as_interval(h), order), rem))
+    c, re = _coefficients_pair(f, x, enc, order, args)
+    return ivm.add(_poly_in_h(c, h, order - 1), ivm.mul(el.pown(as_interval(h), order), re[order]))
 
 
 def mean_value_step(f, x: Interval, enc: Interval, h, order: int, args) -> Interval:
@@ -162,19 +169,34 @@ def _sorted_qr(M: jnp.ndarray, r_width: jnp.ndarray) -> jnp.ndarray:
     return Q
 
 
+WRAPPINGS = {"qr": ("qr",), "parallelepiped": ("parallelepiped",), "hybrid": ("qr", "parallelepiped")}
+
+
 def lohner_step(f, state, enc: Interval, h, order: int, args, wrapping: str = "qr"):
-    """Extended mean-value step (Alg. III.3) on ``state = (x̂, A, [r], [x])``."""
-    xh, A, r, x = state
-    # expand at the Lohner centre x̂_j (inside [x_j]): x(h; x̂ + A r) ∈ [v] + ([S] A) [r]
-    v, S, _ = taylor_step_parts(f, x, enc, h, order, args, center=xh)
-    SA = matmul(S, A)
-    x_new = ivm.add(v, matvec(SA, r))
-    xh_new = mid(v)
-    A_mid = mid(SA)
-    A_new = A_mid if wrapping == "parallelepiped" else _sorted_qr(A_mid, r.hi - r.lo)
-    B = verified_inverse(A_new)
-    r_new = ivm.add(matvec(matmul(B, SA), r), matvec(B, ivm.sub(v, xh_new)))
-    return (xh_new, A_new, r_new, x_new)
+    """Extended mean-value step (Alg. III.3).
+
+    ``state = (reps, [x])`` where ``reps`` is a tuple of Lohner sets
+    ``(x̂, A, [r])``, one per wrapping control in ``WRAPPINGS[wrapping]``
+    (``"hybrid"`` carries a QR and a parallelepiped set side by side), and
+    ``[x]`` the box enclosing their intersection. The Taylor parts are
+    computed once, at ``c = mid([x])``: ``x(h; x̂ + A r) ∈ [v] + [S](x̂ - c) + ([S] A)[r]``
+    by the mean-value theorem on ``[x]`` (which contains ``x̂ + A r``).
+    """
+    reps, x = state
+    v, S, c = taylor_step_parts(f, x, enc, h, order, args)
+    new_reps, box = [], None
+    for (xh, A, r), kind in zip(reps, WRAPPINGS[wrapping]):
+        vk = ivm.add(v, matvec(S, ivm.sub(xh, c)))
+        SA = matmul(S, A)
+        x_new = ivm.add(vk, matvec(SA, r))
+        xh_new = mid(vk)
+        A_mid = mid(SA)
+        A_new = A_mid if kind == "parallelepiped" else _sorted_qr(A_mid, r.hi - r.lo)
+        B = verified_inverse(A_new)
+        r_new = ivm.add(matvec(matmul(B, SA), r), matvec(B, ivm.sub(vk, xh_new)))
+        new_reps.append((xh_new, A_new, r_new))
+        box = x_new if box is None else ivm.intersect(box, x_new)
+    return (tuple(new_reps), box)
 
 
 @jax.tree_util.register_pytree_node_class
@@ -217,22 +239,20 @@ def _integrate_one(f, x0: Interval, t, args_const, u, order, method, min_step, m
 
     def init_state():
         xh = mid(x0)
-        A = jnp.eye(n)
-        r = ivm.sub(x0, xh)
-        return (xh, A, r, x0)
+        rep = (xh, jnp.eye(n), ivm.sub(x0, xh))
+        kinds = WRAPPINGS.get(method, ("qr",))
+        return (tuple(rep for _ in kinds), x0)
 
     def advance(state, h, args):
-        x = state[3]
+        x = state[1]
         if enclosure == "taylor":
             enc, ok = high_order_enclosure(f, x, h, order, args, iterations=iterations)
         else:
             enc, ok = a_priori_enclosure(lambda b: F(b, *args), x, h, iterations=iterations)
         if method == "box":
-            nxt = box_step(f, x, enc, h, order, args)
-            new = (mid(nxt), state[1], state[2], nxt)
+            new = (state[0], box_step(f, x, enc, h, order, args))
         elif method == "mean_value":
-            nxt = mean_value_step(f, x, enc, h, order, args)
-            new = (mid(nxt), state[1], state[2], nxt)
+            new = (state[0], mean_value_step(f, x, enc, h, order, args))
         else:
             new = lohner_step(f, state, enc, h, order, args, wrapping=method)
         return new, enc, ok
@@ -265,7 +285,7 @@ def _integrate_one(f, x0: Interval, t, args_const, u, order, method, min_step, m
         st, remaining, _, stat, nsub, tube, ft = lax.while_loop(cond, body, c0)
         stat = jnp.where((remaining > 0) & (stat == OK), ENCLOSURE_FAILED, stat)
         ft = jnp.where((remaining > 0) & jnp.isnan(ft), t[j] + (dt - remaining), ft)
-        return (st, stat, ft, steps + nsub), (st[3], tube)
+        return (st, stat, ft, steps + nsub), (st[1], tube)
 
     carry0 = (init_state(), jnp.array(OK), jnp.array(jnp.nan), jnp.array(0))
     (st, status, fail_t, steps), (boxes, tubes) = lax.scan(interval_body, carry0, jnp.arange(dts.shape[0]))
@@ -273,7 +293,28 @@ def _integrate_one(f, x0: Interval, t, args_const, u, order, method, min_step, m
     return boxes, tubes, status, fail_t, steps
 
 
-def integrate(f: Callable, x0, t, *, p=None, u=None, order: int = 8, method: str = "qr",
+@functools.lru_cache(maxsize=32)
+def _compiled_integrator(f, uncertain_p, n, has_u, backward, order, method, min_step, max_substeps, iterations,
+                         enclosure, batched):
+    """A jitted integrator for one configuration. Cached on ``f`` and the options, so
+    repeated calls (sweeps, estimators) compile once; the cache is bounded."""
+    fx = f
+    if uncertain_p:
+        fx = extend_parameters((lambda x, q: f(x, q)) if not has_u else (lambda x, q, w: f(x, q, w)), n)
+    if backward:
+        base = fx
+        fx = lambda x, *a: -base(x, *a)  # noqa: E731
+
+    def run(x0, ts, args, uu):
+        def one(b):
+            return _integrate_one(fx, b, ts, args, uu, order, method, min_step, max_substeps, iterations, enclosure)
+
+        return jax.vmap(one)(x0) if batched else one(x0)
+
+    return jax.jit(run)
+
+
+def integrate(f: Callable, x0, t, *, p=None, u=None, order: int = 8, method: str = "hybrid",
               min_step: float = 1e-8, max_substeps: int = 64, iterations: int = 8,
               enclosure: str = "first_order", raise_on_failure: bool = True) -> ODEResult:
     """Guaranteed enclosures of the solutions of ``x' = f(x[, p][, u])`` from a box.
@@ -287,8 +328,11 @@ def integrate(f: Callable, x0, t, *, p=None, u=None, order: int = 8, method: str
             states with ``p' = 0``).
         u: piecewise-constant inputs ``(T-1, m)``: ``u[j]`` holds on ``[t_j, t_{j+1}]``.
         order: Taylor order ``k``.
-        method: ``"qr"`` (Lohner with QR), ``"parallelepiped"``, ``"mean_value"``
-            or ``"box"`` (naive, wraps).
+        method: ``"hybrid"`` (default: Lohner's QR set and the parallelepiped
+            set carried side by side from one Taylor evaluation, their boxes
+            intersected; the QR set keeps it stable, the parallelepiped is
+            tighter on contracting flows), ``"qr"`` (Lohner with QR),
+            ``"parallelepiped"``, ``"mean_value"`` or ``"box"`` (naive, wraps).
         min_step: below this step without an a priori enclosure, fail.
         enclosure: ``"first_order"`` (``[x] + [0,h] f([x~]) ⊆ [x~]``) or
             ``"taylor"`` (the high-order test: longer steps, more work per try).
@@ -296,8 +340,8 @@ def integrate(f: Callable, x0, t, *, p=None, u=None, order: int = 8, method: str
         raise_on_failure: raise :class:`EnclosureError` on failure (when the
             result is concrete); else only flag it in ``status``.
     """
-    if method not in ("qr", "parallelepiped", "mean_value", "box"):
-        raise ValueError(f"method must be 'qr', 'parallelepiped', 'mean_value' or 'box', got {method!r}")
+    if method not in ("qr", "parallelepiped", "hybrid", "mean_value", "box"):
+        raise ValueError(f"method must be 'qr', 'parallelepiped', 'hybrid', 'mean_value' or 'box', got {method!r}")
     if order < 1:
         raise ValueError("order must be >= 1")
     if enclosure not in ("first_order", "taylor"):
@@ -310,35 +354,24 @@ def integrate(f: Callable, x0, t, *, p=None, u=None, order: int = 8, method: str
         if not (np.all(d > 0) or np.all(d < 0)):
             raise ValueError("t must be strictly increasing or strictly decreasing")
     backward = bool(tn is not None and tn[-1] < tn[0])
-    fx = f
     uncertain_p = isinstance(p, Interval)
     n = x0.shape[-1]
     if uncertain_p:
-        n_x = n
-        if u is None:
-            fx = extend_parameters(lambda x, q: f(x, q), n_x)
-        else:
-            fx = extend_parameters(lambda x, q, w: f(x, q, w), n_x)
         pe = ivm._broadcast(p, Interval._raw(jnp.zeros(x0.shape[:-1] + p.shape), jnp.zeros(x0.shape[:-1] + p.shape)))[0]
         x0 = Interval._raw(jnp.concatenate([x0.lo, pe.lo], -1), jnp.concatenate([x0.hi, pe.hi], -1))
         args = ()
     else:
         args = () if p is None else (jnp.asarray(p, jnp.float64),)
-    if backward:
-        base = fx
-        fx = lambda x, *a: -base(x, *a)  # noqa: E731
-        ts = -t
-    else:
-        ts = t
+    ts = -t if backward else t
     uu = None if u is None else jnp.asarray(u, jnp.float64)
-
-    def one(b):
-        return _integrate_one(fx, b, ts, args, uu, order, method, min_step, max_substeps, iterations, enclosure)
-
-    if x0.ndim == 1:
-        boxes, tubes, status, fail_t, steps = one(x0)
-    else:
-        boxes, tubes, status, fail_t, steps = jax.vmap(one)(x0)
+    try:
+        run = _compiled_integrator(f, uncertain_p, n, u is not None, backward, order, method, float(min_step),
+                                   int(max_substeps), int(iterations), enclosure, x0.ndim == 2)
+    except TypeError:  # an unhashable f: build (and compile) for this call only
+        run = _compiled_integrator.__wrapped__(f, uncertain_p, n, u is not None, backward, order, method,
+                                               float(min_step), int(max_substeps), int(iterations), enclosure,
+                                               x0.ndim == 2)
+    boxes, tubes, status, fail_t, steps = run(x0, ts, args, uu)
     if backward:
         fail_t = -fail_t
     if uncertain_p:  # report the states; the parameter components are constant

@@ -140,9 +140,9 @@ def _conv(A: Interval, B: Interval, i, jmin: int, jmax_back: int, weight: Option
     Aw = A
     if weight == "j":
         jw = j.astype(jnp.float64).reshape((-1,) + (1,) * (A.ndim - 1))
-        Aw = ivm.mul(A, Interval._raw(jnp.broadcast_to(jw, A.shape), jnp.broadcast_to(jw, A.shape)))
+        Aw = ivm.mul_fast(A, Interval._raw(jnp.broadcast_to(jw, A.shape), jnp.broadcast_to(jw, A.shape)))
     Aw, Br = ivm._broadcast(Aw, Br)
-    prod = ivm.mul(Aw, Br)
+    prod = ivm.mul_fast(Aw, Br)
     mask = ((j >= jmin) & (j <= i - jmax_back)).reshape((-1,) + (1,) * (prod.ndim - 1))
     prod = Interval._raw(jnp.where(mask, prod.lo, 0.0), jnp.where(mask, prod.hi, 0.0))
     return interval_sum(prod, (0,))

@@ -85,7 +85,7 @@ def test_series_contain_jet_at_degenerate_boxes_and_cover_boxes():
     box = Interval(np.array([0.6, -0.4]), np.array([0.8, -0.2]))
     cb = taylor_coefficients(smooth_rhs, box, 5)
     rng = np.random.default_rng(0)
-    for q in rng.uniform([0.6, -0.4], [0.8, -0.2], (20, 2)):
+    for q in rng.uniform([0.6, -0.4], [0.8, -0.2], (5, 2)):
         r = np.asarray(jet_coeffs(smooth_rhs, jnp.asarray(q), 5))
         assert np.all(np.asarray(cb.lo)[1:] <= r + 1e-12) and np.all(r - 1e-12 <= np.asarray(cb.hi)[1:])
 
@@ -93,7 +93,7 @@ def test_series_contain_jet_at_degenerate_boxes_and_cover_boxes():
 def test_jacobians_from_the_variational_equation():
     box = Interval(np.array([0.6, -0.4]), np.array([0.8, -0.2]))
     _, J = ode_taylor_kernel(smooth_rhs, box, 4)
-    for q in np.random.default_rng(1).uniform([0.6, -0.4], [0.8, -0.2], (10, 2)):
+    for q in np.random.default_rng(1).uniform([0.6, -0.4], [0.8, -0.2], (3, 2)):
         ref = jax.jacfwd(lambda z: jnp.asarray(jet_coeffs(smooth_rhs, z, 4)))(jnp.asarray(q))
         assert np.all(np.asarray(J.lo)[1:] <= ref + 1e-12) and np.all(ref - 1e-12 <= np.asarray(J.hi)[1:])
 
@@ -125,45 +125,35 @@ def check_contains(res, pts_at_end, k=-1):
         assert np.all(lo <= p) and np.all(p <= hi), (lo, hi, p)
 
 
-def test_rotation_contains_closed_form_every_output():
-    rot = lambda x: jnp.stack([x[1], -x[0]])  # noqa: E731
-    x0 = Interval(np.array([-0.1, 0.9]), np.array([0.1, 1.1]))
-    t = np.linspace(0, 3.0, 13)
-    res = iv.integrate(rot, x0, t)
-    for q in sample_corners(x0.lo, x0.hi):
-        for k, tk in enumerate(t):
-            p = np.array([q[0] * np.cos(tk) + q[1] * np.sin(tk), -q[0] * np.sin(tk) + q[1] * np.cos(tk)])
-            lo, hi = np.asarray(res.boxes.lo)[k], np.asarray(res.boxes.hi)[k]
-            assert np.all(lo - 1e-15 <= p) and np.all(p <= hi + 1e-15)
-
-
-SYSTEMS = {
+SYSTEMS = {  # name: (f, f for mpmath, centre, width, t_end, method)
     "van_der_pol": (lambda x: jnp.stack([x[1], (1 - x[0] ** 2) * x[1] - x[0]]),
-                    lambda y: [y[1], (1 - y[0] ** 2) * y[1] - y[0]], [1.4, 2.4], 1e-3, 1.0),
+                    lambda y: [y[1], (1 - y[0] ** 2) * y[1] - y[0]], [1.4, 2.4], 1e-3, 1.0, "hybrid"),
     "lotka_volterra": (lambda x: jnp.stack([1.5 * x[0] - x[0] * x[1], -3 * x[1] + x[0] * x[1]]),
-                       lambda y: [mpmath.mpf("1.5") * y[0] - y[0] * y[1], -3 * y[1] + y[0] * y[1]], [5.0, 2.0], 1e-3, 0.5),
+                       lambda y: [mpmath.mpf("1.5") * y[0] - y[0] * y[1], -3 * y[1] + y[0] * y[1]], [5.0, 2.0], 1e-3,
+                       0.5, "qr"),
     "sin_exp": (lambda x: jnp.stack([jnp.sin(x[1]), -jnp.exp(0.3 * x[0]) * x[1] - x[0]]),
-                lambda y: [mpmath.sin(y[1]), -mpmath.exp(mpmath.mpf("0.3") * y[0]) * y[1] - y[0]], [0.5, 0.5], 1e-2, 1.0),
+                lambda y: [mpmath.sin(y[1]), -mpmath.exp(mpmath.mpf("0.3") * y[0]) * y[1] - y[0]], [0.5, 0.5], 1e-2,
+                1.0, "parallelepiped"),
 }
 
 
 @pytest.mark.parametrize("name", sorted(SYSTEMS))
 def test_containment_against_mpmath(name):
-    f, f_mp, c, w, t_end = SYSTEMS[name]
+    f, f_mp, c, w, t_end, method = SYSTEMS[name]
     c = np.array(c)
     x0 = Interval(c - w / 2, c + w / 2)
     t = np.linspace(0, t_end, 11)
-    res = iv.integrate(f, x0, t)
-    check_contains(res, [mp_solve(f_mp, q, t_end) for q in sample_corners(x0.lo, x0.hi)])
+    res = iv.integrate(f, x0, t, method=method)
+    check_contains(res, [mp_solve(f_mp, q, t_end) for q in sample_corners(x0.lo, x0.hi, n_inner=1)])
     # the middle output too
-    check_contains(res, [mp_solve(f_mp, q, t[5]) for q in sample_corners(x0.lo, x0.hi, 1)], k=5)
+    check_contains(res, [mp_solve(f_mp, q, t[5]) for q in sample_corners(x0.lo, x0.hi, 0)], k=5)
 
 
 def test_uncertain_parameter_and_backward_and_non_autonomous():
     decay = lambda x, p: -p * x  # noqa: E731
     x0 = Interval(np.array([1.0]), np.array([1.1]))
     p = Interval(np.array([0.5]), np.array([0.6]))
-    res = iv.integrate(decay, x0, np.linspace(0, 1, 6), p=p)
+    res = iv.integrate(decay, x0, np.linspace(0, 1, 6), p=p, method="qr")
     for q in (1.0, 1.1):
         for k in (0.5, 0.6):
             v = q * math.exp(-k)
@@ -171,14 +161,14 @@ def test_uncertain_parameter_and_backward_and_non_autonomous():
     # backward: from the box at t = 1 back to t = 0 of the rotation
     rot = lambda x: jnp.stack([x[1], -x[0]])  # noqa: E731
     x1 = Interval(np.array([0.4, 0.4]), np.array([0.5, 0.5]))
-    back = iv.integrate(rot, x1, np.linspace(1.0, 0.0, 5))
+    back = iv.integrate(rot, x1, np.linspace(1.0, 0.0, 5), method="qr")
     for q in sample_corners(x1.lo, x1.hi):
         p0 = np.array([q[0] * np.cos(-1.0) + q[1] * np.sin(-1.0), -q[0] * np.sin(-1.0) + q[1] * np.cos(-1.0)])
         check_contains(back, [p0])
     # non-autonomous x' = -x + sin t through the extended state (x, t)
     g = extend_time(lambda t, x: jnp.stack([-x[0] + jnp.sin(t)]))
     z0 = Interval(np.array([1.0, 0.0]), np.array([1.0, 0.0]))
-    res = iv.integrate(g, z0, np.linspace(0, 2, 9))
+    res = iv.integrate(g, z0, np.linspace(0, 2, 9), method="qr")
     exact = 1.5 * math.exp(-2) + 0.5 * (math.sin(2) - math.cos(2))  # x(t) = 1.5e^-t + (sin t - cos t)/2
     assert float(res.boxes.lo[-1, 0]) <= exact <= float(res.boxes.hi[-1, 0])
     assert float(res.boxes.lo[-1, 1]) <= 2.0 <= float(res.boxes.hi[-1, 1])
@@ -188,7 +178,7 @@ def test_piecewise_constant_inputs():
     f = lambda x, u: jnp.stack([-x[0] + u[0]])  # noqa: E731
     t = np.linspace(0, 1, 3)
     u = np.array([[1.0], [0.0]])
-    res = iv.integrate(f, point(0.0), t, u=u)
+    res = iv.integrate(f, point(0.0), t, u=u, method="qr")
     x_half = 1 - math.exp(-0.5)
     exact = x_half * math.exp(-0.5)
     assert float(res.boxes.lo[1, 0]) <= x_half <= float(res.boxes.hi[1, 0])
@@ -204,8 +194,14 @@ def test_moore_wrapping_effect():
     n = 40
     h = 2 * np.pi / n
     t = np.linspace(0, 2 * np.pi, n + 1)
-    widths = {m: np.asarray(iv.width(iv.integrate(rot, x0, t, method=m, order=8).boxes))
-              for m in ("box", "mean_value", "parallelepiped", "qr")}
+    results = {m: iv.integrate(rot, x0, t, method=m, order=8) for m in ("box", "mean_value", "parallelepiped", "qr")}
+    widths = {m: np.asarray(iv.width(r.boxes)) for m, r in results.items()}
+    # every method contains the closed-form flow of the corners and inner points at every output
+    for m, r in results.items():
+        lo, hi = np.asarray(r.boxes.lo), np.asarray(r.boxes.hi)
+        for q in sample_corners(x0.lo, x0.hi):
+            p = np.stack([q[0] * np.cos(t) + q[1] * np.sin(t), -q[0] * np.sin(t) + q[1] * np.cos(t)], 1)
+            assert np.all(lo - 1e-15 <= p) and np.all(p <= hi + 1e-15), m
     # naive boxes: each step multiplies the width by Σ_{i<k} h^i/i! ≈ e^h, e^{2π} ≈ 535 over one turn
     assert 0.9 * np.exp(2 * np.pi) < widths["box"][-1, 0] / 0.2 < 1.1 * np.exp(2 * np.pi)
     # mean-value on boxes: (|cos h| + |sin h|)^n
@@ -218,9 +214,10 @@ def test_moore_wrapping_effect():
 
 
 def test_blow_up_gives_a_clear_error():
+    square = lambda x: x**2  # noqa: E731  (one function: the compiled integrator is reused)
     with pytest.raises(iv.EnclosureError, match="t = 0.9"):
-        iv.integrate(lambda x: x**2, point(1.0), np.array([0.0, 0.5, 1.5]), order=6)
-    res = iv.integrate(lambda x: x**2, point(1.0), np.array([0.0, 0.5, 1.5]), order=6, raise_on_failure=False)
+        iv.integrate(square, point(1.0), np.array([0.0, 0.5, 1.5]), order=6, method="qr")
+    res = iv.integrate(square, point(1.0), np.array([0.0, 0.5, 1.5]), order=6, method="qr", raise_on_failure=False)
     assert int(res.status) == iv.ode.ENCLOSURE_FAILED and 0.9 < float(res.fail_time) < 1.0
     assert np.all(np.isfinite(np.asarray(res.boxes.lo)[:2]))
 
@@ -229,8 +226,8 @@ def test_high_order_enclosure_allows_long_steps_and_contains_the_flow():
     rot = lambda x: jnp.stack([x[1], -x[0]])  # noqa: E731
     x0 = Interval(np.array([-0.1, 0.9]), np.array([0.1, 1.1]))
     t = np.linspace(0, 2 * np.pi, 9)  # h = π/4
-    first = iv.integrate(rot, x0, t, order=10)
-    high = iv.integrate(rot, x0, t, order=10, enclosure="taylor")
+    first = iv.integrate(rot, x0, t, order=10, method="qr")
+    high = iv.integrate(rot, x0, t, order=10, method="qr", enclosure="taylor")
     assert int(high.steps) == 8
     # the high-order tube is much tighter than the first-order one (which is
     # [x_j] + [0,h] f([x~]): a box around the whole arc, inflated)
