@@ -49,44 +49,37 @@ class LiftError(NotImplementedError):
     """A primitive without an interval rule, or used in a way that has none."""
 
 
+class _BoundsPair:
+    """Two arrays as one pytree (the base of the uncertain boolean / integer values)."""
+
+    _fields = ("lo", "hi")
+
+    def __init__(self, a, b):
+        setattr(self, self._fields[0], a)
+        setattr(self, self._fields[1], b)
+
+    def tree_flatten(self):
+        return tuple(getattr(self, k) for k in self._fields), None
+
+    @classmethod
+    def tree_unflatten(cls, aux, ch):
+        return cls(*ch)
+
+    @property
+    def shape(self):
+        return jnp.shape(getattr(self, self._fields[0]))
+
+
 @jax.tree_util.register_pytree_node_class
-class BoolInterval:
+class BoolInterval(_BoundsPair):
     """A boolean of possibly uncertain value: ``certain`` ⇒ true, ``possible`` ⇐ true."""
 
-    def __init__(self, certain, possible):
-        self.certain = certain
-        self.possible = possible
-
-    def tree_flatten(self):
-        return (self.certain, self.possible), None
-
-    @classmethod
-    def tree_unflatten(cls, aux, ch):
-        return cls(*ch)
-
-    @property
-    def shape(self):
-        return jnp.shape(self.certain)
+    _fields = ("certain", "possible")
 
 
 @jax.tree_util.register_pytree_node_class
-class IntInterval:
+class IntInterval(_BoundsPair):
     """An integer range ``[lo, hi]`` (e.g. a branch index from an uncertain test)."""
-
-    def __init__(self, lo, hi):
-        self.lo = lo
-        self.hi = hi
-
-    def tree_flatten(self):
-        return (self.lo, self.hi), None
-
-    @classmethod
-    def tree_unflatten(cls, aux, ch):
-        return cls(*ch)
-
-    @property
-    def shape(self):
-        return jnp.shape(self.lo)
 
 
 _UNCERTAIN = (Interval, BoolInterval, IntInterval)
