@@ -16,7 +16,7 @@ def main():
     X0 = c.IntervalVector([[-3, 3], [-3, 3]])
     for eps in eps_list:
         t = time.perf_counter()
-        p = c.sivia(X0, f, c.Interval(1, 2), eps)
+        c.sivia(X0, f, c.Interval(1, 2), eps)
         dt = time.perf_counter() - t
         out.append({"problem": "annulus", "eps": eps, "seconds": dt})
     p_ = c.VectorVar(2)

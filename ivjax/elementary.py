@@ -196,10 +196,6 @@ def _sub(a, b):
     return down(a[0] - b[1]), up(a[1] - b[0])
 
 
-def _neg(a):
-    return -a[1], -a[0]
-
-
 def _mul_nonneg(p, q):
     """``[p] * [q]`` for ``p.lo >= 0``: two products instead of four."""
     pl = jnp.where(q[0] >= 0, p[0], p[1])
@@ -598,11 +594,12 @@ def log(x) -> Interval:
     """``log`` of the part of ``[x]`` in ``(0, +inf]``; ``log([0, 1]) = [-inf, 0]``, ``log([-2,-1]) = ∅``."""
     x = as_interval(x)
     xd = _restrict(x, 0.0, INF)
-    xd = where_empty_if(xd, xd.hi <= 0)
+    xd = _empty_where(xd, xd.hi <= 0)
     return _increasing(_log_point, xd)
 
 
-def where_empty_if(x: Interval, mask) -> Interval:
+def _empty_where(x: Interval, mask) -> Interval:
+    """``x`` with the elements where ``mask`` holds replaced by the empty set."""
     return Interval._raw(jnp.where(mask, INF, x.lo), jnp.where(mask, -INF, x.hi))
 
 
@@ -610,7 +607,7 @@ def log1p(x) -> Interval:
     """``log(1 + [x])`` for the part of ``[x]`` in ``(-1, +inf]``, accurate near 0."""
     x = as_interval(x)
     xd = _restrict(x, -1.0, INF)
-    xd = where_empty_if(xd, xd.hi <= -1)
+    xd = _empty_where(xd, xd.hi <= -1)
 
     def point(v):
         small = (v >= -0.29) & (v <= 0.41)
@@ -634,7 +631,7 @@ def log1p(x) -> Interval:
 def sqrt(x) -> Interval:
     """``sqrt`` of the part of ``[x]`` in ``[0, +inf]``: ``sqrt([-2, 4]) = [0, 2]``."""
     x = as_interval(x)
-    xd = where_empty_if(_restrict(x, 0.0, INF), x.hi < 0)
+    xd = _empty_where(_restrict(x, 0.0, INF), x.hi < 0)
     lo, hi = _sqrt_pair((xd.lo, xd.hi))
     # exact squares keep exact roots: s*s == a proves sqrt(a) == s when the product is exact
     s_lo = jnp.sqrt(jnp.maximum(xd.lo, 0.0))
@@ -812,7 +809,7 @@ def pow(x, y) -> Interval:
     from .interval import _broadcast, mul
 
     x, y = _broadcast(x, y)
-    xd = where_empty_if(_restrict(x, 0.0, INF), x.hi < 0)
+    xd = _empty_where(_restrict(x, 0.0, INF), x.hi < 0)
     # log with log(0) = -inf, as the limit needed by pow
     (alo, _), (_, bhi) = _stacked(_log_point, xd)
     lx = Interval._raw(alo, jnp.where(xd.hi == 0, -INF, bhi))

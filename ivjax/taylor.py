@@ -45,12 +45,11 @@ from typing import Callable, Optional
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax import lax
 
 from . import elementary as el
 from .interval import Interval, as_interval
-from .lift import RULES, BoolInterval, IntInterval, LiftError, eval_eqn, interval_sum
+from .lift import RULES, BoolInterval, IntInterval, eval_eqn, interval_sum
 import sys as _sys
 
 ivm = _sys.modules["ivjax.interval"]
@@ -148,10 +147,6 @@ def _conv(A: Interval, B: Interval, i, jmin: int, jmax_back: int, weight: Option
     return interval_sum(prod, (0,))
 
 
-def _is_const(key, series) -> bool:
-    return key not in series
-
-
 class _Program:
     """A flattened jaxpr with constant folding, ready for series evaluation."""
 
@@ -201,11 +196,6 @@ def _const_at(c, i, shape_like: Optional[Interval] = None) -> Interval:
         c = ivm._broadcast(c, shape_like)[0]
     z = jnp.zeros(c.shape)
     return Interval._raw(jnp.where(i == 0, c.lo, z), jnp.where(i == 0, c.hi, z))
-
-
-def _linear_rule(eqn, coefs):
-    """Apply a linear / structural primitive to single coefficients with lift's rules."""
-    return eval_eqn(eqn, coefs)
 
 
 SERIES_RULES: dict[str, Callable] = {}
@@ -265,7 +255,14 @@ def _div_series(ctx, eqn, ins, outs, i):
     return [ivm.div(ivm.sub(num, acc), _coef(B, 0))]
 
 
-def _index_over_i(i, K1):
+def _order_zero(i, fn, u0: Interval) -> Interval:
+    """``fn(u0)`` at order 0, zeros otherwise: the elementary function runs once per
+    series (``lax.cond`` on the unbatched loop index stays a real branch under vmap)."""
+    return lax.cond(i == 0, lambda: fn(u0), lambda: _zero_like(u0))
+
+
+def _index_over_i(i):
+    """``i`` as a float divisor (1 at ``i = 0``, where the recurrence is not used)."""
     return jnp.maximum(i, 1).astype(jnp.float64)
 
 
@@ -273,8 +270,8 @@ def _index_over_i(i, K1):
 def _exp_series(ctx, eqn, ins, outs, i):
     (u,), (v,) = ins, outs
     U, V = ctx.series[u], ctx.series[v]
-    zero = lax.cond(i == 0, lambda: el.exp(_coef(U, 0)), lambda: _zero_like(_coef(U, 0)))
-    rec = ivm.div(_conv(U, V, i, 1, 0, "j"), _index_over_i(i, U.shape[0]))
+    zero = _order_zero(i, el.exp, _coef(U, 0))
+    rec = ivm.div(_conv(U, V, i, 1, 0, "j"), _index_over_i(i))
     return [ivm.where(i == 0, zero, rec)]
 
 
@@ -287,7 +284,7 @@ def _sincos_series(ctx, eqn, ins, outs, i):
     S, C = (ctx.series[v], ctx.series[other]) if is_sin else (ctx.series[other], ctx.series[v])
     u0 = _coef(U, 0)
     z0 = lax.cond(i == 0, lambda: (el.sin(u0), el.cos(u0)), lambda: (_zero_like(u0), _zero_like(u0)))
-    ii = _index_over_i(i, U.shape[0])
+    ii = _index_over_i(i)
     s_i = ivm.where(i == 0, z0[0], ivm.div(_conv(U, C, i, 1, 0, "j"), ii))
     c_i = ivm.where(i == 0, z0[1], -ivm.div(_conv(U, S, i, 1, 0, "j"), ii))
     ctx.hidden_updates[other] = c_i if is_sin else s_i
@@ -299,8 +296,8 @@ def _log_series(ctx, eqn, ins, outs, i):
     (u,), (v,) = ins, outs
     U, V = ctx.series[u], ctx.series[v]
     u0 = _coef(U, 0)
-    zero = lax.cond(i == 0, lambda: el.log(u0), lambda: _zero_like(u0))
-    ii = _index_over_i(i, U.shape[0])
+    zero = _order_zero(i, el.log, u0)
+    ii = _index_over_i(i)
     acc = ivm.div(_conv(V, U, i, 1, 1, "j"), ii)
     rec = ivm.div(ivm.sub(_coef(U, i), acc), u0)
     return [ivm.where(i == 0, zero, rec)]
@@ -311,7 +308,7 @@ def _sqrt_series(ctx, eqn, ins, outs, i):
     (u,), (v,) = ins, outs
     U, V = ctx.series[u], ctx.series[v]
     u0 = _coef(U, 0)
-    zero = lax.cond(i == 0, lambda: el.sqrt(u0), lambda: _zero_like(u0))
+    zero = _order_zero(i, el.sqrt, u0)
     acc = _conv(V, V, i, 1, 1)
     rec = ivm.div(ivm.sub(_coef(U, i), acc), ivm.mul(2.0, _coef(V, 0)))
     return [ivm.where(i == 0, zero, rec)]
@@ -326,8 +323,8 @@ def _atan_series(ctx, eqn, ins, outs, i):
     g_i = ivm.add(_const_at(1.0, i, u0), _conv(U, U, i, 0, 0))
     G = _set(ctx.series[g], i, g_i)
     ctx.hidden_updates[g] = g_i
-    zero = lax.cond(i == 0, lambda: el.atan(u0), lambda: _zero_like(u0))
-    ii = _index_over_i(i, U.shape[0])
+    zero = _order_zero(i, el.atan, u0)
+    ii = _index_over_i(i)
     num = ivm.sub(ivm.mul(ii, _coef(U, i)), _conv(V, G, i, 1, 1, "j"))
     rec = ivm.div(num, ivm.mul(ii, _coef(G, 0)))
     return [ivm.where(i == 0, zero, rec)]
@@ -339,8 +336,8 @@ def _tanh_series(ctx, eqn, ins, outs, i):
     g = ctx.hidden_key(eqn, "tanh_g")  # g = 1 - v^2, coefficients < i available
     U, V, G = ctx.series[u], ctx.series[v], ctx.series[g]
     u0 = _coef(U, 0)
-    zero = lax.cond(i == 0, lambda: el.tanh(u0), lambda: _zero_like(u0))
-    ii = _index_over_i(i, U.shape[0])
+    zero = _order_zero(i, el.tanh, u0)
+    ii = _index_over_i(i)
     v_i = ivm.where(i == 0, zero, ivm.div(_conv(U, G, i, 1, 0, "j"), ii))
     V2 = _set(V, i, v_i)
     ctx.hidden_updates[g] = ivm.sub(_const_at(1.0, i, u0), _conv(V2, V2, i, 0, 0))
@@ -465,7 +462,7 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params) -> Interv
                 coefs = [_coef(cur[k], i) if k in prog.dep
                          else (_const_at(consts[k], i) if _is_float_key(consts, k) else consts[k])
                          for k in ins]
-                res = _linear_rule(eqn, coefs)
+                res = eval_eqn(eqn, coefs)  # lift's rule on single coefficients
             for o, r in zip(outs, res):
                 cur[o] = _set(cur[o], i, _to_interval(r))
             for hk, hv in ctx.hidden_updates.items():
