@@ -27,6 +27,7 @@ import numpy as np
 import ivjax as iv
 from ivjax.taylor import ode_taylor_kernel
 from _common import write_json
+from ode_batch import pendulum_case
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -120,9 +121,7 @@ def main():
               f"compile {t2 - t1:.1f} s, {hlo_lines} HLO lines")
 
     # batch throughput: damped pendulum with an uncertain damping, 50 steps
-    pend = lambda x, p: jnp.stack([x[1], -jnp.sin(x[0]) - p[0] * x[1], x[3], -x[2] + 0.1 * x[0]])  # noqa: E731
-    t = np.linspace(0, 1.0, 51)
-    p = iv.Interval(np.array([0.09]), np.array([0.11]))
+    pend, t, p = pendulum_case()
     batch_rows = []
     run = jax.jit(lambda b: iv.integrate(pend, b, t, p=p, order=6, raise_on_failure=False).boxes)
     for nb in [1, 16, 256, 4096, 16384]:

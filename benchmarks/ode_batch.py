@@ -19,11 +19,16 @@ import ivjax as iv
 from _common import write_json
 
 
+def pendulum_case():
+    """The batch benchmark's model: 4 states (pendulum + coupled oscillator), one uncertain
+    damping, 50 output steps over [0, 1]."""
+    pend = lambda x, p: jnp.stack([x[1], -jnp.sin(x[0]) - p[0] * x[1], x[3], -x[2] + 0.1 * x[0]])  # noqa: E731
+    return pend, np.linspace(0, 1.0, 51), iv.Interval(np.array([0.09]), np.array([0.11]))
+
+
 def main():
     sizes = [int(s) for s in (sys.argv[1].split(",") if len(sys.argv) > 1 else ["256", "1024"])]
-    pend = lambda x, p: jnp.stack([x[1], -jnp.sin(x[0]) - p[0] * x[1], x[3], -x[2] + 0.1 * x[0]])  # noqa: E731
-    t = np.linspace(0, 1.0, 51)
-    p = iv.Interval(np.array([0.09]), np.array([0.11]))
+    pend, t, p = pendulum_case()
     devices = jax.devices()
     mesh = jax.sharding.Mesh(np.array(devices), ("b",))
     shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("b", None))

@@ -10,13 +10,10 @@ forms, and the minimal form ``(x + 1/2)^2 - 1/4``. Writes
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 
-import matplotlib
-
-matplotlib.use("Agg")
+from _common import output_dir
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -31,10 +28,7 @@ FORMS = {
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--out", default="out")
-    args = ap.parse_args()
-    os.makedirs(args.out, exist_ok=True)
+    out = output_dir(__doc__)
     summary = {"example_II_5": {}, "widths": {}}
     x = iv.Interval(-1.0, 1.0)
     for name, f in FORMS.items():
@@ -61,10 +55,10 @@ def main():
     ax.set_title("Inclusion functions of x² + x (report Fig. II.1)")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    png = os.path.join(args.out, "inclusion_functions.png")
+    png = os.path.join(out, "inclusion_functions.png")
     fig.savefig(png, dpi=120)
     summary["widths"]["box_widths"] = widths.tolist()
-    with open(os.path.join(args.out, "inclusion_functions.json"), "w") as f:
+    with open(os.path.join(out, "inclusion_functions.json"), "w") as f:
         json.dump(summary, f, indent=2)
     print("wrote", png)
 

@@ -7,12 +7,9 @@ Writes out/sivia_annulus.png and out/sivia_expmodel.png.
 
 from __future__ import annotations
 
-import argparse
 import os
 
-import matplotlib
-
-matplotlib.use("Agg")
+from _common import output_dir
 import jax.numpy as jnp  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
@@ -22,17 +19,14 @@ from ivjax.plot import plot_paving  # noqa: E402
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--out", default="out")
-    args = ap.parse_args()
-    os.makedirs(args.out, exist_ok=True)
+    out = output_dir(__doc__)
     X0 = iv.Interval(np.array([-3.0, -3.0]), np.array([3.0, 3.0]))
     res = iv.sivia(lambda x: x[0] ** 2 + x[1] ** 2, X0, iv.Interval(np.array([1.0]), np.array([2.0])), 0.05,
                    keep_rejected=True)
     print(res)
     ax = plot_paving(res.paving, title=f"{{1 <= x0² + x1² <= 2}}, eps = 0.05\ninner {res.paving.inner_volume:.4f} "
                      f"< π < outer {res.paving.outer_volume:.4f}")
-    ax.figure.savefig(os.path.join(args.out, "sivia_annulus.png"), dpi=120)
+    ax.figure.savefig(os.path.join(out, "sivia_annulus.png"), dpi=120)
     t = jnp.arange(1.0, 11.0)
     y = iv.Interval(np.array([4.5, 0.67, -1, -1.7, -1.9, -1.8, -1.6, -1.4, -1.2, -1]),
                     np.array([7.5, 4.6, 2.8, 1.7, 0.93, 0.5, 0.24, 0.09, 0.0089, -0.031]))
@@ -41,7 +35,7 @@ def main():
     print(res)
     ax = plot_paving(res.paving, labels=["p1", "p2"], title="y = 20 exp(-p1 t) - 8 exp(-p2 t): feasible parameters")
     ax.plot([0.5], [0.25], "r+", ms=12)
-    ax.figure.savefig(os.path.join(args.out, "sivia_expmodel.png"), dpi=120)
+    ax.figure.savefig(os.path.join(out, "sivia_expmodel.png"), dpi=120)
     plt.close("all")
 
 

@@ -9,13 +9,10 @@ the naive box method, the mean-value (direct) method and Lohner's method
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 
-import matplotlib
-
-matplotlib.use("Agg")
+from _common import output_dir
 import jax.numpy as jnp  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
@@ -25,10 +22,7 @@ import ivjax as iv  # noqa: E402
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--out", default="out")
-    args = ap.parse_args()
-    os.makedirs(args.out, exist_ok=True)
+    out = output_dir(__doc__)
     rot = lambda x: jnp.stack([x[1], -x[0]])  # noqa: E731
     x0 = iv.Interval(np.array([-0.1, 0.9]), np.array([0.1, 1.1]))
     n = 24
@@ -54,8 +48,8 @@ def main():
               f"{summary[m]['width_over_true_max']:.4f}")
     fig.suptitle("Moore's example x' = y, y' = -x, h = 2π/24: naive boxes wrap, Lohner does not")
     fig.tight_layout()
-    fig.savefig(os.path.join(args.out, "wrapping_moore.png"), dpi=110)
-    with open(os.path.join(args.out, "wrapping_moore.json"), "w") as f:
+    fig.savefig(os.path.join(out, "wrapping_moore.png"), dpi=110)
+    with open(os.path.join(out, "wrapping_moore.json"), "w") as f:
         json.dump(summary, f, indent=2)
 
 

@@ -63,14 +63,17 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ._rounding import INF, MAX, down, down_finite, enclose_fraction, up, up_finite
+from ._rounding import INF, MAX, down, down_finite, enclose_fraction, product_is_exact, up, up_finite
 from .interval import (
     Interval,
+    _broadcast,
     _with_empty,
     add_bounds,
     as_interval,
+    div,
     div_bounds,
     intersect,
+    mul,
     mul_bounds,
 )
 
@@ -632,25 +635,21 @@ def sqrt(x) -> Interval:
     """``sqrt`` of the part of ``[x]`` in ``[0, +inf]``: ``sqrt([-2, 4]) = [0, 2]``."""
     x = as_interval(x)
     xd = _empty_where(_restrict(x, 0.0, INF), x.hi < 0)
-    lo, hi = _sqrt_pair((xd.lo, xd.hi))
-    # exact squares keep exact roots: s*s == a proves sqrt(a) == s when the product is exact
     s_lo = jnp.sqrt(jnp.maximum(xd.lo, 0.0))
     s_hi = jnp.sqrt(jnp.maximum(xd.hi, 0.0))
-    lo = jnp.where(_exact_root(s_lo, xd.lo), s_lo, lo)
-    hi = jnp.where(_exact_root(s_hi, xd.hi), s_hi, hi)
+    # IEEE sqrt is correctly rounded: one ulp out is a proof, unless s*s == a proves s exact
+    lo = jnp.where(_exact_root(s_lo, xd.lo), s_lo, jnp.maximum(down(s_lo), 0.0))
+    hi = jnp.where(_exact_root(s_hi, xd.hi), s_hi, up(s_hi))
     return _with_empty(Interval._raw(lo, hi), xd)
 
 
 def _exact_root(s, a):
-    from ._rounding import product_is_exact
-
-    return (s * s == a) & product_is_exact(s, s, s * s) & jnp.isfinite(a)
+    sq = s * s
+    return (sq == a) & product_is_exact(s, s, sq) & jnp.isfinite(a)
 
 
 def rsqrt(x) -> Interval:
     """``1 / sqrt([x])``."""
-    from .interval import div
-
     return div(1.0, sqrt(x))
 
 
@@ -661,8 +660,6 @@ def sqr(x) -> Interval:
 
 def _pow_pos(a, n: int, rounding):
     """``a^n`` for ``a >= 0``, each product rounded in one direction (monotone)."""
-    from ._rounding import product_is_exact
-
     result = None
     base = a
     while n:
@@ -692,9 +689,7 @@ def pown(x, n: int) -> Interval:
     if n == 0:
         return _with_empty(Interval._raw(jnp.ones(x.shape), jnp.ones(x.shape)), x)
     if n < 0:
-        from .interval import div
-
-        return div(1.0, pown(x, -n))
+            return div(1.0, pown(x, -n))
     if n == 1:
         return x
     if n % 2 == 0:
@@ -779,16 +774,12 @@ def abs(x) -> Interval:
 
 def minimum(x, y) -> Interval:
     """Elementwise ``min`` (exact)."""
-    from .interval import _broadcast
-
     x, y = _broadcast(as_interval(x), as_interval(y))
     return _with_empty(Interval._raw(jnp.minimum(x.lo, y.lo), jnp.minimum(x.hi, y.hi)), x, y)
 
 
 def maximum(x, y) -> Interval:
     """Elementwise ``max`` (exact)."""
-    from .interval import _broadcast
-
     x, y = _broadcast(as_interval(x), as_interval(y))
     return _with_empty(Interval._raw(jnp.maximum(x.lo, y.lo), jnp.maximum(x.hi, y.hi)), x, y)
 
@@ -806,8 +797,6 @@ def pow(x, y) -> Interval:
         return pown(x, int(y))
     x = as_interval(x)
     y = as_interval(y)
-    from .interval import _broadcast, mul
-
     x, y = _broadcast(x, y)
     xd = _empty_where(_restrict(x, 0.0, INF), x.hi < 0)
     # log with log(0) = -inf, as the limit needed by pow

@@ -379,13 +379,14 @@ def mul_bounds(al, ah, bl, bh):
     for q, e in zip(p[1:], ex[1:]):
         lo_exact = lo_exact & (e | (q != lo))
         hi_exact = hi_exact & (e | (q != hi))
-    lo = down_unless(lo, lo_exact)
-    hi = up_unless(hi, hi_exact)
+    return _clamp_product_sign(down_unless(lo, lo_exact), up_unless(hi, hi_exact), al, ah, bl, bh)
+
+
+def _clamp_product_sign(lo, hi, al, ah, bl, bh):
+    """Where no exact product can be negative (positive), the bound is clamped at 0."""
     can_be_neg = ((al < 0) & (bh > 0)) | ((ah > 0) & (bl < 0))
     can_be_pos = ((al < 0) & (bl < 0)) | ((ah > 0) & (bh > 0))
-    lo = jnp.where(can_be_neg, lo, jnp.maximum(lo, 0.0))
-    hi = jnp.where(can_be_pos, hi, jnp.minimum(hi, 0.0))
-    return lo, hi
+    return jnp.where(can_be_neg, lo, jnp.maximum(lo, 0.0)), jnp.where(can_be_pos, hi, jnp.minimum(hi, 0.0))
 
 
 def mul_bounds_fast(al, ah, bl, bh):
@@ -395,9 +396,7 @@ def mul_bounds_fast(al, ah, bl, bh):
     p = [_zero_safe_product(x, y) for x, y in ((al, bl), (al, bh), (ah, bl), (ah, bh))]
     lo = down(jnp.minimum(jnp.minimum(p[0], p[1]), jnp.minimum(p[2], p[3])))
     hi = up(jnp.maximum(jnp.maximum(p[0], p[1]), jnp.maximum(p[2], p[3])))
-    can_be_neg = ((al < 0) & (bh > 0)) | ((ah > 0) & (bl < 0))
-    can_be_pos = ((al < 0) & (bl < 0)) | ((ah > 0) & (bh > 0))
-    return jnp.where(can_be_neg, lo, jnp.maximum(lo, 0.0)), jnp.where(can_be_pos, hi, jnp.minimum(hi, 0.0))
+    return _clamp_product_sign(lo, hi, al, ah, bl, bh)
 
 
 def _quotient_exact(a, b, q):

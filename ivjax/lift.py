@@ -494,28 +494,21 @@ for _name in ("broadcast_in_dim", "reshape", "squeeze", "expand_dims", "concaten
     register(_name)(_structural)
 
 
-@register("dynamic_slice")
-def _dynamic_slice_rule(eqn, invals):
-    return _structural_index_checked(eqn, invals, {0})
+def _indexed_rule(data_positions):
+    """Rule for primitives with data operands at ``data_positions`` and point indices:
+    data operands are promoted together to intervals, then mapped on both bounds."""
+
+    def rule(eqn, invals):
+        if any(isinstance(invals[k], Interval) for k in data_positions):
+            invals = [_to_iv(v) if k in data_positions else v for k, v in enumerate(invals)]
+        return _structural_index_checked(eqn, invals, data_positions)
+
+    return rule
 
 
-@register("dynamic_update_slice")
-def _dynamic_update_slice_rule(eqn, invals):
-    if isinstance(invals[0], Interval) or isinstance(invals[1], Interval):
-        invals = [_to_iv(invals[0]), _to_iv(invals[1])] + list(invals[2:])
-    return _structural_index_checked(eqn, invals, {0, 1})
-
-
-@register("gather")
-def _gather_rule(eqn, invals):
-    return _structural_index_checked(eqn, invals, {0})
-
-
-@register("scatter")
-def _scatter_rule(eqn, invals):
-    if isinstance(invals[0], Interval) or isinstance(invals[2], Interval):
-        invals = [_to_iv(invals[0]), invals[1], _to_iv(invals[2])]
-    return _structural_index_checked(eqn, invals, {0, 2})
+register("dynamic_slice", "gather")(_indexed_rule({0}))
+register("dynamic_update_slice")(_indexed_rule({0, 1}))
+register("scatter")(_indexed_rule({0, 2}))
 
 
 @register("scatter-add", "scatter_add")

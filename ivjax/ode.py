@@ -85,15 +85,16 @@ def a_priori_enclosure(F: Callable, x: Interval, h, *, iterations: int = 8, rel:
         d = rel * w + abs_ + rel * 1e-3 * jnp.maximum(jnp.abs(b.lo), jnp.abs(b.hi))
         return Interval._raw(b.lo - d, b.hi + d)
 
-    def body(_, carry):
-        cand, found, enc = carry
+    def body(carry):
+        k, cand, _, _ = carry
         trial = inflate(cand)
         img = apply(trial)
         ok = jnp.all(subset(img, trial)) & jnp.all(jnp.isfinite(img.lo) & jnp.isfinite(img.hi))
-        new_enc = Interval._raw(jnp.where(found, enc.lo, img.lo), jnp.where(found, enc.hi, img.hi))
-        return hull(img, cand), found | ok, new_enc
+        return k + 1, hull(img, cand), ok, img
 
-    cand, found, enc = lax.fori_loop(0, iterations, body, (first, jnp.array(False), first))
+    # stop at the first proved enclosure (under vmap: once every box has one)
+    _, _, found, enc = lax.while_loop(lambda c: (c[0] < iterations) & ~c[2], body,
+                                      (0, first, jnp.array(False), first))
     return enc, found
 
 
@@ -133,15 +134,12 @@ def _coefficients_pair(f, a: Interval, b: Interval, order: int, args):
     return c[0], c[1]
 
 
-def taylor_step_parts(f: Callable, x: Interval, enc: Interval, h, order: int, args, with_jacobian: bool = True,
-                      center=None):
+def taylor_step_parts(f: Callable, x: Interval, enc: Interval, h, order: int, args, center=None):
     """``([v], [S], x̂)`` of one step (see module doc); ``center`` (default ``mid([x])``) must lie in ``[x]``."""
     xh = mid(x) if center is None else center
     pt, re = _coefficients_pair(f, Interval._raw(xh, xh), enc, order, args)
     hk = el.pown(as_interval(h), order)
     v = ivm.add(_poly_in_h(pt, h, order - 1), ivm.mul(hk, re[order]))
-    if not with_jacobian:
-        return v, None, xh
     _, J = ode_taylor_kernel(f, x, order - 1, *args)
     acc = J[order - 1]
     for i in range(order - 2, -1, -1):

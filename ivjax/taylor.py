@@ -41,6 +41,7 @@ series at degenerate boxes contain jet's point series.
 
 from __future__ import annotations
 
+import itertools
 from typing import Callable, Optional
 
 import jax
@@ -154,8 +155,6 @@ class _Program:
         closed = jax.make_jaxpr(fn)(jax.ShapeDtypeStruct((n_state,), jnp.float64),
                                     *[jax.ShapeDtypeStruct(jnp.shape(a.lo if isinstance(a, Interval) else a),
                                                            jnp.float64) for a in const_args])
-        import itertools
-
         counter = itertools.count()
         self.ops = []
         self.consts = {}
@@ -261,6 +260,14 @@ def _order_zero(i, fn, u0: Interval) -> Interval:
     return lax.cond(i == 0, lambda: fn(u0), lambda: _zero_like(u0))
 
 
+def _unary_parts(ctx, ins, outs, i, fn):
+    """``(U, V, u0, fn(u0) at order 0)`` for a unary series rule ``v = fn(u)``."""
+    (u,), (v,) = ins, outs
+    U, V = ctx.series[u], ctx.series[v]
+    u0 = _coef(U, 0)
+    return U, V, u0, _order_zero(i, fn, u0)
+
+
 def _index_over_i(i):
     """``i`` as a float divisor (1 at ``i = 0``, where the recurrence is not used)."""
     return jnp.maximum(i, 1).astype(jnp.float64)
@@ -268,9 +275,7 @@ def _index_over_i(i):
 
 @series_rule("exp")
 def _exp_series(ctx, eqn, ins, outs, i):
-    (u,), (v,) = ins, outs
-    U, V = ctx.series[u], ctx.series[v]
-    zero = _order_zero(i, el.exp, _coef(U, 0))
+    U, V, _, zero = _unary_parts(ctx, ins, outs, i, el.exp)
     rec = ivm.div(_conv(U, V, i, 1, 0, "j"), _index_over_i(i))
     return [ivm.where(i == 0, zero, rec)]
 
@@ -293,10 +298,7 @@ def _sincos_series(ctx, eqn, ins, outs, i):
 
 @series_rule("log")
 def _log_series(ctx, eqn, ins, outs, i):
-    (u,), (v,) = ins, outs
-    U, V = ctx.series[u], ctx.series[v]
-    u0 = _coef(U, 0)
-    zero = _order_zero(i, el.log, u0)
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.log)
     ii = _index_over_i(i)
     acc = ivm.div(_conv(V, U, i, 1, 1, "j"), ii)
     rec = ivm.div(ivm.sub(_coef(U, i), acc), u0)
@@ -305,10 +307,7 @@ def _log_series(ctx, eqn, ins, outs, i):
 
 @series_rule("sqrt")
 def _sqrt_series(ctx, eqn, ins, outs, i):
-    (u,), (v,) = ins, outs
-    U, V = ctx.series[u], ctx.series[v]
-    u0 = _coef(U, 0)
-    zero = _order_zero(i, el.sqrt, u0)
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.sqrt)
     acc = _conv(V, V, i, 1, 1)
     rec = ivm.div(ivm.sub(_coef(U, i), acc), ivm.mul(2.0, _coef(V, 0)))
     return [ivm.where(i == 0, zero, rec)]
@@ -316,14 +315,11 @@ def _sqrt_series(ctx, eqn, ins, outs, i):
 
 @series_rule("atan")
 def _atan_series(ctx, eqn, ins, outs, i):
-    (u,), (v,) = ins, outs
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.atan)
     g = ctx.hidden_key(eqn, "atan_g")  # g = 1 + u^2, coefficient i computed first
-    U, V = ctx.series[u], ctx.series[v]
-    u0 = _coef(U, 0)
     g_i = ivm.add(_const_at(1.0, i, u0), _conv(U, U, i, 0, 0))
     G = _set(ctx.series[g], i, g_i)
     ctx.hidden_updates[g] = g_i
-    zero = _order_zero(i, el.atan, u0)
     ii = _index_over_i(i)
     num = ivm.sub(ivm.mul(ii, _coef(U, i)), _conv(V, G, i, 1, 1, "j"))
     rec = ivm.div(num, ivm.mul(ii, _coef(G, 0)))
@@ -332,11 +328,9 @@ def _atan_series(ctx, eqn, ins, outs, i):
 
 @series_rule("tanh")
 def _tanh_series(ctx, eqn, ins, outs, i):
-    (u,), (v,) = ins, outs
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.tanh)
     g = ctx.hidden_key(eqn, "tanh_g")  # g = 1 - v^2, coefficients < i available
-    U, V, G = ctx.series[u], ctx.series[v], ctx.series[g]
-    u0 = _coef(U, 0)
-    zero = _order_zero(i, el.tanh, u0)
+    G = ctx.series[g]
     ii = _index_over_i(i)
     v_i = ivm.where(i == 0, zero, ivm.div(_conv(U, G, i, 1, 0, "j"), ii))
     V2 = _set(V, i, v_i)
