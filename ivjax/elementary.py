@@ -313,11 +313,14 @@ def _exp_family_point(x, minus_one: bool):
         p = _horner(_EXP_CP, r, nonneg_z=False, choose=series, alt=_EXPM1_CP)
     else:
         p = _horner(_EXP_C, r, nonneg_z=False)  # p > 0 in both cases
-    # p * 2^n in two exact halves, then one outward step for under/overflow
+    # p * 2^n as (p * 2^n1) * 2^(n - n1): the first product is exact (p ~ 1, |n1| <= 539),
+    # the second rounds only on under/overflow, and one outward step covers that. (Forming
+    # 2^n first would overflow to inf for n = 1024, i.e. 709.09 < x < 709.78, and make the
+    # lower bound MAX, above the true value; it also flushes 2^n for n < -1022.)
     n1 = jnp.floor(n / 2)
-    s = _pow2(n1) * _pow2(n - n1)
-    e_lo = jnp.maximum(down(p[0] * s), 0.0)
-    e_hi = up(p[1] * s)
+    s1, s2 = _pow2(n1), _pow2(n - n1)
+    e_lo = jnp.maximum(down((p[0] * s1) * s2), 0.0)
+    e_hi = up((p[1] * s1) * s2)
     if minus_one:
         near = _mul_nonneg(p, r)
         e_lo = jnp.maximum(down(e_lo - 1.0), -1.0)

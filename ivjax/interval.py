@@ -35,6 +35,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._rounding import (
+    down_finite,
+    up_finite,
     INF,
     down,
     down_unless,
@@ -405,20 +407,21 @@ def _quotient_exact(a, b, q):
     return (p == a) & product_is_exact(q, b, p) & jnp.isfinite(q) & (q != 0)
 
 
-def _div_down(a, b):
+def _div_down(a, b, prove_exact=True):
     q = a / b
-    return down_unless(q, _quotient_exact(a, b, q))
+    return down_unless(q, _quotient_exact(a, b, q)) if prove_exact else down(q)
 
 
-def _div_up(a, b):
+def _div_up(a, b, prove_exact=True):
     q = a / b
-    return up_unless(q, _quotient_exact(a, b, q))
+    return up_unless(q, _quotient_exact(a, b, q)) if prove_exact else up(q)
 
 
-def div_bounds(al, ah, bl, bh):
+def div_bounds(al, ah, bl, bh, prove_exact=True):
     """IEEE 1788 division: the hull of ``{x / y : x in [a], y in [b], y != 0}``.
 
-    Quotients are widened unless ``q * b == a`` proves them exact.
+    Quotients are widened unless ``q * b == a`` proves them exact (with
+    ``prove_exact=False``, always widened: the bulk kernels' choice).
     ``[b] = [0, 0]`` gives empty (returned as lo=+inf, hi=-inf).
     """
     pos = bl > 0
@@ -440,8 +443,8 @@ def div_bounds(al, ah, bl, bh):
     hi_num = jnp.where(zb, jnp.where(a_neg, ah, al), jnp.where(pos, ah, al))
     hi_den = jnp.where(zb, jnp.where(a_neg, bh, bl),
                        jnp.where(pos, jnp.where(a_nonpos, bh, bl), jnp.where(a_nonneg, bl, bh)))
-    lo = _div_down(lo_num, lo_den)
-    hi = _div_up(hi_num, hi_den)
+    lo = _div_down(lo_num, lo_den, prove_exact)
+    hi = _div_up(hi_num, hi_den, prove_exact)
     # sign of the quotient is certain in these cases: keep it (x/inf -> 0 exactly)
     nonneg_q = (pos & a_nonneg) | (neg & a_nonpos)
     nonpos_q = (pos & a_nonpos) | (neg & a_nonneg)
@@ -481,6 +484,68 @@ def mul_fast(x, y) -> Interval:
     """``[x] * [y]`` like :func:`mul`, without proving exact products exact (smaller kernels)."""
     x, y = _broadcast(as_interval(x), as_interval(y))
     return _with_empty(Interval._raw(*mul_bounds_fast(x.lo, x.hi, y.lo, y.hi)), x, y)
+
+
+def add_fast(x, y) -> Interval:
+    """``[x] + [y]`` always widened by one ulp (no exactness proof): for bulk kernels
+    (Taylor recurrences, Lohner algebra), where the proofs cost more than the sum."""
+    x, y = _broadcast(as_interval(x), as_interval(y))
+    return _with_empty(Interval._raw(down(x.lo + y.lo), up(x.hi + y.hi)), x, y)
+
+
+def sub_fast(x, y) -> Interval:
+    """``[x] - [y]`` always widened by one ulp (see :func:`add_fast`)."""
+    x, y = _broadcast(as_interval(x), as_interval(y))
+    return _with_empty(Interval._raw(down(x.lo - y.hi), up(x.hi - y.lo)), x, y)
+
+
+def div_fast(x, y) -> Interval:
+    """``[x] / [y]`` per IEEE 1788, quotients always widened (see :func:`add_fast`)."""
+    x, y = _broadcast(as_interval(x), as_interval(y))
+    return _with_empty(Interval._raw(*div_bounds(x.lo, x.hi, y.lo, y.hi, prove_exact=False)), x, y)
+
+
+# --- bulk kernels: for finite operands inside the Taylor / Lohner kernels --------------
+#
+# The Taylor recurrences and the Lohner algebra run hundreds of interval products per
+# box-step, where the IEEE 1788 refinements of ``mul`` (``0 * inf = 0``, exactness
+# proofs, sign clamps) and the empty-set bookkeeping are most of the operation count
+# and do not matter: the operands are finite boxes. The kernels below are rigorous for
+# finite operands (each bound is the extreme round-to-nearest result widened by
+# ``down_finite``/``up_finite``, see ``_rounding``). With a non-finite operand they
+# return an infinite or NaN bound (XLA's min/max propagate NaN), so a caller must check
+# the finiteness of what it builds from them and reject the result otherwise: the
+# integrator treats a step with any non-finite bound as not proved.
+
+
+def mul_bulk(x: Interval, y: Interval) -> Interval:
+    """``[x] * [y]`` for finite operands (see the note above)."""
+    x, y = _broadcast(as_interval(x), as_interval(y))
+    p1, p2, p3, p4 = x.lo * y.lo, x.lo * y.hi, x.hi * y.lo, x.hi * y.hi
+    lo = jnp.minimum(jnp.minimum(p1, p2), jnp.minimum(p3, p4))
+    hi = jnp.maximum(jnp.maximum(p1, p2), jnp.maximum(p3, p4))
+    return Interval._raw(down_finite(lo), up_finite(hi))
+
+
+def scale_bulk(x: Interval, c) -> Interval:
+    """``c * [x]`` for a point array ``c`` (exact operand) and a finite ``[x]``: two products."""
+    a, b = c * x.lo, c * x.hi
+    return Interval._raw(down_finite(jnp.minimum(a, b)), up_finite(jnp.maximum(a, b)))
+
+
+def add_bulk(x: Interval, y: Interval) -> Interval:
+    """``[x] + [y]`` for finite operands."""
+    return Interval._raw(down_finite(x.lo + y.lo), up_finite(x.hi + y.hi))
+
+
+def sub_bulk(x: Interval, y: Interval) -> Interval:
+    """``[x] - [y]`` for finite operands."""
+    return Interval._raw(down_finite(x.lo - y.hi), up_finite(x.hi - y.lo))
+
+
+def div_by_positive_bulk(x: Interval, c) -> Interval:
+    """``[x] / c`` for a point array ``c > 0`` (e.g. the ``1/i`` of the Taylor recurrences)."""
+    return Interval._raw(down_finite(x.lo / c), up_finite(x.hi / c))
 
 
 def div(x, y) -> Interval:

@@ -267,6 +267,42 @@ def _finish_output(o, aval):
     return o
 
 
+# Primitives at which a function of the state can jump: a mean-value form through them
+# would use a derivative (zero, from jacfwd) that says nothing about the jump.
+_JUMPS = {"floor", "ceil", "round", "sign", "rem", "nextafter", "is_finite", "argmax", "argmin",
+          "while", "scan", "sort"}
+_CALLS = {"pjit", "jit", "closed_call", "core_call", "custom_jvp_call", "custom_vjp_call",
+          "custom_vjp_call_jaxpr", "remat", "checkpoint"}
+
+
+def discontinuities(jaxpr, depends) -> list[str]:
+    """Names of the primitives of ``jaxpr`` through which its outputs may jump as the
+    inputs flagged in ``depends`` (one bool per invar) vary: rounding functions, branch
+    selections and conversions to integers whose operand depends on those inputs.
+    ``abs``, ``max``, ``min``, ``clamp`` are continuous (piecewise smooth) and are not listed."""
+    dep = {v for v, d in zip(jaxpr.invars, depends) if d}
+    found: list[str] = []
+
+    def is_dep(v):
+        return type(v).__name__ != "Literal" and v in dep
+
+    for eqn in jaxpr.eqns:
+        ins = [is_dep(v) for v in eqn.invars]
+        name = eqn.primitive.name
+        if name in _CALLS:
+            inner = eqn.params.get("jaxpr", eqn.params.get("call_jaxpr", eqn.params.get("fun_jaxpr")))
+            found += discontinuities(getattr(inner, "jaxpr", inner), ins)
+        elif name in ("select_n", "cond") and ins[0]:
+            found.append(name)
+        elif name == "convert_element_type" and ins[0] and not _is_float_dtype(eqn.params["new_dtype"]):
+            found.append(name)
+        elif name in _JUMPS and any(ins):
+            found.append(name)
+        if any(ins):
+            dep.update(eqn.outvars)
+    return found
+
+
 def centered(f: Callable) -> Callable:
     """Mean-value (centred) inclusion function of ``f`` in its first argument.
 
@@ -277,13 +313,32 @@ def centered(f: Callable) -> Callable:
     return any array shape. Further arguments are passed through as in
     :func:`lift`. The result is intersected with nothing: combine with
     ``lift(f)`` through :func:`ivjax.intersect` for the best of both.
+
+    The mean-value theorem needs ``f`` continuous along every segment of the box
+    (piecewise smooth is enough: ``abs``, ``maximum``, a ``where`` between branches
+    that agree is not detected as such, see below). Where ``f`` may jump in its
+    first argument — ``floor``, ``sign``, ``round``, a ``where``/``cond`` whose
+    predicate depends on it, a conversion to integers — ``jacfwd`` returns a
+    derivative blind to the jump, so the form is not valid: ``centered`` then
+    returns the natural inclusion ``lift(f)`` instead (still an enclosure, never a
+    false one). :func:`discontinuities` lists what was found.
     """
     lf = lift(f)
     lj = lift(jax.jacfwd(f))
+    jumps_cache: dict = {}
+
+    def has_jumps(x, args, kwargs):
+        key = (x.shape, len(args))
+        if key not in jumps_cache:
+            closed = jax.make_jaxpr(lambda z: f(z, *args, **kwargs))(jax.ShapeDtypeStruct(x.shape, jnp.float64))
+            jumps_cache[key] = discontinuities(closed.jaxpr, [True])
+        return jumps_cache[key]
 
     @functools.wraps(f)
     def centred(x, *args, **kwargs):
         x = as_interval(x)
+        if has_jumps(x, args, kwargs):
+            return lf(x, *args, **kwargs)
         m = ivm.mid(x)
         fm = lf(Interval._raw(m, m), *args, **kwargs)
         J = lj(x, *args, **kwargs)
@@ -425,9 +480,11 @@ def _reduce_order_rule(eqn, invals):
     return [_bounds_apply(lambda v: eqn.primitive.bind(v, **eqn.params), x)]
 
 
-@register("dot_general")
-def _dot_general_rule(eqn, invals):
-    a, b = _to_iv(invals[0]), _to_iv(invals[1])
+def dot_general_intervals(eqn, a: Interval, b: Interval, mul: Callable = None) -> Interval:
+    """``dot_general`` of two interval arrays with the equation's dimension numbers:
+    elementwise interval products (``mul``, default :func:`ivjax.interval.mul`) and one
+    rigorous sum over the contracting axes."""
+    mul = ivm.mul if mul is None else mul
     (lc, rc), (lb, rb) = eqn.params["dimension_numbers"]
     lf = [d for d in range(a.ndim) if d not in lc and d not in lb]
     rf = [d for d in range(b.ndim) if d not in rc and d not in rb]
@@ -442,9 +499,14 @@ def _dot_general_rule(eqn, invals):
     cs = at.shape[nb + nlf:]
     a_e = at.reshape(bshape + lfs + (1,) * nrf + cs)
     b_e = bt.reshape(bshape + (1,) * nlf + rfs + cs)
-    prod = ivm.mul(a_e, b_e)
+    prod = mul(a_e, b_e)
     axes = tuple(range(nb + nlf + nrf, nb + nlf + nrf + nc))
-    return [interval_sum(prod, axes) if nc else prod]
+    return interval_sum(prod, axes) if nc else prod
+
+
+@register("dot_general")
+def _dot_general_rule(eqn, invals):
+    return [dot_general_intervals(eqn, _to_iv(invals[0]), _to_iv(invals[1]))]
 
 
 # --- structural rules: the same map on both bounds ------------------------------------

@@ -34,6 +34,8 @@ undefined; boxes whose image is empty are rejected.
 
 from __future__ import annotations
 
+import functools
+
 import sys
 import time
 from dataclasses import dataclass, field
@@ -43,7 +45,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .interval import Interval, disjoint, subset
+from .interval import Interval, disjoint, intersect, subset
 from .lift import centered, lift
 from .paving import Paving, box_volumes
 
@@ -110,11 +112,24 @@ def _validate_prior(X0) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+def _checked_codes(out, size: int) -> np.ndarray:
+    """The classifier's output as int8 codes, refusing what is not one integer per box
+    (a float or wrong-shaped result would otherwise be silently cast)."""
+    a = np.asarray(out)
+    if a.shape != (size,):
+        raise ValueError(f"sivia: the test must return one code per box, shape ({size},); got shape {a.shape}")
+    if not (np.issubdtype(a.dtype, np.integer) or a.dtype == np.bool_):
+        raise ValueError(f"sivia: the test must return integer codes (REJECTED=0, INNER=1, UNDETERMINED=2); "
+                         f"got dtype {a.dtype}")
+    return a.astype(np.int8)
+
+
 class _ChunkRunner:
     """Runs a batched test on arrays of boxes in fixed-size padded chunks."""
 
-    def __init__(self, test: Callable, chunk_size: int):
+    def __init__(self, test: Callable, chunk_size: int, args: tuple = ()):
         self.chunk_size = int(chunk_size)
+        self.args = tuple(args)
         devices = jax.devices()
         self.n_dev = len(devices)
         if self.n_dev > 1:
@@ -123,8 +138,9 @@ class _ChunkRunner:
         else:
             self.sharding = None
         # jit of the user's own function object: JAX reuses the compiled kernel when the
-        # same test is run again (benchmarks, repeated estimation sweeps).
-        self.kernel = jax.jit(test)
+        # same test is run again (benchmarks, repeated estimation sweeps); an already
+        # jitted test (``sivia``'s cached kernels) is used as it is.
+        self.kernel = test if hasattr(test, "lower") else jax.jit(test)
 
     def _size_for(self, n: int) -> int:
         # chunk sizes 256 * 4^k: few distinct shapes, so few compilations
@@ -145,7 +161,8 @@ class _ChunkRunner:
             if self.sharding is not None:
                 clo = jax.device_put(clo, self.sharding)
                 chi = jax.device_put(chi, self.sharding)
-            codes[s:s + m] = np.asarray(self.kernel(Interval._raw(clo, chi)))[:m]
+            out = self.kernel(Interval._raw(clo, chi), *self.args)
+            codes[s:s + m] = _checked_codes(out, size)[:m]
         return codes
 
 
@@ -159,6 +176,7 @@ def sivia_test(
     keep_rejected: bool = False,
     max_boxes: Optional[int] = None,
     progress: bool = False,
+    test_args: tuple = (),
 ) -> SiviaResult:
     """SIVIA with a user classifier.
 
@@ -175,12 +193,14 @@ def sivia_test(
         keep_rejected: also return the rejected boxes (memory).
         max_boxes: stop with an error beyond this many evaluations.
         progress: print one line per depth to stderr.
+        test_args: extra runtime arguments, ``test(boxes, *test_args)``: data that
+            changes between calls (a target box, measurements) without recompiling.
     """
     if not (eps > 0):
         raise ValueError(f"eps must be > 0, got {eps!r}")
     lo0, hi0 = _validate_prior(X0)
     n = lo0.shape[0]
-    run = _ChunkRunner(test, chunk_size)
+    run = _ChunkRunner(test, chunk_size, test_args)
     t0 = time.perf_counter()
     inner_l, inner_h, bnd_l, bnd_h, rej_l, rej_h = [], [], [], [], [], []
     rejected_volume = 0.0
@@ -276,21 +296,42 @@ def sivia(f: Callable, X0: Interval, Y: Interval, eps: float, *, form: str = "na
     Yb = Interval._raw(jnp.reshape(Y.lo, (-1,)), jnp.reshape(Y.hi, (-1,)))
     if out_shape != Yb.shape:
         raise ValueError(f"sivia: f returns shape {out_shape} but Y has shape {Yb.shape}")
+    _check_form(form)
+    try:
+        kernel = _inclusion_kernel(f, form)
+    except TypeError:  # unhashable f: compile for this call only
+        kernel = _inclusion_kernel.__wrapped__(f, form)
+    return sivia_test(kernel, X0, eps, test_args=(Yb.lo, Yb.hi), **kwargs)
+
+
+def _check_form(form):
     if form not in ("natural", "centered", "both"):
         raise ValueError(f"form must be 'natural', 'centered' or 'both', got {form!r}")
+
+
+def _batched_inclusion(f: Callable, form: str) -> Callable:
+    """``F(boxes (b, n)) -> Interval (b, m)`` for ``f`` in the given form."""
+    g = (lambda x: jnp.atleast_1d(f(x)))
     nat = jax.vmap(lift(g))
-    cen = jax.vmap(centered(g))
     if form == "natural":
-        F = nat
-    elif form == "centered":
-        F = cen
-    else:
-        from .interval import intersect
+        return nat
+    cen = jax.vmap(centered(g))
+    if form == "centered":
+        return cen
+    return lambda b: intersect(nat(b), cen(b))
 
-        def F(b):
-            return intersect(nat(b), cen(b))
 
-    return sivia_test(inclusion_test(F, Yb), X0, eps, **kwargs)
+@functools.lru_cache(maxsize=32)
+def _inclusion_kernel(f: Callable, form: str):
+    """One compiled classifier per ``(f, form)``, the target box a runtime argument:
+    repeated ``sivia`` calls with the same ``f`` do not recompile (bounded: 32 entries)."""
+    F = _batched_inclusion(f, form)
+
+    @jax.jit
+    def kernel(boxes: Interval, ylo, yhi):
+        return inclusion_test(F, Interval._raw(ylo, yhi))(boxes)
+
+    return kernel
 
 
 def image_sp(f: Callable, X, eps: float, *, form: str = "natural", chunk_size: int = 1024) -> SiviaResult:
@@ -303,6 +344,9 @@ def image_sp(f: Callable, X, eps: float, *, form: str = "natural", chunk_size: i
        box inside one image box is inner, one disjoint from all is
        rejected. ``f(X) ⊆`` inner ∪ boundary of the returned paving.
     """
+    if not (isinstance(eps, (int, float, np.floating, np.integer)) and np.isfinite(eps) and eps > 0):
+        raise ValueError(f"image_sp: eps must be a finite number > 0, got {eps!r}")
+    _check_form(form)
     if isinstance(X, Paving):
         xlo = np.concatenate([X.inner_lo, X.boundary_lo])
         xhi = np.concatenate([X.inner_hi, X.boundary_hi])
@@ -316,8 +360,7 @@ def image_sp(f: Callable, X, eps: float, *, form: str = "natural", chunk_size: i
         clo, chi = bisect_boxes(xlo[wide], xhi[wide])
         xlo = np.concatenate([xlo[~wide], clo])
         xhi = np.concatenate([xhi[~wide], chi])
-    g = (lambda x: jnp.atleast_1d(f(x)))
-    F = jax.jit(jax.vmap(lift(g) if form == "natural" else centered(g)))
+    F = jax.jit(_batched_inclusion(f, form))
     ulo, uhi = [], []
     for s in range(0, xlo.shape[0], 65536):
         img = F(Interval._raw(jnp.asarray(xlo[s:s + 65536]), jnp.asarray(xhi[s:s + 65536])))

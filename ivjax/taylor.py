@@ -50,7 +50,7 @@ from jax import lax
 
 from . import elementary as el
 from .interval import Interval, as_interval
-from .lift import RULES, BoolInterval, IntInterval, eval_eqn, interval_sum
+from .lift import BoolInterval, IntInterval, dot_general_intervals, eval_eqn, interval_sum
 import sys as _sys
 
 ivm = _sys.modules["ivjax.interval"]
@@ -104,20 +104,165 @@ def _flatten(jaxpr, consts, in_keys, ops, counter, const_env):
     return [key_of(v) for v in jaxpr.outvars]
 
 
+# --- series algebra: intervals, optionally with first-order tangents -----------------------
+
+
+@jax.tree_util.register_pytree_node_class
+class Dual:
+    r"""An interval value with its tangents in the initial state: ``v + d · δx(0)``.
+
+    ``v`` is an :class:`Interval` of any shape, ``d`` an :class:`Interval` of
+    shape ``v.shape + (n,)``: ``d[..., k]`` encloses ``∂v/∂x_k(0)`` over the
+    box. The operations below are the product, quotient and chain rules
+    evaluated in interval arithmetic, so ``d`` encloses the true derivative at
+    every point of the box (natural inclusion of the derivative expression).
+    This replaces the dense variational system ``V' = J_f V`` of DESIGN §4:
+    ``n`` directions through each primitive instead of ``n²`` series through
+    ``J_f`` — the same enclosure of ``∂x[i]/∂x(0)``, at a fraction of the work.
+    """
+
+    def __init__(self, v: Interval, d: Interval):
+        self.v = v
+        self.d = d
+
+    def tree_flatten(self):
+        return (self.v, self.d), None
+
+    @classmethod
+    def tree_unflatten(cls, aux, ch):
+        return cls(*ch)
+
+    @property
+    def shape(self):
+        return self.v.shape
+
+
+def _val(a):
+    return a.v if isinstance(a, Dual) else a
+
+
+def _tan(a: Interval) -> Interval:
+    return Interval._raw(a.lo[..., None], a.hi[..., None])
+
+
+# The series arithmetic uses the bulk kernels of ``ivjax.interval`` (no IEEE 1788
+# special cases, no exactness proofs): operands are finite boxes, and the integrator
+# rejects any step whose result has a non-finite bound (see ``ivjax.interval.mul_bulk``).
+# A raw array operand is an exact point (a model constant, a weight ``j``, ``1/i``).
+
+
+def _iv(a) -> Interval:
+    return a if isinstance(a, Interval) else as_interval(a)
+
+
+def _add(a, b):
+    if isinstance(a, Dual) or isinstance(b, Dual):
+        v = ivm.add_bulk(*ivm._broadcast(_iv(_val(a)), _iv(_val(b))))
+        da, db = (a.d if isinstance(a, Dual) else None), (b.d if isinstance(b, Dual) else None)
+        d = ivm.add_bulk(*ivm._broadcast(da, db)) if da is not None and db is not None else (
+            da if da is not None else db)
+        return Dual(v, ivm._broadcast(d, Interval._raw(jnp.zeros(v.shape + d.shape[-1:]),
+                                                       jnp.zeros(v.shape + d.shape[-1:])))[0])
+    return ivm.add_bulk(*ivm._broadcast(_iv(a), _iv(b)))
+
+
+def _neg(a):
+    return Dual(-a.v, -a.d) if isinstance(a, Dual) else -a
+
+
+def _sub(a, b):
+    return _add(a, _neg(b))
+
+
+def _is_point(a) -> bool:
+    return not isinstance(a, (Interval, Dual))
+
+
+def _mul(a, b):
+    """Product rule: ``(uw)' = u' w + u w'`` (a point factor costs two products)."""
+    if _is_point(a):
+        a, b = b, a
+    if _is_point(b):
+        c = jnp.asarray(b, jnp.float64)
+        if isinstance(a, Dual):
+            return Dual(ivm.scale_bulk(a.v, c), ivm.scale_bulk(a.d, c[..., None]))
+        return ivm.scale_bulk(_iv(a), c)
+    if isinstance(a, Dual) and isinstance(b, Dual):
+        return Dual(ivm.mul_bulk(a.v, b.v),
+                    ivm.add_bulk(*ivm._broadcast(ivm.mul_bulk(a.d, _tan(b.v)), ivm.mul_bulk(_tan(a.v), b.d))))
+    if isinstance(a, Dual) or isinstance(b, Dual):
+        x, c = (a, b) if isinstance(a, Dual) else (b, a)
+        return Dual(ivm.mul_bulk(x.v, c), ivm.mul_bulk(x.d, _tan(c)))
+    return ivm.mul_bulk(a, b)
+
+
+def _div_index(a, c):
+    """``a / c`` for a positive exact point ``c`` (``i``, ``i + 1``)."""
+    return _map(lambda x: ivm.div_by_positive_bulk(x, c), a) if not isinstance(a, Dual) else Dual(
+        ivm.div_by_positive_bulk(a.v, c), ivm.div_by_positive_bulk(a.d, c))
+
+
+def _div(a, b):
+    """Quotient rule: ``(u/w)' = (u' - (u/w) w') / w``."""
+    b_dual = isinstance(b, Dual)
+    q = ivm.div_fast(_val(a), _val(b) if b_dual else _iv(b))
+    if not b_dual:
+        return Dual(q, ivm.div_fast(a.d, _tan(_iv(b)))) if isinstance(a, Dual) else q
+    wq = ivm.mul_bulk(_tan(q), b.d)
+    num = ivm.sub_bulk(*ivm._broadcast(a.d, wq)) if isinstance(a, Dual) else -wq
+    return Dual(q, ivm.div_fast(num, _tan(b.v)))
+
+
+def _where(pred, a, b):
+    if isinstance(a, Dual) or isinstance(b, Dual):
+        n = (a if isinstance(a, Dual) else b).d.shape[-1]
+        da = a.d if isinstance(a, Dual) else _zero_tangent(a, n)
+        db = b.d if isinstance(b, Dual) else _zero_tangent(b, n)
+        return Dual(ivm.where(pred, _val(a), _val(b)), ivm.where(jnp.asarray(pred)[..., None], da, db))
+    return ivm.where(pred, a, b)
+
+
+def _zero_tangent(a: Interval, n: int) -> Interval:
+    z = jnp.zeros(a.shape + (n,))
+    return Interval._raw(z, z)
+
+
 def _zero_like(x: Interval) -> Interval:
     z = jnp.zeros(x.shape)
     return Interval._raw(z, z)
 
 
-def _coef(S: Interval, i) -> Interval:
+def _map(fn, *xs):
+    """``fn`` on the value and on the tangent parts (both Intervals) of series/coefficients."""
+    if isinstance(xs[0], Dual):
+        return Dual(fn(*[x.v for x in xs]), fn(*[x.d for x in xs]))
+    return fn(*xs)
+
+
+def _coef_iv(S: Interval, i) -> Interval:
     return Interval._raw(lax.dynamic_index_in_dim(S.lo, i, 0, keepdims=False),
                          lax.dynamic_index_in_dim(S.hi, i, 0, keepdims=False))
 
 
-def _set(S: Interval, i, v: Interval) -> Interval:
+def _coef(S, i):
+    """Coefficient ``i`` of a series (leading axis)."""
+    return _map(lambda x: _coef_iv(x, i), S)
+
+
+def _set_iv(S: Interval, i, v: Interval) -> Interval:
     v = ivm._broadcast(v, Interval._raw(S.lo[0], S.hi[0]))[0]
     return Interval._raw(lax.dynamic_update_index_in_dim(S.lo, v.lo, i, 0),
                          lax.dynamic_update_index_in_dim(S.hi, v.hi, i, 0))
+
+
+def _set(S, i, v):
+    """The series ``S`` with coefficient ``i`` replaced by ``v`` (a constant ``v`` on a
+    tangent-carrying series gets zero tangents)."""
+    if isinstance(S, Dual):
+        if not isinstance(v, Dual):
+            v = Dual(as_interval(v), _zero_tangent(as_interval(v), S.d.shape[-1]))
+        return Dual(_set_iv(S.v, i, v.v), _set_iv(S.d, i, v.d))
+    return _set_iv(S, i, _val(v) if isinstance(v, Dual) else v)
 
 
 def _align(S: Interval, nd: int) -> Interval:
@@ -129,23 +274,38 @@ def _align(S: Interval, nd: int) -> Interval:
     return Interval._raw(S.lo.reshape(shape), S.hi.reshape(shape))
 
 
-def _conv(A: Interval, B: Interval, i, jmin: int, jmax_back: int, weight: Optional[str] = None) -> Interval:
+def _align_series(S, nd: int):
+    if isinstance(S, Dual):
+        return Dual(_align(S.v, nd), _align(S.d, nd + 1))
+    return _align(S, nd)
+
+
+def _sum0(x):
+    return _map(lambda a: interval_sum(a, (0,)), x)
+
+
+def _conv(A, B, i, jmin: int, jmax_back: int, weight: Optional[str] = None):
     """``Σ_{j=jmin}^{i-jmax_back} w_j A_j B_{i-j}`` (w_j = j if weight == 'j'), masked to a fixed length."""
-    K1 = A.shape[0]
-    nd = max(A.ndim, B.ndim)
-    A, B = _align(A, nd), _align(B, nd)  # numpy broadcasting of the coefficient shapes
+    K1 = _val(A).shape[0]
+    nd = max(_val(A).ndim, _val(B).ndim)
+    A, B = _align_series(A, nd), _align_series(B, nd)  # numpy broadcasting of the coefficient shapes
     j = jnp.arange(K1)
     idx = jnp.clip(i - j, 0, K1 - 1)
-    Br = Interval._raw(jnp.take(B.lo, idx, axis=0), jnp.take(B.hi, idx, axis=0))
-    Aw = A
+    Br = _map(lambda b: Interval._raw(jnp.take(b.lo, idx, axis=0), jnp.take(b.hi, idx, axis=0)), B)
+    mask = ((j >= jmin) & (j <= i - jmax_back)).reshape((-1,) + (1,) * (nd - 1))
+
+    def masked(x: Interval) -> Interval:  # exact zeros outside the sum's range
+        m = _align_mask(mask, x)
+        return Interval._raw(jnp.where(m, x.lo, 0.0), jnp.where(m, x.hi, 0.0))
+
+    # mask (and weight) the factor without tangents where there is one: fewer elements,
+    # and a zero factor zeroes the value and the tangents of the product alike
+    if isinstance(Br, Dual) and not isinstance(A, Dual):
+        A, Br = Br, A
+    Br = _map(masked, Br)
     if weight == "j":
-        jw = j.astype(jnp.float64).reshape((-1,) + (1,) * (A.ndim - 1))
-        Aw = ivm.mul_fast(A, Interval._raw(jnp.broadcast_to(jw, A.shape), jnp.broadcast_to(jw, A.shape)))
-    Aw, Br = ivm._broadcast(Aw, Br)
-    prod = ivm.mul_fast(Aw, Br)
-    mask = ((j >= jmin) & (j <= i - jmax_back)).reshape((-1,) + (1,) * (prod.ndim - 1))
-    prod = Interval._raw(jnp.where(mask, prod.lo, 0.0), jnp.where(mask, prod.hi, 0.0))
-    return interval_sum(prod, (0,))
+        Br = _mul(Br, j.astype(jnp.float64).reshape((-1,) + (1,) * (nd - 1)))
+    return _sum0(_mul(A, Br))
 
 
 class _Program:
@@ -188,11 +348,11 @@ class _Program:
         return vals
 
 
-def _const_at(c, i, shape_like: Optional[Interval] = None) -> Interval:
+def _const_at(c, i, shape_like=None) -> Interval:
     """Series coefficient ``i`` of a constant: ``c`` at ``i = 0``, else 0."""
     c = as_interval(c)
     if shape_like is not None:
-        c = ivm._broadcast(c, shape_like)[0]
+        c = ivm._broadcast(c, _val(shape_like))[0]
     z = jnp.zeros(c.shape)
     return Interval._raw(jnp.where(i == 0, c.lo, z), jnp.where(i == 0, c.hi, z))
 
@@ -213,71 +373,123 @@ def _shape_of(eqn):
     return eqn.outvars[0].aval.shape
 
 
+def _coef_or_const(ctx, k, i):
+    """Coefficient ``i`` of key ``k``: its series, or a float constant's (``c`` at order 0)."""
+    return _coef(ctx.series[k], i) if not ctx.is_const(k) else _const_at(ctx.val(k), i)
+
+
+@series_rule("add", "add_any", "sub")
+def _add_series(ctx, eqn, ins, outs, i):
+    a, b = (_coef_or_const(ctx, k, i) for k in ins)
+    return [_sub(a, b) if eqn.primitive.name == "sub" else _add(a, b)]
+
+
+@series_rule("neg")
+def _neg_series(ctx, eqn, ins, outs, i):
+    return [_neg(_coef(ctx.series[ins[0]], i))]
+
+
 @series_rule("mul")
 def _mul_series(ctx, eqn, ins, outs, i):
     a, b = ins
     if ctx.is_const(a) or ctx.is_const(b):
         c, s = (a, b) if ctx.is_const(a) else (b, a)
-        return [ivm.mul(as_interval(ctx.val(c)), _coef(ctx.series[s], i))]
+        return [_mul(_coef(ctx.series[s], i), ctx.val(c))]
     return [_conv(ctx.series[a], ctx.series[b], i, 0, 0)]
+
+
+def _dot_one(eqn, x: Interval, y: Interval) -> Interval:
+    return dot_general_intervals(eqn, _iv(x), _iv(y), mul=lambda p, q: ivm.mul_bulk(p, q))
+
+
+def _dot(eqn, a, b, batched: bool):
+    """``dot_general`` of coefficients with the product rule on tangents (leading axis
+    of ``a``, ``b`` mapped when ``batched``; tangents are the trailing axis)."""
+    base = jax.vmap(lambda x, y: _dot_one(eqn, x, y)) if batched else (lambda x, y: _dot_one(eqn, x, y))
+    v = base(_val(a), _val(b))
+    parts = []
+    if isinstance(a, Dual):
+        parts.append(jax.vmap(lambda da: base(da, _val(b)), in_axes=-1, out_axes=-1)(a.d))
+    if isinstance(b, Dual):
+        parts.append(jax.vmap(lambda db: base(_val(a), db), in_axes=-1, out_axes=-1)(b.d))
+    if not parts:
+        return v
+    d = parts[0] if len(parts) == 1 else ivm.add_bulk(parts[0], parts[1])
+    return Dual(v, d)
 
 
 @series_rule("dot_general")
 def _dot_series(ctx, eqn, ins, outs, i):
     a, b = ins
-    rule = RULES["dot_general"]
     if ctx.is_const(a) or ctx.is_const(b):
-        av = ctx.val(a) if ctx.is_const(a) else _coef(ctx.series[a], i)
-        bv = ctx.val(b) if ctx.is_const(b) else _coef(ctx.series[b], i)
-        return rule(eqn, [av, bv])
+        av = as_interval(ctx.val(a)) if ctx.is_const(a) else _coef(ctx.series[a], i)
+        bv = as_interval(ctx.val(b)) if ctx.is_const(b) else _coef(ctx.series[b], i)
+        return [_dot(eqn, av, bv, False)]
     A, B = ctx.series[a], ctx.series[b]
-    K1 = A.shape[0]
+    K1 = _val(A).shape[0]
     j = jnp.arange(K1)
     idx = jnp.clip(i - j, 0, K1 - 1)
-    Br = Interval._raw(jnp.take(B.lo, idx, axis=0), jnp.take(B.hi, idx, axis=0))
-    terms = jax.vmap(lambda x, y: rule(eqn, [x, y])[0])(A, Br)
-    mask = (j <= i).reshape((-1,) + (1,) * (terms.ndim - 1))
-    terms = Interval._raw(jnp.where(mask, terms.lo, 0.0), jnp.where(mask, terms.hi, 0.0))
-    return [interval_sum(terms, (0,))]
+    Br = _map(lambda x: Interval._raw(jnp.take(x.lo, idx, axis=0), jnp.take(x.hi, idx, axis=0)), B)
+    terms = _dot(eqn, A, Br, True)
+    mask = (j <= i).reshape((-1,) + (1,) * (_val(terms).ndim - 1))
+    terms = _map(lambda x: Interval._raw(jnp.where(_align_mask(mask, x), x.lo, 0.0),
+                                         jnp.where(_align_mask(mask, x), x.hi, 0.0)), terms)
+    return [_sum0(terms)]
+
+
+def _align_mask(mask, x):
+    return mask.reshape(mask.shape + (1,) * (x.ndim - mask.ndim))
 
 
 @series_rule("div")
 def _div_series(ctx, eqn, ins, outs, i):
     a, b = ins
     (q,) = outs
+    Q = ctx.series[q]
+    num = _coef(ctx.series[a], i) if not ctx.is_const(a) else _const_at(ctx.val(a), i, _coef(Q, 0))
     if ctx.is_const(b):
-        return [ivm.div(_coef(ctx.series[a], i) if not ctx.is_const(a) else _const_at(ctx.val(a), i, _coef(ctx.series[q], 0)),
-                        as_interval(ctx.val(b)))]
+        return [_div(num, as_interval(ctx.val(b)))]
     B = ctx.series[b]
-    num = _coef(ctx.series[a], i) if not ctx.is_const(a) else _const_at(ctx.val(a), i, _coef(B, 0))
-    acc = _conv(ctx.series[q], B, i, 0, 1)  # Σ_{j<i} q_j b_{i-j}
-    return [ivm.div(ivm.sub(num, acc), _coef(B, 0))]
+    acc = _conv(Q, B, i, 0, 1)  # Σ_{j<i} q_j b_{i-j}
+    return [_div(_sub(num, acc), _coef(B, 0))]
 
 
-def _order_zero(i, fn, u0: Interval) -> Interval:
-    """``fn(u0)`` at order 0, zeros otherwise: the elementary function runs once per
-    series (``lax.cond`` on the unbatched loop index stays a real branch under vmap)."""
-    return lax.cond(i == 0, lambda: fn(u0), lambda: _zero_like(u0))
+def _order_zero(i, u0, value, tangent_factor):
+    """Order-0 coefficient ``v_0 = fn(u_0)`` (zeros at other orders): the elementary
+    function runs once per series (``lax.cond`` on the unbatched loop index stays a
+    real branch under vmap). ``tangent_factor(v_0, u_0)`` encloses ``fn'(u_0)``; the
+    chain rule gives ``d v_0 = fn'(u_0) d u_0``."""
+    def at_zero():
+        v0 = value(_val(u0))
+        if not isinstance(u0, Dual):
+            return v0
+        return Dual(v0, ivm.mul_fast(_tan(tangent_factor(v0, u0.v)), u0.d))
+
+    def elsewhere():
+        z = _zero_like(_val(u0))
+        return z if not isinstance(u0, Dual) else Dual(z, _zero_like(u0.d))
+
+    return lax.cond(i == 0, at_zero, elsewhere)
 
 
-def _unary_parts(ctx, ins, outs, i, fn):
+def _unary_parts(ctx, ins, outs, i, fn, tangent_factor):
     """``(U, V, u0, fn(u0) at order 0)`` for a unary series rule ``v = fn(u)``."""
     (u,), (v,) = ins, outs
     U, V = ctx.series[u], ctx.series[v]
     u0 = _coef(U, 0)
-    return U, V, u0, _order_zero(i, fn, u0)
+    return U, V, u0, _order_zero(i, u0, fn, tangent_factor)
 
 
 def _index_over_i(i):
-    """``i`` as a float divisor (1 at ``i = 0``, where the recurrence is not used)."""
+    """``i`` as an exact float divisor (1 at ``i = 0``, where the recurrence is not used)."""
     return jnp.maximum(i, 1).astype(jnp.float64)
 
 
 @series_rule("exp")
 def _exp_series(ctx, eqn, ins, outs, i):
-    U, V, _, zero = _unary_parts(ctx, ins, outs, i, el.exp)
-    rec = ivm.div(_conv(U, V, i, 1, 0, "j"), _index_over_i(i))
-    return [ivm.where(i == 0, zero, rec)]
+    U, V, _, zero = _unary_parts(ctx, ins, outs, i, el.exp, lambda v0, u0: v0)
+    rec = _div_index(_conv(U, V, i, 1, 0, "j"), _index_over_i(i))
+    return [_where(i == 0, zero, rec)]
 
 
 @series_rule("sin", "cos")
@@ -288,53 +500,67 @@ def _sincos_series(ctx, eqn, ins, outs, i):
     U = ctx.series[u]
     S, C = (ctx.series[v], ctx.series[other]) if is_sin else (ctx.series[other], ctx.series[v])
     u0 = _coef(U, 0)
-    z0 = lax.cond(i == 0, lambda: (el.sin(u0), el.cos(u0)), lambda: (_zero_like(u0), _zero_like(u0)))
+
+    def at_zero():
+        s0, c0 = el.sin(_val(u0)), el.cos(_val(u0))
+        if not isinstance(u0, Dual):
+            return s0, c0
+        return Dual(s0, ivm.mul_fast(_tan(c0), u0.d)), Dual(c0, -ivm.mul_fast(_tan(s0), u0.d))
+
+    def elsewhere():
+        z = _zero_like(_val(u0))
+        z = z if not isinstance(u0, Dual) else Dual(z, _zero_like(u0.d))
+        return z, z
+
+    z0 = lax.cond(i == 0, at_zero, elsewhere)
     ii = _index_over_i(i)
-    s_i = ivm.where(i == 0, z0[0], ivm.div(_conv(U, C, i, 1, 0, "j"), ii))
-    c_i = ivm.where(i == 0, z0[1], -ivm.div(_conv(U, S, i, 1, 0, "j"), ii))
+    s_i = _where(i == 0, z0[0], _div_index(_conv(U, C, i, 1, 0, "j"), ii))
+    c_i = _where(i == 0, z0[1], _neg(_div_index(_conv(U, S, i, 1, 0, "j"), ii)))
     ctx.hidden_updates[other] = c_i if is_sin else s_i
     return [s_i if is_sin else c_i]
 
 
 @series_rule("log")
 def _log_series(ctx, eqn, ins, outs, i):
-    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.log)
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.log, lambda v0, u0: ivm.div_fast(1.0, u0))
     ii = _index_over_i(i)
-    acc = ivm.div(_conv(V, U, i, 1, 1, "j"), ii)
-    rec = ivm.div(ivm.sub(_coef(U, i), acc), u0)
-    return [ivm.where(i == 0, zero, rec)]
+    acc = _div_index(_conv(V, U, i, 1, 1, "j"), ii)
+    rec = _div(_sub(_coef(U, i), acc), u0)
+    return [_where(i == 0, zero, rec)]
 
 
 @series_rule("sqrt")
 def _sqrt_series(ctx, eqn, ins, outs, i):
-    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.sqrt)
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.sqrt,
+                                  lambda v0, u0: ivm.div_fast(1.0, ivm.mul_fast(2.0, v0)))
     acc = _conv(V, V, i, 1, 1)
-    rec = ivm.div(ivm.sub(_coef(U, i), acc), ivm.mul(2.0, _coef(V, 0)))
-    return [ivm.where(i == 0, zero, rec)]
+    rec = _div(_sub(_coef(U, i), acc), _mul(_coef(V, 0), 2.0))
+    return [_where(i == 0, zero, rec)]
 
 
 @series_rule("atan")
 def _atan_series(ctx, eqn, ins, outs, i):
-    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.atan)
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.atan,
+                                  lambda v0, u0: ivm.div_fast(1.0, ivm.add_fast(1.0, el.sqr(u0))))
     g = ctx.hidden_key(eqn, "atan_g")  # g = 1 + u^2, coefficient i computed first
-    g_i = ivm.add(_const_at(1.0, i, u0), _conv(U, U, i, 0, 0))
+    g_i = _add(_const_at(1.0, i, u0), _conv(U, U, i, 0, 0))
     G = _set(ctx.series[g], i, g_i)
     ctx.hidden_updates[g] = g_i
     ii = _index_over_i(i)
-    num = ivm.sub(ivm.mul(ii, _coef(U, i)), _conv(V, G, i, 1, 1, "j"))
-    rec = ivm.div(num, ivm.mul(ii, _coef(G, 0)))
-    return [ivm.where(i == 0, zero, rec)]
+    num = _sub(_mul(_coef(U, i), ii), _conv(V, G, i, 1, 1, "j"))
+    rec = _div(num, _mul(_coef(G, 0), ii))
+    return [_where(i == 0, zero, rec)]
 
 
 @series_rule("tanh")
 def _tanh_series(ctx, eqn, ins, outs, i):
-    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.tanh)
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.tanh, lambda v0, u0: ivm.sub_fast(1.0, el.sqr(v0)))
     g = ctx.hidden_key(eqn, "tanh_g")  # g = 1 - v^2, coefficients < i available
     G = ctx.series[g]
     ii = _index_over_i(i)
-    v_i = ivm.where(i == 0, zero, ivm.div(_conv(U, G, i, 1, 0, "j"), ii))
+    v_i = _where(i == 0, zero, _div_index(_conv(U, G, i, 1, 0, "j"), ii))
     V2 = _set(V, i, v_i)
-    ctx.hidden_updates[g] = ivm.sub(_const_at(1.0, i, u0), _conv(V2, V2, i, 0, 0))
+    ctx.hidden_updates[g] = _sub(_const_at(1.0, i, u0), _conv(V2, V2, i, 0, 0))
     return [v_i]
 
 
@@ -358,7 +584,7 @@ def _pow_series(ctx, eqn, ins, outs, i):
     (q,) = outs
     num = _const_at(1.0, i, _coef(U, 0))
     acc = _conv(ctx.series[q], prev, i, 0, 1)
-    return [ivm.div(ivm.sub(num, acc), _coef(prev, 0))]
+    return [_div(_sub(num, acc), _coef(prev, 0))]
 
 
 class _Ctx:
@@ -399,7 +625,34 @@ def _hidden_specs(prog):
     return specs
 
 
-def taylor_coefficients(f: Callable, x: Interval, order: int, *params) -> Interval:
+def _linear_eqn(eqn, coefs):
+    """A linear/structural primitive on coefficients: ``lift``'s rule on the values and,
+    vmapped over the trailing axis, on the tangents (float constants have zero tangent;
+    integer and boolean operands — indices, predicates — are shared)."""
+    vals = [_val(c) for c in coefs]
+    res = [_to_interval(r) for r in eval_eqn(eqn, vals)]
+    duals = [c for c in coefs if isinstance(c, Dual)]
+    if not duals:
+        return res
+    n = duals[0].d.shape[-1]
+    axes, targs = [], []
+    for c in coefs:
+        if isinstance(c, Dual):
+            axes.append(-1)
+            targs.append(c.d)
+        elif isinstance(c, Interval) or (not isinstance(c, (BoolInterval, IntInterval))
+                                         and jnp.issubdtype(jnp.result_type(c), jnp.floating)):
+            axes.append(None)
+            targs.append(_zero_like(as_interval(c)))
+        else:
+            axes.append(None)
+            targs.append(c)
+    tans = jax.vmap(lambda *a: [_to_interval(r) for r in eval_eqn(eqn, list(a))], in_axes=axes,
+                    out_axes=-1, axis_size=n)(*targs)
+    return [Dual(v, d) for v, d in zip(res, tans)]
+
+
+def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians: bool = False):
     """Enclosures of the normalised Taylor coefficients ``x[0..order]`` of ``x' = f(x, *params)``.
 
     Args:
@@ -409,11 +662,15 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params) -> Interv
             (a degenerate box gives the coefficients at a point).
         order: ``k``; coefficients ``0..k`` are returned.
         *params: parameters, arrays (exact) or :class:`Interval` s.
+        jacobians: also return ``∂x[i]/∂x(0)`` over the box, propagated as
+            ``n`` forward-mode tangents through the same series recurrences.
 
     Returns:
         :class:`Interval` of shape ``(order + 1, n)``: row ``i`` encloses
         ``x^{(i)}/i!`` for every initial state in ``x`` and parameter in
-        ``params``. ``jit``/``vmap``-able.
+        ``params``; with ``jacobians=True`` also an :class:`Interval`
+        ``(order + 1, n, n)`` whose ``[i, a, b]`` encloses ``∂x_a[i]/∂x_b(0)``.
+        ``jit``/``vmap``-able.
     """
     x = as_interval(x)
     n = x.shape[-1]
@@ -430,12 +687,17 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params) -> Interv
 
     def zeros(shape):
         z = jnp.zeros((K1,) + tuple(shape))
-        return Interval._raw(z, z)
+        s = Interval._raw(z, z)
+        if not jacobians:
+            return s
+        zt = jnp.zeros((K1,) + tuple(shape) + (n,))
+        return Dual(s, Interval._raw(zt, zt))
 
     series = {k: zeros(shapes[k]) for k in prog.dep}
     for spec, key in hidden_keys.items():
         series[key] = zeros(specs[spec])
-    series["x"] = _set(series["x"], 0, x)
+    eye = jnp.eye(n)
+    series["x"] = _set(series["x"], 0, Dual(x, Interval._raw(eye, eye)) if jacobians else x)
     out_key = prog.out_keys[0]
     if out_key not in prog.dep:
         raise TaylorError("ivjax.taylor: f does not depend on the state")
@@ -456,20 +718,19 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params) -> Interv
                 coefs = [_coef(cur[k], i) if k in prog.dep
                          else (_const_at(consts[k], i) if _is_float_key(consts, k) else consts[k])
                          for k in ins]
-                res = eval_eqn(eqn, coefs)  # lift's rule on single coefficients
+                res = _linear_eqn(eqn, coefs)
             for o, r in zip(outs, res):
-                cur[o] = _set(cur[o], i, _to_interval(r))
+                cur[o] = _set(cur[o], i, r if isinstance(r, Dual) else _to_interval(r))
             for hk, hv in ctx.hidden_updates.items():
                 cur[hk] = _set(cur[hk], i, hv)
             ctx.hidden_updates = {}
         # x[i+1] = f[i] / (i + 1)
-        fi = _coef(cur[out_key], i)
-        nxt = ivm.div(fi, (i + 1).astype(jnp.float64))
-        cur["x"] = _set(cur["x"], i + 1, nxt)
+        cur["x"] = _set(cur["x"], i + 1, _div_index(_coef(cur[out_key], i), (i + 1).astype(jnp.float64)))
         return cur
 
     series = lax.fori_loop(0, order, body, series)
-    return series["x"]
+    xs = series["x"]
+    return (xs.v, xs.d) if jacobians else xs
 
 
 def _is_float_key(consts, k):
@@ -510,16 +771,11 @@ def variational_system(f: Callable, n: int) -> Callable:
 def ode_taylor_kernel(f: Callable, x: Interval, order: int, *params):
     """Coefficients ``x[0..order]`` and Jacobians ``∂x[i]/∂x(0)`` over the box ``x``.
 
-    Returns ``(coeffs (order+1, n), jacobians (order+1, n, n))``.
+    Returns ``(coeffs (order+1, n), jacobians (order+1, n, n))`` (forward-mode
+    tangents through the series interpreter; :func:`variational_system` is the
+    dense formulation of the same quantity, kept as a cross-check).
     """
-    x = as_interval(x)
-    n = x.shape[-1]
-    eye = jnp.eye(n).reshape(-1)
-    z = Interval._raw(jnp.concatenate([x.lo, eye]), jnp.concatenate([x.hi, eye]))
-    s = taylor_coefficients(variational_system(f, n), z, order, *params)
-    coeffs = s[:, :n]
-    jacs = Interval._raw(s.lo[:, n:].reshape(order + 1, n, n), s.hi[:, n:].reshape(order + 1, n, n))
-    return coeffs, jacs
+    return taylor_coefficients(f, as_interval(x), order, *params, jacobians=True)
 
 
 def extend_parameters(f: Callable, n_state: int) -> Callable:
