@@ -54,7 +54,7 @@ from .elementary import (  # noqa: E402
 
 from .lift import LiftError, centered, lift  # noqa: E402
 from .paving import Paving  # noqa: E402
-from .ode import EnclosureError, ODEResult, integrate  # noqa: E402
+from .ode import EnclosureError, IntegratorConfig, ODEResult, integrate, integrate_boxes  # noqa: E402
 from .sivia import INNER, REJECTED, UNDETERMINED, SiviaResult, image_sp, sivia, sivia_test  # noqa: E402
 
 __version__ = "0.1.0"

@@ -1,0 +1,278 @@
+"""The batched integration core, runtime time-grid checks, tightness, and rigour regressions.
+
+Right-hand sides are module-level functions so that every test using one reuses the
+compiled kernel (the integrator's cache is keyed on the function object).
+"""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import mpmath
+import numpy as np
+import pytest
+
+import ivjax as iv
+from ivjax import Interval
+from ivjax.ode import ENCLOSURE_FAILED, INVALID_TIME_GRID, OK
+from ivjax.taylor import taylor_coefficients, variational_system
+
+mpmath.mp.dps = 30
+
+
+def rotation(x):
+    return jnp.stack([x[1], -x[0]])
+
+
+def van_der_pol(x):
+    return jnp.stack([x[1], (1 - x[0] ** 2) * x[1] - x[0]])
+
+
+def decay(x, p):
+    return -p * x
+
+
+def square(x):
+    return x**2
+
+
+def rotation_flow(q, t):
+    """Closed-form flow of ``rotation`` from ``q`` over time ``t`` (any sign)."""
+    return np.array([q[0] * np.cos(t) + q[1] * np.sin(t), -q[0] * np.sin(t) + q[1] * np.cos(t)])
+
+
+def corners_and_inner(lo, hi, n_inner=4, seed=0):
+    lo, hi = np.asarray(lo), np.asarray(hi)
+    d = lo.shape[0]
+    pts = [lo + (hi - lo) * np.array([(k >> i) & 1 for i in range(d)]) for k in range(2**d)]
+    return pts + list(np.random.default_rng(seed).uniform(lo, hi, (n_inner, d)))
+
+
+ROT_X0 = Interval(np.array([-0.1, 0.9]), np.array([0.1, 1.1]))
+ROT_T = np.linspace(0.0, 2.0, 9)
+
+
+# --- the batched core ------------------------------------------------------------------------
+
+
+def test_batched_core_equals_looped_single_box_calls():
+    rng = np.random.default_rng(3)
+    c = rng.uniform(-1, 1, (3, 2))
+    batch = Interval(c - 0.01, c + 0.01)
+    together = iv.integrate(rotation, batch, ROT_T)
+    for k in range(3):
+        alone = iv.integrate(rotation, batch[k], ROT_T)
+        np.testing.assert_array_equal(np.asarray(together.boxes.lo[k]), np.asarray(alone.boxes.lo))
+        np.testing.assert_array_equal(np.asarray(together.boxes.hi[k]), np.asarray(alone.boxes.hi))
+        assert int(together.status[k]) == int(alone.status) == OK
+    # and the core itself, under the caller's jit, gives the same boxes
+    cfg = iv.IntegratorConfig()
+    core = jax.jit(lambda b: iv.integrate_boxes(rotation, b, ROT_T, config=cfg))(batch)
+    np.testing.assert_array_equal(np.asarray(core.boxes.lo), np.asarray(together.boxes.lo))
+
+
+def test_config_is_validated_once_and_hashable():
+    assert hash(iv.IntegratorConfig()) == hash(iv.IntegratorConfig())
+    for bad in (dict(order=0), dict(order=2.5), dict(method="rk4"), dict(enclosure="x"), dict(min_step=-1.0),
+                dict(max_substeps=0), dict(remainder_tol=0.0)):
+        with pytest.raises(ValueError, match="IntegratorConfig"):
+            iv.IntegratorConfig(**bad)
+
+
+def test_backward_under_jit_contains_the_flow():
+    back_t = ROT_T[::-1].copy()
+    res = jax.jit(lambda t: iv.integrate(rotation, ROT_X0, t))(back_t)
+    assert int(res.status) == OK
+    lo, hi = np.asarray(res.boxes.lo), np.asarray(res.boxes.hi)
+    for q in corners_and_inner(ROT_X0.lo, ROT_X0.hi):
+        for k, tk in enumerate(back_t):
+            p = rotation_flow(q, tk - back_t[0])
+            assert np.all(lo[k] <= p) and np.all(p <= hi[k]), (k, lo[k], hi[k], p)
+    # the box at the last time is not the initial box (the direction was really used)
+    assert not np.allclose(lo[-1], np.asarray(ROT_X0.lo))
+
+
+@pytest.mark.parametrize("t", [[0.0, 0.5, 0.2, 1.0], [0.0, np.nan, 1.0], [0.0, 0.0, 1.0], [0.0, np.inf]])
+def test_invalid_time_grid_under_jit_is_a_status_and_the_whole_line(t):
+    res = jax.jit(lambda tt: iv.integrate(rotation, ROT_X0, tt))(jnp.asarray(t))
+    assert int(res.status) == INVALID_TIME_GRID
+    assert np.all(np.isneginf(np.asarray(res.boxes.lo))) and np.all(np.isposinf(np.asarray(res.boxes.hi)))
+    with pytest.raises(ValueError, match="strictly"):
+        iv.integrate(rotation, ROT_X0, np.asarray(t))
+
+
+def test_failure_leaves_the_whole_line_after_the_failure_time():
+    res = iv.integrate(square, Interval(np.array([1.0]), np.array([1.0])), np.array([0.0, 0.5, 1.5, 2.0]),
+                       order=6, method="qr", raise_on_failure=False)
+    assert int(res.status) == ENCLOSURE_FAILED and 0.9 < float(res.fail_time) < 1.0
+    lo, hi = np.asarray(res.boxes.lo), np.asarray(res.boxes.hi)
+    assert np.all(np.isfinite(lo[:2])) and lo[1, 0] <= 2.0 <= hi[1, 0]  # x(0.5) = 1/(1-0.5) = 2
+    assert np.all(np.isneginf(lo[2:])) and np.all(np.isposinf(hi[2:]))
+
+
+def test_uncertain_parameter_batch():
+    x0 = Interval(np.array([[1.0], [2.0]]), np.array([[1.1], [2.1]]))
+    p = Interval(np.array([[0.5], [1.0]]), np.array([[0.6], [1.1]]))
+    res = iv.integrate(decay, x0, np.linspace(0, 1, 5), p=p)
+    for b in range(2):
+        for q in (float(x0.lo[b, 0]), float(x0.hi[b, 0])):
+            for k in (float(p.lo[b, 0]), float(p.hi[b, 0])):
+                v = q * math.exp(-k)
+                assert float(res.boxes.lo[b, -1, 0]) <= v <= float(res.boxes.hi[b, -1, 0])
+
+
+# --- Jacobians as tangents -------------------------------------------------------------------
+
+
+def smooth(x):
+    return jnp.stack([x[1] * jnp.exp(-0.2 * x[0]) + (2.0 + x[0] * x[1]) ** -2,
+                      -jnp.sin(x[0]) + jnp.sqrt(3.0 + x[0]) / (1.0 + x[1] ** 2) - jnp.tanh(x[1]) + jnp.log(2.0 + x[0])])
+
+
+def test_tangent_jacobians_contain_the_true_ones_and_match_the_variational_system():
+    box = Interval(np.array([0.6, -0.4]), np.array([0.8, -0.2]))
+    c, J = taylor_coefficients(smooth, box, 5, jacobians=True)
+    eye = jnp.eye(2).reshape(-1)
+    z = Interval(jnp.concatenate([box.lo, eye]), jnp.concatenate([box.hi, eye]))
+    s = taylor_coefficients(variational_system(smooth, 2), z, 5)
+    Jv = Interval(s.lo[:, 2:].reshape(6, 2, 2), s.hi[:, 2:].reshape(6, 2, 2))
+    # both enclose the same quantity: they intersect, and contain sampled exact Jacobians
+    assert not np.any(np.asarray(iv.is_empty(iv.intersect(J, Jv))))
+    from jax.experimental import jet
+
+    def coeffs(z0):
+        cs = [smooth(z0)]
+        for k in range(1, 5):
+            _, ys = jet.jet(smooth, (z0,), (cs,), factorial_scaled=False)
+            cs.append(ys[k - 1] / (k + 1))
+        return jnp.stack(cs)
+
+    for q in np.random.default_rng(1).uniform([0.6, -0.4], [0.8, -0.2], (4, 2)):
+        ref = np.asarray(jax.jacfwd(coeffs)(jnp.asarray(q)))
+        tol = 1e-12 * (1 + np.abs(ref))
+        assert np.all(np.asarray(J.lo)[1:] <= ref + tol) and np.all(ref - tol <= np.asarray(J.hi)[1:])
+    # the plain coefficients are the same with or without tangents
+    np.testing.assert_array_equal(np.asarray(c.lo), np.asarray(taylor_coefficients(smooth, box, 5).lo))
+
+
+# --- tightness -------------------------------------------------------------------------------
+
+
+def rk4_flow(f, pts, t_end, dt=1e-3):
+    """High-accuracy float reference (RK4, 5000 steps): the sampled hull is a lower bound
+    of the true hull up to its own tiny error."""
+    x = np.array(pts, dtype=float)
+    n = int(round(t_end / dt))
+    for _ in range(n):
+        k1 = f(x); k2 = f(x + dt / 2 * k1); k3 = f(x + dt / 2 * k2); k4 = f(x + dt * k3)  # noqa: E702
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+def test_van_der_pol_final_widths_within_ten_percent_of_the_true_hull():
+    lo, hi = np.array([1.4, 2.4]) - 5e-4, np.array([1.4, 2.4]) + 5e-4
+    res = iv.integrate(van_der_pol, Interval(lo, hi), np.linspace(0, 5, 51))
+    # boundary samples of the initial box: the image of the boundary bounds the image
+    s = np.linspace(0, 1, 41)
+    edges = np.concatenate([np.stack([lo[0] + (hi[0] - lo[0]) * s, np.full_like(s, v)], 1) for v in (lo[1], hi[1])]
+                           + [np.stack([np.full_like(s, v), lo[1] + (hi[1] - lo[1]) * s], 1) for v in (lo[0], hi[0])])
+    vdp_np = lambda x: np.stack([x[:, 1], (1 - x[:, 0] ** 2) * x[:, 1] - x[:, 0]], 1)  # noqa: E731
+    end = rk4_flow(vdp_np, edges, 5.0)
+    blo, bhi = np.asarray(res.boxes.lo[-1]), np.asarray(res.boxes.hi[-1])
+    assert np.all(blo <= end.min(0)) and np.all(end.max(0) <= bhi)
+    ratio = (bhi - blo) / (end.max(0) - end.min(0))
+    assert np.all(ratio <= 1.10), ratio
+
+
+# --- rigour regressions ----------------------------------------------------------------------
+
+
+def test_exp_near_overflow_encloses_the_true_value():
+    mpmath.mp.dps = 40
+    xs = np.concatenate([[709.4598891085554, 709.0897, 709.7827], np.linspace(709.0, 709.78, 400)])
+    r = iv.exp(Interval(xs, xs))
+    for x, lo_, hi_ in zip(xs, np.asarray(r.lo), np.asarray(r.hi)):
+        assert mpmath.mpf(float(lo_)) <= mpmath.exp(mpmath.mpf(float(x))) <= mpmath.mpf(float(hi_)), x
+    assert float(r.lo[0]) < 1.31e308  # not the largest float
+    mpmath.mp.dps = 30
+
+
+def step(x):
+    return jnp.where(x[0] > 0.3, 1.0, 0.0) + x[1]
+
+
+def floors(x):
+    return jnp.floor(4 * x[0]) + x[1]
+
+
+def signs(x):
+    return jnp.sign(x[0] - 0.3) * (1 + x[1] ** 2)
+
+
+@pytest.mark.parametrize("f", [step, floors, signs], ids=["where", "floor", "sign"])
+def test_centered_and_both_forms_never_exclude_points_of_discontinuous_functions(f):
+    box = Interval(np.array([0.0, 0.0]), np.array([1.0, 1.0]))
+    pts = np.random.default_rng(0).uniform(0, 1, (20000, 2))
+    vals = np.asarray(jax.vmap(f)(jnp.asarray(pts)))
+    # one enclosure over many small boxes straddling the jumps
+    c = np.random.default_rng(1).uniform(0.05, 0.95, (200, 2))
+    boxes = Interval(c - 0.05, c + 0.05)
+    enc = jax.vmap(iv.centered(f))(boxes)
+    inside = np.all((pts[:, None, :] >= np.asarray(boxes.lo)[None]) & (pts[:, None, :] <= np.asarray(boxes.hi)[None]),
+                    -1)
+    for k in range(200):
+        v = vals[inside[:, k]]
+        assert np.all(np.asarray(enc.lo)[k] <= v) and np.all(v <= np.asarray(enc.hi)[k])
+    # SIVIA with form='both': every true solution lies in the outer approximation
+    Y = Interval(np.array([0.9]), np.array([1.2]))
+    res = iv.sivia(f, box, Y, 0.02, form="both")
+    sols = pts[(vals >= 0.9) & (vals <= 1.2)]
+    pav = res.paving
+    lo_all = np.concatenate([pav.inner_lo, pav.boundary_lo])
+    hi_all = np.concatenate([pav.inner_hi, pav.boundary_hi])
+    covered = np.any(np.all((sols[:, None, :] >= lo_all[None]) & (sols[:, None, :] <= hi_all[None]), -1), 1)
+    assert covered.all(), int((~covered).sum())
+
+
+def ring(x):
+    return x[0] ** 2 + x[1] ** 2
+
+
+def test_sivia_reuses_its_compiled_test_across_calls():
+    from ivjax.sivia import _inclusion_kernel
+
+    X0 = Interval(np.array([-2.0, -2.0]), np.array([2.0, 2.0]))
+    a = iv.sivia(ring, X0, Interval(np.array([1.0]), np.array([2.0])), 0.1)
+    kernel = _inclusion_kernel(ring, "natural")
+    compiled = kernel._cache_size()
+    b = iv.sivia(ring, X0, Interval(np.array([0.5]), np.array([3.0])), 0.1)
+    assert _inclusion_kernel(ring, "natural") is kernel
+    assert kernel._cache_size() == compiled  # the new target box is a runtime argument
+    assert b.paving.inner_volume > a.paving.inner_volume
+
+
+def pair(x):
+    return jnp.stack([x[0] + x[1], x[0] * x[1]])
+
+
+def test_image_sp_checks_eps_and_form_and_intersects_for_both():
+    X = Interval(np.array([0.0, 0.0]), np.array([1.0, 1.0]))
+    for eps in (0.0, -1.0, np.nan):
+        with pytest.raises(ValueError, match="eps"):
+            iv.image_sp(pair, X, eps)
+    with pytest.raises(ValueError, match="form"):
+        iv.image_sp(pair, X, 0.1, form="foo")
+    from ivjax.sivia import _batched_inclusion
+
+    c = np.random.default_rng(2).uniform(0.1, 0.9, (50, 2))
+    boxes = Interval(c - 0.1, c + 0.1)
+    both = _batched_inclusion(pair, "both")(boxes)
+    expect = iv.intersect(_batched_inclusion(pair, "natural")(boxes), _batched_inclusion(pair, "centered")(boxes))
+    np.testing.assert_array_equal(np.asarray(both.lo), np.asarray(expect.lo))
+    np.testing.assert_array_equal(np.asarray(both.hi), np.asarray(expect.hi))
+    pav = iv.image_sp(pair, X, 0.1, form="both").paving
+    pts = np.random.default_rng(3).uniform(0, 1, (2000, 2))
+    img = np.stack([pts[:, 0] + pts[:, 1], pts[:, 0] * pts[:, 1]], 1)
+    lo_all = np.concatenate([pav.inner_lo, pav.boundary_lo])
+    hi_all = np.concatenate([pav.inner_hi, pav.boundary_hi])
+    assert np.all(np.any(np.all((img[:, None] >= lo_all[None]) & (img[:, None] <= hi_all[None]), -1), 1))
