@@ -48,12 +48,25 @@ def stack_loop(test, X0, eps):
     return n_eval, leaves
 
 
-def run(name, test, X0, eps, rows):
+def annulus(x):
+    return x[0] ** 2 + x[1] ** 2
+
+
+EXP_T = jnp.arange(1.0, 11.0)
+
+
+def expmodel(p):
+    return 20.0 * jnp.exp(-p[0] * EXP_T) - 8.0 * jnp.exp(-p[1] * EXP_T)
+
+
+def run(name, f, X0, Y, eps, rows):
+    """Times the public ``iv.sivia`` call (what users call): first call (compiles) and a
+    second call with the same ``f`` (must not recompile)."""
     t = time.perf_counter()
-    iv.sivia_test(test, X0, eps)
+    iv.sivia(f, X0, Y, eps)
     first = time.perf_counter() - t
     t = time.perf_counter()
-    res = iv.sivia_test(test, X0, eps)
+    res = iv.sivia(f, X0, Y, eps)
     warm = time.perf_counter() - t
     p = res.paving
     row = {"problem": name, "eps": eps, "first_call_s": first, "warm_s": warm, "boxes_evaluated": res.boxes_evaluated,
@@ -68,15 +81,13 @@ def run(name, test, X0, eps, rows):
 def main():
     rows = []
     X0 = iv.Interval(np.array([-3.0, -3.0]), np.array([3.0, 3.0]))
-    ring = inclusion_test(jax.vmap(iv.lift(lambda x: jnp.atleast_1d(x[0] ** 2 + x[1] ** 2))),
-                          iv.Interval(np.array([1.0]), np.array([2.0])))
+    Y_ring = iv.Interval(np.array([1.0]), np.array([2.0]))
+    ring = inclusion_test(jax.vmap(iv.lift(lambda x: jnp.atleast_1d(annulus(x)))), Y_ring)  # for the stack loop
     for eps in (1e-2, 1e-3, 1e-4):
-        run("annulus", ring, X0, eps, rows)
-    t = jnp.arange(1.0, 11.0)
+        run("annulus", annulus, X0, Y_ring, eps, rows)
     Y = iv.Interval(np.array([4.5, 0.67, -1, -1.7, -1.9, -1.8, -1.6, -1.4, -1.2, -1]),
                     np.array([7.5, 4.6, 2.8, 1.7, 0.93, 0.5, 0.24, 0.09, 0.0089, -0.031]))
-    expm = inclusion_test(jax.vmap(iv.lift(lambda p: 20.0 * jnp.exp(-p[0] * t) - 8.0 * jnp.exp(-p[1] * t))), Y)
-    run("expmodel", expm, iv.Interval(np.zeros(2), np.ones(2)), 1e-3, rows)
+    run("expmodel", expmodel, iv.Interval(np.zeros(2), np.ones(2)), Y, 1e-3, rows)
 
     stack_loop(ring, X0, 0.1)  # compile
     t0 = time.perf_counter()

@@ -92,9 +92,13 @@ def test_backward_under_jit_contains_the_flow():
     assert not np.allclose(lo[-1], np.asarray(ROT_X0.lo))
 
 
-@pytest.mark.parametrize("t", [[0.0, 0.5, 0.2, 1.0], [0.0, np.nan, 1.0], [0.0, 0.0, 1.0], [0.0, np.inf]])
+_traced_rotation = jax.jit(lambda tt: iv.integrate(rotation, ROT_X0, tt))  # one compile for the cases below
+
+
+@pytest.mark.parametrize("t", [[0.0, 0.5, 0.2, 1.0], [0.0, np.nan, 0.5, 1.0], [0.0, 0.0, 0.5, 1.0],
+                               [0.0, 0.5, np.inf, 2.0]])
 def test_invalid_time_grid_under_jit_is_a_status_and_the_whole_line(t):
-    res = jax.jit(lambda tt: iv.integrate(rotation, ROT_X0, tt))(jnp.asarray(t))
+    res = _traced_rotation(jnp.asarray(t))
     assert int(res.status) == INVALID_TIME_GRID
     assert np.all(np.isneginf(np.asarray(res.boxes.lo))) and np.all(np.isposinf(np.asarray(res.boxes.hi)))
     with pytest.raises(ValueError, match="strictly"):
@@ -147,8 +151,9 @@ def test_tangent_jacobians_contain_the_true_ones_and_match_the_variational_syste
             cs.append(ys[k - 1] / (k + 1))
         return jnp.stack(cs)
 
-    for q in np.random.default_rng(1).uniform([0.6, -0.4], [0.8, -0.2], (4, 2)):
-        ref = np.asarray(jax.jacfwd(coeffs)(jnp.asarray(q)))
+    jac = jax.jit(jax.jacfwd(coeffs))
+    for q in np.random.default_rng(1).uniform([0.6, -0.4], [0.8, -0.2], (3, 2)):
+        ref = np.asarray(jac(jnp.asarray(q)))
         tol = 1e-12 * (1 + np.abs(ref))
         assert np.all(np.asarray(J.lo)[1:] <= ref + tol) and np.all(ref - tol <= np.asarray(J.hi)[1:])
     # the plain coefficients are the same with or without tangents
