@@ -31,9 +31,13 @@ depend on the state (parameters, constants) are folded once, with
 :mod:`ivjax.lift`'s interval rules, before the loop.
 
 The Jacobians ``∂x[i]/∂x(0)`` needed by the mean-value and Lohner steps are
-the Taylor coefficients of the variational equation ``V' = J_f(x) V``,
-``V(0) = I``, obtained by running the same interpreter on the augmented
-system (:func:`variational_system`).
+forward-mode tangents carried through the same recurrences (``jacobians=True``:
+every series holds a :class:`Dual`, value plus ``n`` tangent directions, and each
+rule applies the product, quotient and chain rules in interval arithmetic). This
+is ``n`` directions per primitive instead of the ``n²`` series of the dense
+variational system ``V' = J_f V`` (:func:`variational_system`, kept as a
+cross-check). The series arithmetic uses the bulk kernels of ``ivjax.interval``
+(rigorous for finite operands; callers reject non-finite results).
 
 ``jax.experimental.jet`` is the point reference: the tests check that the
 series at degenerate boxes contain jet's point series.
