@@ -35,10 +35,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._rounding import (
-    down_finite,
-    up_finite,
     INF,
     down,
+    down_finite,
     down_unless,
     enclose_fraction,
     product_is_exact,
@@ -46,6 +45,7 @@ from ._rounding import (
     sanitize_lo,
     sum_is_exact,
     up,
+    up_finite,
     up_unless,
 )
 
@@ -515,12 +515,12 @@ def div_fast(x, y) -> Interval:
 # ``down_finite``/``up_finite``, see ``_rounding``). With a non-finite operand they
 # return an infinite or NaN bound (XLA's min/max propagate NaN), so a caller must check
 # the finiteness of what it builds from them and reject the result otherwise: the
-# integrator treats a step with any non-finite bound as not proved.
+# integrator treats a step with any non-finite bound as not proved. Operands are
+# Intervals (or a point array ``c`` where named); shapes broadcast as in numpy.
 
 
 def mul_bulk(x: Interval, y: Interval) -> Interval:
     """``[x] * [y]`` for finite operands (see the note above)."""
-    x, y = _broadcast(as_interval(x), as_interval(y))
     p1, p2, p3, p4 = x.lo * y.lo, x.lo * y.hi, x.hi * y.lo, x.hi * y.hi
     lo = jnp.minimum(jnp.minimum(p1, p2), jnp.minimum(p3, p4))
     hi = jnp.maximum(jnp.maximum(p1, p2), jnp.maximum(p3, p4))

@@ -328,10 +328,21 @@ def centered(f: Callable) -> Callable:
     jumps_cache: dict = {}
 
     def has_jumps(x, args, kwargs):
-        key = (x.shape, len(args))
-        if key not in jumps_cache:
-            closed = jax.make_jaxpr(lambda z: f(z, *args, **kwargs))(jax.ShapeDtypeStruct(x.shape, jnp.float64))
-            jumps_cache[key] = discontinuities(closed.jaxpr, [True])
+        # keyed like lift's trace cache: array arguments by shape and dtype, the rest by value
+        leaves, tree = jax.tree_util.tree_flatten((args, kwargs), is_leaf=lambda v: isinstance(v, Interval))
+        sig = tuple((jnp.shape(v), str(jnp.result_type(v))) if isinstance(v, Interval) or _is_array_leaf(v) else v
+                    for v in leaves)
+        try:
+            key = hash((x.shape, tree, sig)) and (x.shape, tree, sig)
+        except TypeError:
+            key = None
+        if key is None or key not in jumps_cache:
+            std = jax.ShapeDtypeStruct(x.shape, jnp.float64)
+            closed = jax.make_jaxpr(lambda z: f(z, *args, **kwargs))(std)
+            found = discontinuities(closed.jaxpr, [True])
+            if key is None:
+                return found
+            jumps_cache[key] = found
         return jumps_cache[key]
 
     @functools.wraps(f)

@@ -68,7 +68,7 @@ class TaylorError(NotImplementedError):
 
 
 # primitives whose coefficient i depends only on the inputs' coefficient i
-LINEAR = {"add", "add_any", "sub", "neg", "broadcast_in_dim", "reshape", "squeeze", "expand_dims", "slice",
+LINEAR = {"broadcast_in_dim", "reshape", "squeeze", "expand_dims", "slice",
           "concatenate", "stack", "transpose", "reduce_sum", "convert_element_type", "copy", "copy_p",
           "dynamic_slice", "gather", "rev", "pad", "select_n", "split"}
 INLINE = {"pjit", "jit", "closed_call", "core_call", "custom_jvp_call", "custom_vjp_call",
@@ -160,14 +160,13 @@ def _iv(a) -> Interval:
 
 
 def _add(a, b):
-    if isinstance(a, Dual) or isinstance(b, Dual):
-        v = ivm.add_bulk(*ivm._broadcast(_iv(_val(a)), _iv(_val(b))))
-        da, db = (a.d if isinstance(a, Dual) else None), (b.d if isinstance(b, Dual) else None)
-        d = ivm.add_bulk(*ivm._broadcast(da, db)) if da is not None and db is not None else (
-            da if da is not None else db)
-        return Dual(v, ivm._broadcast(d, Interval._raw(jnp.zeros(v.shape + d.shape[-1:]),
-                                                       jnp.zeros(v.shape + d.shape[-1:])))[0])
-    return ivm.add_bulk(*ivm._broadcast(_iv(a), _iv(b)))
+    v = ivm.add_bulk(_iv(_val(a)), _iv(_val(b)))
+    ds = [x.d for x in (a, b) if isinstance(x, Dual)]
+    if not ds:
+        return v
+    d = ds[0] if len(ds) == 1 else ivm.add_bulk(*ds)
+    shape = v.shape + d.shape[-1:]  # a constant term has zero tangents
+    return Dual(v, Interval._raw(jnp.broadcast_to(d.lo, shape), jnp.broadcast_to(d.hi, shape)))
 
 
 def _neg(a):
@@ -192,8 +191,7 @@ def _mul(a, b):
             return Dual(ivm.scale_bulk(a.v, c), ivm.scale_bulk(a.d, c[..., None]))
         return ivm.scale_bulk(_iv(a), c)
     if isinstance(a, Dual) and isinstance(b, Dual):
-        return Dual(ivm.mul_bulk(a.v, b.v),
-                    ivm.add_bulk(*ivm._broadcast(ivm.mul_bulk(a.d, _tan(b.v)), ivm.mul_bulk(_tan(a.v), b.d))))
+        return Dual(ivm.mul_bulk(a.v, b.v), ivm.add_bulk(ivm.mul_bulk(a.d, _tan(b.v)), ivm.mul_bulk(_tan(a.v), b.d)))
     if isinstance(a, Dual) or isinstance(b, Dual):
         x, c = (a, b) if isinstance(a, Dual) else (b, a)
         return Dual(ivm.mul_bulk(x.v, c), ivm.mul_bulk(x.d, _tan(c)))
@@ -201,9 +199,8 @@ def _mul(a, b):
 
 
 def _div_index(a, c):
-    """``a / c`` for a positive exact point ``c`` (``i``, ``i + 1``)."""
-    return _map(lambda x: ivm.div_by_positive_bulk(x, c), a) if not isinstance(a, Dual) else Dual(
-        ivm.div_by_positive_bulk(a.v, c), ivm.div_by_positive_bulk(a.d, c))
+    """``a / c`` for a positive exact point ``c`` (``i``, ``i + 1``; a scalar)."""
+    return _map(lambda x: ivm.div_by_positive_bulk(x, c), a)
 
 
 def _div(a, b):
@@ -213,7 +210,7 @@ def _div(a, b):
     if not b_dual:
         return Dual(q, ivm.div_fast(a.d, _tan(_iv(b)))) if isinstance(a, Dual) else q
     wq = ivm.mul_bulk(_tan(q), b.d)
-    num = ivm.sub_bulk(*ivm._broadcast(a.d, wq)) if isinstance(a, Dual) else -wq
+    num = ivm.sub_bulk(a.d, wq) if isinstance(a, Dual) else -wq
     return Dual(q, ivm.div_fast(num, _tan(b.v)))
 
 
@@ -266,7 +263,7 @@ def _set(S, i, v):
         if not isinstance(v, Dual):
             v = Dual(as_interval(v), _zero_tangent(as_interval(v), S.d.shape[-1]))
         return Dual(_set_iv(S.v, i, v.v), _set_iv(S.d, i, v.d))
-    return _set_iv(S, i, _val(v) if isinstance(v, Dual) else v)
+    return _set_iv(S, i, _val(v))
 
 
 def _align(S: Interval, nd: int) -> Interval:
@@ -352,11 +349,10 @@ class _Program:
         return vals
 
 
-def _const_at(c, i, shape_like=None) -> Interval:
-    """Series coefficient ``i`` of a constant: ``c`` at ``i = 0``, else 0."""
+def _const_at(c, i) -> Interval:
+    """Series coefficient ``i`` of a constant: ``c`` at ``i = 0``, else 0 (the series
+    algebra broadcasts it against the other operand)."""
     c = as_interval(c)
-    if shape_like is not None:
-        c = ivm._broadcast(c, _val(shape_like))[0]
     z = jnp.zeros(c.shape)
     return Interval._raw(jnp.where(i == 0, c.lo, z), jnp.where(i == 0, c.hi, z))
 
@@ -378,8 +374,11 @@ def _shape_of(eqn):
 
 
 def _coef_or_const(ctx, k, i):
-    """Coefficient ``i`` of key ``k``: its series, or a float constant's (``c`` at order 0)."""
-    return _coef(ctx.series[k], i) if not ctx.is_const(k) else _const_at(ctx.val(k), i)
+    """Coefficient ``i`` of key ``k``: its series'; a float constant's (``c`` at order 0,
+    else 0); an integer or boolean constant (index, predicate) as it is."""
+    if not ctx.is_const(k):
+        return _coef(ctx.series[k], i)
+    return _const_at(ctx.val(k), i) if _is_float_key(ctx.consts, k) else ctx.val(k)
 
 
 @series_rule("add", "add_any", "sub")
@@ -403,7 +402,7 @@ def _mul_series(ctx, eqn, ins, outs, i):
 
 
 def _dot_one(eqn, x: Interval, y: Interval) -> Interval:
-    return dot_general_intervals(eqn, _iv(x), _iv(y), mul=lambda p, q: ivm.mul_bulk(p, q))
+    return dot_general_intervals(eqn, _iv(x), _iv(y), mul=ivm.mul_bulk)
 
 
 def _dot(eqn, a, b, batched: bool):
@@ -450,7 +449,7 @@ def _div_series(ctx, eqn, ins, outs, i):
     a, b = ins
     (q,) = outs
     Q = ctx.series[q]
-    num = _coef(ctx.series[a], i) if not ctx.is_const(a) else _const_at(ctx.val(a), i, _coef(Q, 0))
+    num = _coef_or_const(ctx, a, i)
     if ctx.is_const(b):
         return [_div(num, as_interval(ctx.val(b)))]
     B = ctx.series[b]
@@ -547,7 +546,7 @@ def _atan_series(ctx, eqn, ins, outs, i):
     U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.atan,
                                   lambda v0, u0: ivm.div_fast(1.0, ivm.add_fast(1.0, el.sqr(u0))))
     g = ctx.hidden_key(eqn, "atan_g")  # g = 1 + u^2, coefficient i computed first
-    g_i = _add(_const_at(1.0, i, u0), _conv(U, U, i, 0, 0))
+    g_i = _add(_const_at(1.0, i), _conv(U, U, i, 0, 0))
     G = _set(ctx.series[g], i, g_i)
     ctx.hidden_updates[g] = g_i
     ii = _index_over_i(i)
@@ -564,7 +563,7 @@ def _tanh_series(ctx, eqn, ins, outs, i):
     ii = _index_over_i(i)
     v_i = _where(i == 0, zero, _div_index(_conv(U, G, i, 1, 0, "j"), ii))
     V2 = _set(V, i, v_i)
-    ctx.hidden_updates[g] = _sub(_const_at(1.0, i, u0), _conv(V2, V2, i, 0, 0))
+    ctx.hidden_updates[g] = _sub(_const_at(1.0, i), _conv(V2, V2, i, 0, 0))
     return [v_i]
 
 
@@ -574,7 +573,7 @@ def _pow_series(ctx, eqn, ins, outs, i):
     n = 2 if eqn.primitive.name == "square" else int(eqn.params["y"])
     U = ctx.series[u]
     if n == 0:
-        return [_const_at(1.0, i, _coef(U, 0))]
+        return [_const_at(1.0, i)]
     m = abs(n)
     # u^m by a chain of hidden series u^2, u^3, ..., u^m (small m in models)
     prev = U
@@ -586,7 +585,7 @@ def _pow_series(ctx, eqn, ins, outs, i):
     if n > 0:
         return [_coef(prev, i)]
     (q,) = outs
-    num = _const_at(1.0, i, _coef(U, 0))
+    num = _const_at(1.0, i)
     acc = _conv(ctx.series[q], prev, i, 0, 1)
     return [_div(_sub(num, acc), _coef(prev, 0))]
 
@@ -707,22 +706,16 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians
         raise TaylorError("ivjax.taylor: f does not depend on the state")
 
     def body(i, series):
-        ctx = _Ctx(prog, series, consts, hidden_keys)
-        cur = dict(series)
-        ctx.series = cur
+        ctx = _Ctx(prog, dict(series), consts, hidden_keys)
+        cur = ctx.series
         for eqn, ins, outs in prog.ops:
             if not any(k in prog.dep for k in ins):
                 continue
             name = eqn.primitive.name
             if name in SERIES_RULES:
                 res = SERIES_RULES[name](ctx, eqn, ins, outs, i)
-            else:
-                # linear/structural: a float constant contributes to coefficient 0 only;
-                # integer/boolean constants (indices, predicates) pass through
-                coefs = [_coef(cur[k], i) if k in prog.dep
-                         else (_const_at(consts[k], i) if _is_float_key(consts, k) else consts[k])
-                         for k in ins]
-                res = _linear_eqn(eqn, coefs)
+            else:  # linear / structural: lift's rule on the coefficients
+                res = _linear_eqn(eqn, [_coef_or_const(ctx, k, i) for k in ins])
             for o, r in zip(outs, res):
                 cur[o] = _set(cur[o], i, r if isinstance(r, Dual) else _to_interval(r))
             for hk, hv in ctx.hidden_updates.items():
