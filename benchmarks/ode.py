@@ -102,7 +102,7 @@ def main():
         widths_case("lotka_volterra", lv, lv_np, [5.0, 2.0], 1e-3, 5.0, 100, 8, rows, method)
         widths_case("rotation", rot, rot_np, [0.0, 1.0], 0.2, 2 * np.pi, 40, 8, rows, method)
 
-    with open(os.path.join(HERE, "..", "..", "shared", "data", "dornier28_standin.json")) as fh:
+    with open(os.path.join(os.path.dirname(iv.__file__), "data", "dornier28_standin.json")) as fh:
         consts = json.load(fh)["constants"]
     f6 = flight_rhs(consts)
     z = iv.Interval(np.array([28.4771, 0.1094, -0.004, -0.0384, 1.7, 3.8]),
