@@ -219,7 +219,10 @@ def test_blow_up_gives_a_clear_error():
         iv.integrate(square, point(1.0), np.array([0.0, 0.5, 1.5]), order=6, method="qr")
     res = iv.integrate(square, point(1.0), np.array([0.0, 0.5, 1.5]), order=6, method="qr", raise_on_failure=False)
     assert int(res.status) == iv.ode.ENCLOSURE_FAILED and 0.9 < float(res.fail_time) < 1.0
-    assert np.all(np.isfinite(np.asarray(res.boxes.lo)[:2]))
+    lo, hi = np.asarray(res.boxes.lo), np.asarray(res.boxes.hi)
+    assert np.all(np.isfinite(lo[:2])) and lo[1, 0] <= 2.0 <= hi[1, 0]  # x(0.5) = 1/(1-0.5) = 2
+    # after the failure the box is the whole line, never a stale finite box
+    assert np.isneginf(lo[2, 0]) and np.isposinf(hi[2, 0])
 
 
 def test_high_order_enclosure_allows_long_steps_and_contains_the_flow():

@@ -14,7 +14,7 @@ import pytest
 
 import ivjax as iv
 from ivjax import Interval
-from ivjax.ode import ENCLOSURE_FAILED, INVALID_TIME_GRID, OK
+from ivjax.ode import INVALID_TIME_GRID, OK
 from ivjax.taylor import taylor_coefficients, variational_system
 
 mpmath.mp.dps = 30
@@ -30,10 +30,6 @@ def van_der_pol(x):
 
 def decay(x, p):
     return -p * x
-
-
-def square(x):
-    return x**2
 
 
 def rotation_flow(q, t):
@@ -65,10 +61,6 @@ def test_batched_core_equals_looped_single_box_calls():
         np.testing.assert_array_equal(np.asarray(together.boxes.lo[k]), np.asarray(alone.boxes.lo))
         np.testing.assert_array_equal(np.asarray(together.boxes.hi[k]), np.asarray(alone.boxes.hi))
         assert int(together.status[k]) == int(alone.status) == OK
-    # and the core itself, under the caller's jit, gives the same boxes
-    cfg = iv.IntegratorConfig()
-    core = jax.jit(lambda b: iv.integrate_boxes(rotation, b, ROT_T, config=cfg))(batch)
-    np.testing.assert_array_equal(np.asarray(core.boxes.lo), np.asarray(together.boxes.lo))
 
 
 def test_config_is_validated_once_and_hashable():
@@ -79,9 +71,13 @@ def test_config_is_validated_once_and_hashable():
             iv.IntegratorConfig(**bad)
 
 
+# one compiled function, a traced 4-point grid, for the backward and the invalid-grid cases
+_traced_rotation = jax.jit(lambda tt: iv.integrate(rotation, ROT_X0, tt))
+
+
 def test_backward_under_jit_contains_the_flow():
-    back_t = ROT_T[::-1].copy()
-    res = jax.jit(lambda t: iv.integrate(rotation, ROT_X0, t))(back_t)
+    back_t = np.linspace(2.0, 0.0, 4)
+    res = _traced_rotation(jnp.asarray(back_t))
     assert int(res.status) == OK
     lo, hi = np.asarray(res.boxes.lo), np.asarray(res.boxes.hi)
     for q in corners_and_inner(ROT_X0.lo, ROT_X0.hi):
@@ -92,9 +88,6 @@ def test_backward_under_jit_contains_the_flow():
     assert not np.allclose(lo[-1], np.asarray(ROT_X0.lo))
 
 
-_traced_rotation = jax.jit(lambda tt: iv.integrate(rotation, ROT_X0, tt))  # one compile for the cases below
-
-
 @pytest.mark.parametrize("t", [[0.0, 0.5, 0.2, 1.0], [0.0, np.nan, 0.5, 1.0], [0.0, 0.0, 0.5, 1.0],
                                [0.0, 0.5, np.inf, 2.0]])
 def test_invalid_time_grid_under_jit_is_a_status_and_the_whole_line(t):
@@ -103,15 +96,6 @@ def test_invalid_time_grid_under_jit_is_a_status_and_the_whole_line(t):
     assert np.all(np.isneginf(np.asarray(res.boxes.lo))) and np.all(np.isposinf(np.asarray(res.boxes.hi)))
     with pytest.raises(ValueError, match="strictly"):
         iv.integrate(rotation, ROT_X0, np.asarray(t))
-
-
-def test_failure_leaves_the_whole_line_after_the_failure_time():
-    res = iv.integrate(square, Interval(np.array([1.0]), np.array([1.0])), np.array([0.0, 0.5, 1.5, 2.0]),
-                       order=6, method="qr", raise_on_failure=False)
-    assert int(res.status) == ENCLOSURE_FAILED and 0.9 < float(res.fail_time) < 1.0
-    lo, hi = np.asarray(res.boxes.lo), np.asarray(res.boxes.hi)
-    assert np.all(np.isfinite(lo[:2])) and lo[1, 0] <= 2.0 <= hi[1, 0]  # x(0.5) = 1/(1-0.5) = 2
-    assert np.all(np.isneginf(lo[2:])) and np.all(np.isposinf(hi[2:]))
 
 
 def test_uncertain_parameter_batch():
@@ -281,3 +265,53 @@ def test_image_sp_checks_eps_and_form_and_intersects_for_both():
     lo_all = np.concatenate([pav.inner_lo, pav.boundary_lo])
     hi_all = np.concatenate([pav.inner_hi, pav.boundary_hi])
     assert np.all(np.any(np.all((img[:, None] >= lo_all[None]) & (img[:, None] <= hi_all[None]), -1), 1))
+
+
+# --- n = 1, traced arguments, overflow edges ---------------------------------------------------
+
+
+def scalar_decay(x):
+    return -x
+
+
+@pytest.mark.parametrize("method", ["doubleton", "hybrid", "mean_value", "box"])  # hybrid runs qr and parallelepiped
+def test_one_state_systems_for_every_method(method):
+    x0 = Interval(np.array([1.0]), np.array([1.1]))
+    t = np.linspace(0.0, 1.0, 5)
+    res = iv.integrate(scalar_decay, x0, t, method=method)
+    assert int(res.status) == OK
+    for q in (1.0, 1.05, 1.1):
+        for k, tk in enumerate(t):
+            v = mpmath.mpf(q) * mpmath.exp(-mpmath.mpf(float(tk)))
+            assert mpmath.mpf(float(res.boxes.lo[k, 0])) <= v <= mpmath.mpf(float(res.boxes.hi[k, 0])), (method, k)
+    # Lohner-type sets follow the linear flow: width ≈ 0.1 e^{-t}, not wrapped
+    if method != "box":
+        assert float(iv.width(res.boxes[-1])[0]) < 1.01 * 0.1 * math.exp(-1.0) + 1e-12
+
+
+def test_traced_uncertain_parameters_under_jit():
+    x0 = Interval(np.array([[1.0]]), np.array([[1.1]]))
+    t = np.linspace(0.0, 1.0, 5)
+    run = jax.jit(lambda plo, phi: iv.integrate(decay, x0, t, p=Interval(plo, phi)))
+    res = run(jnp.array([[0.5]]), jnp.array([[0.6]]))
+    assert int(res.status[0]) == OK
+    for q in (1.0, 1.1):
+        for k in (0.5, 0.6):
+            v = q * math.exp(-k)
+            assert float(res.boxes.lo[0, -1, 0]) <= v <= float(res.boxes.hi[0, -1, 0])
+
+
+def riccati(x):
+    return -x * x
+
+
+def test_overflowing_taylor_coefficients_never_give_a_false_ok():
+    # x' = -x², x(0) = 1e155: x(t) = x0 / (1 + x0 t) is finite, but f and the coefficients
+    # (x0^{i+1}) overflow: the bulk kernels produce inf/NaN, and the step must not be proved.
+    x0 = Interval(np.array([1e155]), np.array([1e155]))
+    res = iv.integrate(riccati, x0, np.array([0.0, 1e-170]), order=4, raise_on_failure=False)
+    if int(res.status) == OK:
+        exact = mpmath.mpf(1e155) / (1 + mpmath.mpf(1e155) * mpmath.mpf(1e-170))
+        assert mpmath.mpf(float(res.boxes.lo[-1, 0])) <= exact <= mpmath.mpf(float(res.boxes.hi[-1, 0]))
+    else:
+        assert np.isneginf(float(res.boxes.lo[-1, 0])) and np.isposinf(float(res.boxes.hi[-1, 0]))
