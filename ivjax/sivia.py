@@ -196,11 +196,26 @@ def sivia_test(
         test_args: extra runtime arguments, ``test(boxes, *test_args)``: data that
             changes between calls (a target box, measurements) without recompiling.
     """
+    run = _ChunkRunner(test, chunk_size, test_args)
+    return frontier_sivia(run, X0, eps, max_frontier=max_frontier, keep_rejected=keep_rejected,
+                          max_boxes=max_boxes, progress=progress)
+
+
+def frontier_sivia(classify: Callable, X0: Interval, eps: float, *, max_frontier: int = 2_000_000,
+                   keep_rejected: bool = False, max_boxes: Optional[int] = None, progress: bool = False,
+                   label: str = "sivia") -> SiviaResult:
+    """The breadth-first frontier engine behind :func:`sivia_test` and
+    :func:`ivjax.estimate_parameters`.
+
+    ``classify(lo, hi) -> codes`` is a host function on numpy arrays ``(N, n)`` returning
+    one code per box (:data:`REJECTED`, :data:`INNER`, :data:`UNDETERMINED`); it sees a
+    whole level (or a piece of at most ``max_frontier`` boxes) at once. Other arguments
+    as in :func:`sivia_test`.
+    """
     if not (eps > 0):
-        raise ValueError(f"eps must be > 0, got {eps!r}")
+        raise ValueError(f"{label}: eps must be > 0, got {eps!r}")
     lo0, hi0 = _validate_prior(X0)
     n = lo0.shape[0]
-    run = _ChunkRunner(test, chunk_size, test_args)
     t0 = time.perf_counter()
     inner_l, inner_h, bnd_l, bnd_h, rej_l, rej_h = [], [], [], [], [], []
     rejected_volume = 0.0
@@ -214,10 +229,10 @@ def sivia_test(
                 stack.append((depth, flo[s:s + max_frontier], fhi[s:s + max_frontier]))
             continue
         tl = time.perf_counter()
-        codes = run(flo, fhi)
+        codes = _checked_codes(classify(flo, fhi), flo.shape[0])
         evaluated += flo.shape[0]
         if max_boxes is not None and evaluated > max_boxes:
-            raise RuntimeError(f"sivia: more than max_boxes={max_boxes} boxes evaluated (depth {depth}); "
+            raise RuntimeError(f"{label}: more than max_boxes={max_boxes} boxes evaluated (depth {depth}); "
                                "increase eps or max_boxes")
         bad = (codes != REJECTED) & (codes != INNER) & (codes != UNDETERMINED)
         if bad.any():
@@ -241,9 +256,10 @@ def sivia_test(
             stack.append((depth + 1, clo, chi))
         st["seconds"] += time.perf_counter() - tl
         if progress:
-            print(f"sivia depth {depth:3d}: frontier {flo.shape[0]:9d}  inner {int(ins.sum()):8d}  "
-                  f"boundary {int(small.sum()):8d}  rejected {int(rej.sum()):8d}  bisected {int(split.sum()):8d}",
-                  file=sys.stderr)
+            dt = time.perf_counter() - tl
+            print(f"{label} depth {depth:3d}: frontier {flo.shape[0]:9d}  inner {int(ins.sum()):8d}  "
+                  f"boundary {int(small.sum()):8d}  rejected {int(rej.sum()):8d}  bisected {int(split.sum()):8d}  "
+                  f"{flo.shape[0] / max(dt, 1e-9):9.0f} boxes/s", file=sys.stderr, flush=True)
 
     def cat(parts):
         return np.concatenate(parts) if parts else np.zeros((0, n))

@@ -1,0 +1,715 @@
+r"""Bounded-error state and parameter estimation (report chapter IV, DESIGN §7).
+
+The model is ``x' = f(x, p, u)`` with measurements ``y_j = g(x(t_j), p) + e_j``
+and errors known only by bounds, ``e_j ∈ E_j`` (a box). So the admissible
+outputs at ``t_j`` are ``Y_j = y_j - E_j`` and an estimate is a set that
+contains every state (or parameter) consistent with all of them.
+
+**Causal estimator** (Alg. IV.1). From the box at ``t_j`` the validated
+integrator (:mod:`ivjax.ode`, any method) *predicts* an enclosure at
+``t_{j+1}``; the *correction* keeps its part consistent with the measurement,
+``[x_{j+1}] = [x_{j+1}]^+ ∩ g^{-1}(Y_{j+1})``. With ``g`` the identity this is a
+plain intersection. The correction also contracts the Lohner representation
+(DESIGN §7), or the next prediction starts again from a box and the wrapping
+benefit is lost. For the doubleton set ``x = x̂ + C a + B b`` (``a ∈ [r0]``,
+``b ∈ [r]``, the same ``a`` at every time: it is the initial offset) and a
+corrected box ``[x]``:
+
+.. math::
+
+   [r] \cap= [B^{-1}]([x] - x̂ - C[r_0]),\qquad
+   [r_0] \cap= [C^{-1}]([x] - x̂ - B[r]),
+
+with verified inverses (:func:`ivjax.linalg.verified_inverse`); for the
+QR / parallelepiped sets ``x̂ + A[r]``: ``[r] ∩= [A^{-1}]([x] - x̂)``. The box is
+then intersected with the contracted set again.
+
+For a general ``g(x, p)`` (a selection of components, or nonlinear) the
+correction is a *small SIVIA on the state box*: the box is bisected
+``contractor_depth`` times along its widest side (``2^depth`` sub-boxes, fixed
+shapes, one vectorised evaluation of the natural inclusion of ``g``), the
+sub-boxes whose image misses ``Y_j`` are dropped, and the hull of the others is
+the corrected box. It is rigorous for any ``g`` the lifter accepts; its
+resolution is ``width / 2^(depth / n)`` per component.
+
+**Non-causal estimator** (Alg. IV.2): after the causal (forward) pass, a
+backward pass integrates from the last corrected box with ``-h`` and
+intersects with the forward boxes and the measurements; then forward again
+from the new initial box, and so on **until no box shrinks by more than
+``tol``** (relative width), at most ``max_sweeps`` passes. The report stops
+after one backward pass; every pass keeps every consistent trajectory, so
+the fixed point is as valid and tighter.
+
+**Parameter estimation** (Alg. IV.3, corrected as DESIGN §7 says): SIVIA over
+the parameter box (:func:`ivjax.sivia.frontier_sivia`). A parameter box
+``[p]`` is integrated with the extended state ``(x, p)``, ``p' = 0``, across all
+measurement times, and classified *inner* if every ``g([x_j], [p]) ⊆ Y_j``,
+*rejected* if some ``g([x_j], [p]) ∩ Y_j = ∅``, else undetermined. A box whose
+integration fails is undetermined, never rejected. A whole frontier level is
+integrated at once: the boxes go through one compiled, vmapped kernel in
+fixed-size chunks, in blocks of ``block`` measurement intervals; between
+blocks the rejected boxes are dropped and the batch is compacted, so they
+stop costing work.
+
+Status per time (:data:`STATUS_MESSAGES`): ``OK``; ``ENCLOSURE_FAILED`` (the
+prediction could not be proved: from there the boxes are the correction of the
+whole line, still valid, e.g. the measurement box when ``g`` is the identity);
+``INCONSISTENT`` (an empty intersection: no trajectory of the model from the
+initial box is consistent with the data up to that time; the boxes are empty
+from there on). Neither raises: read ``status``, ``inconsistent_time`` and
+``failure_time`` of the result.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from .interval import Interval, as_interval, bisect, empty, entire, intersect, is_empty, disjoint, subset
+from .interval import add_fast, sub_fast, where as iv_where
+from .lift import lift
+from .linalg import matvec, verified_inverse
+from .ode import (ENCLOSURE_FAILED, OK, WRAPPINGS, IntegratorConfig, _initial_state, _normalised_rhs,
+                  _output_interval)
+from .sivia import INNER, REJECTED, UNDETERMINED, SiviaResult, frontier_sivia
+
+__all__ = ["estimate_state", "estimate_parameters", "StateEstimate", "INCONSISTENT", "STATUS_MESSAGES"]
+
+INCONSISTENT = 3
+STATUS_MESSAGES = {
+    OK: "ok",
+    ENCLOSURE_FAILED: "the prediction could not be proved (no a priori enclosure above min_step); "
+                      "the boxes from here on are the correction of the whole line",
+    INCONSISTENT: "the data are inconsistent with the model (empty intersection): no trajectory from "
+                  "the initial box explains the measurements up to this time",
+}
+
+
+# --- the correction ---------------------------------------------------------------
+
+
+def _meet(a: Interval, b: Interval) -> Interval:
+    """``a ∩ b``, or ``a`` where ``b`` has a NaN bound (from arithmetic on an empty or
+    unbounded set: then ``b`` carries no information)."""
+    nan = jnp.isnan(b.lo) | jnp.isnan(b.hi)
+    return intersect(a, Interval._raw(jnp.where(nan, -jnp.inf, b.lo), jnp.where(nan, jnp.inf, b.hi)))
+
+
+def _all_or_nothing(x: Interval) -> Interval:
+    """A box with one empty component is empty."""
+    return iv_where(jnp.any(is_empty(x)), empty(x.shape), x)
+
+
+def _sivia_contract(G: Callable, box: Interval, Y: Interval, depth: int) -> Interval:
+    """Hull of the ``2^depth`` sub-boxes of ``box`` (widest-side bisection) whose image by
+    the inclusion function ``G`` meets ``Y``; empty if there is none."""
+    lo, hi = box.lo[None], box.hi[None]
+    for _ in range(depth):
+        left, right = bisect(Interval._raw(lo, hi))
+        lo = jnp.concatenate([left.lo, right.lo])
+        hi = jnp.concatenate([left.hi, right.hi])
+    img = jax.vmap(G)(Interval._raw(lo, hi))
+    alive = ~jnp.any(disjoint(img, Interval._raw(Y.lo[None], Y.hi[None])), axis=-1)
+    out = Interval._raw(jnp.min(jnp.where(alive[:, None], lo, jnp.inf), axis=0),
+                        jnp.max(jnp.where(alive[:, None], hi, -jnp.inf), axis=0))
+    return _all_or_nothing(intersect(box, out))
+
+
+def _contract_set(method: str, state, box: Interval):
+    """Contract the integrator's set (module doc) to the corrected box; returns the new
+    state and the box intersected with the contracted set."""
+    reps = state[0]
+    if method == "doubleton":
+        xh, C, r0, Bm, r = reps
+        d = sub_fast(box, xh)
+        r = _meet(r, matvec(verified_inverse(Bm), sub_fast(d, matvec(C, r0))))
+        r0 = _meet(r0, matvec(verified_inverse(C), sub_fast(d, matvec(Bm, r))))
+        hull_set = add_fast(add_fast(xh, matvec(C, r0)), matvec(Bm, r))
+        box = _meet(box, hull_set)
+        reps, pieces = (xh, C, r0, Bm, r), (r0, r)
+    elif method in WRAPPINGS:
+        new, pieces = [], []
+        for xh, A, r in reps:
+            r = _meet(r, matvec(verified_inverse(A), sub_fast(box, xh)))
+            box = _meet(box, add_fast(xh, matvec(A, r)))
+            new.append((xh, A, r))
+            pieces.append(r)
+        reps = tuple(new)
+    else:
+        pieces = ()
+    gone = jnp.any(is_empty(box))
+    for piece in pieces:
+        gone = gone | jnp.any(is_empty(piece))
+    box = iv_where(gone, empty(box.shape), box)
+    return (reps, box), gone
+
+
+def _correct(G, depth: int, nz: int, box: Interval, prior: Interval, ylo, yhi, has_y, gconsts):
+    """``box ∩ prior ∩ g^{-1}(Y)`` (module doc) for one time; ``Y`` ignored if not ``has_y``."""
+    b = _all_or_nothing(intersect(box, prior))
+    if G is None:  # identity on the state part
+        m = ylo.shape[-1]
+        Yz = Interval._raw(jnp.concatenate([ylo, jnp.full((nz - m,), -jnp.inf)]),
+                           jnp.concatenate([yhi, jnp.full((nz - m,), jnp.inf)]))
+        c = _all_or_nothing(intersect(b, Yz))
+    else:
+        c = _sivia_contract(lambda z: G(z, *gconsts), b, Interval._raw(ylo, yhi), depth)
+    return iv_where(has_y, c, b)
+
+
+def _measurement_inclusion(g: Optional[Callable], n: int, uncertain_p: bool, point_p: bool):
+    """``G(z, *consts)``: the natural inclusion of ``g`` on the (extended) state ``z``."""
+    if g is None:
+        return None
+    if uncertain_p:
+        return lift(lambda z: jnp.atleast_1d(g(z[:n], z[n:])))
+    if point_p:
+        return lift(lambda z, p: jnp.atleast_1d(g(z, p)))
+    return lift(lambda z: jnp.atleast_1d(g(z)))
+
+
+# --- the batched filter kernel ------------------------------------------------------
+
+
+@functools.lru_cache(maxsize=16)
+def _filter_kernels(f, g, config: IntegratorConfig, n: int, p_kind: str, has_u: bool, depth: int):
+    """``(start, block)``: the compiled batched filter for one model and configuration.
+
+    Both estimators run in it (so a state estimation and a parameter estimation of the
+    same model compile once): ``start`` corrects a chunk of initial boxes and builds
+    the integrator's sets; ``block`` predicts and corrects over ``L`` measurement
+    intervals. The direction is a runtime sign (forward and backward passes share the
+    kernel), and so is ``contract`` (contract the Lohner set, or only the box).
+    Per box the carry is ``(set, integrator status, fail time, steps, consistent)``;
+    the outputs are predicted and corrected boxes, status codes, and the parameter
+    test's flags ``rejected`` (an empty correction) and ``not_inner`` (some
+    ``G(prediction) ⊄ Y_j``, or a failed prediction).
+    """
+    uncertain_p, point_p = p_kind == "interval", p_kind == "point"
+    rhs = _normalised_rhs(f, n, uncertain_p)
+    F = lift(rhs)
+    G = _measurement_inclusion(g, n, uncertain_p, point_p)
+
+    def output(z: Interval, gconsts) -> Interval:
+        return Interval._raw(z.lo[:n], z.hi[:n]) if G is None else G(z, *gconsts)
+
+    def start(z0, prior, ylo, yhi, has_y, consts):
+        gconsts = tuple(consts) if point_p else ()
+
+        def one(z, pr):
+            nz = z.shape[-1]
+            first = _correct(G, depth, nz, z, pr, ylo, yhi, has_y, gconsts)
+            ok = ~jnp.any(is_empty(first))
+            not_inner = has_y & ~jnp.all(subset(output(z, gconsts), Interval._raw(ylo, yhi)))
+            state = _initial_state(iv_where(ok, first, z), config.method)
+            carry = (state, jnp.array(OK), jnp.array(jnp.nan), jnp.array(0), ok)
+            return carry, iv_where(ok, first, empty(first.shape)), jnp.where(ok, OK, INCONSISTENT), ~ok, not_inner
+
+        return jax.vmap(one)(z0, prior)
+
+    def block(carry, s, sgn, consts, u, prior, ylo, yhi, has_y, contract):
+        gconsts = tuple(consts) if point_p else ()
+
+        def one(c, pr):
+            nz = pr.shape[-1]
+
+            def body(c, j):
+                state, stat, ft, steps, consistent = c
+                dt = jnp.where(consistent, s[j + 1] - s[j], 0.0)
+                args = (sgn,) + tuple(consts) + ((u[j],) if has_u else ())
+                (st, stat2, ft2, steps2), (pbox, _) = _output_interval(rhs, F, config, (state, stat, ft, steps),
+                                                                       s[j], dt, args)
+                Y = Interval._raw(ylo[j], yhi[j])
+                proved = stat2 == OK
+                not_inner = has_y[j] & ~(proved & jnp.all(subset(output(pbox, gconsts), Y)))
+                cbox = _correct(G, depth, nz, pbox, pr[j], ylo[j], yhi[j], has_y[j], gconsts)
+                st_c, gone = _contract_set(config.method, (st[0], cbox), cbox)
+                st_c = jax.tree_util.tree_map(lambda a, b: jnp.where(contract, a, b), st_c, (st[0], cbox))
+                gone = jnp.where(contract, gone, False) | jnp.any(is_empty(cbox))
+                new_state = jax.tree_util.tree_map(lambda a, b: jnp.where(proved, a, b), st_c, st)
+                cbox = iv_where(proved, st_c[1], cbox)
+                consistent2 = consistent & ~gone
+                code = jnp.where(~consistent2, INCONSISTENT, jnp.where(proved, OK, ENCLOSURE_FAILED))
+                pbox = iv_where(consistent, pbox, empty(pbox.shape))
+                cbox = iv_where(consistent2, cbox, empty(cbox.shape))
+                return (new_state, stat2, ft2, steps2, consistent2), (pbox, cbox, code, not_inner & consistent)
+
+            c, (pred, corr, codes, not_inner) = lax.scan(body, c, jnp.arange(s.shape[0] - 1))
+            return c, pred, corr, codes, ~c[4], jnp.any(not_inner)
+
+        return jax.vmap(one)(carry, prior)
+
+    return jax.jit(start), jax.jit(block)
+
+
+class _Filter:
+    """Runs the filter kernel over many boxes and all times on the host: chunks of
+    ``chunk`` boxes (padded with copies), blocks of ``L`` intervals (the last block
+    padded with zero-length intervals without measurements, which do no work)."""
+
+    def __init__(self, kernels, grid, ylo, yhi, has_y, u, consts, chunk: int, block: int):
+        self.start, self.block = kernels
+        self.chunk, self.L = int(chunk), int(block)
+        T = grid.size
+        self.T = T
+        self.blocks = -(-(T - 1) // self.L)
+        pad = self.blocks * self.L + 1 - T
+        self.pad = pad
+        self.grid = grid
+        self.s = np.concatenate([grid, np.full(pad, grid[-1])])
+        self.ylo = np.concatenate([ylo, np.full((pad, ylo.shape[1]), -np.inf)])
+        self.yhi = np.concatenate([yhi, np.full((pad, yhi.shape[1]), np.inf)])
+        self.has_y = np.concatenate([has_y, np.zeros(pad, bool)])
+        q = 0 if u is None else u.shape[1]
+        uu = np.zeros((T - 1, q)) if u is None else u
+        self.u = np.concatenate([uu, np.zeros((pad, q))])
+        self.consts = consts
+        self.box_steps = 0
+        self.seconds = 0.0
+
+    def _chunks(self, k):
+        for a in range(0, k, self.chunk):
+            yield a, min(k, a + self.chunk)
+
+    def run(self, zlo, zhi, prior_lo=None, prior_hi=None, *, backward=False, contract=True, keep_boxes=False):
+        """Filter ``k`` boxes ``(k, nz)`` over the grid (reversed if ``backward``). Returns
+        ``(rejected, not_inner, out)``; ``out`` (if ``keep_boxes``) holds predicted and
+        corrected boxes ``(k, T, nz)`` and codes ``(k, T)`` in the grid's order."""
+        tic = time.perf_counter()
+        k, nz = zlo.shape
+        T, L = self.T, self.L
+        s, u, ylo, yhi, has_y = self.s, self.u, self.ylo, self.yhi, self.has_y
+        sgn = np.float64(1.0)
+        if backward:  # s = -t reversed; data reversed; padding stays at the end
+            real = slice(0, T)
+            s = np.concatenate([-self.grid[::-1], np.full(self.pad, -self.grid[0])])
+            u = np.concatenate([self.u[:T - 1][::-1], self.u[T - 1:]])
+            ylo = np.concatenate([self.ylo[real][::-1], self.ylo[T:]])
+            yhi = np.concatenate([self.yhi[real][::-1], self.yhi[T:]])
+            has_y = np.concatenate([self.has_y[real][::-1], self.has_y[T:]])
+            sgn = np.float64(-1.0)
+        full = T + self.pad
+        if prior_lo is None:
+            plo, phi = np.full((k, full, nz), -np.inf), np.full((k, full, nz), np.inf)
+        else:
+            if backward:
+                prior_lo, prior_hi = prior_lo[:, ::-1], prior_hi[:, ::-1]
+            plo = np.concatenate([prior_lo, np.full((k, self.pad, nz), -np.inf)], 1)
+            phi = np.concatenate([prior_hi, np.full((k, self.pad, nz), np.inf)], 1)
+        rejected = np.zeros(k, bool)
+        not_inner = np.zeros(k, bool)
+        if keep_boxes:
+            pred = [np.empty((k, full, nz)), np.empty((k, full, nz))]
+            corr = [np.empty((k, full, nz)), np.empty((k, full, nz))]
+            codes = np.full((k, full), OK, np.int8)
+        carries = []
+        for a, b in self._chunks(k):
+            z = Interval._raw(_pad_rows(zlo[a:b], self.chunk), _pad_rows(zhi[a:b], self.chunk))
+            pr = Interval._raw(_pad_rows(plo[a:b, 0], self.chunk), _pad_rows(phi[a:b, 0], self.chunk))
+            c, first, code, rej, noti = self.start(z, pr, ylo[0], yhi[0], has_y[0], self.consts)
+            carries.append(_take(c, slice(0, b - a)))
+            rejected[a:b] = np.asarray(rej)[: b - a]
+            not_inner[a:b] = np.asarray(noti)[: b - a]
+            if keep_boxes:
+                pred[0][a:b, 0], pred[1][a:b, 0] = zlo[a:b], zhi[a:b]
+                corr[0][a:b, 0], corr[1][a:b, 0] = np.asarray(first.lo)[: b - a], np.asarray(first.hi)[: b - a]
+                codes[a:b, 0] = np.asarray(code)[: b - a]
+        carry = _concat(carries)
+        alive = np.arange(k) if keep_boxes else np.nonzero(~rejected)[0]
+        carry = carry if keep_boxes else _take(carry, alive)
+        for j in range(self.blocks):
+            if alive.size == 0:
+                break
+            sl = slice(j * L, (j + 1) * L + 1)
+            ts = slice(j * L + 1, (j + 1) * L + 1)
+            outs = []
+            for a, b in self._chunks(alive.size):
+                idx = alive[a:b]
+                pr = Interval._raw(_pad_rows(plo[idx, ts], self.chunk), _pad_rows(phi[idx, ts], self.chunk))
+                res = self.block(_pad_rows(_take(carry, slice(a, b)), self.chunk), s[sl], sgn, self.consts,
+                                 u[j * L:(j + 1) * L], pr, ylo[ts], yhi[ts], has_y[ts], np.bool_(contract))
+                outs.append(_take(res, slice(0, b - a)))
+                self.box_steps += (b - a) * min(L, T - 1 - j * L)
+            carry = _concat([o[0] for o in outs])
+            rej = np.concatenate([o[4] for o in outs])
+            noti = np.concatenate([o[5] for o in outs])
+            if keep_boxes:
+                for o, (a, b) in zip(outs, self._chunks(alive.size)):
+                    idx = alive[a:b]
+                    pred[0][idx, ts], pred[1][idx, ts] = o[1].lo, o[1].hi
+                    corr[0][idx, ts], corr[1][idx, ts] = o[2].lo, o[2].hi
+                    codes[idx, ts] = o[3]
+            rejected[alive] |= rej
+            not_inner[alive] |= noti
+            if not keep_boxes:  # compact: rejected boxes stop costing work
+                alive, carry = alive[~rej], _take(carry, ~rej)
+        self.seconds += time.perf_counter() - tic
+        out = None
+        if keep_boxes:
+            order = slice(None, None, -1) if backward else slice(None)
+            out = tuple(x[:, :T][:, order] for x in (pred[0], pred[1], corr[0], corr[1], codes))
+        return rejected, not_inner, out
+
+
+def _take(tree, idx):
+    return jax.tree_util.tree_map(lambda a: np.asarray(a)[idx], tree)
+
+
+def _concat(trees):
+    return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *trees)
+
+
+def _pad_rows(tree, size):
+    def pad(a):
+        a = np.asarray(a)
+        if a.shape[0] == size:
+            return a
+        return np.concatenate([a, np.repeat(a[:1], size - a.shape[0], axis=0)])
+
+    return jax.tree_util.tree_map(pad, tree)
+
+
+@dataclass
+class StateEstimate:
+    """Result of :func:`estimate_state` (host arrays).
+
+    Attributes:
+        t: times ``(T,)``: ``t0`` (when given) then the measurement times.
+        boxes: the estimate, ``Interval (T, n)``: causal boxes for ``causal=True``, the
+            fixed point of the forward–backward sweeps otherwise.
+        predicted: the predictions of the last forward pass before correction, ``(T, n)``.
+        causal: the causal (first forward pass) boxes, ``(T, n)``.
+        parameters: for an uncertain ``p``, its contracted boxes per time ``(T, m)``
+            (the joint state–parameter estimate); else ``None``.
+        status: ``(T,)`` codes of :data:`STATUS_MESSAGES`.
+        sweeps: number of passes run (1 for the causal estimator).
+        shrink: largest relative width reduction of any box made by each pass after
+            the first.
+        inconsistent_time: first time with an empty intersection, or ``None``.
+        failure_time: time at which an enclosure could not be proved, or ``None``.
+        seconds: wall time; ``first_pass_seconds``: of which the first pass (with the
+            compilation, on the first call for a model).
+    """
+
+    t: np.ndarray
+    boxes: Interval
+    predicted: Interval
+    causal: Interval
+    parameters: Optional[Interval]
+    status: np.ndarray
+    sweeps: int
+    shrink: list = field(default_factory=list)
+    inconsistent_time: Optional[float] = None
+    failure_time: Optional[float] = None
+    seconds: float = 0.0
+    first_pass_seconds: float = 0.0
+
+    @property
+    def consistent(self) -> bool:
+        return self.inconsistent_time is None
+
+    def message(self) -> str:
+        """One line per kind of status met."""
+        return "; ".join(f"{STATUS_MESSAGES[int(c)]} (from t = {self.t[int(np.argmax(self.status == c))]:.6g})"
+                         for c in np.unique(self.status) if c != OK) or "ok"
+
+    def __repr__(self):
+        w = np.asarray(self.boxes.hi - self.boxes.lo)
+        return (f"StateEstimate(T={self.t.size}, n={w.shape[-1]}, sweeps={self.sweeps}, "
+                f"max width at the end {np.max(w[-1]) if w.size else float('nan'):.3g}, status: {self.message()})")
+
+
+# --- argument checks ------------------------------------------------------------------
+
+
+def _box_arg(name: str, x, shape_hint: str, finite: bool = True) -> Interval:
+    if not isinstance(x, Interval):
+        try:
+            x = as_interval(np.asarray(x, dtype=np.float64))
+        except Exception as exc:  # noqa: BLE001 - re-raised with the argument's name
+            raise TypeError(f"{name} must be an ivjax.Interval {shape_hint}") from exc
+    lo, hi = np.asarray(x.lo), np.asarray(x.hi)
+    if np.any(np.isnan(lo) | np.isnan(hi)):
+        raise ValueError(f"{name} has NaN bounds")
+    if np.any(lo > hi):
+        raise ValueError(f"{name} has lo > hi at indices {np.argwhere(lo > hi).tolist()}")
+    if finite and not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError(f"{name} must be bounded (finite bounds)")
+    return Interval._raw(jnp.asarray(lo), jnp.asarray(hi))
+
+
+def _problem(f, g, x0, t, y, e, p, u, t0, who):
+    """Checked arrays of a problem: ``(x0, grid, ylo, yhi, has_y, p, p_kind, u, m)``."""
+    x0 = _box_arg("x0", x0, "of shape (n,)")
+    if x0.ndim != 1:
+        raise ValueError(f"{who}: x0 must be a box of shape (n,), got shape {x0.shape}")
+    n = x0.shape[0]
+    t = np.asarray(t, dtype=np.float64)
+    if t.ndim != 1 or t.size < 1:
+        raise ValueError(f"{who}: t must be a 1-D array of measurement times, got shape {t.shape}")
+    grid = t if t0 is None else np.concatenate([[float(t0)], t])
+    if grid.size < 2 or not np.all(np.isfinite(grid)) or not np.all(np.diff(grid) > 0):
+        raise ValueError(f"{who}: t (after t0) must be finite and strictly increasing; got grid {grid!r}")
+    y = np.asarray(y, dtype=np.float64)
+    if y.ndim == 1:
+        y = y[:, None]
+    if y.ndim != 2 or y.shape[0] != t.size:
+        raise ValueError(f"{who}: y must have shape (N, m) with N = len(t) = {t.size}; got {y.shape}")
+    if not np.all(np.isfinite(y)):
+        bad = np.argwhere(~np.isfinite(y))[:5].tolist()
+        raise ValueError(f"{who}: y has NaN or infinite entries at (time, output) {bad}")
+    m = y.shape[1]
+    e = _box_arg("e", e, f"of shape ({m},) or ({t.size}, {m})")
+    if e.shape not in ((m,), (t.size, m)):
+        raise ValueError(f"{who}: e must have shape ({m},) or ({t.size}, {m}) to match y; got {e.shape}")
+    elo = np.broadcast_to(np.asarray(e.lo), y.shape)
+    ehi = np.broadcast_to(np.asarray(e.hi), y.shape)
+    # y = g(x) + e with e in E  =>  g(x) in y - E (rounded outward)
+    ylo = np.nextafter(y - ehi, -np.inf)
+    yhi = np.nextafter(y - elo, np.inf)
+    if g is None and m != n:
+        raise ValueError(f"{who}: without g the measurements are the full state: y needs {n} columns, got {m}")
+    if t0 is not None:
+        ylo = np.concatenate([np.full((1, m), -np.inf), ylo])
+        yhi = np.concatenate([np.full((1, m), np.inf), yhi])
+        has_y = np.concatenate([[False], np.ones(t.size, bool)])
+    else:
+        has_y = np.ones(t.size, bool)
+    if isinstance(p, Interval):
+        p = _box_arg("p", p, "of shape (m,)")
+        if p.ndim != 1:
+            raise ValueError(f"{who}: p must have shape (m,), got {p.shape}")
+        p_kind = "interval"
+    elif p is not None:
+        p = np.atleast_1d(np.asarray(p, dtype=np.float64))
+        if not np.all(np.isfinite(p)):
+            raise ValueError(f"{who}: p has NaN or infinite entries")
+        p_kind = "point"
+    else:
+        p_kind = "none"
+    if u is not None:
+        u = np.asarray(u, dtype=np.float64)
+        if u.ndim == 1:
+            u = u[:, None]
+        if u.shape[0] != grid.size - 1:
+            raise ValueError(f"{who}: u needs one row per time interval, {grid.size - 1} rows "
+                             f"(piecewise constant on the measurement grid); got {u.shape[0]}")
+        if not np.all(np.isfinite(u)):
+            raise ValueError(f"{who}: u has NaN or infinite entries")
+    return x0, grid, ylo, yhi, has_y, p, p_kind, u, m
+
+
+def _check_model_shapes(f, g, n, p, p_kind, u, m, who):
+    xs = jax.ShapeDtypeStruct((n,), jnp.float64)
+    args = ()
+    if p_kind != "none":
+        args += (jax.ShapeDtypeStruct(np.shape(p.lo if isinstance(p, Interval) else p), jnp.float64),)
+    if u is not None:
+        args += (jax.ShapeDtypeStruct(u.shape[1:], jnp.float64),)
+    out = jax.eval_shape(f, xs, *args)
+    if getattr(out, "shape", None) != (n,):
+        raise ValueError(f"{who}: f must return shape ({n},) like x0; got {getattr(out, 'shape', out)}")
+    if g is not None:
+        gargs = args[:1] if p_kind != "none" else ()
+        out = jax.eval_shape(lambda *a: jnp.atleast_1d(g(*a)), xs, *gargs)
+        if out.shape != (m,):
+            raise ValueError(f"{who}: g must return shape ({m},) like a row of y; got {out.shape}")
+
+
+# --- the state estimator -----------------------------------------------------------------
+
+
+def _rel_shrink(old_lo, old_hi, new_lo, new_hi) -> float:
+    wo, wn = old_hi - old_lo, new_hi - new_lo
+    ok = np.isfinite(wo) & np.isfinite(wn) & (wo > 0)
+    return float(np.max(np.where(ok, (wo - wn) / np.where(ok, wo, 1.0), 0.0), initial=0.0))
+
+
+def _kernels(f, g, config, n, p_kind, has_u, depth):
+    try:
+        return _filter_kernels(f, g, config, n, p_kind, has_u, depth)
+    except TypeError:  # an unhashable f or g: compiled for this call only
+        return _filter_kernels.__wrapped__(f, g, config, n, p_kind, has_u, depth)
+
+
+def _check_options(who, **opts):
+    for name, v in opts.items():
+        if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1):
+            raise ValueError(f"{who}: {name} must be an integer >= 1, got {v!r}")
+
+
+def estimate_state(f: Callable, x0, t, y, e, *, p=None, g: Optional[Callable] = None, u=None, t0=None,
+                   causal: bool = True, max_sweeps: int = 8, tol: float = 1e-3, contract_set: bool = True,
+                   contractor_depth: int = 8, chunk_size: int = 64, block: int = 10, order: int = 8,
+                   method: str = "doubleton", **integrator_options) -> StateEstimate:
+    r"""Guaranteed state estimation from bounded-error measurements (module doc).
+
+    Args:
+        f: right-hand side ``f(x)``, ``f(x, p)``, ``f(x, p, u)`` or ``f(x, u)`` (``jax.numpy``).
+        x0: initial box ``Interval (n,)`` at ``t0`` (or at ``t[0]`` when ``t0`` is None).
+        t: measurement times ``(N,)``, strictly increasing.
+        y: measurements ``(N, m)``.
+        e: error box ``Interval (m,)`` (all times) or ``(N, m)``: ``y_j - g(x_j) ∈ e_j``.
+        p: parameters: ``None``, a point array, or an ``Interval`` (uncertain, estimated
+            jointly with the state: see ``parameters`` in the result).
+        g: observation ``g(x)`` / ``g(x, p)``; ``None`` is the full state (``m = n``).
+        u: piecewise-constant inputs, one row per time interval (``(N-1, q)``, or ``(N, q)``
+            with ``t0``).
+        t0: time of ``x0`` before the first measurement; ``None``: ``x0`` is at ``t[0]``
+            and corrected by ``y[0]``.
+        causal: ``True``: Alg. IV.1; ``False``: forward–backward sweeps to the fixed point.
+        max_sweeps: the most passes of the non-causal estimator.
+        tol: the sweeps stop when no box shrinks by more than ``tol`` (relative width).
+        contract_set: contract the Lohner set by each correction (``False``: the box
+            only, as a plain implementation of Alg. IV.1 would; for comparisons).
+        contractor_depth: bisections of the small SIVIA correction for a general ``g``.
+        chunk_size, block: the batch shape of the compiled filter; the defaults are
+            those of :func:`estimate_parameters`, so both estimators of one model share
+            one compiled kernel (the state estimate is one real box of the batch).
+        order, method, **integrator_options: passed to :class:`ivjax.IntegratorConfig`.
+
+    Returns:
+        :class:`StateEstimate`. Inconsistent data and enclosure failures are statuses,
+        not exceptions.
+
+    Raises:
+        ValueError: malformed arguments (naming the argument).
+    """
+    who = "ivjax.estimate_state"
+    config = IntegratorConfig(order=order, method=method, **integrator_options)
+    _check_options(who, max_sweeps=max_sweeps, contractor_depth=contractor_depth, chunk_size=chunk_size,
+                   block=block)
+    if not (tol >= 0):
+        raise ValueError(f"{who}: tol must be >= 0, got {tol!r}")
+    x0, grid, ylo, yhi, has_y, p, p_kind, u, m = _problem(f, g, x0, t, y, e, p, u, t0, who)
+    n = x0.shape[0]
+    _check_model_shapes(f, g, n, p, p_kind, u, m, who)
+    zlo, zhi = np.asarray(x0.lo), np.asarray(x0.hi)
+    if p_kind == "interval":
+        zlo, zhi = np.concatenate([zlo, np.asarray(p.lo)]), np.concatenate([zhi, np.asarray(p.hi)])
+    consts = (np.asarray(p),) if p_kind == "point" else ()
+    flt = _Filter(_kernels(f, g, config, n, p_kind, u is not None, int(contractor_depth)), grid, ylo, yhi,
+                  has_y, u, consts, chunk_size, block)
+    tic = time.perf_counter()
+    _, _, (plo, phi, clo, chi, codes) = flt.run(zlo[None], zhi[None], contract=contract_set, keep_boxes=True)
+    first_pass = time.perf_counter() - tic
+    causal_lo, causal_hi = clo, chi
+    sweeps, shrink = 1, []
+    if not causal:
+        backward = True
+        while sweeps < max_sweeps and np.all(codes == OK):
+            start = -1 if backward else 0
+            _, _, out = flt.run(clo[:, start], chi[:, start], clo, chi, backward=backward, contract=contract_set,
+                                keep_boxes=True)
+            sweeps += 1
+            shrink.append(_rel_shrink(clo, chi, out[2], out[3]))
+            if not backward:
+                plo, phi = out[0], out[1]
+            clo, chi, cd = out[2], out[3], out[4]
+            if np.any(cd != OK):  # found by this pass: report its statuses and stop
+                codes = cd
+                break
+            backward = not backward
+            if shrink[-1] <= tol:
+                break
+    seconds = time.perf_counter() - tic
+    codes = codes[0]
+    inconsistent = np.nonzero(codes == INCONSISTENT)[0]
+    failed = np.nonzero(codes == ENCLOSURE_FAILED)[0]
+
+    def box(lo, hi, sl):
+        return Interval._raw(jnp.asarray(lo[0][:, sl]), jnp.asarray(hi[0][:, sl]))
+
+    xs = slice(0, n)
+    return StateEstimate(
+        t=grid, boxes=box(clo, chi, xs), predicted=box(plo, phi, xs), causal=box(causal_lo, causal_hi, xs),
+        parameters=box(clo, chi, slice(n, None)) if p_kind == "interval" else None,
+        status=codes, sweeps=sweeps, shrink=shrink,
+        inconsistent_time=float(grid[inconsistent[0]]) if inconsistent.size else None,
+        failure_time=float(grid[failed[0]]) if failed.size else None,
+        seconds=seconds, first_pass_seconds=first_pass)
+
+
+# --- parameter estimation ----------------------------------------------------------------
+
+
+class _ParameterTest:
+    """The frontier classifier of :func:`estimate_parameters` (host side)."""
+
+    def __init__(self, flt: _Filter, x0: Interval, n: int, bisect_x0: bool):
+        self.flt = flt
+        self.x0lo, self.x0hi = np.asarray(x0.lo), np.asarray(x0.hi)
+        self.bisect_x0 = bisect_x0
+
+    def __call__(self, lo, hi):
+        if not self.bisect_x0:
+            k = lo.shape[0]
+            lo = np.concatenate([np.repeat(self.x0lo[None], k, 0), lo], 1)
+            hi = np.concatenate([np.repeat(self.x0hi[None], k, 0), hi], 1)
+        rejected, not_inner, _ = self.flt.run(lo, hi)
+        return np.where(rejected, REJECTED, np.where(not_inner, UNDETERMINED, INNER)).astype(np.int8)
+
+
+def estimate_parameters(f: Callable, x0, p0: Interval, t, y, e, eps: float, *, g: Optional[Callable] = None,
+                        u=None, t0=None, bisect_x0: bool = False, contractor_depth: int = 8, chunk_size: int = 64,
+                        block: int = 10, max_boxes: Optional[int] = None, progress: bool = False,
+                        keep_rejected: bool = False, order: int = 8, method: str = "doubleton",
+                        **integrator_options) -> SiviaResult:
+    r"""Guaranteed parameter estimation by SIVIA over ``p0`` (module doc, Alg. IV.3 corrected).
+
+    Args:
+        f: right-hand side ``f(x, p)`` or ``f(x, p, u)``.
+        x0: initial box ``Interval (n,)`` (uncertain: every start in it is considered).
+        p0: prior parameter box ``Interval (m,)``; a zero-width side is a known parameter
+            (never bisected).
+        t, y, e, u, t0, g: as in :func:`estimate_state` (``g(x, p)``).
+        eps: boxes narrower than this (widest side) are not bisected.
+        bisect_x0: bisect the initial state too: the search runs over ``(x0, p)`` and the
+            result's paving is its projection onto ``p`` (boxes may overlap; the joint
+            paving is ``result.paving.meta["joint"]``).
+        contractor_depth: as in :func:`estimate_state` (general ``g`` only).
+        chunk_size: boxes per kernel call (one compiled shape); block: measurement
+            intervals integrated between two compactions of the batch.
+        max_boxes, progress, keep_rejected: as in :func:`ivjax.sivia_test`.
+        order, method, **integrator_options: :class:`ivjax.IntegratorConfig`.
+
+    Returns:
+        :class:`ivjax.SiviaResult`: inner boxes are proved consistent (every parameter
+        in them explains every measurement from every start in ``x0``); rejected ones
+        are proved inconsistent; the rest is the boundary. ``paving.meta`` holds
+        ``box_steps`` and ``kernel_seconds``.
+
+    Each box is predicted *and corrected* at every measurement time (the filter of
+    :func:`estimate_state`): a correction never changes a box that passes the inner
+    test, and an empty correction proves the box inconsistent, so this rejects at
+    least as much as comparing predictions with ``Y_j``.
+    """
+    who = "ivjax.estimate_parameters"
+    config = IntegratorConfig(order=order, method=method, **integrator_options)
+    _check_options(who, contractor_depth=contractor_depth, chunk_size=chunk_size, block=block)
+    p0 = _box_arg("p0", p0, "of shape (m,)")
+    if p0.ndim != 1:
+        raise ValueError(f"{who}: p0 must be a box of shape (m,), got shape {p0.shape}")
+    x0, grid, ylo, yhi, has_y, _, _, u, m = _problem(f, g, x0, t, y, e, p0, u, t0, who)
+    n = x0.shape[0]
+    _check_model_shapes(f, g, n, p0, "interval", u, m, who)
+    flt = _Filter(_kernels(f, g, config, n, "interval", u is not None, int(contractor_depth)), grid, ylo, yhi,
+                  has_y, u, (), chunk_size, block)
+    test = _ParameterTest(flt, x0, n, bisect_x0)
+    search = p0 if not bisect_x0 else Interval._raw(jnp.concatenate([x0.lo, p0.lo]), jnp.concatenate([x0.hi, p0.hi]))
+    res = frontier_sivia(test, search, eps, max_boxes=max_boxes, progress=progress, keep_rejected=keep_rejected,
+                         label="estimate_parameters")
+    res.paving.meta.update(box_steps=flt.box_steps, kernel_seconds=flt.seconds)
+    if bisect_x0:
+        joint = res.paving
+        res.paving = joint.project(range(n, n + p0.shape[0]))
+        res.paving.meta["joint"] = joint
+    return res
