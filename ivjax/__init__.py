@@ -68,5 +68,7 @@ from .lift import LiftError, centered, lift  # noqa: E402
 from .paving import Paving  # noqa: E402
 from .ode import EnclosureError, IntegratorConfig, ODEResult, integrate, integrate_boxes  # noqa: E402
 from .sivia import INNER, REJECTED, UNDETERMINED, SiviaResult, image_sp, sivia, sivia_test  # noqa: E402
+from .estimation import INCONSISTENT, StateEstimate, estimate_parameters, estimate_state  # noqa: E402
+from . import models  # noqa: E402
 
 __version__ = "0.1.0"

@@ -431,12 +431,18 @@ class StateEstimate:
 
 
 def _box_arg(name: str, x, shape_hint: str, finite: bool = True) -> Interval:
-    if not isinstance(x, Interval):
+    """An ``Interval``, a ``(lo, hi)`` pair of arrays, or a point array, checked."""
+    if isinstance(x, Interval):
+        lo, hi = np.asarray(x.lo), np.asarray(x.hi)
+    elif isinstance(x, tuple) and len(x) == 2:
+        lo, hi = np.asarray(x[0], dtype=np.float64), np.asarray(x[1], dtype=np.float64)
+        if lo.shape != hi.shape:
+            raise ValueError(f"{name}: lo and hi have different shapes {lo.shape} and {hi.shape}")
+    else:
         try:
-            x = as_interval(np.asarray(x, dtype=np.float64))
+            lo = hi = np.asarray(x, dtype=np.float64)
         except Exception as exc:  # noqa: BLE001 - re-raised with the argument's name
-            raise TypeError(f"{name} must be an ivjax.Interval {shape_hint}") from exc
-    lo, hi = np.asarray(x.lo), np.asarray(x.hi)
+            raise TypeError(f"{name} must be an ivjax.Interval {shape_hint} or a (lo, hi) pair") from exc
     if np.any(np.isnan(lo) | np.isnan(hi)):
         raise ValueError(f"{name} has NaN bounds")
     if np.any(lo > hi):
@@ -467,6 +473,8 @@ def _problem(f, g, x0, t, y, e, p, u, t0, who):
         bad = np.argwhere(~np.isfinite(y))[:5].tolist()
         raise ValueError(f"{who}: y has NaN or infinite entries at (time, output) {bad}")
     m = y.shape[1]
+    if g is None and m != n:
+        raise ValueError(f"{who}: without g the measurements are the full state: y needs {n} columns, got {m}")
     e = _box_arg("e", e, f"of shape ({m},) or ({t.size}, {m})")
     if e.shape not in ((m,), (t.size, m)):
         raise ValueError(f"{who}: e must have shape ({m},) or ({t.size}, {m}) to match y; got {e.shape}")
@@ -475,8 +483,6 @@ def _problem(f, g, x0, t, y, e, p, u, t0, who):
     # y = g(x) + e with e in E  =>  g(x) in y - E (rounded outward)
     ylo = np.nextafter(y - ehi, -np.inf)
     yhi = np.nextafter(y - elo, np.inf)
-    if g is None and m != n:
-        raise ValueError(f"{who}: without g the measurements are the full state: y needs {n} columns, got {m}")
     if t0 is not None:
         ylo = np.concatenate([np.full((1, m), -np.inf), ylo])
         yhi = np.concatenate([np.full((1, m), np.inf), yhi])

@@ -1,0 +1,242 @@
+"""State and parameter estimation (chapter IV) and the flight application (chapter V).
+
+Right-hand sides are module-level functions so each compiled filter is reused by
+several tests (the kernel is the same for every call with one model and configuration,
+and ``contract_set`` and the data are runtime arguments).
+"""
+
+import jax.numpy as jnp
+import mpmath as mp
+import numpy as np
+import pytest
+
+import ivjax as iv
+from ivjax.estimation import ENCLOSURE_FAILED, INCONSISTENT, OK, _Filter, _kernels, _ParameterTest, _problem
+from ivjax.models import compartment as cm
+from ivjax.models import flight as fl
+from ivjax.ode import IntegratorConfig
+from ivjax.sivia import INNER, REJECTED
+
+
+def rotation(x):
+    return jnp.stack([x[1], -x[0]])
+
+
+def square(x):
+    return x * x
+
+
+ROT_T = np.linspace(0.1, 3.0, 30)
+ROT_X0 = iv.Interval(np.array([-0.2, 0.8]), np.array([0.2, 1.2]))
+ROT_E = iv.Interval(np.full(2, -0.05), np.full(2, 0.05))
+
+
+def rotation_data(seed=0):
+    grid = np.concatenate([[0.0], ROT_T])
+    truth = np.stack([np.sin(grid), np.cos(grid)], 1)  # from (0, 1), inside ROT_X0
+    rng = np.random.default_rng(seed)
+    return truth, truth[1:] + rng.uniform(-0.05, 0.05, truth[1:].shape)
+
+
+def inside(boxes, points):
+    lo, hi = np.asarray(boxes.lo), np.asarray(boxes.hi)
+    return (lo <= points) & (points <= hi)
+
+
+def widths(boxes):
+    return np.asarray(boxes.hi) - np.asarray(boxes.lo)
+
+
+# --- the flight model (chapter V) ---------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def flight_estimate():
+    data = fl.simulate(seed=1)
+    est = iv.estimate_state(fl.rhs, fl.X0, data["t"], data["y"], fl.ERROR, p=fl.CZAD, u=data["u"], t0=0.0,
+                            causal=False, max_sweeps=4)
+    return data, est
+
+
+def test_flight_true_state_in_every_causal_and_non_causal_box(flight_estimate):
+    data, est = flight_estimate
+    x = data["x_true"]
+    assert est.t.shape == (51,) and np.all(est.status == OK) and est.consistent
+    assert inside(est.causal, x).all(), "a causal box misses the true state"
+    assert inside(est.boxes, x).all(), "a non-causal box misses the true state"
+    # the uncertain parameter is estimated jointly and keeps the true value
+    assert inside(est.parameters, np.full((51, 1), fl.CONSTANTS["Czalphadot"])).all()
+    assert np.all(np.asarray(est.parameters.lo) >= 1.7 - 1e-9) and np.all(np.asarray(est.parameters.hi) <= 1.9 + 1e-9)
+
+
+def test_flight_non_causal_boxes_inside_causal_and_narrower_than_the_measurements(flight_estimate):
+    data, est = flight_estimate
+    assert est.sweeps >= 2
+    c_lo, c_hi = np.asarray(est.causal.lo), np.asarray(est.causal.hi)
+    n_lo, n_hi = np.asarray(est.boxes.lo), np.asarray(est.boxes.hi)
+    assert np.all((c_lo <= n_lo) & (n_hi <= c_hi)), "a non-causal box is not inside the causal one"
+    w0, wx0 = widths(est.boxes)[0], np.asarray(fl.X0.hi - fl.X0.lo)
+    assert np.any(w0 < wx0 * (1 - 1e-3)), "the non-causal initial box is not smaller than X0"
+    # after the first few steps, alpha, q, theta are known better than one measurement tells
+    e_w = np.asarray(fl.ERROR.hi - fl.ERROR.lo)
+    assert np.all(widths(est.causal)[5:, 1:] < e_w[1:])
+
+
+# --- the correction, inconsistency and failures -------------------------------------------
+
+
+def test_contracting_the_lohner_set_is_tighter_than_intersecting_the_box():
+    truth, y = rotation_data()
+    with_set = iv.estimate_state(rotation, ROT_X0, ROT_T, y, ROT_E, t0=0.0)
+    box_only = iv.estimate_state(rotation, ROT_X0, ROT_T, y, ROT_E, t0=0.0, contract_set=False)
+    assert inside(with_set.boxes, truth).all() and inside(box_only.boxes, truth).all()
+    ws, wb = widths(with_set.boxes), widths(box_only.boxes)
+    assert np.all(ws <= wb * (1 + 1e-12) + 1e-15), "contracting the set gave a wider box"
+    assert np.any(ws < 0.8 * wb), "contracting the set never helped"
+
+
+def test_inconsistent_data_are_reported_at_the_right_time():
+    truth, y = rotation_data()
+    bad = y.copy()
+    bad[12, 0] += 0.5  # no trajectory reaches this measurement
+    est = iv.estimate_state(rotation, ROT_X0, ROT_T, bad, ROT_E, t0=0.0)
+    k = 13  # grid index of the bad measurement (t0 first)
+    assert est.inconsistent_time == pytest.approx(ROT_T[12]) and not est.consistent
+    assert np.all(est.status[:k] == OK) and np.all(est.status[k:] == INCONSISTENT)
+    assert inside(est.boxes, truth)[:k].all()
+    assert np.all(np.asarray(est.boxes.lo)[k:] == np.inf)  # empty, and flagged as such
+    assert est.failure_time is None and "inconsistent" in est.message()
+    # the non-causal estimator reports it too, without crashing
+    nc = iv.estimate_state(rotation, ROT_X0, ROT_T, bad, ROT_E, t0=0.0, causal=False)
+    assert nc.inconsistent_time is not None and nc.sweeps == 1
+
+
+def test_enclosure_failure_is_its_own_status():
+    t = np.linspace(0.1, 1.5, 15)
+    y = np.where(t < 0.98, 1.0 / (1.0 - np.minimum(t, 0.98)), 100.0)[:, None]  # x' = x², x(0) = 1
+    e = iv.Interval(np.array([-0.5]), np.array([0.5]))
+    est = iv.estimate_state(square, iv.Interval(np.array([0.99]), np.array([1.01])), t, y, e, t0=0.0,
+                            method="box", order=4)
+    assert est.failure_time is not None and 0.8 <= est.failure_time <= 1.0
+    assert est.inconsistent_time is None
+    k = int(np.argmax(est.status == ENCLOSURE_FAILED))
+    assert np.all(est.status[:k] == OK) and np.all(est.status[k:] == ENCLOSURE_FAILED)
+    # after the failure the boxes are the measurement boxes: still valid, not stale
+    assert np.all(np.asarray(est.boxes.lo)[k:, 0] <= y[k - 1:, 0] + 0.5)
+    assert "could not be proved" in est.message()
+
+
+def g_radius_and_first(x):
+    return jnp.stack([x[0] * x[0] + x[1] * x[1], x[0]])
+
+
+def test_nonlinear_observation_contracts_by_small_sivia():
+    truth, _ = rotation_data()
+    rng = np.random.default_rng(2)
+    y = np.stack([truth[1:, 0] ** 2 + truth[1:, 1] ** 2, truth[1:, 0]], 1) + rng.uniform(-0.02, 0.02, (30, 2))
+    e = iv.Interval(np.full(2, -0.02), np.full(2, 0.02))
+    est = iv.estimate_state(rotation, ROT_X0, ROT_T, y, e, t0=0.0, g=g_radius_and_first)
+    assert est.consistent and inside(est.boxes, truth).all()
+    # the same kernel with uninformative errors: the prediction alone
+    loose = iv.estimate_state(rotation, ROT_X0, ROT_T, y, iv.Interval(np.full(2, -1e3), np.full(2, 1e3)), t0=0.0,
+                              g=g_radius_and_first)
+    assert inside(loose.boxes, truth).all()
+    assert np.all(np.mean(widths(est.boxes)[1:], 0) < 0.5 * np.mean(widths(loose.boxes)[1:], 0))
+
+
+# --- parameter estimation -------------------------------------------------------------
+
+
+CM = cm.simulate(n=6, t_end=6.0, noise=0.05, seed=3)
+CM_P0 = iv.Interval(np.array([0.3, 0.05]), np.array([1.0, 0.4]))
+CM_X0 = iv.Interval(cm.X0_TRUE, cm.X0_TRUE)
+
+
+@pytest.fixture(scope="module")
+def compartment_estimate():
+    return iv.estimate_parameters(cm.rhs, CM_X0, CM_P0, CM["t"], CM["y"], CM["e"], 0.01, t0=0.0,
+                                  keep_rejected=True)
+
+
+def _mp_solution(p, t):
+    """Reference: mpmath's high-precision Taylor integrator of the two-compartment model."""
+    mp.mp.dps = 30
+    p0, p1 = mp.mpf(p[0]), mp.mpf(p[1])
+    sol = mp.odefun(lambda s, x: [-p0 * x[0], p0 * x[0] - p1 * x[1]], 0, [mp.mpf(1), mp.mpf(0)])
+    return np.array([[float(v) for v in sol(mp.mpf(tt))] for tt in t])
+
+
+def test_parameter_estimation_encloses_the_truth_and_inner_boxes_explain_the_data(compartment_estimate):
+    res = compartment_estimate
+    pav = res.paving
+    assert pav.contains(cm.P_TRUE[None])[0] > 0, "the true parameters are outside the outer approximation"
+    assert pav.n_inner > 0
+    vol0 = float(np.prod(np.asarray(CM_P0.hi - CM_P0.lo)))
+    rejected = float(np.sum(np.prod(pav.rejected_hi - pav.rejected_lo, axis=1)))
+    assert abs(pav.inner_volume + pav.boundary_volume + rejected - vol0) <= 1e-12 * vol0
+    assert res.volume_error <= 1e-12
+    rng = np.random.default_rng(0)
+    elo, ehi = np.asarray(CM["e"].lo), np.asarray(CM["e"].hi)
+    for k in rng.choice(pav.n_inner, size=min(3, pav.n_inner), replace=False):
+        p = pav.inner_lo[k] + rng.uniform(size=2) * (pav.inner_hi[k] - pav.inner_lo[k])
+        err = CM["y"] - _mp_solution(p, CM["t"])
+        assert np.all((elo <= err) & (err <= ehi)), f"a parameter from an inner box, {p}, misfits the data"
+
+
+def test_batched_and_one_box_at_a_time_tests_classify_alike(compartment_estimate):
+    x0, grid, ylo, yhi, has_y, _, _, u, m = _problem(cm.rhs, None, CM_X0, CM["t"], CM["y"], CM["e"], CM_P0, None,
+                                                     0.0, "test")
+    flt = _Filter(_kernels(cm.rhs, None, IntegratorConfig(), 2, "interval", False, 8), grid, ylo, yhi, has_y, u,
+                  (), 64, 10)
+    test = _ParameterTest(flt, x0, 2, False)
+    rng = np.random.default_rng(1)
+    lo = np.asarray(CM_P0.lo) + rng.uniform(size=(40, 2)) * np.asarray(CM_P0.hi - CM_P0.lo) * 0.9
+    hi = lo + rng.uniform(0.0, 0.05, size=(40, 2))
+    lo[:4], hi[:4] = cm.P_TRUE - 1e-4, cm.P_TRUE + 1e-4  # a few near the truth
+    batched = test(lo, hi)
+    single = np.array([test(lo[i:i + 1], hi[i:i + 1])[0] for i in range(40)])
+    np.testing.assert_array_equal(batched, single)
+    assert np.any(batched == REJECTED) and np.all(batched[:4] != REJECTED)
+    assert np.any(batched == INNER) or np.any(batched[:4] != REJECTED)
+
+
+# --- bad input ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("case, match", [
+    ("y_rows", "y must have shape"),
+    ("e_shape", "e must have shape"),
+    ("t_order", "strictly increasing"),
+    ("e_reversed", "e has lo > hi"),
+    ("p0_reversed", "p0 has lo > hi"),
+    ("y_nan", "y has NaN"),
+    ("u_rows", "u needs one row per time interval"),
+    ("y_columns", "full state"),
+])
+def test_bad_input_gives_a_clear_error_naming_the_argument(case, match):
+    truth, y = rotation_data()
+    kw = dict(t0=0.0)
+    t, e, p0 = ROT_T, ROT_E, iv.Interval(np.array([0.5]), np.array([1.5]))
+    call = "state"
+    if case == "y_rows":
+        y = y[:-1]
+    elif case == "e_shape":
+        e = iv.Interval(np.zeros(3), np.ones(3))
+    elif case == "t_order":
+        t = ROT_T[::-1].copy()
+    elif case == "e_reversed":
+        e = (np.array([0.05, 0.05]), np.array([-0.05, -0.05]))
+    elif case == "p0_reversed":
+        p0, call = (np.array([1.5]), np.array([0.5])), "params"
+    elif case == "y_nan":
+        y = y.copy()
+        y[3, 1] = np.nan
+    elif case == "u_rows":
+        kw["u"] = np.zeros((5, 1))
+    elif case == "y_columns":
+        y = y[:, :1]
+    with pytest.raises(ValueError, match=match):
+        if call == "state":
+            iv.estimate_state(rotation, ROT_X0, t, y, e, **kw)
+        else:
+            iv.estimate_parameters(lambda x, p: rotation(x) * p[0], ROT_X0, p0, t, y, e, 0.1, **kw)
