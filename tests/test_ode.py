@@ -137,7 +137,10 @@ SYSTEMS = {  # name: (f, f for mpmath, centre, width, t_end, method)
 }
 
 
-@pytest.mark.parametrize("name", sorted(SYSTEMS))
+# sin_exp is the slowest to compile (a minute): the other two systems keep the containment check in the
+# default run
+@pytest.mark.parametrize("name", [pytest.param(k, marks=pytest.mark.slow) if k == "sin_exp" else k
+                                  for k in sorted(SYSTEMS)])
 def test_containment_against_mpmath(name):
     f, f_mp, c, w, t_end, method = SYSTEMS[name]
     c = np.array(c)
@@ -188,6 +191,7 @@ def test_piecewise_constant_inputs():
 # --- wrapping (report §III.3.2) ----------------------------------------------------------------
 
 
+@pytest.mark.slow  # tightness, not rigour: containment is checked in the default run
 def test_moore_wrapping_effect():
     rot = lambda x: jnp.stack([x[1], -x[0]])  # noqa: E731
     x0 = Interval(np.array([-0.1, 0.9]), np.array([0.1, 1.1]))
@@ -225,6 +229,7 @@ def test_blow_up_gives_a_clear_error():
     assert np.isneginf(lo[2, 0]) and np.isposinf(hi[2, 0])
 
 
+@pytest.mark.slow
 def test_high_order_enclosure_allows_long_steps_and_contains_the_flow():
     rot = lambda x: jnp.stack([x[1], -x[0]])  # noqa: E731
     x0 = Interval(np.array([-0.1, 0.9]), np.array([0.1, 1.1]))

@@ -117,6 +117,7 @@ def smooth(x):
                       -jnp.sin(x[0]) + jnp.sqrt(3.0 + x[0]) / (1.0 + x[1] ** 2) - jnp.tanh(x[1]) + jnp.log(2.0 + x[0])])
 
 
+@pytest.mark.slow  # the Jacobians' containment is also exercised by every containment test
 def test_tangent_jacobians_contain_the_true_ones_and_match_the_variational_system():
     box = Interval(np.array([0.6, -0.4]), np.array([0.8, -0.2]))
     c, J = taylor_coefficients(smooth, box, 5, jacobians=True)

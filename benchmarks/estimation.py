@@ -1,0 +1,145 @@
+"""Estimation benchmarks: what users call (``estimate_state``, ``estimate_parameters``).
+
+- flight model, causal and non-causal state estimation: first call (compilation
+  included) and warm call, so compilation is reported separately;
+- flight model, Czα̇ alone (state box uncertain) and the four stability derivatives
+  (±30 % priors): boxes, box-steps/s, frontier per level, and the split between
+  compilation, kernel time and host bookkeeping;
+- two-compartment model with three parameters;
+- the batched frontier against the report's one-box-at-a-time stack algorithm
+  (Alg. IV.3 as corrected: depth-first, one box per kernel call, compiled for one box)
+  on the same problem and eps, in the same run, with a check that both pavings agree.
+
+Writes ``benchmarks/results/estimation.json``. ``--quick`` skips the four-parameter
+flight case and the stack comparison's largest eps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+import ivjax as iv
+from ivjax.estimation import _Filter, _kernels, _ParameterTest, _problem
+from ivjax.models import compartment as cm
+from ivjax.models import flight as fl
+from ivjax.ode import IntegratorConfig
+from ivjax.sivia import INNER, REJECTED
+
+sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from _common import write_json  # noqa: E402
+
+
+def _parameter_case(name, f, x0, p0, data, e, eps, **kw):
+    tic = time.perf_counter()
+    r = iv.estimate_parameters(f, x0, p0, data["t"], data["y"], e, eps, t0=data["t0"], **kw)
+    wall = time.perf_counter() - tic
+    # a second identical call: no compilation, same result
+    tic = time.perf_counter()
+    r2 = iv.estimate_parameters(f, x0, p0, data["t"], data["y"], e, eps, t0=data["t0"], **kw)
+    warm = time.perf_counter() - tic
+    assert r2.paving.n_inner == r.paving.n_inner and r2.paving.n_boundary == r.paving.n_boundary
+    vol0 = float(np.prod(np.asarray(p0.hi - p0.lo)[np.asarray(p0.hi - p0.lo) > 0]))
+    steps = r2.paving.meta["box_steps"]
+    kern = r2.paving.meta["kernel_seconds"]
+    out = {"case": name, "eps": eps, "boxes": r.boxes_evaluated, "first_call_s": wall, "warm_call_s": warm,
+           "compile_s_estimate": wall - warm, "kernel_s": kern, "host_s": warm - kern, "box_steps": steps,
+           "box_steps_per_s": steps / kern if kern > 0 else None,
+           "frontier_per_level": [lv["frontier"] for lv in r.levels],
+           "inner": r.paving.n_inner, "boundary": r.paving.n_boundary,
+           "kept_fraction": (r.paving.project(np.nonzero(np.asarray(p0.hi - p0.lo) > 0)[0]).outer_volume / vol0)}
+    print(f"{name:28s} eps {eps:<6g} boxes {out['boxes']:6d}  first {wall:7.1f} s  warm {warm:6.1f} s  "
+          f"kernel {kern:6.1f} s  host {warm - kern:5.2f} s  {out['box_steps_per_s'] or 0:8.0f} box-steps/s  "
+          f"keeps {100 * out['kept_fraction']:5.1f} %", flush=True)
+    return out
+
+
+def _stack_sivia(test, lo0, hi0, eps):
+    """The report's algorithm: a stack of boxes, one classified per kernel call."""
+    stack = [(lo0, hi0)]
+    inner, boundary, evaluated = [], [], 0
+    while stack:
+        lo, hi = stack.pop()
+        code = test(lo[None], hi[None])[0]
+        evaluated += 1
+        if code == INNER:
+            inner.append((lo, hi))
+        elif code != REJECTED:
+            if np.max(hi - lo) <= eps:
+                boundary.append((lo, hi))
+            else:
+                k = int(np.argmax(hi - lo))
+                m = min(max(0.5 * lo[k] + 0.5 * hi[k], lo[k]), hi[k])
+                l_hi, r_lo = hi.copy(), lo.copy()
+                l_hi[k], r_lo[k] = m, m
+                stack.append((r_lo, hi))
+                stack.append((lo, l_hi))
+    return inner, boundary, evaluated
+
+
+def stack_comparison(eps):
+    d = cm.simulate(n=6, t_end=6.0, noise=0.05, seed=3)
+    x0 = iv.Interval(cm.X0_TRUE, cm.X0_TRUE)
+    p0 = iv.Interval(np.array([0.3, 0.05]), np.array([1.0, 0.4]))
+    tic = time.perf_counter()
+    frontier = iv.estimate_parameters(cm.rhs, x0, p0, d["t"], d["y"], d["e"], eps, t0=0.0)
+    t_frontier = time.perf_counter() - tic
+    xb, grid, ylo, yhi, has_y, _, _, u, _ = _problem(cm.rhs, None, x0, d["t"], d["y"], d["e"], p0, None, 0.0, "b")
+    single = _ParameterTest(_Filter(_kernels(cm.rhs, None, IntegratorConfig(), 2, "interval", False, 8), grid, ylo,
+                                    yhi, has_y, u, (), 1, 10), xb, 2, False)
+    single(np.asarray(p0.lo)[None], np.asarray(p0.hi)[None])  # compile the one-box kernel outside the timing
+    tic = time.perf_counter()
+    inner, boundary, evaluated = _stack_sivia(single, np.asarray(p0.lo), np.asarray(p0.hi), eps)
+    t_stack = time.perf_counter() - tic
+    same = (len(inner) == frontier.paving.n_inner and len(boundary) == frontier.paving.n_boundary)
+    out = {"eps": eps, "frontier_s": t_frontier, "stack_s": t_stack, "speedup": t_stack / t_frontier,
+           "boxes_frontier": frontier.boxes_evaluated, "boxes_stack": evaluated, "same_paving_counts": same}
+    print(f"two-compartment eps {eps}: frontier {t_frontier:.2f} s ({frontier.boxes_evaluated} boxes), "
+          f"stack {t_stack:.2f} s ({evaluated} boxes), {out['speedup']:.1f}x, same paving: {same}", flush=True)
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args()
+    res = {"state": [], "parameters": [], "stack": []}
+
+    data = fl.simulate(seed=0)
+    truth = fl.STABILITY_TRUE
+    p_state = iv.Interval(np.r_[np.asarray(fl.CZAD.lo), truth[1:]], np.r_[np.asarray(fl.CZAD.hi), truth[1:]])
+    for causal in (True, False):
+        for call in ("first", "warm"):
+            tic = time.perf_counter()
+            est = iv.estimate_state(fl.rhs_stability, fl.X0, data["t"], data["y"], fl.ERROR, p=p_state,
+                                    u=data["u"], t0=0.0, causal=causal)
+            wall = time.perf_counter() - tic
+            row = {"causal": causal, "call": call, "wall_s": wall, "sweeps": est.sweeps,
+                   "first_pass_s": est.first_pass_seconds,
+                   "mean_width": np.mean(np.asarray(est.boxes.hi - est.boxes.lo)[1:], 0).tolist()}
+            res["state"].append(row)
+            print(f"flight state, causal={causal!s:5s} {call:5s} call: {wall:7.2f} s ({est.sweeps} passes, "
+                  f"first pass {est.first_pass_seconds:.2f} s)", flush=True)
+
+    prior4 = fl.stability_prior(0.3)
+    p1 = iv.Interval(np.r_[np.asarray(prior4.lo)[0], truth[1:]], np.r_[np.asarray(prior4.hi)[0], truth[1:]])
+    fdata = dict(data, t0=0.0)
+    res["parameters"].append(_parameter_case("flight Czα̇ (x0 uncertain)", fl.rhs_stability, fl.X0, p1, fdata,
+                                             fl.ERROR, 0.02, u=data["u"]))
+    if not args.quick:
+        res["parameters"].append(_parameter_case("flight four derivatives", fl.rhs_stability, fl.X0, prior4, fdata,
+                                                 fl.ERROR, 1.0, u=data["u"]))
+    d3 = cm.simulate(p=cm.P3_TRUE, n=6, t_end=6.0, noise=0.05, seed=3)
+    p3 = iv.Interval(np.array([0.3, 0.05, 0.0]), np.array([1.0, 0.4, 0.3]))
+    res["parameters"].append(_parameter_case("two-compartment, 3 params", cm.rhs3, iv.Interval(cm.X0_TRUE, cm.X0_TRUE),
+                                             p3, d3, d3["e"], 0.02))
+    for eps in ((0.02,) if args.quick else (0.02, 0.005)):
+        res["stack"].append(stack_comparison(eps))
+    print("wrote", write_json("estimation", res))
+
+
+if __name__ == "__main__":
+    main()
