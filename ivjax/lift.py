@@ -33,6 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
+from jax.extend.core import Literal as _Literal
 
 from . import elementary as el
 from ._rounding import INF, TINY, down, fraction_up, up
@@ -251,6 +252,7 @@ def lift(f: Callable) -> Callable:
             closed, out_tree = cache[key]
         else:
             closed, out_shape = jax.make_jaxpr(flat_f, return_shape=True)(*standins)
+            check_static_indices(closed.jaxpr, closed.consts)
             out_tree = jax.tree_util.tree_structure(out_shape)
             if key is not None:
                 cache[key] = (closed, out_tree)
@@ -273,6 +275,82 @@ _JUMPS = {"floor", "ceil", "round", "sign", "rem", "nextafter", "is_finite", "ar
           "while", "scan", "sort"}
 _CALLS = {"pjit", "jit", "closed_call", "core_call", "custom_jvp_call", "custom_vjp_call",
           "custom_vjp_call_jaxpr", "remat", "checkpoint"}
+
+
+def _sub_jaxpr(eqn):
+    inner = eqn.params.get("jaxpr", eqn.params.get("call_jaxpr", eqn.params.get("fun_jaxpr")))
+    return getattr(inner, "jaxpr", inner), getattr(inner, "consts", ())
+
+
+def check_static_indices(jaxpr, consts=(), known=None) -> None:
+    """Raise ``IndexError`` where ``jaxpr`` indexes out of range at an index known before
+    running (a Python integer or a constant): JAX clamps such indices (``x[2]`` of a
+    2-vector reads ``x[1]``), so the lifted function would bound a different function.
+
+    A small constant propagation: equations whose inputs are all literals or constants
+    are evaluated eagerly; ``dynamic_slice``, ``dynamic_update_slice`` and ``gather`` with
+    known indices are checked against the operand's shape.
+    """
+    env: dict = dict(known or {})
+    for v, c in zip(jaxpr.constvars, consts):
+        env[v] = np.asarray(c)
+
+    def value(v):
+        if isinstance(v, _Literal):
+            return np.asarray(v.val)
+        return env.get(v)
+
+    def fail(what, shape, idx):
+        raise IndexError(
+            f"ivjax.lift: the function indexes out of range: {what} of an array of shape {tuple(shape)} "
+            f"at index {np.asarray(idx).tolist()}. JAX clamps out-of-range indices, so the result would "
+            "bound a different function; check the dimension of the box (e.g. x[2] needs n >= 3).")
+
+    for eqn in jaxpr.eqns:
+        name = eqn.primitive.name
+        vals = [value(v) for v in eqn.invars]
+        if name == "dynamic_slice" and all(x is not None for x in vals[1:]):
+            shape, sizes = eqn.invars[0].aval.shape, eqn.params["slice_sizes"]
+            idx = np.array([int(x) for x in vals[1:]])
+            if np.any(idx < 0) or np.any(idx + np.array(sizes) > np.array(shape)):
+                fail("dynamic_slice", shape, idx)
+        elif name == "dynamic_update_slice" and all(x is not None for x in vals[2:]):
+            shape, upd = eqn.invars[0].aval.shape, eqn.invars[1].aval.shape
+            idx = np.array([int(x) for x in vals[2:]])
+            if np.any(idx < 0) or np.any(idx + np.array(upd) > np.array(shape)):
+                fail("dynamic_update_slice", shape, idx)
+        elif name == "gather" and vals[1] is not None:
+            shape = eqn.invars[0].aval.shape
+            dn, sizes = eqn.params["dimension_numbers"], eqn.params["slice_sizes"]
+            idx = np.asarray(vals[1]).reshape(-1, len(dn.start_index_map)) if len(dn.start_index_map) else None
+            if idx is not None:
+                for k, axis in enumerate(dn.start_index_map):
+                    if np.any(idx[:, k] < 0) or np.any(idx[:, k] + sizes[axis] > shape[axis]):
+                        fail("gather", shape, idx[:, k])
+        elif name.startswith("scatter") and vals[1] is not None:
+            shape = eqn.invars[0].aval.shape
+            axes = eqn.params["dimension_numbers"].scatter_dims_to_operand_dims
+            idx = np.asarray(vals[1]).reshape(-1, len(axes)) if len(axes) else None
+            if idx is not None:
+                for k, axis in enumerate(axes):
+                    if np.any(idx[:, k] < 0) or np.any(idx[:, k] >= shape[axis]):
+                        fail(name, shape, idx[:, k])
+        if name in _CALLS:
+            inner, inner_consts = _sub_jaxpr(eqn)
+            if inner is not None:
+                check_static_indices(inner, inner_consts,
+                                     {iv: x for iv, x in zip(inner.invars, vals) if x is not None})
+            continue
+        if any(x is None for x in vals) or any(k in eqn.params for k in ("jaxpr", "branches", "body_jaxpr")):
+            continue
+        try:
+            with jax.ensure_compile_time_eval():
+                out = eqn.primitive.bind(*[jnp.asarray(x) for x in vals], **eqn.params)
+        except Exception:  # noqa: BLE001 - a constant we cannot fold is simply not known
+            continue
+        outs = out if eqn.primitive.multiple_results else [out]
+        for v, o in zip(eqn.outvars, outs):
+            env[v] = np.asarray(o)
 
 
 def discontinuities(jaxpr, depends) -> list[str]:
