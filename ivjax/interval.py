@@ -106,6 +106,13 @@ class Interval:
     __array_priority__ = 1000  # numpy defers to our reflected operators
 
     def __init__(self, lo, hi=None):
+        for name, v in (("lo", lo), ("hi", hi)):
+            if isinstance(v, (str, bytes)) or (isinstance(v, np.ndarray) and v.dtype.kind in "USO"):
+                raise TypeError(f"Interval({name}=...) takes numbers (doubles, used exactly), not strings: "
+                                f"{v!r} would be rounded to the nearest double, which may not contain the "
+                                f"decimal value. Use ivjax.interval({v!r}) for the tightest enclosure.")
+        if lo is None:
+            raise TypeError("Interval(lo, hi) needs numbers or arrays, got lo=None")
         if hi is None:
             hi = lo
         if _is_concrete(lo) and _is_concrete(hi):
@@ -120,7 +127,13 @@ class Interval:
             if nan.any():
                 raise ValueError(f"Interval bound is NaN at {_describe_bad(nan, lo_n, hi_n)}")
             emptyenc = (lo_n == INF) & (hi_n == -INF)
-            bad = ((lo_n > hi_n) | (lo_n == INF) | (hi_n == -INF)) & ~emptyenc
+            unbounded = ((lo_n == INF) | (hi_n == -INF)) & ~emptyenc & ~(lo_n > hi_n)
+            if unbounded.any():
+                raise ValueError(
+                    "Interval bounds are reals or lo = -inf / hi = +inf: an interval cannot start at +inf or end "
+                    f"at -inf (the empty set is written [+inf, -inf]); bad at {_describe_bad(unbounded, lo_n, hi_n)}"
+                )
+            bad = (lo_n > hi_n) & ~emptyenc
             if bad.any():
                 raise ValueError(
                     "Interval needs lo <= hi (the empty set is written [+inf, -inf]); "
@@ -192,9 +205,10 @@ class Interval:
         if not (_is_concrete(self.lo) and _is_concrete(self.hi)):
             return f"Interval(shape={self.shape})"
         lo, hi = np.asarray(self.lo), np.asarray(self.hi)
-        if lo.ndim == 0:
-            return f"Interval({lo!r}, {hi!r})" if lo <= hi else "Interval(empty)"
-        return f"Interval(lo={lo!r},\n         hi={hi!r})"
+        if lo.ndim == 0:  # repr(float) round-trips, so outward rounding is visible
+            return f"Interval({float(lo)!r}, {float(hi)!r})" if lo <= hi else "Interval(empty)"
+        with np.printoptions(floatmode="unique", precision=17):
+            return f"Interval(lo={lo!r},\n         hi={hi!r})"
 
     # --- arithmetic -----------------------------------------------------
     def __neg__(self):
@@ -264,7 +278,15 @@ class Interval:
 def _enclose_scalar(v) -> tuple[float, float]:
     """Exact or outward double enclosure of a Python number or decimal string."""
     if isinstance(v, str):
-        return enclose_fraction(Fraction(v.strip()))
+        try:
+            frac = Fraction(v.strip())
+        except ValueError:
+            raise ValueError(f"interval: {v!r} is not a decimal number (e.g. '0.1', '-2.5e-3', '1/3')") from None
+        try:
+            return enclose_fraction(frac)
+        except OverflowError:  # beyond the largest double: the enclosure is a ray
+            big = float(np.finfo(np.float64).max)
+            return (big, INF) if frac > 0 else (-INF, -big)
     if isinstance(v, Fraction):
         return enclose_fraction(v)
     if isinstance(v, (int, np.integer)) and not isinstance(v, bool):

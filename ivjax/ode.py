@@ -331,6 +331,16 @@ class ODEResult:
     def tree_flatten(self):
         return (self.t, self.boxes, self.tube, self.status, self.fail_time, self.steps), None
 
+    def __repr__(self):
+        if isinstance(self.status, jax.core.Tracer):
+            return f"ODEResult(traced, boxes {self.boxes.shape})"
+        st = np.atleast_1d(np.asarray(self.status))
+        w = np.asarray(self.boxes.hi) - np.asarray(self.boxes.lo)
+        ok = int(np.sum(st == OK))
+        final = w[..., -1, :] if w.ndim >= 2 else w
+        return (f"ODEResult({np.asarray(self.t).size} times, boxes {tuple(self.boxes.shape)}, "
+                f"{ok}/{st.size} ok, max final width {np.max(final):.3g}, steps {int(np.sum(self.steps))})")
+
     @classmethod
     def tree_unflatten(cls, aux, ch):
         return cls(*ch)
@@ -486,6 +496,9 @@ def integrate_boxes(f: Callable, x0: Interval, t, *, p=None, u=None,
     elif p is not None:
         consts = (jnp.asarray(p, jnp.float64),)
     uu = None if u is None else jnp.asarray(u, jnp.float64)
+    if uu is not None and (uu.ndim != 2 or uu.shape[0] != t.shape[0] - 1):  # static shapes: checked under jit too
+        raise ValueError(f"ivjax.integrate_boxes: u needs one row per time interval, shape ({t.shape[0] - 1}, q); "
+                         f"got shape {uu.shape}")
     rhs = _normalised_rhs(f, n, uncertain_p)
     sgn = jnp.where(t[-1] < t[0], -1.0, 1.0)
     s = sgn * t
@@ -546,10 +559,11 @@ def integrate(f: Callable, x0, t, *, p=None, u=None, order: int = 8, method: str
     t = jnp.asarray(t, dtype=jnp.float64)
     if not isinstance(t, jax.core.Tracer):
         tn = np.asarray(t)
-        d = np.diff(tn)
+        d = np.diff(tn) if tn.ndim == 1 else np.zeros(0)
         if tn.ndim != 1 or tn.size < 2 or not np.all(np.isfinite(tn)) or not (np.all(d > 0) or np.all(d < 0)):
             raise ValueError("ivjax.integrate: t must be a 1-D array of at least 2 finite times, "
                              f"strictly increasing or strictly decreasing; got {tn!r}")
+    _check_arguments(f, x0, t, p, u)
     single = x0.ndim == 1
     xb = Interval._raw(x0.lo[None], x0.hi[None]) if single else x0
     uu = None if u is None else jnp.asarray(u, jnp.float64)
@@ -567,6 +581,42 @@ def integrate(f: Callable, x0, t, *, p=None, u=None, order: int = 8, method: str
     if raise_on_failure and not isinstance(res.status, jax.core.Tracer):
         _raise_on_status(res, min_step)
     return res
+
+
+def _check_arguments(f, x0: Interval, t, p, u) -> None:
+    """The checks of :func:`integrate` made before compiling (each names the argument)."""
+    who = "ivjax.integrate"
+    if x0.ndim not in (1, 2) or x0.shape[-1] == 0:
+        raise ValueError(f"{who}: x0 must be a box of shape (n,) or a batch (B, n); got shape {x0.shape}")
+    if not isinstance(x0.lo, jax.core.Tracer):
+        lo, hi = np.asarray(x0.lo), np.asarray(x0.hi)
+        if np.any(lo > hi):
+            raise ValueError(f"{who}: x0 is empty in components {np.argwhere(lo > hi).tolist()}")
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise ValueError(f"{who}: x0 has infinite bounds in components "
+                             f"{np.argwhere(~(np.isfinite(lo) & np.isfinite(hi))).tolist()}: an unbounded initial "
+                             "set has no validated flow; give a bounded box")
+    n = x0.shape[-1]
+    args = []
+    if p is not None:
+        pshape = p.shape[-1:] if isinstance(p, Interval) else np.shape(p)
+        args.append(jax.ShapeDtypeStruct(pshape, jnp.float64))
+    if u is not None:
+        ushape = np.shape(u)
+        if len(ushape) != 2 or ushape[0] != t.shape[0] - 1:
+            raise ValueError(f"{who}: u needs one row per time interval, shape ({t.shape[0] - 1}, q) for "
+                             f"{t.shape[0]} output times; got shape {ushape}")
+        args.append(jax.ShapeDtypeStruct(ushape[1:], jnp.float64))
+    try:
+        out = jax.eval_shape(f, jax.ShapeDtypeStruct((n,), jnp.float64), *args)
+    except IndexError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - re-raised with what was tried
+        raise ValueError(f"{who}: calling f(x{', p' if p is not None else ''}{', u' if u is not None else ''}) "
+                         f"with x of shape ({n},) failed: {exc}") from exc
+    if getattr(out, "shape", None) != (n,):
+        raise ValueError(f"{who}: f must return an array of shape ({n},) like x0; got "
+                         f"{getattr(out, 'shape', type(out).__name__)}")
 
 
 def _raise_on_status(res: ODEResult, min_step: float):

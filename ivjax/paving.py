@@ -28,6 +28,9 @@ def box_volumes(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.prod(hi - lo, axis=-1) if lo.size else np.zeros(lo.shape[:1])
 
 
+_FORMAT = "ivjax-paving-1"
+
+
 def _empty(n: int) -> np.ndarray:
     return np.zeros((0, n))
 
@@ -101,6 +104,8 @@ class Paving:
         A point classed 0 that lies in ``X0`` is proved outside the set.
         """
         pts = np.atleast_2d(np.asarray(points, dtype=float))
+        if pts.ndim != 2 or pts.shape[1] != self.dim:
+            raise ValueError(f"Paving.contains: points must have shape (p, {self.dim}); got {np.shape(points)}")
         out = np.zeros(pts.shape[0], dtype=np.int8)
         for code, lo, hi in ((2, self.boundary_lo, self.boundary_hi), (1, self.inner_lo, self.inner_hi)):
             for s in range(0, pts.shape[0], 1024):
@@ -148,20 +153,50 @@ class Paving:
                       cat(self.rejected_lo, other.rejected_lo), cat(self.rejected_hi, other.rejected_hi))
 
     def save(self, path: str) -> None:
-        """Write the paving to ``path`` (numpy ``.npz``)."""
-        arrays = {k: getattr(self, k) for k in ("inner_lo", "inner_hi", "boundary_lo", "boundary_hi",
-                                                 "prior_lo", "prior_hi")}
+        """Write the paving to ``path`` (numpy ``.npz``, no pickles; the suffix is added if
+        missing, as numpy does). ``meta`` is kept when it is JSON-serialisable (other
+        entries, e.g. a joint paving, are dropped with their names listed in the file)."""
+        import json
+
+        arrays = {k: np.asarray(getattr(self, k), dtype=np.float64)
+                  for k in ("inner_lo", "inner_hi", "boundary_lo", "boundary_hi", "prior_lo", "prior_hi")}
         if self.rejected_lo is not None:
-            arrays["rejected_lo"] = self.rejected_lo
-            arrays["rejected_hi"] = self.rejected_hi
+            arrays["rejected_lo"] = np.asarray(self.rejected_lo, dtype=np.float64)
+            arrays["rejected_hi"] = np.asarray(self.rejected_hi, dtype=np.float64)
+        meta, dropped = {}, []
+        for k, v in self.meta.items():
+            try:
+                json.dumps(v)
+                meta[k] = v
+            except TypeError:
+                dropped.append(k)
+        meta["_dropped"] = dropped
+        arrays["format"] = np.array(_FORMAT)
+        arrays["meta_json"] = np.array(json.dumps(meta))
         np.savez_compressed(path, **arrays)
 
     @classmethod
     def load(cls, path: str) -> "Paving":
-        with np.load(path) as d:
+        """Read a paving written by :meth:`save` (``path`` with or without ``.npz``)."""
+        import json
+        import os
+        import zipfile
+
+        if not os.path.exists(path) and os.path.exists(path + ".npz"):
+            path = path + ".npz"
+        try:
+            d = np.load(path, allow_pickle=False)
+        except (zipfile.BadZipFile, ValueError, OSError) as exc:
+            raise ValueError(f"Paving.load: {path!r} is not a paving file written by Paving.save "
+                             f"(not a readable .npz archive: {type(exc).__name__})") from None
+        with d:
+            if "format" not in d or str(d["format"]) != _FORMAT:
+                raise ValueError(f"Paving.load: {path!r} is not a paving file of format {_FORMAT!r}")
             rej = (d["rejected_lo"], d["rejected_hi"]) if "rejected_lo" in d else (None, None)
+            meta = json.loads(str(d["meta_json"]))
+            meta.pop("_dropped", None)
             return cls(d["inner_lo"], d["inner_hi"], d["boundary_lo"], d["boundary_hi"],
-                       d["prior_lo"], d["prior_hi"], *rej)
+                       d["prior_lo"], d["prior_hi"], *rej, meta=meta)
 
     def __repr__(self):
         return (f"Paving(dim={self.dim}, inner={self.n_inner} boxes / vol {self.inner_volume:.6g}, "

@@ -102,6 +102,10 @@ def bisect_boxes(lo: np.ndarray, hi: np.ndarray):
 def _validate_prior(X0) -> tuple[np.ndarray, np.ndarray]:
     if not isinstance(X0, Interval):
         raise TypeError("X0 must be an ivjax.Interval box of shape (n,)")
+    if isinstance(X0.lo, jax.core.Tracer) or isinstance(X0.hi, jax.core.Tracer):
+        raise TypeError("SIVIA runs on the host (each level's size depends on the previous one), so it cannot "
+                        "be called under jax.jit/vmap with a traced X0; call it outside jit: the inclusion "
+                        "test is what is compiled")
     lo = np.asarray(X0.lo, dtype=float).reshape(-1)
     hi = np.asarray(X0.hi, dtype=float).reshape(-1)
     if np.any(lo > hi):
@@ -212,8 +216,9 @@ def frontier_sivia(classify: Callable, X0: Interval, eps: float, *, max_frontier
     whole level (or a piece of at most ``max_frontier`` boxes) at once. Other arguments
     as in :func:`sivia_test`.
     """
-    if not (eps > 0):
-        raise ValueError(f"{label}: eps must be > 0, got {eps!r}")
+    if isinstance(eps, bool) or not isinstance(eps, (int, float, np.integer, np.floating)) or not (eps > 0) \
+            or not np.isfinite(eps):
+        raise ValueError(f"{label}: eps must be a finite number > 0, got {eps!r}")
     lo0, hi0 = _validate_prior(X0)
     n = lo0.shape[0]
     t0 = time.perf_counter()
@@ -287,28 +292,47 @@ def inclusion_test(F: Callable, Y: Interval) -> Callable:
     return test
 
 
-def sivia(f: Callable, X0: Interval, Y: Interval, eps: float, *, form: str = "natural", **kwargs) -> SiviaResult:
+def sivia(f: Callable, X0: Interval, Y: Interval, eps: float, *, form: str = "natural", chunk_size: int = 65536,
+          max_frontier: int = 2_000_000, keep_rejected: bool = False, max_boxes: Optional[int] = None,
+          progress: bool = False) -> SiviaResult:
     """Set inversion ``f^{-1}(Y) ∩ X0`` (report Alg. II.1), breadth-first.
 
     Args:
         f: plain JAX function ``f(x) -> y`` for ``x`` of shape ``(n,)``,
-            ``y`` of shape ``(m,)`` (or scalar for ``m = 1``); lifted
+            ``y`` of shape ``(m,)`` (or scalar for ``m = 1``), float-valued; lifted
             automatically.
-        X0: prior box ``(n,)``.
+        X0: prior box ``(n,)``, bounded.
         Y: target box ``(m,)``.
-        eps: precision (widest side of boundary boxes).
+        eps: precision (widest side of boundary boxes), a number > 0.
         form: ``"natural"`` (``lift(f)``), ``"centered"`` (mean-value form)
             or ``"both"`` (their intersection: the tightest, costs both).
-        **kwargs: passed to :func:`sivia_test`.
+        chunk_size, max_frontier, keep_rejected, max_boxes, progress: as in
+            :func:`sivia_test` (boxes per kernel call, the frontier size processed
+            at once, keep the rejected boxes, a limit on evaluations, one line per level).
+
+    Returns:
+        :class:`SiviaResult` (its ``paving``: inner boxes proved in ``f^{-1}(Y)``).
+
+    The driver runs on the host (it decides how many boxes the next level has), so
+    ``sivia`` cannot be called under ``jit``; the inclusion test is what is compiled.
+    Domain caveat: for an ``f`` only partly defined on ``X0`` (``sqrt``, ``log`` of
+    possibly negative arguments) the interval functions ignore points outside the
+    domain (IEEE 1788), so an inner box may contain points where ``f`` is undefined.
     """
+    kwargs = dict(chunk_size=chunk_size, max_frontier=max_frontier, keep_rejected=keep_rejected,
+                  max_boxes=max_boxes, progress=progress)
     Y = Y if isinstance(Y, Interval) else Interval(*Y)
     lo0, _ = _validate_prior(X0)
     n = lo0.shape[0]
     g = (lambda x: jnp.atleast_1d(f(x)))
     try:
-        out_shape = jax.eval_shape(g, jax.ShapeDtypeStruct((n,), jnp.float64)).shape
+        out = jax.eval_shape(g, jax.ShapeDtypeStruct((n,), jnp.float64))
     except Exception as e:  # noqa: BLE001 - report what the user function did
         raise ValueError(f"sivia: f cannot be evaluated on a vector of shape ({n},): {e}") from e
+    if not jnp.issubdtype(out.dtype, jnp.floating):
+        raise ValueError(f"sivia: f must return floats, got dtype {out.dtype} (cast its result, e.g. "
+                         "jnp.asarray(y, float), if an integer-valued function is meant)")
+    out_shape = out.shape
     Yb = Interval._raw(jnp.reshape(Y.lo, (-1,)), jnp.reshape(Y.hi, (-1,)))
     if out_shape != Yb.shape:
         raise ValueError(f"sivia: f returns shape {out_shape} but Y has shape {Yb.shape}")
@@ -350,53 +374,120 @@ def _inclusion_kernel(f: Callable, form: str):
     return kernel
 
 
-def image_sp(f: Callable, X, eps: float, *, form: str = "natural", chunk_size: int = 1024) -> SiviaResult:
+def _grid_counts(lo: np.ndarray, hi: np.ndarray, eps: float) -> np.ndarray:
+    """Cells per side, ``2^k >= width / eps``: the finest level of the bisection paving."""
+    w = hi - lo
+    with np.errstate(divide="ignore"):
+        k = np.where(w > eps, np.ceil(np.log2(np.where(w > 0, w, 1.0) / eps)), 0.0)
+    return (2 ** k.astype(np.int64)).astype(np.int64)
+
+
+def _edges(lo: float, hi: float, count: int) -> np.ndarray:
+    """``count + 1`` monotone edges from ``lo`` to ``hi`` exactly (shared by adjacent cells,
+    so the cells cover ``[lo, hi]`` without gaps)."""
+    e = lo + (hi - lo) * (np.arange(count + 1) / count)
+    e[0], e[-1] = lo, hi
+    return np.maximum.accumulate(np.clip(e, lo, hi))
+
+
+def _hashed(xlo: np.ndarray, xhi: np.ndarray, eps: float, chunk: int):
+    """The boxes of ``X`` cut into a regular grid of sides ``<= eps``, in chunks (bounded memory)."""
+    for lo, hi in zip(xlo, xhi):
+        counts = _grid_counts(lo, hi, eps)
+        edges = [_edges(lo[d], hi[d], int(counts[d])) for d in range(lo.size)]
+        total = int(np.prod(counts))
+        for s in range(0, total, chunk):
+            idx = np.unravel_index(np.arange(s, min(total, s + chunk)), tuple(counts))
+            yield (np.stack([edges[d][idx[d]] for d in range(lo.size)], 1),
+                   np.stack([edges[d][idx[d] + 1] for d in range(lo.size)], 1))
+
+
+def _mark(D: np.ndarray, first: np.ndarray, last: np.ndarray) -> None:
+    """Add 1 to the cell ranges ``[first, last]`` (rows of ``(k, m)``) in the difference
+    array ``D`` (a cumulative sum along every axis then counts the ranges per cell)."""
+    ok = np.all(first <= last, axis=1)
+    first, last = first[ok], last[ok]
+    m = first.shape[1]
+    for corner in range(2 ** m):
+        bits = [(corner >> d) & 1 for d in range(m)]
+        idx = tuple(np.where(bits[d], last[:, d] + 1, first[:, d]) for d in range(m))
+        np.add.at(D, idx, -1 if sum(bits) % 2 else 1)
+
+
+def image_sp(f: Callable, X, eps: float, *, form: str = "natural", chunk_size: int = 65536,
+             max_cells: int = 2**25) -> SiviaResult:
     """Direct image ``f(X)`` enclosed in a regular paving (report Alg. II.2, ImageSP).
 
     1. *hashing*: pave ``X`` (a box, or a :class:`Paving` whose inner and
-       boundary boxes are used) into boxes narrower than ``eps``;
-    2. *evaluation*: enclose ``f`` on each, giving image boxes ``U``;
-    3. *regularisation*: SIVIA of ``Id^{-1}(∪U)`` over the hull of ``U``: a
-       box inside one image box is inner, one disjoint from all is
-       rejected. ``f(X) ⊆`` inner ∪ boundary of the returned paving.
+       boundary boxes are used) into a regular grid of boxes with sides ``<= eps``,
+       generated chunk by chunk;
+    2. *evaluation*: enclose ``f`` on each (one compiled kernel), giving image boxes ``U``;
+    3. *regularisation*: on the regular grid of sides ``<= eps`` over ``[f](X)`` (the
+       finest level of a SIVIA paving of it), a cell inside one image box is inner,
+       a cell meeting one is boundary, the others are rejected. Each image box marks
+       its ranges of cells in a difference array as soon as it is computed, so memory
+       is one chunk of boxes plus one counter per cell (at most ``max_cells``), never
+       ``boxes × image boxes``. ``f(X) ⊆`` inner ∪ boundary of the returned paving.
     """
-    if not (isinstance(eps, (int, float, np.floating, np.integer)) and np.isfinite(eps) and eps > 0):
+    if isinstance(eps, bool) or not (isinstance(eps, (int, float, np.floating, np.integer)) and np.isfinite(eps)
+                                      and eps > 0):
         raise ValueError(f"image_sp: eps must be a finite number > 0, got {eps!r}")
     _check_form(form)
+    t0 = time.perf_counter()
     if isinstance(X, Paving):
         xlo = np.concatenate([X.inner_lo, X.boundary_lo])
         xhi = np.concatenate([X.inner_hi, X.boundary_hi])
     else:
         l0, h0 = _validate_prior(X)
         xlo, xhi = l0[None], h0[None]
-    while True:
-        wide = np.max(xhi - xlo, axis=1) > eps
-        if not wide.any():
-            break
-        clo, chi = bisect_boxes(xlo[wide], xhi[wide])
-        xlo = np.concatenate([xlo[~wide], clo])
-        xhi = np.concatenate([xhi[~wide], chi])
     F = jax.jit(_batched_inclusion(f, form))
-    ulo, uhi = [], []
-    for s in range(0, xlo.shape[0], 65536):
-        img = F(Interval._raw(jnp.asarray(xlo[s:s + 65536]), jnp.asarray(xhi[s:s + 65536])))
-        ulo.append(np.asarray(img.lo)); uhi.append(np.asarray(img.hi))
-    ulo, uhi = np.concatenate(ulo), np.concatenate(uhi)
-    keep = np.all(ulo <= uhi, axis=1)
-    ulo, uhi = ulo[keep], uhi[keep]
-    if not np.all(np.isfinite(ulo)) or not np.all(np.isfinite(uhi)):
+    whole = F(Interval._raw(jnp.asarray(xlo), jnp.asarray(xhi)))  # [f] on each box of X contains its images
+    glo, ghi = np.min(np.asarray(whole.lo), 0), np.max(np.asarray(whole.hi), 0)
+    if not (np.all(np.isfinite(glo)) and np.all(np.isfinite(ghi))):
         raise ValueError("image_sp: f has unbounded enclosures on X (e.g. a division by an interval "
                          "containing 0); the image cannot be paved")
-    U_lo, U_hi = jnp.asarray(ulo), jnp.asarray(uhi)
+    counts = _grid_counts(glo, ghi, eps)
+    cells = int(np.prod(counts))
+    if cells > max_cells:
+        raise ValueError(f"image_sp: a regular paving of [f](X) = [{glo.tolist()}, {ghi.tolist()}] with sides <= "
+                         f"{eps:g} has {cells} cells, more than max_cells={max_cells}; increase eps or max_cells")
+    edges = [_edges(glo[d], ghi[d], int(counts[d])) for d in range(glo.size)]
+    meet = np.zeros(tuple(counts + 1), np.int32)
+    inside = np.zeros(tuple(counts + 1), np.int32)
+    n_src = n_img = 0
+    for hlo, hhi in _hashed(xlo, xhi, eps, chunk_size):
+        img = F(Interval._raw(jnp.asarray(hlo), jnp.asarray(hhi)))
+        ulo, uhi = np.asarray(img.lo), np.asarray(img.hi)
+        keep = np.all(ulo <= uhi, axis=1)  # empty images (outside f's domain) mark nothing
+        ulo, uhi = ulo[keep], uhi[keep]
+        n_src += hlo.shape[0]
+        n_img += ulo.shape[0]
+        m = glo.size
+        # cell i = [e_i, e_{i+1}] meets [a, b] iff e_i <= b and e_{i+1} >= a; lies inside iff a <= e_i, e_{i+1} <= b
+        f_meet = np.stack([np.searchsorted(edges[d][1:], ulo[:, d], "left") for d in range(m)], 1)
+        l_meet = np.stack([np.searchsorted(edges[d][:-1], uhi[:, d], "right") - 1 for d in range(m)], 1)
+        f_in = np.stack([np.searchsorted(edges[d][:-1], ulo[:, d], "left") for d in range(m)], 1)
+        l_in = np.stack([np.searchsorted(edges[d][1:], uhi[:, d], "right") - 1 for d in range(m)], 1)
+        _mark(meet, f_meet, np.minimum(l_meet, counts - 1))
+        _mark(inside, f_in, np.minimum(l_in, counts - 1))
+    for D in (meet, inside):
+        for ax in range(D.ndim):
+            np.cumsum(D, axis=ax, out=D)
+    core = tuple(slice(0, int(c)) for c in counts)
+    is_in = inside[core] > 0
+    is_bnd = (meet[core] > 0) & ~is_in
 
-    def test(boxes: Interval):
-        # boxes (b, m) against images (u, m)
-        lo, hi = boxes.lo[:, None, :], boxes.hi[:, None, :]
-        inside = jnp.any(jnp.all((U_lo[None] <= lo) & (hi <= U_hi[None]), axis=-1), axis=1)
-        meets = jnp.any(jnp.all((lo <= U_hi[None]) & (U_lo[None] <= hi), axis=-1), axis=1)
-        return jnp.where(inside, INNER, jnp.where(meets, UNDETERMINED, REJECTED))
+    def boxes(mask):
+        idx = np.nonzero(mask)
+        return (np.stack([edges[d][idx[d]] for d in range(len(idx))], 1).reshape(-1, glo.size),
+                np.stack([edges[d][idx[d] + 1] for d in range(len(idx))], 1).reshape(-1, glo.size))
 
-    hull = Interval(ulo.min(0), uhi.max(0))
-    res = sivia_test(test, hull, eps, chunk_size=chunk_size)
-    res.paving.meta.update(n_source_boxes=int(xlo.shape[0]), n_image_boxes=int(ulo.shape[0]))
-    return res
+    ilo, ihi = boxes(is_in)
+    blo, bhi = boxes(is_bnd)
+    pav = Paving(ilo, ihi, blo, bhi, glo, ghi)
+    vol0 = float(np.prod(ghi - glo))
+    cell_total = float(np.sum(box_volumes(*boxes(np.ones(tuple(counts), bool))))) if cells <= 2**22 else vol0
+    rejected = cell_total - pav.inner_volume - pav.boundary_volume
+    verr = abs(cell_total - vol0) / vol0 if vol0 > 0 else 0.0
+    pav.meta.update(eps=eps, rejected_volume=rejected, n_source_boxes=n_src, n_image_boxes=n_img, cells=cells)
+    return SiviaResult(pav, [], n_src, time.perf_counter() - t0, verr)
