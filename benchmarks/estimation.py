@@ -84,6 +84,7 @@ def stack_comparison(eps):
     d = cm.simulate(n=6, t_end=6.0, noise=0.05, seed=3)
     x0 = iv.Interval(cm.X0_TRUE, cm.X0_TRUE)
     p0 = iv.Interval(np.array([0.3, 0.05]), np.array([1.0, 0.4]))
+    iv.estimate_parameters(cm.rhs, x0, p0, d["t"], d["y"], d["e"], eps, t0=0.0)  # compile outside the timing
     tic = time.perf_counter()
     frontier = iv.estimate_parameters(cm.rhs, x0, p0, d["t"], d["y"], d["e"], eps, t0=0.0)
     t_frontier = time.perf_counter() - tic
