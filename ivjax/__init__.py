@@ -64,11 +64,35 @@ from .elementary import (  # noqa: E402
     tanh,
 )
 
-from .lift import LiftError, centered, lift  # noqa: E402
+from .errors import EnclosureError, IvjaxError, LiftError, SiviaLimitError, TaylorError  # noqa: E402
+from .lift import centered, lift  # noqa: E402
 from .paving import Paving  # noqa: E402
-from .ode import EnclosureError, IntegratorConfig, ODEResult, integrate, integrate_boxes  # noqa: E402
+from .ode import ENCLOSURE_FAILED, INVALID_TIME_GRID, OK, IntegratorConfig, ODEResult, integrate, integrate_boxes  # noqa: E402
+from .ode import STATUS_MESSAGES as ODE_STATUS_MESSAGES  # noqa: E402
 from .sivia import INNER, REJECTED, UNDETERMINED, SiviaResult, image_sp, sivia, sivia_test  # noqa: E402
 from .estimation import INCONSISTENT, StateEstimate, estimate_parameters, estimate_state  # noqa: E402
+from .estimation import STATUS_MESSAGES as ESTIMATION_STATUS_MESSAGES  # noqa: E402
 from . import models  # noqa: E402
 
 __version__ = "0.1.0"
+
+__all__ = [
+    # intervals and boxes (DESIGN §8)
+    "Interval", "interval", "as_interval", "empty", "entire", "width", "mid", "rad", "mag", "mig", "hull",
+    "intersect", "is_empty", "subset", "interior_subset", "disjoint", "contains", "bisect", "box_width",
+    "volume", "stack", "concatenate",
+    # elementary functions
+    "sqr", "sqrt", "rsqrt", "exp", "expm1", "log", "log1p", "sin", "cos", "tan", "atan", "asin", "acos",
+    "sinh", "cosh", "tanh", "abs", "pown", "pow", "minimum", "maximum",
+    # inclusion functions, set inversion, pavings
+    "lift", "centered", "sivia", "sivia_test", "image_sp", "SiviaResult", "Paving", "INNER", "REJECTED",
+    "UNDETERMINED",
+    # validated integration
+    "integrate", "integrate_boxes", "IntegratorConfig", "ODEResult", "OK", "ENCLOSURE_FAILED",
+    "INVALID_TIME_GRID", "ODE_STATUS_MESSAGES",
+    # estimation and models
+    "estimate_state", "estimate_parameters", "StateEstimate", "INCONSISTENT", "ESTIMATION_STATUS_MESSAGES",
+    "models",
+    # errors
+    "IvjaxError", "LiftError", "TaylorError", "EnclosureError", "SiviaLimitError",
+]

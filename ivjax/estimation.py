@@ -78,7 +78,7 @@ from .interval import add_fast, sub_fast, where as iv_where
 from .lift import lift
 from .linalg import matvec, verified_inverse
 from .ode import (ENCLOSURE_FAILED, OK, WRAPPINGS, IntegratorConfig, _initial_state, _normalised_rhs,
-                  _output_interval)
+                  _output_interval, compile_notice)
 from .sivia import INNER, REJECTED, UNDETERMINED, SiviaResult, frontier_sivia
 
 __all__ = ["estimate_state", "estimate_parameters", "StateEstimate", "INCONSISTENT", "STATUS_MESSAGES"]
@@ -539,11 +539,15 @@ def _rel_shrink(old_lo, old_hi, new_lo, new_hi) -> float:
     return float(np.max(np.where(ok, (wo - wn) / np.where(ok, wo, 1.0), 0.0), initial=0.0))
 
 
-def _kernels(f, g, config, n, p_kind, has_u, depth):
+def _kernels(f, g, config, n, p_kind, has_u, depth, who="ivjax.estimation"):
+    misses = _filter_kernels.cache_info().misses
     try:
-        return _filter_kernels(f, g, config, n, p_kind, has_u, depth)
+        kernels = _filter_kernels(f, g, config, n, p_kind, has_u, depth)
     except TypeError:  # an unhashable f or g: compiled for this call only
-        return _filter_kernels.__wrapped__(f, g, config, n, p_kind, has_u, depth)
+        kernels, misses = _filter_kernels.__wrapped__(f, g, config, n, p_kind, has_u, depth), -1
+    if _filter_kernels.cache_info().misses != misses:
+        compile_notice(who, f, config)
+    return kernels
 
 
 def _check_options(who, **opts):
@@ -602,7 +606,7 @@ def estimate_state(f: Callable, x0, t, y, e, *, p=None, g: Optional[Callable] = 
     if p_kind == "interval":
         zlo, zhi = np.concatenate([zlo, np.asarray(p.lo)]), np.concatenate([zhi, np.asarray(p.hi)])
     consts = (np.asarray(p),) if p_kind == "point" else ()
-    flt = _Filter(_kernels(f, g, config, n, p_kind, u is not None, int(contractor_depth)), grid, ylo, yhi,
+    flt = _Filter(_kernels(f, g, config, n, p_kind, u is not None, int(contractor_depth), who), grid, ylo, yhi,
                   has_y, u, consts, chunk_size, block)
     tic = time.perf_counter()
     _, _, (plo, phi, clo, chi, codes) = flt.run(zlo[None], zhi[None], contract=contract_set, keep_boxes=True)
@@ -667,8 +671,9 @@ class _ParameterTest:
 def estimate_parameters(f: Callable, x0, p0: Interval, t, y, e, eps: float, *, g: Optional[Callable] = None,
                         u=None, t0=None, bisect_x0: bool = False, contractor_depth: int = 8, chunk_size: int = 64,
                         block: int = 10, max_boxes: Optional[int] = None, progress: bool = False,
-                        keep_rejected: bool = False, order: int = 8, method: str = "doubleton",
-                        **integrator_options) -> SiviaResult:
+                        keep_rejected: bool = False, on_level: Optional[Callable] = None,
+                        checkpoint: Optional[str] = None, checkpoint_every: float = 30.0, order: int = 8,
+                        method: str = "doubleton", **integrator_options) -> SiviaResult:
     r"""Guaranteed parameter estimation by SIVIA over ``p0`` (module doc, Alg. IV.3 corrected).
 
     Args:
@@ -685,6 +690,8 @@ def estimate_parameters(f: Callable, x0, p0: Interval, t, y, e, eps: float, *, g
         chunk_size: boxes per kernel call (one compiled shape); block: measurement
             intervals integrated between two compactions of the batch.
         max_boxes, progress, keep_rejected: as in :func:`ivjax.sivia_test`.
+        on_level, checkpoint, checkpoint_every: a callback per level and a resumable
+            checkpoint file (:func:`ivjax.sivia.frontier_sivia`).
         order, method, **integrator_options: :class:`ivjax.IntegratorConfig`.
 
     Returns:
@@ -707,12 +714,13 @@ def estimate_parameters(f: Callable, x0, p0: Interval, t, y, e, eps: float, *, g
     x0, grid, ylo, yhi, has_y, _, _, u, m = _problem(f, g, x0, t, y, e, p0, u, t0, who)
     n = x0.shape[0]
     _check_model_shapes(f, g, n, p0, "interval", u, m, who)
-    flt = _Filter(_kernels(f, g, config, n, "interval", u is not None, int(contractor_depth)), grid, ylo, yhi,
+    flt = _Filter(_kernels(f, g, config, n, "interval", u is not None, int(contractor_depth), who), grid, ylo, yhi,
                   has_y, u, (), chunk_size, block)
     test = _ParameterTest(flt, x0, n, bisect_x0)
     search = p0 if not bisect_x0 else Interval._raw(jnp.concatenate([x0.lo, p0.lo]), jnp.concatenate([x0.hi, p0.hi]))
     res = frontier_sivia(test, search, eps, max_boxes=max_boxes, progress=progress, keep_rejected=keep_rejected,
-                         label="estimate_parameters")
+                         label="estimate_parameters", on_level=on_level, checkpoint=checkpoint,
+                         checkpoint_every=checkpoint_every)
     res.paving.meta.update(box_steps=flt.box_steps, kernel_seconds=flt.seconds)
     if bisect_x0:
         joint = res.paving

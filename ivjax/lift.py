@@ -46,8 +46,7 @@ ivm = _sys.modules["ivjax.interval"]
 __all__ = ["lift", "centered", "RULES", "register", "BoolInterval", "IntInterval", "LiftError", "interval_sum"]
 
 
-class LiftError(NotImplementedError):
-    """A primitive without an interval rule, or used in a way that has none."""
+from .errors import LiftError  # noqa: E402  (re-exported here, where it is raised)
 
 
 class _BoundsPair:

@@ -82,8 +82,7 @@ STATUS_MESSAGES = {
 METHODS = ("doubleton", "hybrid", "qr", "parallelepiped", "mean_value", "box")
 
 
-class EnclosureError(RuntimeError):
-    """No a priori enclosure could be found above the minimum step."""
+from .errors import EnclosureError  # noqa: E402  (re-exported here, where it is raised)
 
 
 @dataclass(frozen=True)
@@ -551,7 +550,25 @@ def integrate(f: Callable, x0, t, *, p=None, u=None, order: int = 8, method: str
             invalid time grid) when the result is concrete; else only flag it in
             ``status`` (the boxes after a failure are the whole line).
 
-    Under ``jax.jit`` nothing can be raised: read ``status``.
+    Returns:
+        :class:`ODEResult`: ``boxes`` ``(T, n)`` (or ``(B, T, n)``) enclosing every solution
+        from ``x0`` at each output time, ``tube`` the a priori enclosures over each output
+        interval, and ``status``, ``fail_time``, ``steps``.
+
+    Raises:
+        ValueError: malformed arguments (naming the argument), before compiling.
+        EnclosureError: no enclosure could be proved (says when, for which box and why).
+
+    Example::
+
+        rot = lambda x: jnp.stack([x[1], -x[0]])
+        res = iv.integrate(rot, iv.Interval(jnp.array([-.1, .9]), jnp.array([.1, 1.1])),
+                           jnp.linspace(0, 2 * jnp.pi, 41))
+        res.boxes[-1]          # encloses the rotated box, width 0.2 (no wrapping)
+
+    The first call for a new ``f`` compiles the integrator (10–90 s, a notice is printed
+    to stderr); later calls with the same ``f`` and options reuse it. Under ``jax.jit``
+    nothing can be raised: read ``status``.
     """
     config = IntegratorConfig(order=order, method=method, enclosure=enclosure, min_step=min_step,
                               max_substeps=max_substeps, iterations=iterations)
@@ -570,10 +587,14 @@ def integrate(f: Callable, x0, t, *, p=None, u=None, order: int = 8, method: str
     pp = p if (p is None or isinstance(p, Interval)) else jnp.asarray(p, jnp.float64)
     if isinstance(pp, Interval) and pp.ndim == 2 and single:
         raise ValueError("ivjax.integrate: a batch of parameter boxes needs a batch of initial boxes")
+    misses = _compiled_core.cache_info().misses
     try:
         run = _compiled_core(f, config, p is not None, isinstance(p, Interval), u is not None)
     except TypeError:  # an unhashable f: build (and compile) for this call only
         run = _compiled_core.__wrapped__(f, config, p is not None, isinstance(p, Interval), u is not None)
+        misses = -1
+    if _compiled_core.cache_info().misses != misses:
+        compile_notice("ivjax.integrate", f, config)
     res = run(xb, t, pp if p is not None else 0.0, uu if u is not None else 0.0)
     if single:
         res = jax.tree_util.tree_map(lambda a: a[0], res)
@@ -581,6 +602,16 @@ def integrate(f: Callable, x0, t, *, p=None, u=None, order: int = 8, method: str
     if raise_on_failure and not isinstance(res.status, jax.core.Tracer):
         _raise_on_status(res, min_step)
     return res
+
+
+def compile_notice(who: str, f, config: IntegratorConfig) -> None:
+    """One line on stderr before a validated integrator is compiled (it takes seconds to
+    minutes, and would otherwise look like a hang)."""
+    import sys
+
+    name = getattr(f, "__qualname__", type(f).__name__)
+    print(f"{who}: compiling the validated integrator for {name} (order {config.order}, {config.method}); "
+          "first call only, this takes 10-90 s", file=sys.stderr, flush=True)
 
 
 def _check_arguments(f, x0: Interval, t, p, u) -> None:

@@ -35,7 +35,8 @@ undefined; boxes whose image is empty are rejected.
 from __future__ import annotations
 
 import functools
-
+import json
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -47,6 +48,7 @@ import numpy as np
 
 from .interval import Interval, disjoint, intersect, subset
 from .lift import centered, lift
+from .errors import SiviaLimitError
 from .paving import Paving, box_volumes
 
 __all__ = ["sivia", "sivia_test", "image_sp", "SiviaResult", "REJECTED", "INNER", "UNDETERMINED",
@@ -205,16 +207,60 @@ def sivia_test(
                           max_boxes=max_boxes, progress=progress)
 
 
+def _save_checkpoint(path, lo0, hi0, eps, stack, inner_l, inner_h, bnd_l, bnd_h, rej_l, rej_h,
+                     rejected_volume, levels, evaluated):
+    n = lo0.shape[0]
+
+    def cat(parts):
+        return np.concatenate(parts) if parts else np.zeros((0, n))
+
+    arrays = dict(
+        format=np.array("ivjax-frontier-1"), lo0=lo0, hi0=hi0, eps=np.array(float(eps)),
+        stack_depth=np.array([d for d, _, _ in stack], np.int64),
+        stack_size=np.array([a.shape[0] for _, a, _ in stack], np.int64),
+        stack_lo=cat([a for _, a, _ in stack]), stack_hi=cat([b for _, _, b in stack]),
+        inner_lo=cat(inner_l), inner_hi=cat(inner_h), bnd_lo=cat(bnd_l), bnd_hi=cat(bnd_h),
+        rej_lo=cat(rej_l), rej_hi=cat(rej_h), rejected_volume=np.array(rejected_volume),
+        levels=np.array(json.dumps(levels)), evaluated=np.array(evaluated))
+    tmp = path + ".tmp"
+    with open(tmp, "wb") as fh:  # written whole, then renamed: an interruption leaves the old file
+        np.savez(fh, **arrays)
+    os.replace(tmp, path)
+
+
+def _load_checkpoint(path, lo0, hi0, eps):
+    with np.load(path, allow_pickle=False) as d:
+        if str(d["format"]) != "ivjax-frontier-1" or not (np.array_equal(d["lo0"], lo0) and
+                                                          np.array_equal(d["hi0"], hi0) and float(d["eps"]) == eps):
+            raise ValueError(f"checkpoint {path!r} belongs to another problem (prior box or eps differ); "
+                             "delete it to start again")
+        stack, at = [], 0
+        for depth, size in zip(d["stack_depth"], d["stack_size"]):
+            stack.append((int(depth), d["stack_lo"][at:at + size], d["stack_hi"][at:at + size]))
+            at += size
+        levels = {int(k): v for k, v in json.loads(str(d["levels"])).items()}
+        return (stack, [d["inner_lo"]], [d["inner_hi"]], [d["bnd_lo"]], [d["bnd_hi"]], [d["rej_lo"]],
+                [d["rej_hi"]], float(d["rejected_volume"]), levels, int(d["evaluated"]))
+
+
 def frontier_sivia(classify: Callable, X0: Interval, eps: float, *, max_frontier: int = 2_000_000,
                    keep_rejected: bool = False, max_boxes: Optional[int] = None, progress: bool = False,
-                   label: str = "sivia") -> SiviaResult:
+                   label: str = "sivia", on_level: Optional[Callable] = None, checkpoint: Optional[str] = None,
+                   checkpoint_every: float = 30.0) -> SiviaResult:
     """The breadth-first frontier engine behind :func:`sivia_test` and
     :func:`ivjax.estimate_parameters`.
 
     ``classify(lo, hi) -> codes`` is a host function on numpy arrays ``(N, n)`` returning
     one code per box (:data:`REJECTED`, :data:`INNER`, :data:`UNDETERMINED`); it sees a
     whole level (or a piece of at most ``max_frontier`` boxes) at once. Other arguments
-    as in :func:`sivia_test`.
+    as in :func:`sivia_test`, and:
+
+    - ``on_level(depth, frontier, (inner, boundary, rejected))``: called after each level;
+    - ``checkpoint``: a file where the whole state (the stack of frontiers, the boxes
+      found so far, the statistics) is saved at most every ``checkpoint_every`` seconds
+      (and at the end of each level when it is 0); when the file exists at the start,
+      the run resumes from it. The stack is saved in order and the classifier is a
+      function of the boxes, so a resumed run ends with the same paving, box for box.
     """
     if isinstance(eps, bool) or not isinstance(eps, (int, float, np.integer, np.floating)) or not (eps > 0) \
             or not np.isfinite(eps):
@@ -227,7 +273,15 @@ def frontier_sivia(classify: Callable, X0: Interval, eps: float, *, max_frontier
     levels: dict[int, dict] = {}
     evaluated = 0
     stack = [(0, lo0[None, :], hi0[None, :])]
+    if checkpoint is not None and os.path.exists(checkpoint):
+        (stack, inner_l, inner_h, bnd_l, bnd_h, rej_l, rej_h, rejected_volume, levels,
+         evaluated) = _load_checkpoint(checkpoint, lo0, hi0, float(eps))
+    saved = time.perf_counter()
     while stack:
+        if checkpoint is not None and time.perf_counter() - saved >= checkpoint_every:
+            _save_checkpoint(checkpoint, lo0, hi0, eps, stack, inner_l, inner_h, bnd_l, bnd_h, rej_l, rej_h,
+                             rejected_volume, levels, evaluated)
+            saved = time.perf_counter()
         depth, flo, fhi = stack.pop()
         if flo.shape[0] > max_frontier:  # memory cap: split, process depth-first
             for s in reversed(range(0, flo.shape[0], max_frontier)):
@@ -237,7 +291,7 @@ def frontier_sivia(classify: Callable, X0: Interval, eps: float, *, max_frontier
         codes = _checked_codes(classify(flo, fhi), flo.shape[0])
         evaluated += flo.shape[0]
         if max_boxes is not None and evaluated > max_boxes:
-            raise RuntimeError(f"{label}: more than max_boxes={max_boxes} boxes evaluated (depth {depth}); "
+            raise SiviaLimitError(f"{label}: more than max_boxes={max_boxes} boxes evaluated (depth {depth}); "
                                "increase eps or max_boxes")
         bad = (codes != REJECTED) & (codes != INNER) & (codes != UNDETERMINED)
         if bad.any():
@@ -260,6 +314,8 @@ def frontier_sivia(classify: Callable, X0: Interval, eps: float, *, max_frontier
             clo, chi = bisect_boxes(flo[split], fhi[split])
             stack.append((depth + 1, clo, chi))
         st["seconds"] += time.perf_counter() - tl
+        if on_level is not None:
+            on_level(depth, int(flo.shape[0]), (int(ins.sum()), int(small.sum()), int(rej.sum())))
         if progress:
             dt = time.perf_counter() - tl
             print(f"{label} depth {depth:3d}: frontier {flo.shape[0]:9d}  inner {int(ins.sum()):8d}  "
@@ -415,7 +471,7 @@ def _mark(D: np.ndarray, first: np.ndarray, last: np.ndarray) -> None:
 
 
 def image_sp(f: Callable, X, eps: float, *, form: str = "natural", chunk_size: int = 65536,
-             max_cells: int = 2**25) -> SiviaResult:
+             max_cells: int = 2**25, progress: bool = False) -> SiviaResult:
     """Direct image ``f(X)`` enclosed in a regular paving (report Alg. II.2, ImageSP).
 
     1. *hashing*: pave ``X`` (a box, or a :class:`Paving` whose inner and
@@ -428,6 +484,8 @@ def image_sp(f: Callable, X, eps: float, *, form: str = "natural", chunk_size: i
        its ranges of cells in a difference array as soon as it is computed, so memory
        is one chunk of boxes plus one counter per cell (at most ``max_cells``), never
        ``boxes × image boxes``. ``f(X) ⊆`` inner ∪ boundary of the returned paving.
+
+    With ``progress=True`` one line per chunk of hashed boxes goes to stderr.
     """
     if isinstance(eps, bool) or not (isinstance(eps, (int, float, np.floating, np.integer)) and np.isfinite(eps)
                                       and eps > 0):
@@ -462,6 +520,9 @@ def image_sp(f: Callable, X, eps: float, *, form: str = "natural", chunk_size: i
         ulo, uhi = ulo[keep], uhi[keep]
         n_src += hlo.shape[0]
         n_img += ulo.shape[0]
+        if progress:
+            print(f"image_sp: {n_src} boxes of X evaluated, {n_img} image boxes marked on {cells} cells "
+                  f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr, flush=True)
         m = glo.size
         # cell i = [e_i, e_{i+1}] meets [a, b] iff e_i <= b and e_{i+1} >= a; lies inside iff a <= e_i, e_{i+1} <= b
         f_meet = np.stack([np.searchsorted(edges[d][1:], ulo[:, d], "left") for d in range(m)], 1)

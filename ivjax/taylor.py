@@ -63,8 +63,7 @@ __all__ = ["taylor_coefficients", "variational_system", "extend_parameters", "ex
            "ode_taylor_kernel"]
 
 
-class TaylorError(NotImplementedError):
-    """A primitive that has no series rule (non-smooth, or not implemented)."""
+from .errors import TaylorError  # noqa: E402  (re-exported here, where it is raised)
 
 
 # primitives whose coefficient i depends only on the inputs' coefficient i

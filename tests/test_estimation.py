@@ -240,3 +240,14 @@ def test_bad_input_gives_a_clear_error_naming_the_argument(case, match):
             iv.estimate_state(rotation, ROT_X0, t, y, e, **kw)
         else:
             iv.estimate_parameters(lambda x, p: rotation(x) * p[0], ROT_X0, p0, t, y, e, 0.1, **kw)
+
+
+def test_bisecting_the_initial_state_projects_onto_the_parameters(compartment_estimate):
+    x0 = iv.Interval(cm.X0_TRUE - np.array([0.02, 0.0]), cm.X0_TRUE + np.array([0.02, 0.02]))
+    res = iv.estimate_parameters(cm.rhs, x0, CM_P0, CM["t"], CM["y"], CM["e"], 0.05, t0=0.0, bisect_x0=True)
+    joint = res.paving.meta["joint"]
+    assert joint.dim == 4 and res.paving.dim == 2
+    assert joint.contains(np.r_[cm.X0_TRUE, cm.P_TRUE][None])[0] > 0
+    assert res.paving.contains(cm.P_TRUE[None])[0] > 0
+    # an uncertain start cannot make the parameter set smaller than with the exact start
+    assert res.paving.outer_volume >= compartment_estimate.paving.inner_volume
