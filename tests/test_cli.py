@@ -1,0 +1,115 @@
+"""The ``ivjax`` command line: estimate, sweep, resume after a kill, clear errors."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import ivjax as iv
+from ivjax.cli import main
+from ivjax.models import compartment as cm
+
+PROBLEMS = os.path.join(os.path.dirname(__file__), "..", "examples", "problems")
+
+
+def test_estimate_on_the_shipped_example_equals_the_library_call(tmp_path):
+    out = tmp_path / "out"
+    assert main(["estimate", os.path.join(PROBLEMS, "compartment.toml"), "--out", str(out), "--quiet"]) == 0
+    cli = iv.Paving.load(str(out / "paving.npz"))
+    data = np.genfromtxt(os.path.join(PROBLEMS, "compartment.csv"), delimiter=",", names=True)
+    lib = iv.estimate_parameters(cm.rhs, iv.Interval(np.array([1.0, 0.0])),
+                                 iv.Interval(np.array([0.3, 0.05]), np.array([1.0, 0.4])), data["t"],
+                                 np.column_stack([data["x1"], data["x2"]]),
+                                 iv.Interval(np.full(2, -0.05), np.full(2, 0.05)), 0.01, t0=0.0).paving
+    for k in ("inner_lo", "inner_hi", "boundary_lo", "boundary_hi"):
+        np.testing.assert_array_equal(getattr(cli, k), getattr(lib, k))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["inner_boxes"] == lib.n_inner and (out / "paving.png").exists()
+
+
+def _copy_problem(tmp_path, edit=None, csv_edit=None):
+    for name in ("compartment.toml", "compartment.csv"):
+        shutil.copy(os.path.join(PROBLEMS, name), tmp_path / name)
+    if edit:
+        text = (tmp_path / "compartment.toml").read_text()
+        (tmp_path / "compartment.toml").write_text(edit(text))
+    if csv_edit:
+        text = (tmp_path / "compartment.csv").read_text()
+        (tmp_path / "compartment.csv").write_text(csv_edit(text))
+    return tmp_path / "compartment.toml"
+
+
+@pytest.mark.parametrize("case, match", [
+    ("missing_column", "no column 'x2'"),
+    ("time_order", "not strictly increasing"),
+    ("prior_reversed", "lo > hi"),
+    ("wrong_shape", "f must return shape"),
+    ("no_module", "cannot import"),
+])
+def test_bad_problems_exit_nonzero_with_a_clear_error_and_write_nothing(tmp_path, capsys, case, match):
+    edit = csv_edit = None
+    if case == "missing_column":
+        csv_edit = lambda s: s.replace("t,x1,x2", "t,x1,y2")  # noqa: E731
+    elif case == "time_order":
+        def csv_edit(s):
+            lines = s.splitlines()
+            lines[2], lines[3] = lines[3], lines[2]
+            return "\n".join(lines) + "\n"
+    elif case == "prior_reversed":
+        edit = lambda s: s.replace("p0 = [[0.3, 1.0]", "p0 = [[1.0, 0.3]")  # noqa: E731
+    elif case == "wrong_shape":
+        (tmp_path / "scalar_model.py").write_text("def rhs(x, p):\n    return x[0] * p[0]\n")
+        edit = lambda s: s.replace("ivjax.models.compartment:rhs", "scalar_model.py:rhs")  # noqa: E731
+    elif case == "no_module":
+        edit = lambda s: s.replace("ivjax.models.compartment:rhs", "no_such_module:rhs")  # noqa: E731
+    path = _copy_problem(tmp_path, edit, csv_edit)
+    out = tmp_path / "out"
+    assert main(["estimate", str(path), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "error" in err and match in err, err
+    assert not (out / "summary.json").exists() and not (out / "paving.npz").exists()
+
+
+def _sweep_files(folder):
+    for name in ("decay.py", "decay.csv", "decay.toml"):
+        shutil.copy(os.path.join(PROBLEMS, name), folder / name)
+    (folder / "sweep.toml").write_text('problem = "decay.toml"\n[grid]\n"settings.eps" = [0.02, 0.0015]\n'
+                                       '"errors.scale" = [2.0]\n')
+    return folder / "sweep.toml"
+
+
+def _sweep(args, **kw):
+    return subprocess.Popen([sys.executable, "-m", "ivjax.cli", "sweep", *args, "--quiet"], **kw)
+
+
+def test_a_killed_sweep_resumes_and_ends_as_an_uninterrupted_one(tmp_path):
+    sweep = _sweep_files(tmp_path)
+    killed, clean = tmp_path / "killed", tmp_path / "clean"
+    proc = _sweep([str(sweep), "--out", str(killed)])
+    checkpoint = killed / "case_001" / "checkpoint.npz"
+    deadline = time.time() + 240
+    while not checkpoint.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    assert checkpoint.exists(), "the long case never wrote a checkpoint"
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert (killed / "case_000" / "summary.json").exists() and not (killed / "case_001" / "summary.json").exists()
+    first_done = (killed / "case_000" / "summary.json").stat().st_mtime
+    assert _sweep([str(sweep), "--out", str(killed)]).wait() == 0  # resume
+    assert _sweep([str(sweep), "--out", str(clean)]).wait() == 0  # uninterrupted
+    assert (killed / "case_000" / "summary.json").stat().st_mtime == first_done  # not redone
+    for case in ("case_000", "case_001"):
+        a, b = iv.Paving.load(str(killed / case / "paving.npz")), iv.Paving.load(str(clean / case / "paving.npz"))
+        for k in ("inner_lo", "inner_hi", "boundary_lo", "boundary_hi"):
+            np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
+    assert not (killed / "case_001" / "checkpoint.npz").exists()
+    rows_k = (killed / "table.csv").read_text().splitlines()
+    rows_c = (clean / "table.csv").read_text().splitlines()
+    assert len(rows_k) == len(rows_c) == 3
