@@ -10,8 +10,8 @@
   (Alg. IV.3 as corrected: depth-first, one box per kernel call, compiled for one box)
   on the same problem and eps, in the same run, with a check that both pavings agree.
 
-Writes ``benchmarks/results/estimation.json``. ``--quick`` skips the four-parameter
-flight case and the stack comparison's largest eps.
+Writes ``benchmarks/results/estimation.json``. ``--quick`` runs only the stack comparison
+at one eps (the flight kernel alone takes 90 s to compile).
 """
 
 from __future__ import annotations
@@ -109,6 +109,18 @@ def main():
     args = ap.parse_args()
     res = {"state": [], "parameters": [], "stack": []}
 
+    if not args.quick:
+        flight_cases(res)
+        d3 = cm.simulate(p=cm.P3_TRUE, n=6, t_end=6.0, noise=0.05, seed=3)
+        p3 = iv.Interval(np.array([0.3, 0.05, 0.0]), np.array([1.0, 0.4, 0.3]))
+        res["parameters"].append(_parameter_case("two-compartment, 3 params", cm.rhs3,
+                                                 iv.Interval(cm.X0_TRUE, cm.X0_TRUE), p3, d3, d3["e"], 0.02))
+    for eps in ((0.005,) if args.quick else (0.02, 0.005)):
+        res["stack"].append(stack_comparison(eps))
+    print("wrote", write_json("estimation", res))
+
+
+def flight_cases(res):
     data = fl.simulate(seed=0)
     truth = fl.STABILITY_TRUE
     p_state = iv.Interval(np.r_[np.asarray(fl.CZAD.lo), truth[1:]], np.r_[np.asarray(fl.CZAD.hi), truth[1:]])
@@ -130,16 +142,8 @@ def main():
     fdata = dict(data, t0=0.0)
     res["parameters"].append(_parameter_case("flight Czα̇ (x0 uncertain)", fl.rhs_stability, fl.X0, p1, fdata,
                                              fl.ERROR, 0.02, u=data["u"]))
-    if not args.quick:
-        res["parameters"].append(_parameter_case("flight four derivatives", fl.rhs_stability, fl.X0, prior4, fdata,
-                                                 fl.ERROR, 1.0, u=data["u"]))
-    d3 = cm.simulate(p=cm.P3_TRUE, n=6, t_end=6.0, noise=0.05, seed=3)
-    p3 = iv.Interval(np.array([0.3, 0.05, 0.0]), np.array([1.0, 0.4, 0.3]))
-    res["parameters"].append(_parameter_case("two-compartment, 3 params", cm.rhs3, iv.Interval(cm.X0_TRUE, cm.X0_TRUE),
-                                             p3, d3, d3["e"], 0.02))
-    for eps in ((0.02,) if args.quick else (0.02, 0.005)):
-        res["stack"].append(stack_comparison(eps))
-    print("wrote", write_json("estimation", res))
+    res["parameters"].append(_parameter_case("flight four derivatives", fl.rhs_stability, fl.X0, prior4, fdata,
+                                             fl.ERROR, 1.0, u=data["u"]))
 
 
 if __name__ == "__main__":

@@ -79,11 +79,17 @@ def run(name, f, X0, Y, eps, rows):
 
 
 def main():
+    import argparse
+
+    ap = argparse.ArgumentParser(description="SIVIA benchmarks: annulus, exponential model, stack loop, codac")
+    ap.add_argument("--quick", action="store_true", help="eps down to 1e-3 only")
+    args = ap.parse_args()
+    eps_list = (1e-2, 1e-3) if args.quick else (1e-2, 1e-3, 1e-4)
     rows = []
     X0 = iv.Interval(np.array([-3.0, -3.0]), np.array([3.0, 3.0]))
     Y_ring = iv.Interval(np.array([1.0]), np.array([2.0]))
     ring = inclusion_test(jax.vmap(iv.lift(lambda x: jnp.atleast_1d(annulus(x)))), Y_ring)  # for the stack loop
-    for eps in (1e-2, 1e-3, 1e-4):
+    for eps in eps_list:
         run("annulus", annulus, X0, Y_ring, eps, rows)
     Y = iv.Interval(np.array([4.5, 0.67, -1, -1.7, -1.9, -1.8, -1.6, -1.4, -1.2, -1]),
                     np.array([7.5, 4.6, 2.8, 1.7, 0.93, 0.5, 0.24, 0.09, 0.0089, -0.031]))
@@ -101,7 +107,7 @@ def main():
 
     codac = None
     try:
-        out = subprocess.run([sys.executable, os.path.join(HERE, "_codac_sivia.py"), "0.01,0.001,0.0001"],
+        out = subprocess.run([sys.executable, os.path.join(HERE, "_codac_sivia.py"), ",".join(map(str, eps_list))],
                              capture_output=True, text=True, timeout=600)
         if out.returncode == 0:
             codac = json.loads(out.stdout.strip().splitlines()[-1])
