@@ -122,7 +122,7 @@ def main():
     ap.add_argument("--methods", default="doubleton,hybrid,qr,parallelepiped,mean_value,box")
     ap.add_argument("--orders", default="8")
     ap.add_argument("--extra-orders", default="4,6", help="orders also run for the default method")
-    ap.add_argument("--devices", default="1,2")
+    ap.add_argument("--devices", default=None, help="host device counts to compare (default 1,2)")
     ap.add_argument("--timeout", type=float, default=300.0, help="seconds per case")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
@@ -130,7 +130,8 @@ def main():
     if args.child:
         return child(args)
     if args.quick:
-        args.boxes, args.methods, args.orders, args.extra_orders, args.devices = 256, "doubleton", "8", "", "1,2"
+        args.boxes, args.methods, args.orders, args.extra_orders = 256, "doubleton", "8", ""
+    args.devices = args.devices or "1,2"
     cases = [(m, o) for m in args.methods.split(",") for o in args.orders.split(",")]
     cases += [(args.methods.split(",")[0], o) for o in args.extra_orders.split(",") if o]
     rows = []

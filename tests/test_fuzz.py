@@ -6,12 +6,9 @@ intervals per function (500 000 points).
 """
 
 import os
-import sys
 
+import fuzz  # tests/ is on sys.path under pytest
 import pytest
-
-sys.path.insert(0, os.path.dirname(__file__))
-import fuzz  # noqa: E402
 
 N = int(os.environ.get("IVJAX_FUZZ_N", "20000"))
 

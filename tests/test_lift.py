@@ -162,8 +162,14 @@ def test_extra_arguments_and_indexing_primitives():
     box = Interval(np.array([1.0, 2.0]), np.array([1.5, 2.5]))
     out, idx = iv.lift(f)(box, jnp.array([3.0, 4.0]), 2)
     assert int(idx) == 1
-    np.testing.assert_allclose(np.asarray(out.lo), [6.0, 4.0, 3.0, 0.0, 1.0, 4.0], rtol=1e-15)
-    np.testing.assert_allclose(np.asarray(out.hi), [7.5, 6.0, 4.0, 0.0, 1.5, 9.375], rtol=1e-15)
+    exact_lo, exact_hi = np.array([6.0, 4.0, 3.0, 0.0, 1.0, 4.0]), np.array([7.5, 6.0, 4.0, 0.0, 1.5, 9.375])
+    lo, hi = np.asarray(out.lo), np.asarray(out.hi)
+    # containment of the exact range (a bound rounded inward fails here), and tight to a few ulps
+    assert np.all(lo <= exact_lo) and np.all(hi >= exact_hi)
+    assert np.all(lo >= exact_lo - 8 * np.spacing(exact_lo)) and np.all(hi <= exact_hi + 8 * np.spacing(exact_hi))
+    # the products are exact and proved so: no widening at all
+    np.testing.assert_array_equal(lo[[0, 1, 5]], exact_lo[[0, 1, 5]])
+    np.testing.assert_array_equal(hi[[0, 1, 5]], exact_hi[[0, 1, 5]])
     assert float(out.lo[2]) <= 3.0 <= float(out.hi[2])
 
 

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import mpmath
 import numpy as np
 import pytest
-from jax.experimental import jet
+from helpers import jet_coefficients
 
 import ivjax as iv
 from ivjax import Interval
@@ -66,17 +66,9 @@ def smooth_rhs(x):
                       + jnp.sqrt(3.0 + x[0]) - jnp.tanh(x[1])])
 
 
-def jet_coeffs(f, x0, order):
-    cs = [f(x0)]
-    for k in range(1, order):
-        _, ys = jet.jet(f, (x0,), (cs,), factorial_scaled=False)
-        cs.append(ys[k - 1] / (k + 1))
-    return jnp.stack(cs)
-
-
 def test_series_contain_jet_at_degenerate_boxes_and_cover_boxes():
     x0 = jnp.array([0.7, -0.3])
-    ref = np.asarray(jet_coeffs(smooth_rhs, x0, 6))
+    ref = np.asarray(jet_coefficients(smooth_rhs, x0, 6))
     c = taylor_coefficients(smooth_rhs, Interval(np.asarray(x0), np.asarray(x0)), 6)
     lo, hi = np.asarray(c.lo)[1:], np.asarray(c.hi)[1:]
     tol = 1e-14 * (1 + np.abs(ref))  # jet's float rounding, not ours
@@ -86,7 +78,7 @@ def test_series_contain_jet_at_degenerate_boxes_and_cover_boxes():
     cb = taylor_coefficients(smooth_rhs, box, 5)
     rng = np.random.default_rng(0)
     for q in rng.uniform([0.6, -0.4], [0.8, -0.2], (5, 2)):
-        r = np.asarray(jet_coeffs(smooth_rhs, jnp.asarray(q), 5))
+        r = np.asarray(jet_coefficients(smooth_rhs, jnp.asarray(q), 5))
         assert np.all(np.asarray(cb.lo)[1:] <= r + 1e-12) and np.all(r - 1e-12 <= np.asarray(cb.hi)[1:])
 
 
@@ -94,7 +86,7 @@ def test_jacobians_from_the_variational_equation():
     box = Interval(np.array([0.6, -0.4]), np.array([0.8, -0.2]))
     _, J = ode_taylor_kernel(smooth_rhs, box, 4)
     for q in np.random.default_rng(1).uniform([0.6, -0.4], [0.8, -0.2], (3, 2)):
-        ref = jax.jacfwd(lambda z: jnp.asarray(jet_coeffs(smooth_rhs, z, 4)))(jnp.asarray(q))
+        ref = jax.jacfwd(lambda z: jnp.asarray(jet_coefficients(smooth_rhs, z, 4)))(jnp.asarray(q))
         assert np.all(np.asarray(J.lo)[1:] <= ref + 1e-12) and np.all(ref - 1e-12 <= np.asarray(J.hi)[1:])
 
 

@@ -17,6 +17,8 @@ from ivjax import Interval
 from ivjax.ode import INVALID_TIME_GRID, OK
 from ivjax.taylor import taylor_coefficients, variational_system
 
+from helpers import jet_coefficients
+
 mpmath.mp.dps = 30
 
 
@@ -127,16 +129,7 @@ def test_tangent_jacobians_contain_the_true_ones_and_match_the_variational_syste
     Jv = Interval(s.lo[:, 2:].reshape(6, 2, 2), s.hi[:, 2:].reshape(6, 2, 2))
     # both enclose the same quantity: they intersect, and contain sampled exact Jacobians
     assert not np.any(np.asarray(iv.is_empty(iv.intersect(J, Jv))))
-    from jax.experimental import jet
-
-    def coeffs(z0):
-        cs = [smooth(z0)]
-        for k in range(1, 5):
-            _, ys = jet.jet(smooth, (z0,), (cs,), factorial_scaled=False)
-            cs.append(ys[k - 1] / (k + 1))
-        return jnp.stack(cs)
-
-    jac = jax.jit(jax.jacfwd(coeffs))
+    jac = jax.jit(jax.jacfwd(lambda z0: jet_coefficients(smooth, z0, 5)))
     for q in np.random.default_rng(1).uniform([0.6, -0.4], [0.8, -0.2], (3, 2)):
         ref = np.asarray(jac(jnp.asarray(q)))
         tol = 1e-12 * (1 + np.abs(ref))

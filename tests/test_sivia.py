@@ -179,4 +179,5 @@ def test_per_level_statistics_add_up():
     assert sum(l["frontier"] for l in res.levels) == res.boxes_evaluated
     for a, b in zip(res.levels, res.levels[1:]):
         assert b["frontier"] == 2 * a["bisected"]
-    assert REJECTED == 0
+    for lv in res.levels:  # every box of a level is classified once
+        assert lv["inner"] + lv["boundary"] + lv["rejected"] + lv["bisected"] == lv["frontier"]

@@ -1,0 +1,14 @@
+"""Helpers shared by the test modules (``tests/`` is on ``sys.path`` under pytest)."""
+
+import jax.numpy as jnp
+from jax.experimental import jet
+
+
+def jet_coefficients(f, x0, order):
+    """Point reference: the normalised ODE Taylor coefficients ``x[1..order]`` of
+    ``x' = f(x)`` at ``x0`` by ``jax.experimental.jet`` (float64, no intervals)."""
+    cs = [f(x0)]
+    for k in range(1, order):
+        _, ys = jet.jet(f, (x0,), (cs,), factorial_scaled=False)
+        cs.append(ys[k - 1] / (k + 1))
+    return jnp.stack(cs)
