@@ -251,3 +251,31 @@ def test_bisecting_the_initial_state_projects_onto_the_parameters(compartment_es
     assert res.paving.contains(cm.P_TRUE[None])[0] > 0
     # an uncertain start cannot make the parameter set smaller than with the exact start
     assert res.paving.outer_volume >= compartment_estimate.paving.inner_volume
+
+
+_TWO_DEVICES = r"""
+import os, sys
+os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+import numpy as np, ivjax as iv
+sys.path.insert(0, sys.argv[1])
+import decay
+d = np.genfromtxt(os.path.join(sys.argv[1], "decay.csv"), delimiter=",", names=True)
+pavings = [iv.estimate_parameters(decay.rhs, iv.Interval(np.array([1.0])),
+                                  iv.Interval(np.array([0.2, 0.0]), np.array([0.8, 0.5])), d["t"], d["x"][:, None],
+                                  iv.Interval(np.array([-0.04]), np.array([0.04])), 0.01, t0=0.0, method="box",
+                                  order=4, devices=nd).paving for nd in (1, 2)]
+same = all(np.array_equal(getattr(pavings[0], k), getattr(pavings[1], k))
+           for k in ("inner_lo", "inner_hi", "boundary_lo", "boundary_hi"))
+print("SAME" if same and pavings[0].n_boxes > 0 else "DIFFERENT")
+"""
+
+
+def test_the_filter_sharded_over_two_host_devices_gives_the_same_paving():
+    import os
+    import subprocess
+    import sys
+
+    problems = os.path.join(os.path.dirname(__file__), "..", "examples", "problems")
+    out = subprocess.run([sys.executable, "-c", _TWO_DEVICES, problems], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "SAME"
