@@ -135,11 +135,12 @@ def test_nonlinear_observation_contracts_by_small_sivia():
     rng = np.random.default_rng(2)
     y = np.stack([truth[1:, 0] ** 2 + truth[1:, 1] ** 2, truth[1:, 0]], 1) + rng.uniform(-0.02, 0.02, (30, 2))
     e = iv.Interval(np.full(2, -0.02), np.full(2, 0.02))
-    est = iv.estimate_state(rotation, ROT_X0, ROT_T, y, e, t0=0.0, g=g_radius_and_first)
+    # the box method (smallest program): what is tested is the correction, not the wrapping
+    est = iv.estimate_state(rotation, ROT_X0, ROT_T, y, e, t0=0.0, g=g_radius_and_first, method="box", order=4)
     assert est.consistent and inside(est.boxes, truth).all()
     # the same kernel with uninformative errors: the prediction alone
     loose = iv.estimate_state(rotation, ROT_X0, ROT_T, y, iv.Interval(np.full(2, -1e3), np.full(2, 1e3)), t0=0.0,
-                              g=g_radius_and_first)
+                              g=g_radius_and_first, method="box", order=4)
     assert inside(loose.boxes, truth).all()
     assert np.all(np.mean(widths(est.boxes)[1:], 0) < 0.5 * np.mean(widths(loose.boxes)[1:], 0))
 

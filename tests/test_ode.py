@@ -82,6 +82,7 @@ def test_series_contain_jet_at_degenerate_boxes_and_cover_boxes():
         assert np.all(np.asarray(cb.lo)[1:] <= r + 1e-12) and np.all(r - 1e-12 <= np.asarray(cb.hi)[1:])
 
 
+@pytest.mark.slow  # the cross-check system; the tangent Jacobians are what the integrator uses
 def test_jacobians_from_the_variational_equation():
     box = Interval(np.array([0.6, -0.4]), np.array([0.8, -0.2]))
     _, J = ode_taylor_kernel(smooth_rhs, box, 4)
@@ -144,6 +145,7 @@ def test_containment_against_mpmath(name):
     check_contains(res, [mp_solve(f_mp, q, t[5]) for q in sample_corners(x0.lo, x0.hi, 0)], k=5)
 
 
+@pytest.mark.slow  # uncertain p, inputs and backward passes also run in test_estimation and test_ode_batch
 def test_uncertain_parameter_and_backward_and_non_autonomous():
     decay = lambda x, p: -p * x  # noqa: E731
     x0 = Interval(np.array([1.0]), np.array([1.1]))
