@@ -75,6 +75,7 @@ from jax import lax
 
 from .interval import Interval, as_interval, bisect, empty, entire, intersect, is_empty, disjoint, subset
 from .interval import add_fast, sub_fast, where as iv_where
+from ._rounding import sanitize_hi, sanitize_lo
 from .lift import lift
 from .linalg import matvec, verified_inverse
 from .ode import (ENCLOSURE_FAILED, OK, WRAPPINGS, IntegratorConfig, _initial_state, _normalised_rhs,
@@ -493,9 +494,10 @@ def _problem(f, g, x0, t, y, e, p, u, t0, who):
         raise ValueError(f"{who}: e must have shape ({m},) or ({t.size}, {m}) to match y; got {e.shape}")
     elo = np.broadcast_to(np.asarray(e.lo), y.shape)
     ehi = np.broadcast_to(np.asarray(e.hi), y.shape)
-    # y = g(x) + e with e in E  =>  g(x) in y - E (rounded outward)
-    ylo = np.nextafter(y - ehi, -np.inf)
-    yhi = np.nextafter(y - elo, np.inf)
+    # y = g(x) + e with e in E  =>  g(x) in y - E: one correctly rounded subtraction, widened
+    # by one ulp, then subnormals rounded outward (XLA would read them as zero)
+    ylo = sanitize_lo(np.nextafter(y - ehi, -np.inf))
+    yhi = sanitize_hi(np.nextafter(y - elo, np.inf))
     if t0 is not None:
         ylo = np.concatenate([np.full((1, m), -np.inf), ylo])
         yhi = np.concatenate([np.full((1, m), np.inf), yhi])
