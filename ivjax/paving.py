@@ -35,6 +35,36 @@ def _empty(n: int) -> np.ndarray:
     return np.zeros((0, n))
 
 
+def _hits(lo: np.ndarray, hi: np.ndarray, pts: np.ndarray, budget: int = 1 << 22) -> np.ndarray:
+    """Which points lie in at least one of the boxes ``[lo, hi]`` (closed)."""
+    hit = np.zeros(pts.shape[0], bool)
+    if lo.shape[0] == 0 or pts.shape[0] == 0:
+        return hit
+    order = np.argsort(lo[:, 0], kind="stable")
+    lo, hi = lo[order], hi[order]
+    reach = np.maximum.accumulate(hi[:, 0])  # the largest first-axis upper bound among boxes 0..i
+    # boxes that can contain p: lo0 <= p0 (a prefix), and among those only the ones whose
+    # hi0 >= p0; reach is monotone, so these lie in a window [first, last)
+    by_x = np.argsort(pts[:, 0], kind="stable")  # nearby points share nearby windows
+    pts = pts[by_x]
+    last = np.searchsorted(lo[:, 0], pts[:, 0], side="right")
+    first = np.searchsorted(reach, pts[:, 0], side="left")
+    sorted_hit = np.zeros(pts.shape[0], bool)
+    start = 0
+    while start < pts.shape[0]:  # groups of consecutive points within the comparison budget
+        span = np.maximum.accumulate(last[start:]) - first[start]  # window of points start..i
+        size = span * np.arange(1, span.size + 1)
+        stop = start + max(1, int(np.searchsorted(size, budget // lo.shape[1], side="right")))
+        a, b = int(first[start:stop].min()), int(last[start:stop].max())
+        if b > a:
+            p = pts[start:stop, None, :]
+            inside = np.all((lo[None, a:b] <= p) & (p <= hi[None, a:b]), axis=-1)
+            sorted_hit[start:stop] = np.any(inside, axis=1)
+        start = stop
+    hit[by_x] = sorted_hit
+    return hit
+
+
 @dataclass
 class Paving:
     """Inner / boundary (/ rejected) boxes of a set inside a prior box ``X0``.
@@ -101,20 +131,17 @@ class Paving:
     def contains(self, points: np.ndarray) -> np.ndarray:
         """Classify points ``(p, n)``: 1 in an inner box, 2 only in a boundary box, 0 outside both.
 
-        A point classed 0 that lies in ``X0`` is proved outside the set.
+        A point classed 0 that lies in ``X0`` is proved outside the set. The boxes are
+        sorted by their lower bound on the first axis, so each point is compared only with
+        the boxes whose first side can reach it (fast on regular pavings, where sides are
+        small; the same answer as comparing with every box).
         """
         pts = np.atleast_2d(np.asarray(points, dtype=float))
         if pts.ndim != 2 or pts.shape[1] != self.dim:
             raise ValueError(f"Paving.contains: points must have shape (p, {self.dim}); got {np.shape(points)}")
         out = np.zeros(pts.shape[0], dtype=np.int8)
         for code, lo, hi in ((2, self.boundary_lo, self.boundary_hi), (1, self.inner_lo, self.inner_hi)):
-            for s in range(0, pts.shape[0], 1024):
-                p = pts[s:s + 1024, None, :]
-                hit = np.zeros(p.shape[0], bool)
-                for b in range(0, lo.shape[0], 8192):
-                    inside = (lo[None, b:b + 8192] <= p) & (p <= hi[None, b:b + 8192])
-                    hit |= np.any(np.all(inside, axis=-1), axis=1)
-                out[s:s + 1024][hit] = code
+            out[_hits(lo, hi, pts)] = code
         return out
 
     def hull(self) -> Interval:

@@ -160,9 +160,9 @@ def test_image_sp_at_fine_eps_runs_in_bounded_memory_and_encloses_the_image():
     X = Interval(np.array([0.0, 0.0]), np.array([1.0, 1.0]))
     res = iv.image_sp(pair, X, 1e-3)  # ran out of memory (8.7 GB) when every box met every image box
     pav = res.paving
-    pts = np.concatenate([np.random.default_rng(3).uniform(0, 1, (1000, 2)), [[0, 0], [1, 1], [0, 1], [1, 0]]])
+    pts = np.concatenate([np.random.default_rng(3).uniform(0, 1, (20000, 2)), [[0, 0], [1, 1], [0, 1], [1, 0]]])
     img = np.stack([pts[:, 0] + pts[:, 1], pts[:, 0] * pts[:, 1]], 1)
-    assert np.all(pav.contains(img) > 0)  # (180k boxes: a thousand points keep the check quick)
+    assert np.all(pav.contains(img) > 0)
     # the image {(x+y, xy)} of the unit square has area 1/6 (the map is two-to-one)
     assert pav.inner_volume <= 1 / 6 <= pav.outer_volume < 0.2
     with pytest.raises(ValueError, match="max_cells"):

@@ -181,3 +181,18 @@ def test_per_level_statistics_add_up():
         assert b["frontier"] == 2 * a["bisected"]
     for lv in res.levels:  # every box of a level is classified once
         assert lv["inner"] + lv["boundary"] + lv["rejected"] + lv["bisected"] == lv["frontier"]
+
+
+def test_paving_contains_equals_brute_force_on_overlapping_boxes_of_mixed_sizes():
+    from ivjax.paving import _hits
+
+    rng = np.random.default_rng(7)
+    for trial in range(20):
+        k, n = int(rng.integers(1, 200)), int(rng.integers(1, 4))
+        lo = rng.uniform(-1, 1, (k, n))
+        hi = lo + rng.uniform(0, 0.5, (k, n)) * (rng.uniform(size=(k, 1)) < 0.5) + rng.uniform(0, 0.05, (k, n))
+        pts = rng.uniform(-1.2, 1.5, (400, n))
+        pts[:20], pts[20:40] = lo[rng.integers(0, k, 20)], hi[rng.integers(0, k, 20)]  # corners: closed boxes
+        brute = np.any(np.all((lo[None] <= pts[:, None]) & (pts[:, None] <= hi[None]), -1), 1)
+        for budget in (10, 1000, 1 << 22):
+            np.testing.assert_array_equal(_hits(lo, hi, pts, budget=budget), brute)
