@@ -33,27 +33,21 @@ def _log(msg: str, t0: float) -> None:
 def _state_figure(path, data, est):
     import matplotlib.pyplot as plt
 
-    from .models import flight as fl
+    from .plot import plot_envelopes
 
     names = ["V (m/s)", "α (rad)", "q (rad/s)", "θ (rad)"]
-    fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
-    t = est.t
-    for i, ax in enumerate(axs.flat):
-        ax.plot(data["t"], data["y"][:, i], ".", ms=3, color="0.55", label="measurements")
-        ax.plot(data["grid"], data["x_true"][:, i], "k-", lw=1, label="true state")
-        for boxes, style, label in ((est.causal, "--", "causal"), (est.boxes, "-", "non-causal")):
-            lo, hi = np.asarray(boxes.lo)[:, i], np.asarray(boxes.hi)[:, i]
-            color = "tab:blue" if label == "causal" else "tab:red"
-            ax.plot(t, lo, style, color=color, lw=1, label=f"{label} envelope")
-            ax.plot(t, hi, style, color=color, lw=1)
-        ax.set_title(names[i])
-        ax.set_xlabel("t (s)")
-        if i == 0:
-            ax.legend(fontsize=7)
+    axs = plot_envelopes(est.t, est.causal, label="causal", style="--", color="tab:blue", names=names,
+                         truth=data["x_true"], truth_t=data["grid"], measurements=data["y"],
+                         measurement_t=data["t"])
+    plot_envelopes(est.t, est.boxes, axs, label="non-causal", color="tab:red")
+    for i, ax in enumerate(axs):
         lo_all = np.nanmin(np.asarray(est.causal.lo)[1:, i])
         hi_all = np.nanmax(np.asarray(est.causal.hi)[1:, i])
         pad = 0.3 * (hi_all - lo_all)
         ax.set_ylim(min(lo_all, data["y"][:, i].min()) - pad, max(hi_all, data["y"][:, i].max()) + pad)
+        ax.set_xlabel("t (s)")
+    axs[0].legend(fontsize=7)
+    fig = axs[0].figure
     fig.suptitle("Longitudinal flight (report Fig. V.3): guaranteed envelopes, Czα̇ ∈ [1.7, 1.9]")
     fig.tight_layout()
     fig.savefig(path, dpi=130)

@@ -12,7 +12,7 @@ import numpy as np
 
 from .paving import Paving
 
-__all__ = ["plot_paving"]
+__all__ = ["plot_paving", "plot_envelopes"]
 
 COLORS = {"inner": "#4caf50", "boundary": "#ffd54f", "rejected": "#90caf9"}
 
@@ -56,3 +56,39 @@ def plot_paving(paving: Paving, axes: Sequence[int] = (0, 1), ax=None, *, show_r
     if title:
         ax.set_title(title)
     return ax
+
+
+def plot_envelopes(t, boxes, axs=None, *, label: str = "estimate", style: str = "-", color=None, names=None,
+                   truth=None, truth_t=None, measurements=None, measurement_t=None):
+    """Lower and upper envelopes of a tube of boxes, one panel per component.
+
+    Args:
+        t: times ``(T,)``; boxes: :class:`~ivjax.interval.Interval` ``(T, n)`` (e.g.
+            ``StateEstimate.boxes`` or ``.causal``).
+        axs: ``n`` matplotlib axes to draw into (new figure if ``None``).
+        truth, measurements: optional ``(T', n)`` arrays drawn as a black line and grey
+            dots, at ``truth_t`` / ``measurement_t`` (default ``t``).
+
+    Returns the axes (call again with them to overlay another estimator).
+    """
+    import matplotlib.pyplot as plt
+
+    lo, hi = np.asarray(boxes.lo), np.asarray(boxes.hi)
+    n = lo.shape[-1]
+    if axs is None:
+        cols = min(n, 2)
+        _, grid = plt.subplots((n + cols - 1) // cols, cols, figsize=(5.5 * cols, 3.5 * ((n + cols - 1) // cols)),
+                               squeeze=False, sharex=True)
+        axs = grid.ravel()[:n]
+    for i, ax in enumerate(axs):
+        if measurements is not None:
+            ax.plot(t if measurement_t is None else measurement_t, np.asarray(measurements)[:, i], ".", ms=3,
+                    color="0.55", label="measurements")
+        if truth is not None:
+            ax.plot(t if truth_t is None else truth_t, np.asarray(truth)[:, i], "k-", lw=1, label="true")
+        line = ax.plot(t, lo[:, i], style, color=color, lw=1, label=f"{label} envelope")[0]
+        ax.plot(t, hi[:, i], style, color=line.get_color(), lw=1)
+        if names is not None:
+            ax.set_title(names[i])
+        ax.set_xlabel("t")
+    return axs
