@@ -199,6 +199,9 @@ def _is_array_leaf(x) -> bool:
     return isinstance(x, (jax.Array, np.ndarray, np.generic, jax.core.Tracer))
 
 
+_TRACE_CACHE_SIZE = 64  # traced jaxprs kept per lifted function (least recently used dropped)
+
+
 def lift(f: Callable) -> Callable:
     """The natural interval extension of ``f``.
 
@@ -248,13 +251,16 @@ def lift(f: Callable) -> Callable:
             return f(*a, **kw)
 
         if key is not None and key in cache:
-            closed, out_tree = cache[key]
+            closed, out_tree = cache.pop(key)
+            cache[key] = (closed, out_tree)  # most recently used last
         else:
             closed, out_shape = jax.make_jaxpr(flat_f, return_shape=True)(*standins)
             check_static_indices(closed.jaxpr, closed.consts)
             out_tree = jax.tree_util.tree_structure(out_shape)
             if key is not None:
                 cache[key] = (closed, out_tree)
+                if len(cache) > _TRACE_CACHE_SIZE:  # bounded: one entry per static-argument value
+                    cache.pop(next(iter(cache)))
         outs = _eval_closed(closed, *dyn_vals)
         outs = [_finish_output(o, v.aval) for o, v in zip(outs, closed.jaxpr.outvars)]
         return jax.tree_util.tree_unflatten(out_tree, outs)

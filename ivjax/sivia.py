@@ -133,10 +133,13 @@ def _checked_codes(out, size: int) -> np.ndarray:
 class _ChunkRunner:
     """Runs a batched test on arrays of boxes in fixed-size padded chunks."""
 
-    def __init__(self, test: Callable, chunk_size: int, args: tuple = ()):
+    def __init__(self, test: Callable, chunk_size: int, args: tuple = (), devices: Optional[int] = None):
         self.chunk_size = int(chunk_size)
         self.args = tuple(args)
-        devices = jax.devices()
+        available = jax.local_devices()
+        if devices is not None and not (isinstance(devices, (int, np.integer)) and 1 <= devices <= len(available)):
+            raise ValueError(f"sivia: devices must be an integer in 1..{len(available)} (local devices), got {devices!r}")
+        devices = available if devices is None else available[:devices]
         self.n_dev = len(devices)
         if self.n_dev > 1:
             mesh = jax.sharding.Mesh(np.array(devices), ("b",))
@@ -183,6 +186,7 @@ def sivia_test(
     max_boxes: Optional[int] = None,
     progress: bool = False,
     test_args: tuple = (),
+    devices: Optional[int] = None,
 ) -> SiviaResult:
     """SIVIA with a user classifier.
 
@@ -201,8 +205,10 @@ def sivia_test(
         progress: print one line per depth to stderr.
         test_args: extra runtime arguments, ``test(boxes, *test_args)``: data that
             changes between calls (a target box, measurements) without recompiling.
+        devices: how many local devices each chunk is sharded over (default: all of them;
+            with ``XLA_FLAGS=--xla_force_host_platform_device_count=2`` both CPU cores).
     """
-    run = _ChunkRunner(test, chunk_size, test_args)
+    run = _ChunkRunner(test, chunk_size, test_args, devices)
     return frontier_sivia(run, X0, eps, max_frontier=max_frontier, keep_rejected=keep_rejected,
                           max_boxes=max_boxes, progress=progress)
 
@@ -350,7 +356,7 @@ def inclusion_test(F: Callable, Y: Interval) -> Callable:
 
 def sivia(f: Callable, X0: Interval, Y: Interval, eps: float, *, form: str = "natural", chunk_size: int = 65536,
           max_frontier: int = 2_000_000, keep_rejected: bool = False, max_boxes: Optional[int] = None,
-          progress: bool = False) -> SiviaResult:
+          progress: bool = False, devices: Optional[int] = None) -> SiviaResult:
     """Set inversion ``f^{-1}(Y) ∩ X0`` (report Alg. II.1), breadth-first.
 
     Args:
@@ -362,9 +368,10 @@ def sivia(f: Callable, X0: Interval, Y: Interval, eps: float, *, form: str = "na
         eps: precision (widest side of boundary boxes), a number > 0.
         form: ``"natural"`` (``lift(f)``), ``"centered"`` (mean-value form)
             or ``"both"`` (their intersection: the tightest, costs both).
-        chunk_size, max_frontier, keep_rejected, max_boxes, progress: as in
+        chunk_size, max_frontier, keep_rejected, max_boxes, progress, devices: as in
             :func:`sivia_test` (boxes per kernel call, the frontier size processed
-            at once, keep the rejected boxes, a limit on evaluations, one line per level).
+            at once, keep the rejected boxes, a limit on evaluations, one line per level,
+            local devices to shard each chunk over).
 
     Returns:
         :class:`SiviaResult` (its ``paving``: inner boxes proved in ``f^{-1}(Y)``).
@@ -376,7 +383,7 @@ def sivia(f: Callable, X0: Interval, Y: Interval, eps: float, *, form: str = "na
     domain (IEEE 1788), so an inner box may contain points where ``f`` is undefined.
     """
     kwargs = dict(chunk_size=chunk_size, max_frontier=max_frontier, keep_rejected=keep_rejected,
-                  max_boxes=max_boxes, progress=progress)
+                  max_boxes=max_boxes, progress=progress, devices=devices)
     Y = Y if isinstance(Y, Interval) else Interval(*Y)
     lo0, _ = _validate_prior(X0)
     n = lo0.shape[0]

@@ -167,3 +167,22 @@ def test_image_sp_at_fine_eps_runs_in_bounded_memory_and_encloses_the_image():
     assert pav.inner_volume <= 1 / 6 <= pav.outer_volume < 0.2
     with pytest.raises(ValueError, match="max_cells"):
         iv.image_sp(pair, X, 1e-3, max_cells=1000)
+
+
+def test_sivia_devices_must_be_local_devices():
+    with pytest.raises(ValueError, match="devices must be an integer in 1..1"):
+        iv.sivia(lambda x: x[0] ** 2 + x[1] ** 2, X0, Y1, 0.1, devices=5)
+    res = iv.sivia(lambda x: x[0] ** 2 + x[1] ** 2, X0, Y1, 0.1, devices=1)
+    assert res.paving.n_inner > 0
+
+
+def test_lift_trace_cache_stays_bounded_with_many_static_scalars():
+    from ivjax.lift import _TRACE_CACHE_SIZE
+
+    lifted = iv.lift(lambda x, c: x * c)
+    b = Interval(np.array([1.0]), np.array([2.0]))
+    for c in range(_TRACE_CACHE_SIZE + 20):  # a Python scalar is static: one trace per value
+        out = lifted(b, float(c))
+    assert float(out.hi[0]) == 2.0 * (_TRACE_CACHE_SIZE + 19)
+    cache = next(cell.cell_contents for cell in lifted.__closure__ if isinstance(cell.cell_contents, dict))
+    assert len(cache) == _TRACE_CACHE_SIZE
