@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 import ivjax as iv
-from ivjax.estimation import _Filter, _kernels, _ParameterTest, _problem
+from ivjax.estimation import _Filter, _filter_kernels, _ParameterTest, _problem
 from ivjax.models import compartment as cm
 from ivjax.models import flight as fl
 from ivjax.ode import IntegratorConfig
@@ -89,7 +89,7 @@ def stack_comparison(eps):
     frontier = iv.estimate_parameters(cm.rhs, x0, p0, d["t"], d["y"], d["e"], eps, t0=0.0)
     t_frontier = time.perf_counter() - tic
     xb, grid, ylo, yhi, has_y, _, _, u, _ = _problem(cm.rhs, None, x0, d["t"], d["y"], d["e"], p0, None, 0.0, "b")
-    single = _ParameterTest(_Filter(_kernels(cm.rhs, None, IntegratorConfig(), 2, "interval", False, 8), grid, ylo,
+    single = _ParameterTest(_Filter(_filter_kernels(cm.rhs, IntegratorConfig(), None, 2, "interval", False, 8, 1), grid, ylo,
                                     yhi, has_y, u, (), 1, 10), xb, 2, False)
     single(np.asarray(p0.lo)[None], np.asarray(p0.hi)[None])  # compile the one-box kernel outside the timing
     tic = time.perf_counter()

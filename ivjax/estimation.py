@@ -79,7 +79,7 @@ from ._rounding import sanitize_hi, sanitize_lo
 from .lift import lift
 from .linalg import matvec, verified_inverse
 from .ode import (ENCLOSURE_FAILED, OK, WRAPPINGS, IntegratorConfig, _initial_state, _normalised_rhs,
-                  _output_interval, compile_notice)
+                  _output_interval, cached_build, check_rhs_shape)
 from .sivia import INNER, REJECTED, UNDETERMINED, SiviaResult, frontier_sivia
 
 __all__ = ["estimate_state", "estimate_parameters", "StateEstimate", "INCONSISTENT", "STATUS_MESSAGES"]
@@ -181,7 +181,7 @@ def _measurement_inclusion(g: Optional[Callable], n: int, uncertain_p: bool, poi
 
 
 @functools.lru_cache(maxsize=16)
-def _filter_kernels(f, g, config: IntegratorConfig, n: int, p_kind: str, has_u: bool, depth: int,
+def _filter_kernels(f, config: IntegratorConfig, g, n: int, p_kind: str, has_u: bool, depth: int,
                     n_devices: int = 1):
     """``(start, block)``: the compiled batched filter for one model and configuration.
 
@@ -277,7 +277,6 @@ class _Filter:
         self.blocks = -(-(T - 1) // self.L)
         pad = self.blocks * self.L + 1 - T
         self.pad = pad
-        self.grid = grid
         self.s = np.concatenate([grid, np.full(pad, grid[-1])])
         self.ylo = np.concatenate([ylo, np.full((pad, ylo.shape[1]), -np.inf)])
         self.yhi = np.concatenate([yhi, np.full((pad, yhi.shape[1]), np.inf)])
@@ -286,6 +285,10 @@ class _Filter:
         uu = np.zeros((T - 1, q)) if u is None else u
         self.u = np.concatenate([uu, np.zeros((pad, q))])
         self.consts = consts
+        # the backward pass runs on s = -t reversed with the data reversed; the padding
+        # (zero-length intervals) stays at the end, at the last real value of s
+        self.backward_data = (np.concatenate([-grid[::-1], np.full(pad, -grid[0])]), _flip(self.u, T - 1),
+                              _flip(self.ylo, T), _flip(self.yhi, T), _flip(self.has_y, T))
         self.box_steps = 0
         self.seconds = 0.0
 
@@ -302,13 +305,8 @@ class _Filter:
         T, L = self.T, self.L
         s, u, ylo, yhi, has_y = self.s, self.u, self.ylo, self.yhi, self.has_y
         sgn = np.float64(1.0)
-        if backward:  # s = -t reversed; data reversed; padding stays at the end
-            real = slice(0, T)
-            s = np.concatenate([-self.grid[::-1], np.full(self.pad, -self.grid[0])])
-            u = np.concatenate([self.u[:T - 1][::-1], self.u[T - 1:]])
-            ylo = np.concatenate([self.ylo[real][::-1], self.ylo[T:]])
-            yhi = np.concatenate([self.yhi[real][::-1], self.yhi[T:]])
-            has_y = np.concatenate([self.has_y[real][::-1], self.has_y[T:]])
+        if backward:
+            s, u, ylo, yhi, has_y = self.backward_data
             sgn = np.float64(-1.0)
         full = T + self.pad
         if prior_lo is None:
@@ -371,6 +369,11 @@ class _Filter:
             order = slice(None, None, -1) if backward else slice(None)
             out = tuple(x[:, :T][:, order] for x in (pred[0], pred[1], corr[0], corr[1], codes))
         return rejected, not_inner, out
+
+
+def _flip(a: np.ndarray, n: int) -> np.ndarray:
+    """The first ``n`` rows reversed, the rest (padding) kept in place."""
+    return np.concatenate([a[:n][::-1], a[n:]])
 
 
 def _take(tree, idx):
@@ -468,6 +471,11 @@ def _box_arg(name: str, x, shape_hint: str, finite: bool = True) -> Interval:
 
 def _problem(f, g, x0, t, y, e, p, u, t0, who):
     """Checked arrays of a problem: ``(x0, grid, ylo, yhi, has_y, p, p_kind, u, m)``."""
+    leaves = jax.tree_util.tree_leaves((x0, t, y, e, p, u, t0))
+    if any(isinstance(v, jax.core.Tracer) for v in leaves):
+        raise TypeError(f"{who} runs on the host (the frontier's size and the number of sweeps depend on the "
+                        "data), so it cannot be called under jax.jit/vmap with traced arguments; call it "
+                        "outside jit: its filter kernel is what is compiled")
     x0 = _box_arg("x0", x0, "of shape (n,)")
     if x0.ndim != 1:
         raise ValueError(f"{who}: x0 must be a box of shape (n,), got shape {x0.shape}")
@@ -529,18 +537,11 @@ def _problem(f, g, x0, t, y, e, p, u, t0, who):
 
 
 def _check_model_shapes(f, g, n, p, p_kind, u, m, who):
-    xs = jax.ShapeDtypeStruct((n,), jnp.float64)
-    args = ()
-    if p_kind != "none":
-        args += (jax.ShapeDtypeStruct(np.shape(p.lo if isinstance(p, Interval) else p), jnp.float64),)
-    if u is not None:
-        args += (jax.ShapeDtypeStruct(u.shape[1:], jnp.float64),)
-    out = jax.eval_shape(f, xs, *args)
-    if getattr(out, "shape", None) != (n,):
-        raise ValueError(f"{who}: f must return shape ({n},) like x0; got {getattr(out, 'shape', out)}")
+    p_shape = None if p_kind == "none" else np.shape(p.lo if isinstance(p, Interval) else p)
+    check_rhs_shape(f, n, p_shape, None if u is None else u.shape[1:], who)
     if g is not None:
-        gargs = args[:1] if p_kind != "none" else ()
-        out = jax.eval_shape(lambda *a: jnp.atleast_1d(g(*a)), xs, *gargs)
+        gargs = [jax.ShapeDtypeStruct(p_shape, jnp.float64)] if p_shape is not None else []
+        out = jax.eval_shape(lambda *a: jnp.atleast_1d(g(*a)), jax.ShapeDtypeStruct((n,), jnp.float64), *gargs)
         if out.shape != (m,):
             raise ValueError(f"{who}: g must return shape ({m},) like a row of y; got {out.shape}")
 
@@ -552,17 +553,6 @@ def _rel_shrink(old_lo, old_hi, new_lo, new_hi) -> float:
     wo, wn = old_hi - old_lo, new_hi - new_lo
     ok = np.isfinite(wo) & np.isfinite(wn) & (wo > 0)
     return float(np.max(np.where(ok, (wo - wn) / np.where(ok, wo, 1.0), 0.0), initial=0.0))
-
-
-def _kernels(f, g, config, n, p_kind, has_u, depth, who="ivjax.estimation", n_devices=1):
-    misses = _filter_kernels.cache_info().misses
-    try:
-        kernels = _filter_kernels(f, g, config, n, p_kind, has_u, depth, n_devices)
-    except TypeError:  # an unhashable f or g: compiled for this call only
-        kernels, misses = _filter_kernels.__wrapped__(f, g, config, n, p_kind, has_u, depth, n_devices), -1
-    if _filter_kernels.cache_info().misses != misses:
-        compile_notice(who, f, config)
-    return kernels
 
 
 def _devices(devices, chunk_size, who) -> int:
@@ -638,8 +628,8 @@ def estimate_state(f: Callable, x0, t, y, e, *, p=None, g: Optional[Callable] = 
         zlo, zhi = np.concatenate([zlo, np.asarray(p.lo)]), np.concatenate([zhi, np.asarray(p.hi)])
     consts = (np.asarray(p),) if p_kind == "point" else ()
     nd = _devices(devices, chunk_size, who)
-    flt = _Filter(_kernels(f, g, config, n, p_kind, u is not None, int(contractor_depth), who, nd), grid, ylo, yhi,
-                  has_y, u, consts, chunk_size, block)
+    flt = _Filter(cached_build(_filter_kernels, who, f, config, g, n, p_kind, u is not None, int(contractor_depth),
+                               nd), grid, ylo, yhi, has_y, u, consts, chunk_size, block)
     tic = time.perf_counter()
     _, _, (plo, phi, clo, chi, codes) = flt.run(zlo[None], zhi[None], contract=contract_set, keep_boxes=True)
     first_pass = time.perf_counter() - tic
@@ -749,8 +739,8 @@ def estimate_parameters(f: Callable, x0, p0: Interval, t, y, e, eps: float, *, g
     n = x0.shape[0]
     _check_model_shapes(f, g, n, p0, "interval", u, m, who)
     nd = _devices(devices, chunk_size, who)
-    flt = _Filter(_kernels(f, g, config, n, "interval", u is not None, int(contractor_depth), who, nd), grid, ylo,
-                  yhi, has_y, u, (), chunk_size, block)
+    flt = _Filter(cached_build(_filter_kernels, who, f, config, g, n, "interval", u is not None,
+                               int(contractor_depth), nd), grid, ylo, yhi, has_y, u, (), chunk_size, block)
     test = _ParameterTest(flt, x0, n, bisect_x0)
     search = p0 if not bisect_x0 else Interval._raw(jnp.concatenate([x0.lo, p0.lo]), jnp.concatenate([x0.hi, p0.hi]))
     res = frontier_sivia(test, search, eps, max_boxes=max_boxes, progress=progress, keep_rejected=keep_rejected,

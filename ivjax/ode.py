@@ -51,6 +51,7 @@ exact constants. Decreasing ``t`` integrates ``s = -t`` with right-hand side
 from __future__ import annotations
 
 import functools
+import sys
 from dataclasses import dataclass
 from typing import Callable
 
@@ -587,14 +588,8 @@ def integrate(f: Callable, x0, t, *, p=None, u=None, order: int = 8, method: str
     pp = p if (p is None or isinstance(p, Interval)) else jnp.asarray(p, jnp.float64)
     if isinstance(pp, Interval) and pp.ndim == 2 and single:
         raise ValueError("ivjax.integrate: a batch of parameter boxes needs a batch of initial boxes")
-    misses = _compiled_core.cache_info().misses
-    try:
-        run = _compiled_core(f, config, p is not None, isinstance(p, Interval), u is not None)
-    except TypeError:  # an unhashable f: build (and compile) for this call only
-        run = _compiled_core.__wrapped__(f, config, p is not None, isinstance(p, Interval), u is not None)
-        misses = -1
-    if _compiled_core.cache_info().misses != misses:
-        compile_notice("ivjax.integrate", f, config)
+    run = cached_build(_compiled_core, "ivjax.integrate", f, config, p is not None, isinstance(p, Interval),
+                       u is not None)
     res = run(xb, t, pp if p is not None else 0.0, uu if u is not None else 0.0)
     if single:
         res = jax.tree_util.tree_map(lambda a: a[0], res)
@@ -604,14 +599,20 @@ def integrate(f: Callable, x0, t, *, p=None, u=None, order: int = 8, method: str
     return res
 
 
-def compile_notice(who: str, f, config: IntegratorConfig) -> None:
-    """One line on stderr before a validated integrator is compiled (it takes seconds to
-    minutes, and would otherwise look like a hang)."""
-    import sys
-
-    name = getattr(f, "__qualname__", type(f).__name__)
-    print(f"{who}: compiling the validated integrator for {name} (order {config.order}, {config.method}); "
-          "first call only, this takes 10-90 s", file=sys.stderr, flush=True)
+def cached_build(builder, who: str, f, config: IntegratorConfig, *key):
+    """``builder(f, config, *key)`` from its ``lru_cache`` (built for this call only when
+    ``f`` is unhashable), with one line on stderr when a new validated integrator will be
+    compiled: that takes seconds to minutes and would otherwise look like a hang."""
+    misses = builder.cache_info().misses
+    try:
+        built = builder(f, config, *key)
+    except TypeError:  # an unhashable f
+        built, misses = builder.__wrapped__(f, config, *key), -1
+    if builder.cache_info().misses != misses:
+        name = getattr(f, "__qualname__", type(f).__name__)
+        print(f"{who}: compiling the validated integrator for {name} (order {config.order}, {config.method}); "
+              "first call only, this takes 10-90 s", file=sys.stderr, flush=True)
+    return built
 
 
 def _check_arguments(f, x0: Interval, t, p, u) -> None:
@@ -628,23 +629,26 @@ def _check_arguments(f, x0: Interval, t, p, u) -> None:
                              f"{np.argwhere(~(np.isfinite(lo) & np.isfinite(hi))).tolist()}: an unbounded initial "
                              "set has no validated flow; give a bounded box")
     n = x0.shape[-1]
-    args = []
-    if p is not None:
-        pshape = p.shape[-1:] if isinstance(p, Interval) else np.shape(p)
-        args.append(jax.ShapeDtypeStruct(pshape, jnp.float64))
     if u is not None:
         ushape = np.shape(u)
         if len(ushape) != 2 or ushape[0] != t.shape[0] - 1:
             raise ValueError(f"{who}: u needs one row per time interval, shape ({t.shape[0] - 1}, q) for "
                              f"{t.shape[0]} output times; got shape {ushape}")
-        args.append(jax.ShapeDtypeStruct(ushape[1:], jnp.float64))
+    pshape = None if p is None else (p.shape[-1:] if isinstance(p, Interval) else np.shape(p))
+    check_rhs_shape(f, n, pshape, None if u is None else np.shape(u)[1:], who)
+
+
+def check_rhs_shape(f, n: int, p_shape, u_shape, who: str) -> None:
+    """``f(x[, p][, u])`` must accept ``x`` of shape ``(n,)`` and return shape ``(n,)``:
+    checked on shapes only (``jax.eval_shape``), before anything is compiled."""
+    args = [jax.ShapeDtypeStruct(tuple(sh), jnp.float64) for sh in (p_shape, u_shape) if sh is not None]
     try:
         out = jax.eval_shape(f, jax.ShapeDtypeStruct((n,), jnp.float64), *args)
     except IndexError:
         raise
     except Exception as exc:  # noqa: BLE001 - re-raised with what was tried
-        raise ValueError(f"{who}: calling f(x{', p' if p is not None else ''}{', u' if u is not None else ''}) "
-                         f"with x of shape ({n},) failed: {exc}") from exc
+        raise ValueError(f"{who}: calling f(x{', p' if p_shape is not None else ''}"
+                         f"{', u' if u_shape is not None else ''}) with x of shape ({n},) failed: {exc}") from exc
     if getattr(out, "shape", None) != (n,):
         raise ValueError(f"{who}: f must return an array of shape ({n},) like x0; got "
                          f"{getattr(out, 'shape', type(out).__name__)}")

@@ -508,7 +508,7 @@ def image_sp(f: Callable, X, eps: float, *, form: str = "natural", chunk_size: i
     F = jax.jit(_batched_inclusion(f, form))
     whole = F(Interval._raw(jnp.asarray(xlo), jnp.asarray(xhi)))  # [f] on each box of X contains its images
     glo, ghi = np.min(np.asarray(whole.lo), 0), np.max(np.asarray(whole.hi), 0)
-    if not (np.all(np.isfinite(glo)) and np.all(np.isfinite(ghi))):
+    if not (np.all(np.isfinite(glo)) and np.all(np.isfinite(ghi)) and np.all(np.isfinite(ghi - glo))):
         raise ValueError("image_sp: f has unbounded enclosures on X (e.g. a division by an interval "
                          "containing 0); the image cannot be paved")
     counts = _grid_counts(glo, ghi, eps)
@@ -554,7 +554,9 @@ def image_sp(f: Callable, X, eps: float, *, form: str = "natural", chunk_size: i
     blo, bhi = boxes(is_bnd)
     pav = Paving(ilo, ihi, blo, bhi, glo, ghi)
     vol0 = float(np.prod(ghi - glo))
-    cell_total = float(np.sum(box_volumes(*boxes(np.ones(tuple(counts), bool))))) if cells <= 2**22 else vol0
+    # the cells tile the hull exactly (shared edges): their float volume sum differs from
+    # vol0 by rounding only, and it factorises over the axes
+    cell_total = float(np.prod([np.sum(np.diff(e)) for e in edges]))
     rejected = cell_total - pav.inner_volume - pav.boundary_volume
     verr = abs(cell_total - vol0) / vol0 if vol0 > 0 else 0.0
     pav.meta.update(eps=eps, rejected_volume=rejected, n_source_boxes=n_src, n_image_boxes=n_img, cells=cells)

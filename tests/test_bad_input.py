@@ -186,3 +186,9 @@ def test_lift_trace_cache_stays_bounded_with_many_static_scalars():
     assert float(out.hi[0]) == 2.0 * (_TRACE_CACHE_SIZE + 19)
     cache = next(cell.cell_contents for cell in lifted.__closure__ if isinstance(cell.cell_contents, dict))
     assert len(cache) == _TRACE_CACHE_SIZE
+
+
+def test_image_sp_refuses_an_image_whose_width_overflows():
+    X = Interval(np.array([-1.0]), np.array([1.0]))
+    with pytest.raises(ValueError, match="unbounded enclosures"):
+        iv.image_sp(lambda x: x * 1.5e308, X, 0.1)  # [-1.5e308, 1.5e308]: finite bounds, infinite width

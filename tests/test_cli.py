@@ -49,7 +49,7 @@ def _copy_problem(tmp_path, edit=None, csv_edit=None):
     ("missing_column", "no column 'x2'"),
     ("time_order", "not strictly increasing"),
     ("prior_reversed", "lo > hi"),
-    ("wrong_shape", "f must return shape"),
+    ("wrong_shape", "f must return an array of shape (2,)"),
     ("no_module", "cannot import"),
 ])
 def test_bad_problems_exit_nonzero_with_a_clear_error_and_write_nothing(tmp_path, capsys, case, match):

@@ -5,13 +5,14 @@ several tests (the kernel is the same for every call with one model and configur
 and ``contract_set`` and the data are runtime arguments).
 """
 
+import jax
 import jax.numpy as jnp
 import mpmath as mp
 import numpy as np
 import pytest
 
 import ivjax as iv
-from ivjax.estimation import ENCLOSURE_FAILED, INCONSISTENT, OK, _Filter, _kernels, _ParameterTest, _problem
+from ivjax.estimation import ENCLOSURE_FAILED, INCONSISTENT, OK, _Filter, _filter_kernels, _ParameterTest, _problem
 from ivjax.models import compartment as cm
 from ivjax.models import flight as fl
 from ivjax.ode import IntegratorConfig
@@ -187,7 +188,7 @@ def test_parameter_estimation_encloses_the_truth_and_inner_boxes_explain_the_dat
 def test_batched_and_one_box_at_a_time_tests_classify_alike(compartment_estimate):
     x0, grid, ylo, yhi, has_y, _, _, u, m = _problem(cm.rhs, None, CM_X0, CM["t"], CM["y"], CM["e"], CM_P0, None,
                                                      0.0, "test")
-    flt = _Filter(_kernels(cm.rhs, None, IntegratorConfig(), 2, "interval", False, 8), grid, ylo, yhi, has_y, u,
+    flt = _Filter(_filter_kernels(cm.rhs, IntegratorConfig(), None, 2, "interval", False, 8, 1), grid, ylo, yhi, has_y, u,
                   (), 64, 10)
     test = _ParameterTest(flt, x0, 2, False)
     rng = np.random.default_rng(1)
@@ -280,3 +281,34 @@ def test_the_filter_sharded_over_two_host_devices_gives_the_same_paving():
     out = subprocess.run([sys.executable, "-c", _TWO_DEVICES, problems], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().splitlines()[-1] == "SAME"
+
+
+def test_a_second_call_with_the_same_model_does_not_recompile():
+    truth, y = rotation_data()
+    iv.estimate_state(rotation, ROT_X0, ROT_T, y, ROT_E, t0=0.0)
+    misses = _filter_kernels.cache_info().misses
+    start, block = _filter_kernels(rotation, IntegratorConfig(), None, 2, "none", False, 8, 1)
+    sizes = (start._cache_size(), block._cache_size())
+    again = iv.estimate_state(rotation, ROT_X0, ROT_T, y, ROT_E * 1.5, t0=0.0, causal=False)  # new errors, backward
+    assert _filter_kernels.cache_info().misses == misses
+    assert (start._cache_size(), block._cache_size()) == sizes
+    assert inside(again.boxes, truth).all()
+
+
+def abs_first(x):
+    return jnp.abs(x[0])[None]
+
+
+def test_non_smooth_observation_keeps_the_truth():
+    truth, _ = rotation_data()
+    y = np.abs(truth[1:, :1]) + np.random.default_rng(4).uniform(-0.03, 0.03, (30, 1))
+    e = iv.Interval(np.array([-0.03]), np.array([0.03]))
+    est = iv.estimate_state(rotation, ROT_X0, ROT_T, y, e, t0=0.0, g=abs_first, method="box", order=4)
+    # |x0| cannot tell the sign of x0: the truth stays inside, the boxes are not empty
+    assert est.consistent and inside(est.boxes, truth).all()
+
+
+def test_estimators_refuse_traced_arguments_clearly():
+    truth, y = rotation_data()
+    with pytest.raises(TypeError, match="runs on the host"):
+        jax.jit(lambda yy: iv.estimate_state(rotation, ROT_X0, ROT_T, yy, ROT_E, t0=0.0).sweeps)(y)
