@@ -192,3 +192,13 @@ def test_image_sp_refuses_an_image_whose_width_overflows():
     X = Interval(np.array([-1.0]), np.array([1.0]))
     with pytest.raises(ValueError, match="unbounded enclosures"):
         iv.image_sp(lambda x: x * 1.5e308, X, 0.1)  # [-1.5e308, 1.5e308]: finite bounds, infinite width
+
+
+def test_measurement_boxes_are_rounded_outward_past_subnormals():
+    from ivjax.estimation import _problem
+
+    # y - e is -1e-310, a subnormal that XLA would read as 0 (above the true value)
+    _, _, ylo, yhi, _, _, _, _, _ = _problem(rot, None, BOX, [1.0], [[-1e-310, 0.0]], Interval(np.zeros(2)), None,
+                                              None, 0.0, "test")
+    assert ylo[1, 0] == -2.0**-1022 and yhi[1, 0] == 0.0
+    assert ylo[1, 0] <= -1e-310 <= yhi[1, 0]
