@@ -508,7 +508,9 @@ def image_sp(f: Callable, X, eps: float, *, form: str = "natural", chunk_size: i
     F = jax.jit(_batched_inclusion(f, form))
     whole = F(Interval._raw(jnp.asarray(xlo), jnp.asarray(xhi)))  # [f] on each box of X contains its images
     glo, ghi = np.min(np.asarray(whole.lo), 0), np.max(np.asarray(whole.hi), 0)
-    if not (np.all(np.isfinite(glo)) and np.all(np.isfinite(ghi)) and np.all(np.isfinite(ghi - glo))):
+    with np.errstate(over="ignore"):  # an overflowing width is what the test looks for
+        width_ok = np.all(np.isfinite(ghi - glo))
+    if not (np.all(np.isfinite(glo)) and np.all(np.isfinite(ghi)) and width_ok):
         raise ValueError("image_sp: f has unbounded enclosures on X (e.g. a division by an interval "
                          "containing 0); the image cannot be paved")
     counts = _grid_counts(glo, ghi, eps)
