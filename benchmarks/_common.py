@@ -28,8 +28,12 @@ def best_time(fn, *args, repeat: int = 5, number: int = 1) -> float:
 def write_json(name: str, payload: dict) -> str:
     os.makedirs(RESULTS, exist_ok=True)
     payload = dict(payload)
-    payload["machine"] = {"cpus": os.cpu_count(), "platform": platform.platform(),
-                          "jax": jax.__version__, "devices": [str(d) for d in jax.devices()]}
+    payload["machine"] = {
+        "cpus": os.cpu_count(),
+        "platform": platform.platform(),
+        "jax": jax.__version__,
+        "devices": [str(d) for d in jax.devices()],
+    }
     path = os.path.join(RESULTS, f"{name}.json")
     with open(path, "w") as f:
         json.dump(payload, f, indent=2)

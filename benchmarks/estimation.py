@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 import ivjax as iv
-from ivjax.estimation import _Filter, _filter_kernels, _ParameterTest, _problem
+from ivjax._src.estimation import _Filter, _filter_kernels, _ParameterTest, _problem
 from ivjax.models import compartment as cm
 from ivjax.models import flight as fl
 from ivjax.ode import IntegratorConfig
@@ -45,15 +45,28 @@ def _parameter_case(name, f, x0, p0, data, e, eps, **kw):
     vol0 = float(np.prod(np.asarray(p0.hi - p0.lo)[np.asarray(p0.hi - p0.lo) > 0]))
     steps = r2.paving.meta["box_steps"]
     kern = r2.paving.meta["kernel_seconds"]
-    out = {"case": name, "eps": eps, "boxes": r.boxes_evaluated, "first_call_s": wall, "warm_call_s": warm,
-           "compile_s_estimate": wall - warm, "kernel_s": kern, "host_s": warm - kern, "box_steps": steps,
-           "box_steps_per_s": steps / kern if kern > 0 else None,
-           "frontier_per_level": [lv["frontier"] for lv in r.levels],
-           "inner": r.paving.n_inner, "boundary": r.paving.n_boundary,
-           "kept_fraction": (r.paving.project(np.nonzero(np.asarray(p0.hi - p0.lo) > 0)[0]).outer_volume / vol0)}
-    print(f"{name:28s} eps {eps:<6g} boxes {out['boxes']:6d}  first {wall:7.1f} s  warm {warm:6.1f} s  "
-          f"kernel {kern:6.1f} s  host {warm - kern:5.2f} s  {out['box_steps_per_s'] or 0:8.0f} box-steps/s  "
-          f"keeps {100 * out['kept_fraction']:5.1f} %", flush=True)
+    out = {
+        "case": name,
+        "eps": eps,
+        "boxes": r.boxes_evaluated,
+        "first_call_s": wall,
+        "warm_call_s": warm,
+        "compile_s_estimate": wall - warm,
+        "kernel_s": kern,
+        "host_s": warm - kern,
+        "box_steps": steps,
+        "box_steps_per_s": steps / kern if kern > 0 else None,
+        "frontier_per_level": [lv["frontier"] for lv in r.levels],
+        "inner": r.paving.n_inner,
+        "boundary": r.paving.n_boundary,
+        "kept_fraction": (r.paving.project(np.nonzero(np.asarray(p0.hi - p0.lo) > 0)[0]).outer_volume / vol0),
+    }
+    print(
+        f"{name:28s} eps {eps:<6g} boxes {out['boxes']:6d}  first {wall:7.1f} s  warm {warm:6.1f} s  "
+        f"kernel {kern:6.1f} s  host {warm - kern:5.2f} s  {out['box_steps_per_s'] or 0:8.0f} box-steps/s  "
+        f"keeps {100 * out['kept_fraction']:5.1f} %",
+        flush=True,
+    )
     return out
 
 
@@ -88,18 +101,38 @@ def stack_comparison(eps):
     tic = time.perf_counter()
     frontier = iv.estimate_parameters(cm.rhs, x0, p0, d["t"], d["y"], d["e"], eps, t0=0.0)
     t_frontier = time.perf_counter() - tic
-    xb, grid, ylo, yhi, has_y, _, _, u, _ = _problem(cm.rhs, None, x0, d["t"], d["y"], d["e"], p0, None, 0.0, "b")
-    single = _ParameterTest(_Filter(_filter_kernels(cm.rhs, IntegratorConfig(), None, 2, "interval", False, 8, 1), grid, ylo,
-                                    yhi, has_y, u, (), 1, 10), xb, 2, False)
+    prob = _problem(cm.rhs, None, x0, d["t"], d["y"], d["e"], p0, None, 0.0, "b")
+    single = _ParameterTest(
+        _Filter(
+            _filter_kernels(cm.rhs, IntegratorConfig(), None, 2, "interval", False, 8, 1),
+            prob,
+            (),
+            1,
+            10,
+        ),
+        prob.x0,
+        2,
+        False,
+    )
     single(np.asarray(p0.lo)[None], np.asarray(p0.hi)[None])  # compile the one-box kernel outside the timing
     tic = time.perf_counter()
     inner, boundary, evaluated = _stack_sivia(single, np.asarray(p0.lo), np.asarray(p0.hi), eps)
     t_stack = time.perf_counter() - tic
-    same = (len(inner) == frontier.paving.n_inner and len(boundary) == frontier.paving.n_boundary)
-    out = {"eps": eps, "frontier_s": t_frontier, "stack_s": t_stack, "speedup": t_stack / t_frontier,
-           "boxes_frontier": frontier.boxes_evaluated, "boxes_stack": evaluated, "same_paving_counts": same}
-    print(f"two-compartment eps {eps}: frontier {t_frontier:.2f} s ({frontier.boxes_evaluated} boxes), "
-          f"stack {t_stack:.2f} s ({evaluated} boxes), {out['speedup']:.1f}x, same paving: {same}", flush=True)
+    same = len(inner) == frontier.paving.n_inner and len(boundary) == frontier.paving.n_boundary
+    out = {
+        "eps": eps,
+        "frontier_s": t_frontier,
+        "stack_s": t_stack,
+        "speedup": t_stack / t_frontier,
+        "boxes_frontier": frontier.boxes_evaluated,
+        "boxes_stack": evaluated,
+        "same_paving_counts": same,
+    }
+    print(
+        f"two-compartment eps {eps}: frontier {t_frontier:.2f} s ({frontier.boxes_evaluated} boxes), "
+        f"stack {t_stack:.2f} s ({evaluated} boxes), {out['speedup']:.1f}x, same paving: {same}",
+        flush=True,
+    )
     return out
 
 
@@ -113,9 +146,12 @@ def main():
         flight_cases(res)
         d3 = cm.simulate(p=cm.P3_TRUE, n=6, t_end=6.0, noise=0.05, seed=3)
         p3 = iv.Interval(np.array([0.3, 0.05, 0.0]), np.array([1.0, 0.4, 0.3]))
-        res["parameters"].append(_parameter_case("two-compartment, 3 params", cm.rhs3,
-                                                 iv.Interval(cm.X0_TRUE, cm.X0_TRUE), p3, d3, d3["e"], 0.02))
-    for eps in ((0.005,) if args.quick else (0.02, 0.005)):
+        res["parameters"].append(
+            _parameter_case(
+                "two-compartment, 3 params", cm.rhs3, iv.Interval(cm.X0_TRUE, cm.X0_TRUE), p3, d3, d3["e"], 0.02
+            )
+        )
+    for eps in (0.005,) if args.quick else (0.02, 0.005):
         res["stack"].append(stack_comparison(eps))
     print("wrote", write_json("estimation", res))
 
@@ -127,23 +163,34 @@ def flight_cases(res):
     for causal in (True, False):
         for call in ("first", "warm"):
             tic = time.perf_counter()
-            est = iv.estimate_state(fl.rhs_stability, fl.X0, data["t"], data["y"], fl.ERROR, p=p_state,
-                                    u=data["u"], t0=0.0, causal=causal)
+            est = iv.estimate_state(
+                fl.rhs_stability, fl.X0, data["t"], data["y"], fl.ERROR, p=p_state, u=data["u"], t0=0.0, causal=causal
+            )
             wall = time.perf_counter() - tic
-            row = {"causal": causal, "call": call, "wall_s": wall, "sweeps": est.sweeps,
-                   "first_pass_s": est.first_pass_seconds,
-                   "mean_width": np.mean(np.asarray(est.boxes.hi - est.boxes.lo)[1:], 0).tolist()}
+            row = {
+                "causal": causal,
+                "call": call,
+                "wall_s": wall,
+                "sweeps": est.sweeps,
+                "first_pass_s": est.first_pass_seconds,
+                "mean_width": np.mean(np.asarray(est.boxes.hi - est.boxes.lo)[1:], 0).tolist(),
+            }
             res["state"].append(row)
-            print(f"flight state, causal={causal!s:5s} {call:5s} call: {wall:7.2f} s ({est.sweeps} passes, "
-                  f"first pass {est.first_pass_seconds:.2f} s)", flush=True)
+            print(
+                f"flight state, causal={causal!s:5s} {call:5s} call: {wall:7.2f} s ({est.sweeps} passes, "
+                f"first pass {est.first_pass_seconds:.2f} s)",
+                flush=True,
+            )
 
     prior4 = fl.stability_prior(0.3)
     p1 = iv.Interval(np.r_[np.asarray(prior4.lo)[0], truth[1:]], np.r_[np.asarray(prior4.hi)[0], truth[1:]])
     fdata = dict(data, t0=0.0)
-    res["parameters"].append(_parameter_case("flight Czα̇ (x0 uncertain)", fl.rhs_stability, fl.X0, p1, fdata,
-                                             fl.ERROR, 0.02, u=data["u"]))
-    res["parameters"].append(_parameter_case("flight four derivatives", fl.rhs_stability, fl.X0, prior4, fdata,
-                                             fl.ERROR, 1.0, u=data["u"]))
+    res["parameters"].append(
+        _parameter_case("flight Czα̇ (x0 uncertain)", fl.rhs_stability, fl.X0, p1, fdata, fl.ERROR, 0.02, u=data["u"])
+    )
+    res["parameters"].append(
+        _parameter_case("flight four derivatives", fl.rhs_stability, fl.X0, prior4, fdata, fl.ERROR, 1.0, u=data["u"])
+    )
 
 
 if __name__ == "__main__":

@@ -25,9 +25,27 @@ def main():
     ap.add_argument("--n", type=int, default=100_000)
     args = ap.parse_args()
     rows, failed = [], 0
-    checks = [(f, lambda f=f: fuzz.check_unary(f, args.n, seed=101)) for f in
-              ["exp", "expm1", "log", "log1p", "sqrt", "sin", "cos", "tan", "atan", "tanh",
-               "sinh", "cosh", "asin", "acos", "sqr", "abs"]]
+    checks = [
+        (f, lambda f=f: fuzz.check_unary(f, args.n, seed=101))
+        for f in [
+            "exp",
+            "expm1",
+            "log",
+            "log1p",
+            "sqrt",
+            "sin",
+            "cos",
+            "tan",
+            "atan",
+            "tanh",
+            "sinh",
+            "cosh",
+            "asin",
+            "acos",
+            "sqr",
+            "abs",
+        ]
+    ]
     checks += [(op, lambda op=op: fuzz.check_binary(op, args.n, seed=102)) for op in ["add", "sub", "mul", "div"]]
     checks += [(f"pown{k}", lambda k=k: fuzz.check_pown(k, args.n, seed=103)) for k in [2, 3, 5, -1, -2]]
     checks += [("pow", lambda: fuzz.check_pow(args.n, seed=104))]
@@ -36,8 +54,16 @@ def main():
         rep = run()
         dt = time.perf_counter() - t
         failed += len(rep.failures)
-        rows.append({"function": name, "intervals": rep.cases, "points": rep.points,
-                     "exact_checks": rep.exact_checks, "failures": len(rep.failures), "seconds": dt})
+        rows.append(
+            {
+                "function": name,
+                "intervals": rep.cases,
+                "points": rep.points,
+                "exact_checks": rep.exact_checks,
+                "failures": len(rep.failures),
+                "seconds": dt,
+            }
+        )
         print(f"{rep}  ({dt:.1f} s)")
         for f in rep.failures[:5]:
             print("   FAIL", f)

@@ -15,9 +15,9 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _common import best_time, write_json
 
 import ivjax as iv
-from _common import best_time, write_json
 
 
 def main():

@@ -23,11 +23,11 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _common import write_json
+from ode_batch import pendulum_case
 
 import ivjax as iv
 from ivjax.taylor import ode_taylor_kernel
-from _common import write_json
-from ode_batch import pendulum_case
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -36,15 +36,20 @@ def rk4_hull(f_np, x0_lo, x0_hi, t_end, n_pts=1000, h=1e-3):
     """Hull of the flow of the boundary of a 2-D box (a tight float reference)."""
     s = np.linspace(0, 1, n_pts // 4, endpoint=False)
     lo, hi = np.asarray(x0_lo), np.asarray(x0_hi)
-    edges = [np.stack([lo[0] + s * (hi[0] - lo[0]), np.full_like(s, lo[1])], 1),
-             np.stack([np.full_like(s, hi[0]), lo[1] + s * (hi[1] - lo[1])], 1),
-             np.stack([hi[0] - s * (hi[0] - lo[0]), np.full_like(s, hi[1])], 1),
-             np.stack([np.full_like(s, lo[0]), hi[1] - s * (hi[1] - lo[1])], 1)]
+    edges = [
+        np.stack([lo[0] + s * (hi[0] - lo[0]), np.full_like(s, lo[1])], 1),
+        np.stack([np.full_like(s, hi[0]), lo[1] + s * (hi[1] - lo[1])], 1),
+        np.stack([hi[0] - s * (hi[0] - lo[0]), np.full_like(s, hi[1])], 1),
+        np.stack([np.full_like(s, lo[0]), hi[1] - s * (hi[1] - lo[1])], 1),
+    ]
     x = np.concatenate(edges)
     steps = int(round(t_end / h))
     h = t_end / steps
     for _ in range(steps):
-        k1 = f_np(x); k2 = f_np(x + h / 2 * k1); k3 = f_np(x + h / 2 * k2); k4 = f_np(x + h * k3)
+        k1 = f_np(x)
+        k2 = f_np(x + h / 2 * k1)
+        k3 = f_np(x + h / 2 * k2)
+        k4 = f_np(x + h * k3)
         x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     return x.max(0) - x.min(0)
 
@@ -54,17 +59,35 @@ def widths_case(name, f, f_np, c, w, t_end, n_out, order, rows, method="hybrid")
     x0 = iv.Interval(c - w / 2, c + w / 2)
     t = np.linspace(0, t_end, n_out + 1)
     run = jax.jit(lambda b: iv.integrate(f, b, t, order=order, method=method, raise_on_failure=False))
-    t0 = time.perf_counter(); r = jax.block_until_ready(run(x0)); first = time.perf_counter() - t0
-    t0 = time.perf_counter(); r = jax.block_until_ready(run(x0)); warm = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    r = jax.block_until_ready(run(x0))
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    r = jax.block_until_ready(run(x0))
+    warm = time.perf_counter() - t0
     width = np.asarray(r.boxes.hi[-1] - r.boxes.lo[-1])
     true = rk4_hull(f_np, c - w / 2, c + w / 2, t_end)
-    row = {"system": name, "method": method, "t_end": t_end, "outputs": n_out, "order": order, "steps": int(r.steps),
-           "status": int(r.status), "width": width.tolist(), "true_hull_width": true.tolist(),
-           "ratio": (width / true).tolist(), "warm_s": warm, "compile_s": first - warm}
+    row = {
+        "system": name,
+        "method": method,
+        "t_end": t_end,
+        "outputs": n_out,
+        "order": order,
+        "steps": int(r.steps),
+        "status": int(r.status),
+        "width": width.tolist(),
+        "true_hull_width": true.tolist(),
+        "ratio": (width / true).tolist(),
+        "warm_s": warm,
+        "compile_s": first - warm,
+    }
     rows.append(row)
-    print(f"{name:15s} {method:14s} t={t_end:5.3f} order {order:2d} steps {int(r.steps):4d}  width {np.array2string(width, precision=4)}"
-          f"  true {np.array2string(true, precision=4)}  ratio {np.array2string(width / true, precision=3)}"
-          f"  {warm:.3f} s (+{first - warm:.1f} s compile)")
+    print(
+        f"{name:15s} {method:14s} t={t_end:5.3f} order {order:2d} steps {int(r.steps):4d}  "
+        f"width {np.array2string(width, precision=4)}"
+        f"  true {np.array2string(true, precision=4)}  ratio {np.array2string(width / true, precision=3)}"
+        f"  {warm:.3f} s (+{first - warm:.1f} s compile)"
+    )
 
 
 def flight_rhs(consts):
@@ -83,6 +106,7 @@ def flight_rhs(consts):
         cm = k["Cmalpha"] * (a - k["alpha0"]) + k["Cmq"] * q * l / V + k["Cmalphadot"] * adot * l / V + k["Cmdm"] * dm
         qdot = qbar * S * l * cm / Iyy
         return jnp.stack([vdot, adot, qdot, q, 0.0 * V, 0.0 * V])  # (V, alpha, q, theta, Czad, Czq)
+
     return f
 
 
@@ -105,8 +129,9 @@ def main():
     with open(os.path.join(os.path.dirname(iv.__file__), "data", "dornier28_standin.json")) as fh:
         consts = json.load(fh)["constants"]
     f6 = flight_rhs(consts)
-    z = iv.Interval(np.array([28.4771, 0.1094, -0.004, -0.0384, 1.7, 3.8]),
-                    np.array([28.5029, 0.1174, 0.004, 0.0464, 1.9, 4.0]))
+    z = iv.Interval(
+        np.array([28.4771, 0.1094, -0.004, -0.0384, 1.7, 3.8]), np.array([28.5029, 0.1174, 0.004, 0.0464, 1.9, 4.0])
+    )
     compile_rows = []
     for order in (4, 6, 10):
         kern = jax.jit(lambda b, u, order=order: ode_taylor_kernel(f6, b, order, u))
@@ -117,8 +142,10 @@ def main():
         t2 = time.perf_counter()
         hlo_lines = len(lowered.as_text().splitlines())
         compile_rows.append({"order": order, "trace_lower_s": t1 - t0, "compile_s": t2 - t1, "hlo_lines": hlo_lines})
-        print(f"flight model (6 states) Taylor+Jacobian kernel, order {order:2d}: trace+lower {t1 - t0:.1f} s, "
-              f"compile {t2 - t1:.1f} s, {hlo_lines} HLO lines")
+        print(
+            f"flight model (6 states) Taylor+Jacobian kernel, order {order:2d}: trace+lower {t1 - t0:.1f} s, "
+            f"compile {t2 - t1:.1f} s, {hlo_lines} HLO lines"
+        )
 
     # batch throughput: damped pendulum with an uncertain damping, 50 steps
     pend, t, p = pendulum_case()
@@ -129,8 +156,12 @@ def main():
             break
         c = np.random.default_rng(0).uniform(-0.5, 0.5, (nb, 4))
         boxes = iv.Interval(c - 1e-3, c + 1e-3)
-        t0 = time.perf_counter(); jax.block_until_ready(run(boxes)); first = time.perf_counter() - t0
-        t0 = time.perf_counter(); jax.block_until_ready(run(boxes)); warm = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        jax.block_until_ready(run(boxes))
+        first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        jax.block_until_ready(run(boxes))
+        warm = time.perf_counter() - t0
         batch_rows.append({"boxes": nb, "box_steps_per_s": nb * 50 / warm, "warm_s": warm, "compile_s": first - warm})
         print(f"batch {nb:6d} boxes: {nb * 50 / warm:.3e} box-steps/s  ({warm:.3f} s, compile {first - warm:.1f} s)")
     single = jax.jit(lambda b: iv.integrate(pend, b, t, p=p, order=6, raise_on_failure=False).boxes)
@@ -141,9 +172,19 @@ def main():
         jax.block_until_ready(single(iv.Interval(c[k] - 1e-3, c[k] + 1e-3)))
     loop_s = time.perf_counter() - t0
     print(f"loop over 16 single boxes: {16 * 50 / loop_s:.3e} box-steps/s")
-    print("wrote", write_json("ode", {"widths": rows, "flight_kernel_compile": compile_rows, "batch": batch_rows,
-                                      "single_box_loop_box_steps_per_s": 16 * 50 / loop_s,
-                                      "devices": [str(d) for d in jax.devices()]}))
+    print(
+        "wrote",
+        write_json(
+            "ode",
+            {
+                "widths": rows,
+                "flight_kernel_compile": compile_rows,
+                "batch": batch_rows,
+                "single_box_loop_box_steps_per_s": 16 * 50 / loop_s,
+                "devices": [str(d) for d in jax.devices()],
+            },
+        ),
+    )
 
 
 if __name__ == "__main__":

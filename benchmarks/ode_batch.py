@@ -54,6 +54,7 @@ def run_case(method: str, order: int, nb: int, steps: int = 50) -> dict:
     shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("b", None))
     c = np.random.default_rng(0).uniform(-0.5, 0.5, (nb, 4))
     boxes = iv.Interval._raw(jax.device_put(jnp.asarray(c - 1e-3), shard), jax.device_put(jnp.asarray(c + 1e-3), shard))
+
     def local(lo, hi):
         r = iv.integrate_boxes(pendulum, iv.Interval._raw(lo, hi), t, p=p, config=cfg)
         return r.boxes.lo, r.boxes.hi, r.status, r.steps
@@ -103,11 +104,20 @@ def run_case(method: str, order: int, nb: int, steps: int = 50) -> dict:
         fw.append(time.perf_counter() - a)
     validated = nb * steps / min(warm)
     plain = nb * steps / min(fw)
-    return {"devices": len(devices), "method": method, "order": order, "boxes": nb,
-            "box_steps_per_s": round(validated), "float_steps_per_s": round(plain),
-            "cost_of_rigour": round(plain / validated, 1), "trace_s": round(t1 - t0, 2),
-            "compile_s": round(t2 - t1, 2), "warm_s": round(min(warm), 3), "boxes_ok": status_ok,
-            "taylor_steps": taken}
+    return {
+        "devices": len(devices),
+        "method": method,
+        "order": order,
+        "boxes": nb,
+        "box_steps_per_s": round(validated),
+        "float_steps_per_s": round(plain),
+        "cost_of_rigour": round(plain / validated, 1),
+        "trace_s": round(t1 - t0, 2),
+        "compile_s": round(t2 - t1, 2),
+        "warm_s": round(min(warm), 3),
+        "boxes_ok": status_ok,
+        "taylor_steps": taken,
+    }
 
 
 def child(args):
@@ -142,11 +152,19 @@ def main():
             try:
                 out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=args.timeout)
                 lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
-                row = json.loads(lines[-1]) if lines else {"devices": nd, "method": m, "order": int(o),
-                                                           "error": out.stderr[-500:]}
+                row = (
+                    json.loads(lines[-1])
+                    if lines
+                    else {"devices": nd, "method": m, "order": int(o), "error": out.stderr[-500:]}
+                )
             except subprocess.TimeoutExpired:
-                row = {"devices": nd, "method": m, "order": int(o), "boxes": args.boxes,
-                       "error": f"did not finish within {args.timeout:.0f} s (hang?)"}
+                row = {
+                    "devices": nd,
+                    "method": m,
+                    "order": int(o),
+                    "boxes": args.boxes,
+                    "error": f"did not finish within {args.timeout:.0f} s (hang?)",
+                }
             rows.append(row)
             print(json.dumps(row), flush=True)
     sys.path.insert(0, HERE)

@@ -35,8 +35,13 @@ BENCHMARKS = [
 def _machine() -> dict:
     import jax
 
-    return {"cores": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
-            "jax": jax.__version__, "devices": [str(d) for d in jax.devices()]}
+    return {
+        "cores": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "devices": [str(d) for d in jax.devices()],
+    }
 
 
 def _tables(name: str, payload, limit: int = 12) -> list[str]:
@@ -76,8 +81,13 @@ def main():
     args = ap.parse_args()
     only = set(args.only.split(",")) if args.only else None
     report = {"machine": _machine(), "quick": args.quick, "benchmarks": {}}
-    md = ["# ivjax benchmarks", "", f"machine: {report['machine']['cores']} cores, {report['machine']['platform']}, "
-          f"jax {report['machine']['jax']}, devices {report['machine']['devices']}; quick: {args.quick}", ""]
+    md = [
+        "# ivjax benchmarks",
+        "",
+        f"machine: {report['machine']['cores']} cores, {report['machine']['platform']}, "
+        f"jax {report['machine']['jax']}, devices {report['machine']['devices']}; quick: {args.quick}",
+        "",
+    ]
     t_all = time.perf_counter()
     for name, full, quick, result, limit_full, limit_quick in BENCHMARKS:
         if (only and name not in only) or (args.quick and quick is None):

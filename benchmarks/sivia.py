@@ -21,10 +21,10 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _common import write_json
 
 import ivjax as iv
 from ivjax.sivia import INNER, UNDETERMINED, bisect_boxes, inclusion_test
-from _common import write_json
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -69,12 +69,24 @@ def run(name, f, X0, Y, eps, rows):
     res = iv.sivia(f, X0, Y, eps)
     warm = time.perf_counter() - t
     p = res.paving
-    row = {"problem": name, "eps": eps, "first_call_s": first, "warm_s": warm, "boxes_evaluated": res.boxes_evaluated,
-           "boxes_per_s": res.boxes_evaluated / warm, "leaf_boxes": p.n_boxes, "inner_area": p.inner_volume,
-           "outer_area": p.outer_volume, "volume_error": res.volume_error}
+    row = {
+        "problem": name,
+        "eps": eps,
+        "first_call_s": first,
+        "warm_s": warm,
+        "boxes_evaluated": res.boxes_evaluated,
+        "boxes_per_s": res.boxes_evaluated / warm,
+        "leaf_boxes": p.n_boxes,
+        "inner_area": p.inner_volume,
+        "outer_area": p.outer_volume,
+        "volume_error": res.volume_error,
+    }
     rows.append(row)
-    print(f"{name:9s} eps={eps:<7g} first {first:7.3f} s  warm {warm:7.3f} s  {res.boxes_evaluated:9d} boxes "
-          f"({res.boxes_evaluated / warm:.3e}/s)  leaves {p.n_boxes:8d}  inner {p.inner_volume:.6f}  outer {p.outer_volume:.6f}")
+    print(
+        f"{name:9s} eps={eps:<7g} first {first:7.3f} s  warm {warm:7.3f} s  {res.boxes_evaluated:9d} boxes "
+        f"({res.boxes_evaluated / warm:.3e}/s)  leaves {p.n_boxes:8d}  "
+        f"inner {p.inner_volume:.6f}  outer {p.outer_volume:.6f}"
+    )
     return row
 
 
@@ -91,8 +103,10 @@ def main():
     ring = inclusion_test(jax.vmap(iv.lift(lambda x: jnp.atleast_1d(annulus(x)))), Y_ring)  # for the stack loop
     for eps in eps_list:
         run("annulus", annulus, X0, Y_ring, eps, rows)
-    Y = iv.Interval(np.array([4.5, 0.67, -1, -1.7, -1.9, -1.8, -1.6, -1.4, -1.2, -1]),
-                    np.array([7.5, 4.6, 2.8, 1.7, 0.93, 0.5, 0.24, 0.09, 0.0089, -0.031]))
+    Y = iv.Interval(
+        np.array([4.5, 0.67, -1, -1.7, -1.9, -1.8, -1.6, -1.4, -1.2, -1]),
+        np.array([7.5, 4.6, 2.8, 1.7, 0.93, 0.5, 0.24, 0.09, 0.0089, -0.031]),
+    )
     run("expmodel", expmodel, iv.Interval(np.zeros(2), np.ones(2)), Y, 1e-3, rows)
 
     stack_loop(ring, X0, 0.1)  # compile
@@ -100,22 +114,37 @@ def main():
     n_eval, leaves = stack_loop(ring, X0, 1e-2)
     loop_s = time.perf_counter() - t0
     ours = next(r for r in rows if r["problem"] == "annulus" and r["eps"] == 1e-2)
-    loop = {"problem": "annulus", "eps": 1e-2, "seconds": loop_s, "boxes_evaluated": n_eval, "leaf_boxes": leaves,
-            "speedup_frontier_vs_loop": loop_s / ours["warm_s"]}
-    print(f"stack loop (report Alg. II.1), annulus eps=1e-2: {loop_s:.3f} s, {n_eval} boxes, "
-          f"frontier is {loop['speedup_frontier_vs_loop']:.1f}x faster")
+    loop = {
+        "problem": "annulus",
+        "eps": 1e-2,
+        "seconds": loop_s,
+        "boxes_evaluated": n_eval,
+        "leaf_boxes": leaves,
+        "speedup_frontier_vs_loop": loop_s / ours["warm_s"],
+    }
+    print(
+        f"stack loop (report Alg. II.1), annulus eps=1e-2: {loop_s:.3f} s, {n_eval} boxes, "
+        f"frontier is {loop['speedup_frontier_vs_loop']:.1f}x faster"
+    )
 
     codac = None
     try:
-        out = subprocess.run([sys.executable, os.path.join(HERE, "_codac_sivia.py"), ",".join(map(str, eps_list))],
-                             capture_output=True, text=True, timeout=600)
+        out = subprocess.run(
+            [sys.executable, os.path.join(HERE, "_codac_sivia.py"), ",".join(map(str, eps_list))],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         if out.returncode == 0:
             codac = json.loads(out.stdout.strip().splitlines()[-1])
             for c in codac:
                 ours = next(r for r in rows if r["problem"] == c["problem"] and r["eps"] == c["eps"])
                 c["ivjax_warm_s"] = ours["warm_s"]
                 c["speedup"] = c["seconds"] / ours["warm_s"]
-                print(f"codac {c['problem']:9s} eps={c['eps']:<7g} {c['seconds']:7.3f} s  -> ivjax {c['speedup']:.1f}x faster")
+                print(
+                    f"codac {c['problem']:9s} eps={c['eps']:<7g} {c['seconds']:7.3f} s  "
+                    f"-> ivjax {c['speedup']:.1f}x faster"
+                )
         else:
             print("codac not available:", out.stderr.strip().splitlines()[-1] if out.stderr else out.returncode)
     except Exception as e:  # noqa: BLE001

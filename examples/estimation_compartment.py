@@ -24,8 +24,12 @@ def main():
     res = iv.estimate_parameters(cm.rhs, x0, p0, d["t"], d["y"], d["e"], 0.005, t0=0.0, keep_rejected=True)
     print(res)
     print("hull of the feasible parameters:", res.paving.hull(), "true:", cm.P_TRUE)
-    ax = plot_paving(res.paving, (0, 1), labels=["p0 (transfer rate)", "p1 (elimination rate)"],
-                     title="Two-compartment model: feasible rate constants")
+    ax = plot_paving(
+        res.paving,
+        (0, 1),
+        labels=["p0 (transfer rate)", "p1 (elimination rate)"],
+        title="Two-compartment model: feasible rate constants",
+    )
     ax.plot(*cm.P_TRUE, "r*", ms=12, label="true")
     ax.figure.savefig(f"{out}/compartment_parameters.png", dpi=120)
     plt.close(ax.figure)
@@ -34,8 +38,16 @@ def main():
     est = iv.estimate_state(cm.rhs, x0_box, d["t"], d["y"], d["e"], p=cm.P_TRUE, t0=0.0, causal=False)
     print(est)
     print("initial state: prior", x0_box, "-> non-causal", est.boxes[0])
-    axs = plot_envelopes(est.t, est.causal, label="causal", style="--", names=["x1", "x2"], truth=d["x_true"],
-                         measurements=d["y"], measurement_t=d["t"])
+    axs = plot_envelopes(
+        est.t,
+        est.causal,
+        label="causal",
+        style="--",
+        names=["x1", "x2"],
+        truth=d["x_true"],
+        measurements=d["y"],
+        measurement_t=d["t"],
+    )
     plot_envelopes(est.t, est.boxes, axs, label="non-causal")
     axs[0].legend(fontsize=7)
     axs[0].figure.tight_layout()

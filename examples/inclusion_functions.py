@@ -13,9 +13,9 @@ from __future__ import annotations
 import json
 import os
 
-from _common import output_dir
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from _common import output_dir
 
 import ivjax as iv  # noqa: E402
 

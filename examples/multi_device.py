@@ -42,8 +42,9 @@ def rotation(x):
 def main():
     devices = jax.devices()
     print(f"{len(devices)} devices: {devices}")
-    res = iv.sivia(annulus, iv.Interval(np.full(2, -3.0), np.full(2, 3.0)), iv.Interval(np.array([1.0]),
-                   np.array([2.0])), 1e-3)
+    res = iv.sivia(
+        annulus, iv.Interval(np.full(2, -3.0), np.full(2, 3.0)), iv.Interval(np.array([1.0]), np.array([2.0])), 1e-3
+    )
     print(f"sivia on {len(devices)} devices: {res}")
 
     mesh = jax.sharding.Mesh(np.array(devices), ("b",))
@@ -60,9 +61,11 @@ def main():
     lo, hi = centres - 0.01, centres + 0.01
     tic = time.perf_counter()
     blo, bhi, status = jax.block_until_ready(run(lo, hi))
-    print(f"integrate_boxes, 256 boxes sharded over {len(devices)} devices: {time.perf_counter() - tic:.1f} s "
-          f"(compile included), all ok: {bool(np.all(np.asarray(status) == iv.OK))}, "
-          f"shards on {sorted({str(s.device) for s in blo.addressable_shards})}")
+    print(
+        f"integrate_boxes, 256 boxes sharded over {len(devices)} devices: {time.perf_counter() - tic:.1f} s "
+        f"(compile included), all ok: {bool(np.all(np.asarray(status) == iv.OK))}, "
+        f"shards on {sorted({str(s.device) for s in blo.addressable_shards})}"
+    )
 
 
 if __name__ == "__main__":

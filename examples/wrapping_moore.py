@@ -12,10 +12,10 @@ from __future__ import annotations
 import json
 import os
 
-from _common import output_dir
 import jax.numpy as jnp  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from _common import output_dir
 from matplotlib.patches import Rectangle  # noqa: E402
 
 import ivjax as iv  # noqa: E402
@@ -35,17 +35,20 @@ def main():
         r = iv.integrate(rot, x0, t, method=m, order=8)
         lo, hi = np.asarray(r.boxes.lo), np.asarray(r.boxes.hi)
         for k in range(n + 1):
-            ax.add_patch(Rectangle(lo[k], *(hi[k] - lo[k]), fill=False, lw=0.6,
-                                   color=plt.cm.viridis(k / n)))
+            ax.add_patch(Rectangle(lo[k], *(hi[k] - lo[k]), fill=False, lw=0.6, color=plt.cm.viridis(k / n)))
         th = np.linspace(0, 2 * np.pi, 200)
         ax.plot(np.sin(th), np.cos(th), "k:", lw=0.5)
         lim = max(1.3, float(np.max(np.abs(np.concatenate([lo, hi])))))
-        ax.set_xlim(-lim, lim); ax.set_ylim(-lim, lim); ax.set_aspect("equal")
-        wf = (hi[-1, 0] - lo[-1, 0])
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
+        ax.set_aspect("equal")
+        wf = hi[-1, 0] - lo[-1, 0]
         ax.set_title(f"{m}: width at 2π = {wf:.4g}")
         summary[m] = {"width_final": float(wf), "width_over_true_max": float(np.max((hi[:, 0] - lo[:, 0]) / true_w))}
-        print(f"{m:15s} final width {wf:.6g} (true 0.2), max width/true hull over the turn "
-              f"{summary[m]['width_over_true_max']:.4f}")
+        print(
+            f"{m:15s} final width {wf:.6g} (true 0.2), max width/true hull over the turn "
+            f"{summary[m]['width_over_true_max']:.4f}"
+        )
     fig.suptitle("Moore's example x' = y, y' = -x, h = 2π/24: naive boxes wrap, Lohner does not")
     fig.tight_layout()
     fig.savefig(os.path.join(out, "wrapping_moore.png"), dpi=110)

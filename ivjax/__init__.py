@@ -9,37 +9,16 @@ import os as _os
 #   never returning). XLA reads XLA_FLAGS when its CPU backend starts, so this only takes
 #   effect if ivjax is imported before the first JAX computation; a user setting wins.
 if "xla_cpu_enable_concurrency_optimized_scheduler" not in _os.environ.get("XLA_FLAGS", ""):
-    _os.environ["XLA_FLAGS"] = (_os.environ.get("XLA_FLAGS", "") +
-                                " --xla_cpu_enable_concurrency_optimized_scheduler=false").strip()
+    _os.environ["XLA_FLAGS"] = (
+        _os.environ.get("XLA_FLAGS", "") + " --xla_cpu_enable_concurrency_optimized_scheduler=false"
+    ).strip()
 
 import jax as _jax  # noqa: E402
 
 _jax.config.update("jax_enable_x64", True)
 
-from .interval import (  # noqa: E402
-    Interval,
-    as_interval,
-    bisect,
-    box_width,
-    concatenate,
-    contains,
-    disjoint,
-    empty,
-    entire,
-    hull,
-    interior_subset,
-    intersect,
-    interval,
-    is_empty,
-    mag,
-    mid,
-    mig,
-    rad,
-    stack,
-    subset,
-    volume,
-    width,
-)
+from . import elementary, errors, estimation, interval, lift, linalg, models, ode, paving, rules, sivia, taylor  # noqa: E402  # noqa: E402  (the modules; made callable below)
+from ._src.modules import make_callable as _make_callable  # noqa: E402
 from .elementary import (  # noqa: E402
     abs,
     acos,
@@ -63,36 +42,135 @@ from .elementary import (  # noqa: E402
     tan,
     tanh,
 )
-
 from .errors import EnclosureError, IvjaxError, LiftError, SiviaLimitError, TaylorError  # noqa: E402
-from .lift import centered, lift  # noqa: E402
-from .paving import Paving  # noqa: E402
-from .ode import ENCLOSURE_FAILED, INVALID_TIME_GRID, OK, IntegratorConfig, ODEResult, integrate, integrate_boxes  # noqa: E402
-from .ode import STATUS_MESSAGES as ODE_STATUS_MESSAGES  # noqa: E402
-from .sivia import INNER, REJECTED, UNDETERMINED, SiviaResult, image_sp, sivia, sivia_test  # noqa: E402
 from .estimation import INCONSISTENT, StateEstimate, estimate_parameters, estimate_state  # noqa: E402
 from .estimation import STATUS_MESSAGES as ESTIMATION_STATUS_MESSAGES  # noqa: E402
-from . import models  # noqa: E402
+from .interval import (  # noqa: E402
+    Interval,
+    as_interval,
+    bisect,
+    box_width,
+    concatenate,
+    contains,
+    disjoint,
+    empty,
+    entire,
+    hull,
+    interior_subset,
+    intersect,
+    is_empty,
+    mag,
+    mid,
+    mig,
+    rad,
+    stack,
+    subset,
+    volume,
+    width,
+)
+from .lift import centered  # noqa: E402
+from .ode import ENCLOSURE_FAILED, INVALID_TIME_GRID, OK, IntegratorConfig, ODEResult, integrate, integrate_boxes  # noqa: E402
+from .ode import STATUS_MESSAGES as ODE_STATUS_MESSAGES  # noqa: E402
+from .paving import Paving  # noqa: E402
+from .sivia import INNER, REJECTED, UNDETERMINED, SiviaResult, image_sp, sivia_test  # noqa: E402
+
+# ``ivjax.interval``, ``ivjax.lift`` and ``ivjax.sivia`` are both public modules (``import
+# ivjax.lift as L; L.register``) and the public functions of DESIGN §8 (``iv.lift(f)``): a
+# module and a function cannot share one attribute of the package, so the module calls the
+# function of its name.
+_make_callable(interval, interval.interval)
+_make_callable(lift, lift.lift)
+_make_callable(sivia, sivia.sivia)
 
 __version__ = "0.1.0"
 
 __all__ = [
     # intervals and boxes (DESIGN §8)
-    "Interval", "interval", "as_interval", "empty", "entire", "width", "mid", "rad", "mag", "mig", "hull",
-    "intersect", "is_empty", "subset", "interior_subset", "disjoint", "contains", "bisect", "box_width",
-    "volume", "stack", "concatenate",
+    "Interval",
+    "interval",
+    "as_interval",
+    "empty",
+    "entire",
+    "width",
+    "mid",
+    "rad",
+    "mag",
+    "mig",
+    "hull",
+    "intersect",
+    "is_empty",
+    "subset",
+    "interior_subset",
+    "disjoint",
+    "contains",
+    "bisect",
+    "box_width",
+    "volume",
+    "stack",
+    "concatenate",
     # elementary functions
-    "sqr", "sqrt", "rsqrt", "exp", "expm1", "log", "log1p", "sin", "cos", "tan", "atan", "asin", "acos",
-    "sinh", "cosh", "tanh", "abs", "pown", "pow", "minimum", "maximum",
+    "sqr",
+    "sqrt",
+    "rsqrt",
+    "exp",
+    "expm1",
+    "log",
+    "log1p",
+    "sin",
+    "cos",
+    "tan",
+    "atan",
+    "asin",
+    "acos",
+    "sinh",
+    "cosh",
+    "tanh",
+    "abs",
+    "pown",
+    "pow",
+    "minimum",
+    "maximum",
     # inclusion functions, set inversion, pavings
-    "lift", "centered", "sivia", "sivia_test", "image_sp", "SiviaResult", "Paving", "INNER", "REJECTED",
+    "lift",
+    "centered",
+    "sivia",
+    "sivia_test",
+    "image_sp",
+    "SiviaResult",
+    "Paving",
+    "INNER",
+    "REJECTED",
     "UNDETERMINED",
     # validated integration
-    "integrate", "integrate_boxes", "IntegratorConfig", "ODEResult", "OK", "ENCLOSURE_FAILED",
-    "INVALID_TIME_GRID", "ODE_STATUS_MESSAGES",
+    "integrate",
+    "integrate_boxes",
+    "IntegratorConfig",
+    "ODEResult",
+    "OK",
+    "ENCLOSURE_FAILED",
+    "INVALID_TIME_GRID",
+    "ODE_STATUS_MESSAGES",
     # estimation and models
-    "estimate_state", "estimate_parameters", "StateEstimate", "INCONSISTENT", "ESTIMATION_STATUS_MESSAGES",
+    "estimate_state",
+    "estimate_parameters",
+    "StateEstimate",
+    "INCONSISTENT",
+    "ESTIMATION_STATUS_MESSAGES",
+    # modules: the layers of DESIGN §1 (ivjax.lift, ivjax.sivia and ivjax.interval are also the
+    # functions of their names), the primitive table, ready models
+    "elementary",
+    "linalg",
+    "taylor",
+    "ode",
+    "paving",
+    "estimation",
+    "errors",
+    "rules",
     "models",
     # errors
-    "IvjaxError", "LiftError", "TaylorError", "EnclosureError", "SiviaLimitError",
+    "IvjaxError",
+    "LiftError",
+    "TaylorError",
+    "EnclosureError",
+    "SiviaLimitError",
 ]

@@ -136,8 +136,10 @@ def _read_csv(path: str, time_col: str, outputs: list, inputs: list):
     t = column(time_col)
     if not np.all(np.diff(t) > 0):
         k = int(np.argmax(~(np.diff(t) > 0)))
-        raise ProblemError(f"[data] {path}: the time column {time_col!r} is not strictly increasing "
-                           f"(row {k + 2}: {t[k]} then {t[k + 1]})")
+        raise ProblemError(
+            f"[data] {path}: the time column {time_col!r} is not strictly increasing "
+            f"(row {k + 2}: {t[k]} then {t[k + 1]})"
+        )
     y = np.stack([column(c) for c in outputs], 1)
     u = np.stack([column(c) for c in inputs], 1) if inputs else None
     return t, y, u
@@ -164,8 +166,12 @@ def load_problem(path: str, overrides: dict | None = None) -> dict:
     file = data.get("file")
     if not file:
         raise ProblemError("[data] file: the measurement CSV is missing")
-    t, y, u = _read_csv(file if os.path.isabs(file) else os.path.join(base, file), data.get("time", "t"),
-                        outputs, list(data.get("inputs", [])))
+    t, y, u = _read_csv(
+        file if os.path.isabs(file) else os.path.join(base, file),
+        data.get("time", "t"),
+        outputs,
+        list(data.get("inputs", [])),
+    )
     t0 = data.get("t0")
     if u is not None:  # the row of t_j holds on (t_{j-1}, t_j]
         u = u if t0 is not None else u[1:]
@@ -182,8 +188,19 @@ def load_problem(path: str, overrides: dict | None = None) -> dict:
         raise ProblemError("[prior] x0: the initial box is missing")
     x0 = _pairs("x0", prior["x0"])
     settings = dict(cfg.get("settings", {}))
-    out = {"kind": kind, "f": f, "g": g, "x0": x0, "t": t, "y": y, "e": (elo, ehi), "u": u, "t0": t0,
-           "settings": settings, "source": os.path.abspath(path)}
+    out = {
+        "kind": kind,
+        "f": f,
+        "g": g,
+        "x0": x0,
+        "t": t,
+        "y": y,
+        "e": (elo, ehi),
+        "u": u,
+        "t0": t0,
+        "settings": settings,
+        "source": os.path.abspath(path),
+    }
     if kind == "parameters":
         if "p0" not in prior:
             raise ProblemError("[prior] p0: the prior parameter box is missing")
@@ -202,14 +219,19 @@ def _progress_printer(quiet: bool, label: str):
     t0 = time.perf_counter()
 
     def show(depth, frontier, counts):
-        print(f"[{label}] level {depth:3d}  frontier {frontier:8d}  inner {counts[0]:7d}  boundary {counts[1]:7d}  "
-              f"rejected {counts[2]:7d}  {time.perf_counter() - t0:7.1f} s", file=sys.stderr, flush=True)
+        print(
+            f"[{label}] level {depth:3d}  frontier {frontier:8d}  inner {counts[0]:7d}  boundary {counts[1]:7d}  "
+            f"rejected {counts[2]:7d}  {time.perf_counter() - t0:7.1f} s",
+            file=sys.stderr,
+            flush=True,
+        )
 
     return show
 
 
-def run_problem(problem: dict, out: str, *, quiet: bool = False, label: str = "estimate",
-                checkpoint: str | None = None) -> dict:
+def run_problem(
+    problem: dict, out: str, *, quiet: bool = False, label: str = "estimate", checkpoint: str | None = None
+) -> dict:
     """Run a loaded problem, write its results into ``out`` and return the summary."""
     import ivjax as iv
 
@@ -221,35 +243,73 @@ def run_problem(problem: dict, out: str, *, quiet: bool = False, label: str = "e
     tic = time.perf_counter()
     try:
         if problem["kind"] == "parameters":
-            res = iv.estimate_parameters(problem["f"], x0, iv.Interval(*problem["p0"]), problem["t"], problem["y"],
-                                         e, float(s["eps"]), g=problem["g"], u=problem["u"], t0=problem["t0"],
-                                         max_boxes=s.get("max_boxes"), on_level=_progress_printer(quiet, label),
-                                         checkpoint=checkpoint, checkpoint_every=float(s.get("checkpoint_every", 30)),
-                                         **opts)
+            res = iv.estimate_parameters(
+                problem["f"],
+                x0,
+                iv.Interval(*problem["p0"]),
+                problem["t"],
+                problem["y"],
+                e,
+                float(s["eps"]),
+                g=problem["g"],
+                u=problem["u"],
+                t0=problem["t0"],
+                max_boxes=s.get("max_boxes"),
+                on_level=_progress_printer(quiet, label),
+                checkpoint=checkpoint,
+                checkpoint_every=float(s.get("checkpoint_every", 30)),
+                **opts,
+            )
         else:
             p = None if problem["p"] is None else iv.Interval(*problem["p"])
-            res = iv.estimate_state(problem["f"], x0, problem["t"], problem["y"], e, p=p, g=problem["g"],
-                                    u=problem["u"], t0=problem["t0"], causal=bool(s.get("causal", True)), **opts)
+            res = iv.estimate_state(
+                problem["f"],
+                x0,
+                problem["t"],
+                problem["y"],
+                e,
+                p=p,
+                g=problem["g"],
+                u=problem["u"],
+                t0=problem["t0"],
+                causal=bool(s.get("causal", True)),
+                **opts,
+            )
     except (ValueError, IndexError) as exc:  # argument errors of the estimators, named there
         raise ProblemError(str(exc)) from None
     seconds = time.perf_counter() - tic
-    summary: dict[str, Any] = {"problem": problem["source"], "kind": problem["kind"], "seconds": seconds,
-                               "settings": s}
+    summary: dict[str, Any] = {"problem": problem["source"], "kind": problem["kind"], "seconds": seconds, "settings": s}
     if problem["kind"] == "parameters":
         pav = res.paving
         pav.save(os.path.join(out, "paving.npz"))
         h = pav.hull()
-        summary.update(inner_boxes=pav.n_inner, boundary_boxes=pav.n_boundary, boxes_evaluated=res.boxes_evaluated,
-                       inner_volume=pav.inner_volume, outer_volume=pav.outer_volume,
-                       hull_lo=np.asarray(h.lo).tolist(), hull_hi=np.asarray(h.hi).tolist(),
-                       volume_error=res.volume_error)
+        summary.update(
+            inner_boxes=pav.n_inner,
+            boundary_boxes=pav.n_boundary,
+            boxes_evaluated=res.boxes_evaluated,
+            inner_volume=pav.inner_volume,
+            outer_volume=pav.outer_volume,
+            hull_lo=np.asarray(h.lo).tolist(),
+            hull_hi=np.asarray(h.hi).tolist(),
+            volume_error=res.volume_error,
+        )
         _paving_figure(pav, os.path.join(out, "paving.png"))
     else:
-        np.savez_compressed(os.path.join(out, "boxes.npz"), t=res.t, lo=np.asarray(res.boxes.lo),
-                            hi=np.asarray(res.boxes.hi), status=res.status)
-        summary.update(status=res.message(), inconsistent_time=res.inconsistent_time,
-                       failure_time=res.failure_time, sweeps=res.sweeps,
-                       final_lo=np.asarray(res.boxes.lo)[-1].tolist(), final_hi=np.asarray(res.boxes.hi)[-1].tolist())
+        np.savez_compressed(
+            os.path.join(out, "boxes.npz"),
+            t=res.t,
+            lo=np.asarray(res.boxes.lo),
+            hi=np.asarray(res.boxes.hi),
+            status=res.status,
+        )
+        summary.update(
+            status=res.message(),
+            inconsistent_time=res.inconsistent_time,
+            failure_time=res.failure_time,
+            sweeps=res.sweeps,
+            final_lo=np.asarray(res.boxes.lo)[-1].tolist(),
+            final_hi=np.asarray(res.boxes.hi)[-1].tolist(),
+        )
     with open(os.path.join(out, "summary.json"), "w") as fh:
         json.dump(summary, fh, indent=1)
     if not quiet:
@@ -303,15 +363,32 @@ def run_sweep(path: str, out: str, *, quiet: bool = False) -> list[dict]:
                 print(f"[sweep] case {k + 1}/{len(cases)} {case}", file=sys.stderr, flush=True)
             problem = load_problem(problem_path, case)
             os.makedirs(folder, exist_ok=True)
-            summary = run_problem(problem, folder, quiet=quiet, label=f"case {k + 1}/{len(cases)}",
-                                  checkpoint=os.path.join(folder, "checkpoint.npz"))
+            summary = run_problem(
+                problem,
+                folder,
+                quiet=quiet,
+                label=f"case {k + 1}/{len(cases)}",
+                checkpoint=os.path.join(folder, "checkpoint.npz"),
+            )
             ck = os.path.join(folder, "checkpoint.npz")
             if os.path.exists(ck):
                 os.remove(ck)
         row = {"case": k, **{key: case[key] for key in case}}
-        row.update({key: summary.get(key) for key in ("inner_boxes", "boundary_boxes", "inner_volume",
-                                                      "outer_volume", "boxes_evaluated", "seconds", "status")
-                    if key in summary})
+        row.update(
+            {
+                key: summary.get(key)
+                for key in (
+                    "inner_boxes",
+                    "boundary_boxes",
+                    "inner_volume",
+                    "outer_volume",
+                    "boxes_evaluated",
+                    "seconds",
+                    "status",
+                )
+                if key in summary
+            }
+        )
         rows.append(row)
         _write_table(os.path.join(out, "table.csv"), rows)
     return rows

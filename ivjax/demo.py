@@ -36,9 +36,18 @@ def _state_figure(path, data, est):
     from .plot import plot_envelopes
 
     names = ["V (m/s)", "α (rad)", "q (rad/s)", "θ (rad)"]
-    axs = plot_envelopes(est.t, est.causal, label="causal", style="--", color="tab:blue", names=names,
-                         truth=data["x_true"], truth_t=data["grid"], measurements=data["y"],
-                         measurement_t=data["t"])
+    axs = plot_envelopes(
+        est.t,
+        est.causal,
+        label="causal",
+        style="--",
+        color="tab:blue",
+        names=names,
+        truth=data["x_true"],
+        truth_t=data["grid"],
+        measurements=data["y"],
+        measurement_t=data["t"],
+    )
     plot_envelopes(est.t, est.boxes, axs, label="non-causal", color="tab:red")
     for i, ax in enumerate(axs):
         lo_all = np.nanmin(np.asarray(est.causal.lo)[1:, i])
@@ -75,50 +84,86 @@ def _hull_table(res, names, truth):
     lo, hi = np.asarray(h.lo), np.asarray(h.hi)
     rows = []
     for k, name in enumerate(names):
-        rows.append({"parameter": name, "true": float(truth[k]), "lo": float(lo[k]), "hi": float(hi[k]),
-                     "contains_true": bool(lo[k] <= truth[k] <= hi[k])})
+        rows.append(
+            {
+                "parameter": name,
+                "true": float(truth[k]),
+                "lo": float(lo[k]),
+                "hi": float(hi[k]),
+                "contains_true": bool(lo[k] <= truth[k] <= hi[k]),
+            }
+        )
     return rows
 
 
-def run(out: str = "out/flight", *, seed: int = 0, eps1: float = 0.02, eps4: float = 1.0,
-        max_boxes4: int = 20000, order: int = 8, figures: bool = True) -> dict:
+def run(
+    out: str = "out/flight",
+    *,
+    seed: int = 0,
+    eps1: float = 0.02,
+    eps4: float = 1.0,
+    max_boxes4: int = 20000,
+    order: int = 8,
+    figures: bool = True,
+) -> dict:
     """Run the whole job and return the summary (also written to ``out/summary.json``)."""
     t0 = time.perf_counter()
     import ivjax as iv
+
     from .models import flight as fl
 
     os.makedirs(out, exist_ok=True)
     data = fl.simulate(seed=seed)
     _log(f"simulated {data['t'].size} measurements (seed {seed})", t0)
     truth = fl.STABILITY_TRUE
-    known = iv.Interval(truth, truth)
     p_state = iv.Interval(np.r_[np.asarray(fl.CZAD.lo), truth[1:]], np.r_[np.asarray(fl.CZAD.hi), truth[1:]])
     common = dict(u=data["u"], t0=data["t0"], order=order)
 
     _log("state estimation (compiles the flight kernel on first use)", t0)
-    est = iv.estimate_state(fl.rhs_stability, fl.X0, data["t"], data["y"], fl.ERROR, p=p_state, causal=False,
-                            **common)
-    _log(f"state estimation done: {est.sweeps} passes, first pass {est.first_pass_seconds:.1f} s, "
-         f"total {est.seconds:.1f} s, status: {est.message()}", t0)
+    est = iv.estimate_state(fl.rhs_stability, fl.X0, data["t"], data["y"], fl.ERROR, p=p_state, causal=False, **common)
+    _log(
+        f"state estimation done: {est.sweeps} passes, first pass {est.first_pass_seconds:.1f} s, "
+        f"total {est.seconds:.1f} s, status: {est.message()}",
+        t0,
+    )
     x = data["x_true"]
-    summary = {"state": {"times": est.t.tolist(), "sweeps": est.sweeps, "shrink_per_pass": est.shrink,
-                         "seconds": est.seconds, "first_pass_seconds": est.first_pass_seconds}}
+    summary = {
+        "state": {
+            "times": est.t.tolist(),
+            "sweeps": est.sweeps,
+            "shrink_per_pass": est.shrink,
+            "seconds": est.seconds,
+            "first_pass_seconds": est.first_pass_seconds,
+        }
+    }
     table = []
     for label, boxes in (("causal", est.causal), ("non_causal", est.boxes)):
         lo, hi = np.asarray(boxes.lo), np.asarray(boxes.hi)
         inside = (lo <= x) & (x <= hi)
         w = hi - lo
-        summary["state"][label] = {"widths": w.tolist(), "true_state_inside_every_box": bool(inside.all()),
-                                   "mean_width": w[1:].mean(0).tolist(), "final_width": w[-1].tolist()}
+        summary["state"][label] = {
+            "widths": w.tolist(),
+            "true_state_inside_every_box": bool(inside.all()),
+            "mean_width": w[1:].mean(0).tolist(),
+            "final_width": w[-1].tolist(),
+        }
         table.append((label, inside.all(), w[1:].mean(0), w[-1]))
     e_w = np.asarray(fl.ERROR.hi - fl.ERROR.lo)
     summary["state"]["measurement_box_width"] = e_w.tolist()
     print("\nstate estimation (widths; the measurement box is", np.array2string(e_w, precision=4), ")")
-    print(f"{'estimator':12s} {'true inside':12s} " + " ".join(f"{'mean w ' + s:>12s}" for s in fl.STATE)
-          + " " + " ".join(f"{'final w ' + s:>13s}" for s in fl.STATE))
+    print(
+        f"{'estimator':12s} {'true inside':12s} "
+        + " ".join(f"{'mean w ' + s:>12s}" for s in fl.STATE)
+        + " "
+        + " ".join(f"{'final w ' + s:>13s}" for s in fl.STATE)
+    )
     for label, ok, mw, fw in table:
-        print(f"{label:12s} {str(bool(ok)):12s} " + " ".join(f"{v:12.5f}" for v in mw) + " "
-              + " ".join(f"{v:13.5f}" for v in fw))
+        print(
+            f"{label:12s} {str(bool(ok)):12s} "
+            + " ".join(f"{v:12.5f}" for v in mw)
+            + " "
+            + " ".join(f"{v:13.5f}" for v in fw)
+        )
     if figures:
         _state_figure(os.path.join(out, "flight_states.png"), data, est)
 
@@ -126,33 +171,63 @@ def run(out: str = "out/flight", *, seed: int = 0, eps1: float = 0.02, eps4: flo
     prior4 = fl.stability_prior(0.3)
     p1 = iv.Interval(np.r_[np.asarray(prior4.lo)[0], truth[1:]], np.r_[np.asarray(prior4.hi)[0], truth[1:]])
     _log(f"estimating Czα̇ alone in {np.asarray(p1.lo)[0]:.3f}..{np.asarray(p1.hi)[0]:.3f}, eps {eps1}", t0)
-    r1 = iv.estimate_parameters(fl.rhs_stability, fl.X0, p1, data["t"], data["y"], fl.ERROR, eps1, progress=True,
-                                **common)
+    r1 = iv.estimate_parameters(
+        fl.rhs_stability, fl.X0, p1, data["t"], data["y"], fl.ERROR, eps1, progress=True, **common
+    )
     h1 = _hull_table(r1, names, truth)[0]
-    _log(f"Czα̇ ∈ [{h1['lo']:.4f}, {h1['hi']:.4f}] (true {h1['true']}), {r1.boxes_evaluated} boxes, "
-         f"{r1.seconds:.1f} s", t0)
-    summary["czalphadot"] = {"eps": eps1, "hull": h1, "boxes": r1.boxes_evaluated, "seconds": r1.seconds,
-                             "inner_length": r1.paving.project([0]).inner_volume,
-                             "outer_length": r1.paving.project([0]).outer_volume,
-                             "box_steps": r1.paving.meta["box_steps"]}
+    _log(
+        f"Czα̇ ∈ [{h1['lo']:.4f}, {h1['hi']:.4f}] (true {h1['true']}), {r1.boxes_evaluated} boxes, {r1.seconds:.1f} s",
+        t0,
+    )
+    summary["czalphadot"] = {
+        "eps": eps1,
+        "hull": h1,
+        "boxes": r1.boxes_evaluated,
+        "seconds": r1.seconds,
+        "inner_length": r1.paving.project([0]).inner_volume,
+        "outer_length": r1.paving.project([0]).outer_volume,
+        "box_steps": r1.paving.meta["box_steps"],
+    }
 
     _log(f"estimating {', '.join(names)} jointly from ±30 % priors, eps {eps4}", t0)
-    r4 = iv.estimate_parameters(fl.rhs_stability, fl.X0, prior4, data["t"], data["y"], fl.ERROR, eps4,
-                                progress=True, max_boxes=max_boxes4, **common)
+    r4 = iv.estimate_parameters(
+        fl.rhs_stability,
+        fl.X0,
+        prior4,
+        data["t"],
+        data["y"],
+        fl.ERROR,
+        eps4,
+        progress=True,
+        max_boxes=max_boxes4,
+        **common,
+    )
     rows = _hull_table(r4, names, truth)
     vol0 = float(np.prod(np.asarray(prior4.hi - prior4.lo)))
     kept = r4.paving.outer_volume / vol0
-    _log(f"four derivatives: {r4.boxes_evaluated} boxes, {r4.seconds:.1f} s, outer approximation keeps "
-         f"{100 * kept:.1f} % of the prior", t0)
+    _log(
+        f"four derivatives: {r4.boxes_evaluated} boxes, {r4.seconds:.1f} s, outer approximation keeps "
+        f"{100 * kept:.1f} % of the prior",
+        t0,
+    )
     print("\nfour stability derivatives (hull of the outer approximation)")
     for r in rows:
-        print(f"  {r['parameter']:11s} true {r['true']:8.3f}  in [{r['lo']:8.3f}, {r['hi']:8.3f}]"
-              f"  {'contains the true value' if r['contains_true'] else 'DOES NOT contain the true value'}")
-    summary["four"] = {"eps": eps4, "hulls": rows, "boxes": r4.boxes_evaluated, "seconds": r4.seconds,
-                       "fraction_of_prior_kept": kept, "inner_fraction": r4.paving.inner_volume / vol0,
-                       "volume_error": r4.volume_error, "levels": r4.levels,
-                       "box_steps": r4.paving.meta["box_steps"], "true_in_paving":
-                       bool(r4.paving.contains(truth[None])[0] > 0)}
+        print(
+            f"  {r['parameter']:11s} true {r['true']:8.3f}  in [{r['lo']:8.3f}, {r['hi']:8.3f}]"
+            f"  {'contains the true value' if r['contains_true'] else 'DOES NOT contain the true value'}"
+        )
+    summary["four"] = {
+        "eps": eps4,
+        "hulls": rows,
+        "boxes": r4.boxes_evaluated,
+        "seconds": r4.seconds,
+        "fraction_of_prior_kept": kept,
+        "inner_fraction": r4.paving.inner_volume / vol0,
+        "volume_error": r4.volume_error,
+        "levels": r4.levels,
+        "box_steps": r4.paving.meta["box_steps"],
+        "true_in_paving": bool(r4.paving.contains(truth[None])[0] > 0),
+    }
     if figures:
         _parameter_figure(os.path.join(out, "flight_parameters.png"), r4, truth, names)
         r4.paving.save(os.path.join(out, "four_derivatives_paving.npz"))
@@ -175,8 +250,10 @@ def main(argv=None) -> int:
 
     matplotlib.use("Agg")
     summary = run(args.out, seed=args.seed, eps1=args.eps1, eps4=args.eps4, order=args.order)
-    ok = summary["state"]["causal"]["true_state_inside_every_box"] and \
-        summary["state"]["non_causal"]["true_state_inside_every_box"]
+    ok = (
+        summary["state"]["causal"]["true_state_inside_every_box"]
+        and summary["state"]["non_causal"]["true_state_inside_every_box"]
+    )
     return 0 if ok else 1
 
 

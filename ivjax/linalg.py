@@ -1,56 +1,11 @@
-"""Interval linear algebra for the Lohner step: products and a verified inverse.
-
-``matmul`` encloses ``A @ B`` for interval (or point) matrices with one
-rigorous sum per entry (:func:`ivjax.lift.interval_sum`). ``verified_inverse``
-encloses the inverse of a *point* matrix ``A`` (DESIGN §5: a floating inverse
-is not enough): with ``R ≈ A^{-1}`` and ``E = I - R A`` computed in interval
-arithmetic, if ``‖E‖∞ <= β < 1`` then ``A^{-1} = (I - E)^{-1} R`` and
-``‖A^{-1} - R‖∞ <= β ‖R‖∞ / (1 - β)``, so ``R ± δ`` (every entry) encloses
-``A^{-1}``. When the test fails (``β >= 1``: ``A`` numerically singular) the
-result is the whole line, which keeps every later enclosure valid.
+"""Interval linear algebra: outward-rounded matrix products and a verified enclosure of the
+inverse of a point matrix.
 """
 
-from __future__ import annotations
-
-import jax.numpy as jnp
-
-from ._rounding import INF, up
-from .interval import Interval, as_interval
-from .lift import interval_sum
-import sys as _sys
-
-ivm = _sys.modules["ivjax.interval"]
+from ._src.linalg import (
+    matmul,
+    matvec,
+    verified_inverse,
+)
 
 __all__ = ["matmul", "matvec", "verified_inverse"]
-
-
-def matmul(A, B) -> Interval:
-    """Enclosure of ``A @ B`` for ``(m, k)`` and ``(k, n)`` interval/point matrices."""
-    A, B = as_interval(A), as_interval(B)
-    prod = ivm.mul_fast(Interval._raw(A.lo[:, :, None], A.hi[:, :, None]), Interval._raw(B.lo[None], B.hi[None]))
-    return interval_sum(prod, (1,))
-
-
-def matvec(A, x) -> Interval:
-    """Enclosure of ``A @ x`` for an ``(m, n)`` matrix and an ``(n,)`` vector."""
-    A, x = as_interval(A), as_interval(x)
-    return interval_sum(ivm.mul_fast(A, Interval._raw(x.lo[None, :], x.hi[None, :])), (1,))
-
-
-def _norm_inf_upper(M: Interval) -> jnp.ndarray:
-    mag = jnp.maximum(jnp.abs(M.lo), jnp.abs(M.hi))
-    rows = interval_sum(Interval._raw(mag, mag), (1,)).hi
-    return jnp.max(rows)
-
-
-def verified_inverse(A: jnp.ndarray) -> Interval:
-    """Rigorous enclosure of ``A^{-1}`` for a point matrix ``A`` ``(n, n)``."""
-    n = A.shape[0]
-    R = jnp.linalg.inv(A)
-    E = ivm.sub(jnp.eye(n), matmul(R, A))
-    beta = _norm_inf_upper(E)
-    rn = _norm_inf_upper(as_interval(R))
-    ok = beta < 1.0
-    delta = up(up(beta * rn) / jnp.where(ok, 1.0 - beta, 1.0) * (1.0 + 2.0**-50))
-    enc = ivm.add(as_interval(R), Interval._raw(-delta * jnp.ones((n, n)), delta * jnp.ones((n, n))))
-    return Interval._raw(jnp.where(ok, enc.lo, -INF), jnp.where(ok, enc.hi, INF))

@@ -6,7 +6,7 @@ red-free green, boundary yellow, rejected (outer) light blue.
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -28,8 +28,16 @@ def _rects(ax, lo, hi, axes, color, label, edge):
     ax.add_collection(PolyCollection(verts, facecolors=color, edgecolors=edge, linewidths=0.2, label=label))
 
 
-def plot_paving(paving: Paving, axes: Sequence[int] = (0, 1), ax=None, *, show_rejected: bool = True,
-                edges: Optional[str] = "k", title: Optional[str] = None, labels: Optional[Sequence[str]] = None):
+def plot_paving(
+    paving: Paving,
+    axes: Sequence[int] = (0, 1),
+    ax=None,
+    *,
+    show_rejected: bool = True,
+    edges: str | None = "k",
+    title: str | None = None,
+    labels: Sequence[str] | None = None,
+):
     """Draw a paving (or its projection onto two ``axes``) and return the matplotlib axes.
 
     Boxes of a higher-dimensional paving are projected: projected inner
@@ -58,8 +66,20 @@ def plot_paving(paving: Paving, axes: Sequence[int] = (0, 1), ax=None, *, show_r
     return ax
 
 
-def plot_envelopes(t, boxes, axs=None, *, label: str = "estimate", style: str = "-", color=None, names=None,
-                   truth=None, truth_t=None, measurements=None, measurement_t=None):
+def plot_envelopes(
+    t,
+    boxes,
+    axs=None,
+    *,
+    label: str = "estimate",
+    style: str = "-",
+    color=None,
+    names=None,
+    truth=None,
+    truth_t=None,
+    measurements=None,
+    measurement_t=None,
+):
     """Lower and upper envelopes of a tube of boxes, one panel per component.
 
     Args:
@@ -77,13 +97,24 @@ def plot_envelopes(t, boxes, axs=None, *, label: str = "estimate", style: str = 
     n = lo.shape[-1]
     if axs is None:
         cols = min(n, 2)
-        _, grid = plt.subplots((n + cols - 1) // cols, cols, figsize=(5.5 * cols, 3.5 * ((n + cols - 1) // cols)),
-                               squeeze=False, sharex=True)
+        _, grid = plt.subplots(
+            (n + cols - 1) // cols,
+            cols,
+            figsize=(5.5 * cols, 3.5 * ((n + cols - 1) // cols)),
+            squeeze=False,
+            sharex=True,
+        )
         axs = grid.ravel()[:n]
     for i, ax in enumerate(axs):
         if measurements is not None:
-            ax.plot(t if measurement_t is None else measurement_t, np.asarray(measurements)[:, i], ".", ms=3,
-                    color="0.55", label="measurements")
+            ax.plot(
+                t if measurement_t is None else measurement_t,
+                np.asarray(measurements)[:, i],
+                ".",
+                ms=3,
+                color="0.55",
+                label="measurements",
+            )
         if truth is not None:
             ax.plot(t if truth_t is None else truth_t, np.asarray(truth)[:, i], "k-", lw=1, label="true")
         line = ax.plot(t, lo[:, i], style, color=color, lw=1, label=f"{label} envelope")[0]

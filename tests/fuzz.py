@@ -47,15 +47,30 @@ MP = {
     "abs": abs,
 }
 NP = {
-    "exp": np.exp, "expm1": np.expm1, "log": np.log, "log1p": np.log1p, "sqrt": np.sqrt,
-    "sin": np.sin, "cos": np.cos, "tan": np.tan, "atan": np.arctan, "tanh": np.tanh,
-    "sinh": np.sinh, "cosh": np.cosh, "asin": np.arcsin, "acos": np.arccos,
-    "sqr": np.square, "abs": np.abs,
+    "exp": np.exp,
+    "expm1": np.expm1,
+    "log": np.log,
+    "log1p": np.log1p,
+    "sqrt": np.sqrt,
+    "sin": np.sin,
+    "cos": np.cos,
+    "tan": np.tan,
+    "atan": np.arctan,
+    "tanh": np.tanh,
+    "sinh": np.sinh,
+    "cosh": np.cosh,
+    "asin": np.arcsin,
+    "acos": np.arccos,
+    "sqr": np.square,
+    "abs": np.abs,
 }
 # domain of each function (closed), for samples
 DOMAIN = {
-    "log": (0.0, np.inf), "sqrt": (0.0, np.inf), "log1p": (-1.0, np.inf),
-    "asin": (-1.0, 1.0), "acos": (-1.0, 1.0),
+    "log": (0.0, np.inf),
+    "sqrt": (0.0, np.inf),
+    "log1p": (-1.0, np.inf),
+    "asin": (-1.0, 1.0),
+    "acos": (-1.0, 1.0),
 }
 PERIODIC = {"sin", "cos", "tan"}
 
@@ -74,7 +89,9 @@ def random_intervals(n: int, rng: np.random.Generator, fname: str = "") -> tuple
     a = rng.uniform(-50, 50, per)
     inf_side = rng.choice([-np.inf, np.inf], per)
     parts.append(np.stack([a, inf_side], 1))
-    p = np.concatenate([rng.uniform(-10, 10, per // 2), sign(per - per // 2) * 10.0 ** rng.uniform(-20, 20, per - per // 2)])
+    p = np.concatenate(
+        [rng.uniform(-10, 10, per // 2), sign(per - per // 2) * 10.0 ** rng.uniform(-20, 20, per - per // 2)]
+    )
     parts.append(np.stack([p, p], 1))
     parts.append(np.stack([-(10.0 ** rng.uniform(-20, 3, per)), 10.0 ** rng.uniform(-20, 3, per)], 1))
     k = rng.integers(-2000, 2000, (per, 1)).astype(float)
@@ -118,14 +135,18 @@ class Report:
     failures: list
 
     def __str__(self):
-        return (f"{self.name}: {self.cases} intervals, {self.points} points, "
-                f"{self.exact_checks} exact-oracle checks, {len(self.failures)} failures")
+        return (
+            f"{self.name}: {self.cases} intervals, {self.points} points, "
+            f"{self.exact_checks} exact-oracle checks, {len(self.failures)} failures"
+        )
 
 
 def _near(est: np.ndarray, lo: np.ndarray, hi: np.ndarray, ulps: float = 64.0) -> np.ndarray:
     """Points whose estimate is not deep inside ``[lo, hi]`` (or not finite)."""
     with np.errstate(invalid="ignore", over="ignore"):
-        scale = np.maximum(np.abs(est), np.maximum(np.abs(np.where(np.isfinite(lo), lo, 0)), np.abs(np.where(np.isfinite(hi), hi, 0))))
+        scale = np.maximum(
+            np.abs(est), np.maximum(np.abs(np.where(np.isfinite(lo), lo, 0)), np.abs(np.where(np.isfinite(hi), hi, 0)))
+        )
         margin = ulps * np.spacing(np.maximum(scale, 1e-300)) + 1e-300
         deep = (est - lo > margin) & (hi - est > margin)
     return ~(deep & np.isfinite(est))
@@ -192,7 +213,7 @@ def check_binary(op: str, n: int, seed: int = 0, inner: int = 2) -> Report:
     near = _near(est, rlo[:, None], rhi[:, None]) | (rng.uniform(size=pa.shape) < 0.02)
     fails = []
     empty = rlo > rhi
-    for i, j in zip(*np.nonzero(empty[:, None] & finite)):
+    for i, _ in zip(*np.nonzero(empty[:, None] & finite)):
         fails.append((op, (alo[i], ahi[i]), (blo[i], bhi[i]), "empty result"))
     todo = np.nonzero(near & finite & ~empty[:, None])
     for i, j in zip(*todo):
@@ -279,9 +300,19 @@ def tightness_ulps(fname: str, n: int, seed: int = 1) -> float:
     """Largest excess width, in ulps of the true bound, over well-conditioned intervals."""
     rng = np.random.default_rng(seed)
     ranges = {
-        "exp": (-700, 700), "expm1": (-30, 30), "log": (1e-5, 1e5), "log1p": (-0.9, 1e5),
-        "sqrt": (0, 1e6), "sin": (-100, 100), "cos": (-100, 100), "atan": (-1e3, 1e3),
-        "tanh": (-20, 20), "sinh": (-700, 700), "cosh": (-700, 700), "asin": (-1, 1), "acos": (-1, 1),
+        "exp": (-700, 700),
+        "expm1": (-30, 30),
+        "log": (1e-5, 1e5),
+        "log1p": (-0.9, 1e5),
+        "sqrt": (0, 1e6),
+        "sin": (-100, 100),
+        "cos": (-100, 100),
+        "atan": (-1e3, 1e3),
+        "tanh": (-20, 20),
+        "sinh": (-700, 700),
+        "cosh": (-700, 700),
+        "asin": (-1, 1),
+        "acos": (-1, 1),
     }
     a, b = ranges[fname]
     x = rng.uniform(a, b, (n, 2))

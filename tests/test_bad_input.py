@@ -29,22 +29,35 @@ BOX = Interval(np.array([-0.1, 0.9]), np.array([0.1, 1.1]))
 # --- integrate ---------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("call, exc, match", [
-    (lambda: iv.integrate(rot, BOX, [0.0]), ValueError, "t must be a 1-D array of at least 2"),
-    (lambda: iv.integrate(rot, BOX, 1.0), ValueError, "t must be a 1-D array"),
-    (lambda: iv.integrate(rot, BOX, []), ValueError, "t must be a 1-D array"),
-    (lambda: iv.integrate(rot, BOX, [0.0, np.inf]), ValueError, "finite times"),
-    (lambda: iv.integrate(rot, Interval(1.0, 2.0), [0.0, 1.0]), ValueError, "x0 must be a box"),
-    (lambda: iv.integrate(rot, Interval(np.array([-np.inf, 0.0]), np.array([0.0, 1.0])), [0.0, 1.0]),
-     ValueError, "x0 has infinite bounds"),
-    (lambda: iv.integrate(rot, iv.empty((2,)), [0.0, 1.0]), ValueError, "x0 is empty"),
-    (lambda: iv.integrate(rot, Interval(np.zeros(3), np.ones(3)), [0.0, 1.0]), ValueError, r"f must return .* \(3,\)"),
-    (lambda: iv.integrate(lambda x: x[0], BOX, [0.0, 1.0]), ValueError, "f must return an array of shape"),
-    (lambda: iv.integrate(rot, BOX, [0.0, 1.0], order=2.5), ValueError, "order must be an integer"),
-    (lambda: iv.integrate(rot_u, BOX, np.linspace(0, 1, 11), u=np.zeros((3, 2))), ValueError,
-     "u needs one row per time interval"),
-    (lambda: iv.integrate(lambda x: jnp.stack([x[1], x[2]]), BOX, [0.0, 1.0]), IndexError, "out of range"),
-])
+@pytest.mark.parametrize(
+    "call, exc, match",
+    [
+        (lambda: iv.integrate(rot, BOX, [0.0]), ValueError, "t must be a 1-D array of at least 2"),
+        (lambda: iv.integrate(rot, BOX, 1.0), ValueError, "t must be a 1-D array"),
+        (lambda: iv.integrate(rot, BOX, []), ValueError, "t must be a 1-D array"),
+        (lambda: iv.integrate(rot, BOX, [0.0, np.inf]), ValueError, "finite times"),
+        (lambda: iv.integrate(rot, Interval(1.0, 2.0), [0.0, 1.0]), ValueError, "x0 must be a box"),
+        (
+            lambda: iv.integrate(rot, Interval(np.array([-np.inf, 0.0]), np.array([0.0, 1.0])), [0.0, 1.0]),
+            ValueError,
+            "x0 has infinite bounds",
+        ),
+        (lambda: iv.integrate(rot, iv.empty((2,)), [0.0, 1.0]), ValueError, "x0 is empty"),
+        (
+            lambda: iv.integrate(rot, Interval(np.zeros(3), np.ones(3)), [0.0, 1.0]),
+            ValueError,
+            r"f must return .* \(3,\)",
+        ),
+        (lambda: iv.integrate(lambda x: x[0], BOX, [0.0, 1.0]), ValueError, "f must return an array of shape"),
+        (lambda: iv.integrate(rot, BOX, [0.0, 1.0], order=2.5), ValueError, "order must be an integer"),
+        (
+            lambda: iv.integrate(rot_u, BOX, np.linspace(0, 1, 11), u=np.zeros((3, 2))),
+            ValueError,
+            "u needs one row per time interval",
+        ),
+        (lambda: iv.integrate(lambda x: jnp.stack([x[1], x[2]]), BOX, [0.0, 1.0]), IndexError, "out of range"),
+    ],
+)
 def test_integrate_rejects_bad_arguments_before_compiling(call, exc, match):
     with pytest.raises(exc, match=match):
         call()
@@ -59,9 +72,17 @@ def test_integrate_boxes_checks_the_rows_of_u_under_jit():
 # --- lifting: static indices out of range -----------------------------------------------------
 
 
-@pytest.mark.parametrize("fn", [lambda x: x[2], lambda x: x[-3], lambda x: x[jnp.array([0, 2])],
-                                lambda x: x.at[2].set(1.0), lambda x: x[1:] * x[2]],
-                         ids=["x[2]", "x[-3]", "gather", "scatter", "slice-then-index"])
+@pytest.mark.parametrize(
+    "fn",
+    [
+        lambda x: x[2],
+        lambda x: x[-3],
+        lambda x: x[jnp.array([0, 2])],
+        lambda x: x.at[2].set(1.0),
+        lambda x: x[1:] * x[2],
+    ],
+    ids=["x[2]", "x[-3]", "gather", "scatter", "slice-then-index"],
+)
 def test_static_out_of_range_indices_raise_instead_of_being_clamped(fn):
     b = Interval(np.zeros(2), np.ones(2))
     with pytest.raises(IndexError, match="out of range"):
@@ -107,7 +128,7 @@ def test_decimal_strings_enclose_or_say_why():
 def test_reprs_round_trip_so_outward_rounding_is_visible():
     x = iv.interval("0.1")
     r = repr(x)
-    lo, hi = (float(v) for v in r[len("Interval("):-1].split(","))
+    lo, hi = (float(v) for v in r[len("Interval(") : -1].split(","))
     assert lo == float(x.lo) and hi == float(x.hi) and lo != hi
     box = iv.interval(["0.1", "0.7"])
     assert repr(float(box.lo[0])) in repr(box) and repr(float(box.hi[1])) in repr(box)
@@ -117,8 +138,15 @@ def test_reprs_round_trip_so_outward_rounding_is_visible():
 
 
 def test_paving_round_trip_keeps_meta_and_accepts_the_name_without_suffix(tmp_path):
-    pav = Paving(np.zeros((1, 2)), np.ones((1, 2)), np.ones((1, 2)), 2 * np.ones((1, 2)), np.zeros(2),
-                 2 * np.ones(2), meta={"eps": 0.1, "note": "x", "not_json": object()})
+    pav = Paving(
+        np.zeros((1, 2)),
+        np.ones((1, 2)),
+        np.ones((1, 2)),
+        2 * np.ones((1, 2)),
+        np.zeros(2),
+        2 * np.ones(2),
+        meta={"eps": 0.1, "note": "x", "not_json": object()},
+    )
     pav.save(str(tmp_path / "b"))
     back = Paving.load(str(tmp_path / "b"))
     assert back.meta == {"eps": 0.1, "note": "x"}
@@ -177,7 +205,7 @@ def test_sivia_devices_must_be_local_devices():
 
 
 def test_lift_trace_cache_stays_bounded_with_many_static_scalars():
-    from ivjax.lift import _TRACE_CACHE_SIZE
+    from ivjax._src.lift import _TRACE_CACHE_SIZE
 
     lifted = iv.lift(lambda x, c: x * c)
     b = Interval(np.array([1.0]), np.array([2.0]))
@@ -195,10 +223,10 @@ def test_image_sp_refuses_an_image_whose_width_overflows():
 
 
 def test_measurement_boxes_are_rounded_outward_past_subnormals():
-    from ivjax.estimation import _problem
+    from ivjax._src.estimation import _problem
 
     # y - e is -1e-310, a subnormal that XLA would read as 0 (above the true value)
-    _, _, ylo, yhi, _, _, _, _, _ = _problem(rot, None, BOX, [1.0], [[-1e-310, 0.0]], Interval(np.zeros(2)), None,
-                                              None, 0.0, "test")
-    assert ylo[1, 0] == -2.0**-1022 and yhi[1, 0] == 0.0
+    prob = _problem(rot, None, BOX, [1.0], [[-1e-310, 0.0]], Interval(np.zeros(2)), None, None, 0.0, "test")
+    ylo, yhi = prob.ylo, prob.yhi
+    assert ylo[1, 0] == -(2.0**-1022) and yhi[1, 0] == 0.0
     assert ylo[1, 0] <= -1e-310 <= yhi[1, 0]

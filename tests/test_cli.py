@@ -23,10 +23,16 @@ def test_estimate_on_the_shipped_example_equals_the_library_call(tmp_path):
     assert main(["estimate", os.path.join(PROBLEMS, "compartment.toml"), "--out", str(out), "--quiet"]) == 0
     cli = iv.Paving.load(str(out / "paving.npz"))
     data = np.genfromtxt(os.path.join(PROBLEMS, "compartment.csv"), delimiter=",", names=True)
-    lib = iv.estimate_parameters(cm.rhs, iv.Interval(np.array([1.0, 0.0])),
-                                 iv.Interval(np.array([0.3, 0.05]), np.array([1.0, 0.4])), data["t"],
-                                 np.column_stack([data["x1"], data["x2"]]),
-                                 iv.Interval(np.full(2, -0.05), np.full(2, 0.05)), 0.01, t0=0.0).paving
+    lib = iv.estimate_parameters(
+        cm.rhs,
+        iv.Interval(np.array([1.0, 0.0])),
+        iv.Interval(np.array([0.3, 0.05]), np.array([1.0, 0.4])),
+        data["t"],
+        np.column_stack([data["x1"], data["x2"]]),
+        iv.Interval(np.full(2, -0.05), np.full(2, 0.05)),
+        0.01,
+        t0=0.0,
+    ).paving
     for k in ("inner_lo", "inner_hi", "boundary_lo", "boundary_hi"):
         np.testing.assert_array_equal(getattr(cli, k), getattr(lib, k))
     summary = json.loads((out / "summary.json").read_text())
@@ -45,18 +51,22 @@ def _copy_problem(tmp_path, edit=None, csv_edit=None):
     return tmp_path / "compartment.toml"
 
 
-@pytest.mark.parametrize("case, match", [
-    ("missing_column", "no column 'x2'"),
-    ("time_order", "not strictly increasing"),
-    ("prior_reversed", "lo > hi"),
-    ("wrong_shape", "f must return an array of shape (2,)"),
-    ("no_module", "cannot import"),
-])
+@pytest.mark.parametrize(
+    "case, match",
+    [
+        ("missing_column", "no column 'x2'"),
+        ("time_order", "not strictly increasing"),
+        ("prior_reversed", "lo > hi"),
+        ("wrong_shape", "f must return an array of shape (2,)"),
+        ("no_module", "cannot import"),
+    ],
+)
 def test_bad_problems_exit_nonzero_with_a_clear_error_and_write_nothing(tmp_path, capsys, case, match):
     edit = csv_edit = None
     if case == "missing_column":
         csv_edit = lambda s: s.replace("t,x1,x2", "t,x1,y2")  # noqa: E731
     elif case == "time_order":
+
         def csv_edit(s):
             lines = s.splitlines()
             lines[2], lines[3] = lines[3], lines[2]
@@ -79,8 +89,9 @@ def test_bad_problems_exit_nonzero_with_a_clear_error_and_write_nothing(tmp_path
 def _sweep_files(folder):
     for name in ("decay.py", "decay.csv", "decay.toml"):
         shutil.copy(os.path.join(PROBLEMS, name), folder / name)
-    (folder / "sweep.toml").write_text('problem = "decay.toml"\n[grid]\n"settings.eps" = [0.02, 0.0015]\n'
-                                       '"errors.scale" = [2.0]\n')
+    (folder / "sweep.toml").write_text(
+        'problem = "decay.toml"\n[grid]\n"settings.eps" = [0.02, 0.0015]\n"errors.scale" = [2.0]\n'
+    )
     return folder / "sweep.toml"
 
 

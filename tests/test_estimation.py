@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import ivjax as iv
-from ivjax.estimation import ENCLOSURE_FAILED, INCONSISTENT, OK, _Filter, _filter_kernels, _ParameterTest, _problem
+from ivjax._src.estimation import ENCLOSURE_FAILED, INCONSISTENT, OK, _Filter, _filter_kernels, _ParameterTest, _problem
 from ivjax.models import compartment as cm
 from ivjax.models import flight as fl
 from ivjax.ode import IntegratorConfig
@@ -54,8 +54,9 @@ def widths(boxes):
 @pytest.fixture(scope="module")
 def flight_estimate():
     data = fl.simulate(seed=1)
-    est = iv.estimate_state(fl.rhs, fl.X0, data["t"], data["y"], fl.ERROR, p=fl.CZAD, u=data["u"], t0=0.0,
-                            causal=False, max_sweeps=4)
+    est = iv.estimate_state(
+        fl.rhs, fl.X0, data["t"], data["y"], fl.ERROR, p=fl.CZAD, u=data["u"], t0=0.0, causal=False, max_sweeps=4
+    )
     return data, est
 
 
@@ -116,14 +117,15 @@ def test_enclosure_failure_is_its_own_status():
     t = np.linspace(0.1, 1.5, 15)
     y = np.where(t < 0.98, 1.0 / (1.0 - np.minimum(t, 0.98)), 100.0)[:, None]  # x' = x², x(0) = 1
     e = iv.Interval(np.array([-0.5]), np.array([0.5]))
-    est = iv.estimate_state(square, iv.Interval(np.array([0.99]), np.array([1.01])), t, y, e, t0=0.0,
-                            method="box", order=4)
+    est = iv.estimate_state(
+        square, iv.Interval(np.array([0.99]), np.array([1.01])), t, y, e, t0=0.0, method="box", order=4
+    )
     assert est.failure_time is not None and 0.8 <= est.failure_time <= 1.0
     assert est.inconsistent_time is None
     k = int(np.argmax(est.status == ENCLOSURE_FAILED))
     assert np.all(est.status[:k] == OK) and np.all(est.status[k:] == ENCLOSURE_FAILED)
     # after the failure the boxes are the measurement boxes: still valid, not stale
-    assert np.all(np.asarray(est.boxes.lo)[k:, 0] <= y[k - 1:, 0] + 0.5)
+    assert np.all(np.asarray(est.boxes.lo)[k:, 0] <= y[k - 1 :, 0] + 0.5)
     assert "could not be proved" in est.message()
 
 
@@ -140,8 +142,17 @@ def test_nonlinear_observation_contracts_by_small_sivia():
     est = iv.estimate_state(rotation, ROT_X0, ROT_T, y, e, t0=0.0, g=g_radius_and_first, method="box", order=4)
     assert est.consistent and inside(est.boxes, truth).all()
     # the same kernel with uninformative errors: the prediction alone
-    loose = iv.estimate_state(rotation, ROT_X0, ROT_T, y, iv.Interval(np.full(2, -1e3), np.full(2, 1e3)), t0=0.0,
-                              g=g_radius_and_first, method="box", order=4)
+    loose = iv.estimate_state(
+        rotation,
+        ROT_X0,
+        ROT_T,
+        y,
+        iv.Interval(np.full(2, -1e3), np.full(2, 1e3)),
+        t0=0.0,
+        g=g_radius_and_first,
+        method="box",
+        order=4,
+    )
     assert inside(loose.boxes, truth).all()
     assert np.all(np.mean(widths(est.boxes)[1:], 0) < 0.5 * np.mean(widths(loose.boxes)[1:], 0))
 
@@ -156,8 +167,7 @@ CM_X0 = iv.Interval(cm.X0_TRUE, cm.X0_TRUE)
 
 @pytest.fixture(scope="module")
 def compartment_estimate():
-    return iv.estimate_parameters(cm.rhs, CM_X0, CM_P0, CM["t"], CM["y"], CM["e"], 0.01, t0=0.0,
-                                  keep_rejected=True)
+    return iv.estimate_parameters(cm.rhs, CM_X0, CM_P0, CM["t"], CM["y"], CM["e"], 0.01, t0=0.0, keep_rejected=True)
 
 
 def _mp_solution(p, t):
@@ -186,17 +196,21 @@ def test_parameter_estimation_encloses_the_truth_and_inner_boxes_explain_the_dat
 
 
 def test_batched_and_one_box_at_a_time_tests_classify_alike(compartment_estimate):
-    x0, grid, ylo, yhi, has_y, _, _, u, m = _problem(cm.rhs, None, CM_X0, CM["t"], CM["y"], CM["e"], CM_P0, None,
-                                                     0.0, "test")
-    flt = _Filter(_filter_kernels(cm.rhs, IntegratorConfig(), None, 2, "interval", False, 8, 1), grid, ylo, yhi, has_y, u,
-                  (), 64, 10)
-    test = _ParameterTest(flt, x0, 2, False)
+    prob = _problem(cm.rhs, None, CM_X0, CM["t"], CM["y"], CM["e"], CM_P0, None, 0.0, "test")
+    flt = _Filter(
+        _filter_kernels(cm.rhs, IntegratorConfig(), None, 2, "interval", False, 8, 1),
+        prob,
+        (),
+        64,
+        10,
+    )
+    test = _ParameterTest(flt, prob.x0, 2, False)
     rng = np.random.default_rng(1)
     lo = np.asarray(CM_P0.lo) + rng.uniform(size=(40, 2)) * np.asarray(CM_P0.hi - CM_P0.lo) * 0.9
     hi = lo + rng.uniform(0.0, 0.05, size=(40, 2))
     lo[:4], hi[:4] = cm.P_TRUE - 1e-4, cm.P_TRUE + 1e-4  # a few near the truth
     batched = test(lo, hi)
-    single = np.array([test(lo[i:i + 1], hi[i:i + 1])[0] for i in range(40)])
+    single = np.array([test(lo[i : i + 1], hi[i : i + 1])[0] for i in range(40)])
     np.testing.assert_array_equal(batched, single)
     assert np.any(batched == REJECTED) and np.all(batched[:4] != REJECTED)
     assert np.any(batched == INNER) or np.any(batched[:4] != REJECTED)
@@ -205,16 +219,19 @@ def test_batched_and_one_box_at_a_time_tests_classify_alike(compartment_estimate
 # --- bad input ---------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("case, match", [
-    ("y_rows", "y must have shape"),
-    ("e_shape", "e must have shape"),
-    ("t_order", "strictly increasing"),
-    ("e_reversed", "e has lo > hi"),
-    ("p0_reversed", "p0 has lo > hi"),
-    ("y_nan", "y has NaN"),
-    ("u_rows", "u needs one row per time interval"),
-    ("y_columns", "full state"),
-])
+@pytest.mark.parametrize(
+    "case, match",
+    [
+        ("y_rows", "y must have shape"),
+        ("e_shape", "e must have shape"),
+        ("t_order", "strictly increasing"),
+        ("e_reversed", "e has lo > hi"),
+        ("p0_reversed", "p0 has lo > hi"),
+        ("y_nan", "y has NaN"),
+        ("u_rows", "u needs one row per time interval"),
+        ("y_columns", "full state"),
+    ],
+)
 def test_bad_input_gives_a_clear_error_naming_the_argument(case, match):
     truth, y = rotation_data()
     kw = dict(t0=0.0)

@@ -12,14 +12,41 @@ import pytest
 
 N = int(os.environ.get("IVJAX_FUZZ_N", "20000"))
 
-UNARY = ["exp", "expm1", "log", "log1p", "sqrt", "sin", "cos", "tan", "atan", "tanh",
-         "sinh", "cosh", "asin", "acos", "sqr", "abs"]
+UNARY = [
+    "exp",
+    "expm1",
+    "log",
+    "log1p",
+    "sqrt",
+    "sin",
+    "cos",
+    "tan",
+    "atan",
+    "tanh",
+    "sinh",
+    "cosh",
+    "asin",
+    "acos",
+    "sqr",
+    "abs",
+]
 
 # Measured worst excess (ulps of the true bound) over well-conditioned random intervals,
 # with a little headroom; the table in ivjax/elementary.py states the same numbers.
 TIGHTNESS_ULPS = {
-    "exp": 6, "expm1": 8, "log": 8, "log1p": 12, "sqrt": 2, "sin": 7, "cos": 7, "atan": 5,
-    "tanh": 9, "sinh": 10, "cosh": 7, "asin": 9, "acos": 9,
+    "exp": 6,
+    "expm1": 8,
+    "log": 8,
+    "log1p": 12,
+    "sqrt": 2,
+    "sin": 7,
+    "cos": 7,
+    "atan": 5,
+    "tanh": 9,
+    "sinh": 10,
+    "cosh": 7,
+    "asin": 9,
+    "acos": 9,
 }
 
 

@@ -71,7 +71,7 @@ def test_constants_enclose_mpmath():
 
 
 def test_atan_table_encloses_mpmath():
-    from ivjax.elementary import _ATAN_TABLE
+    from ivjax._src.elementary import _ATAN_TABLE
 
     for j in range(17):
         v = mpmath.atan(mpmath.mpf(j) / 16)
@@ -119,9 +119,26 @@ def test_division_ieee1788():
 def test_empty_propagates_everywhere():
     e = iv.empty()
     x = Interval(1.0, 2.0)
-    for r in (e + x, x - e, e * x, x / e, -e, iv.sin(e), iv.exp(e), iv.log(e), iv.sqrt(e),
-              iv.atan(e), iv.tanh(e), iv.pown(e, 3), iv.sqr(e), iv.abs(e), iv.minimum(e, x),
-              iv.cos(e), iv.tan(e), iv.intersect(x, Interval(3.0, 4.0))):
+    for r in (
+        e + x,
+        x - e,
+        e * x,
+        x / e,
+        -e,
+        iv.sin(e),
+        iv.exp(e),
+        iv.log(e),
+        iv.sqrt(e),
+        iv.atan(e),
+        iv.tanh(e),
+        iv.pown(e, 3),
+        iv.sqr(e),
+        iv.abs(e),
+        iv.minimum(e, x),
+        iv.cos(e),
+        iv.tan(e),
+        iv.intersect(x, Interval(3.0, 4.0)),
+    ):
         assert bool(iv.is_empty(r))
     assert float(iv.hull(e, x).lo) == 1.0
     assert bool(iv.subset(e, x)) and bool(iv.disjoint(e, x))
@@ -232,7 +249,7 @@ def test_example_II_5_kieffer():
         "f3": (lambda v: v**2 + v, (-1, 2)),
         "f4": (lambda v: (v + 0.5) ** 2 - 0.25, (-0.25, 2)),
     }
-    for name, (f, (lo, hi)) in forms.items():
+    for f, (lo, hi) in forms.values():
         for r in (f(x), iv.lift(f)(x)):
             assert_encloses(r, lo, hi, max_ulps=2)
 

@@ -9,7 +9,8 @@ from jax.experimental import jet
 
 import ivjax as iv
 from ivjax import Interval
-from ivjax.lift import LiftError, interval_sum
+from ivjax.interval import interval_sum
+from ivjax.lift import LiftError
 
 
 def same(a: Interval, b: Interval):
@@ -32,7 +33,9 @@ def model(x, p):
     w = jnp.where(a > 2.0, a, -a)  # certain predicate on this box: a < 2
     v = jnp.stack([s, e, g, h, w])
     m = jnp.reshape(jnp.concatenate([v, v[::-1]]), (2, 5)).T
-    return jnp.max(m, axis=1) + jnp.dot(jnp.array([[1.0, 2.0], [0.5, -1.0], [1.0, 1.0], [0.0, 3.0], [2.0, 0.0]]), jnp.array([0.25, 0.75]))
+    return jnp.max(m, axis=1) + jnp.dot(
+        jnp.array([[1.0, 2.0], [0.5, -1.0], [1.0, 1.0], [0.0, 3.0], [2.0, 0.0]]), jnp.array([0.25, 0.75])
+    )
 
 
 def model_by_hand(x: Interval, p):
@@ -66,7 +69,6 @@ def test_lift_contains_samples_and_is_jit_vmap_clean():
     contains_points(out, vals)
 
 
-
 def test_lifted_functions_jit_and_vmap():
     def small(x, p):
         return jnp.stack([x[0] * x[1] - p[0], jnp.exp(x[2]) / (1.0 + x[0] ** 2)])
@@ -97,8 +99,12 @@ def taylor_coeffs(x, order=3):
 def test_lift_of_jet_and_jacfwd_contain_point_values():
     box = Interval(np.array([0.9, -0.1]), np.array([1.0, 0.05]))
     rng = np.random.default_rng(1)
-    pts = np.concatenate([rng.uniform(np.asarray(box.lo), np.asarray(box.hi), (100, 2)),
-                          np.array([[0.9, -0.1], [1.0, 0.05], [0.95, -0.025]])])
+    pts = np.concatenate(
+        [
+            rng.uniform(np.asarray(box.lo), np.asarray(box.hi), (100, 2)),
+            np.array([[0.9, -0.1], [1.0, 0.05], [0.95, -0.025]]),
+        ]
+    )
     tc = iv.lift(taylor_coeffs)(box)
     jac = iv.lift(jax.jacfwd(rhs))(box)
     tc_vals = np.array([taylor_coeffs(jnp.asarray(q)) for q in pts])

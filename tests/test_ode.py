@@ -35,7 +35,7 @@ def point(*v):
 def test_coefficients_exp_and_riccati():
     c = taylor_coefficients(lambda x: x, point(1.0), 10)
     contains_exact(c, np.array([[mpmath.mpf(1) / math.factorial(i)] for i in range(11)], dtype=object))
-    c = taylor_coefficients(lambda x: -x**2, point(1.0), 10)  # x = 1/(1+t)
+    c = taylor_coefficients(lambda x: -(x**2), point(1.0), 10)  # x = 1/(1+t)
     contains_exact(c, np.array([[(-1) ** i] for i in range(11)], dtype=object))
     c = taylor_coefficients(lambda x: -x * x, point(2.0), 6)  # x = 2/(1+2t): (-2)^i 2
     contains_exact(c, np.array([[2 * (-2) ** i] for i in range(7)], dtype=object))
@@ -44,7 +44,7 @@ def test_coefficients_exp_and_riccati():
 def test_coefficients_rotation_and_lotka_volterra():
     rot = lambda x: jnp.stack([x[1], -x[0]])  # noqa: E731
     c = taylor_coefficients(rot, point(0.0, 1.0), 8)  # x = sin t, y = cos t
-    exact = np.array([[(mpmath.sin if False else lambda k: 0)(0)] * 2 for _ in range(9)], dtype=object)
+    exact = np.zeros((9, 2), dtype=object)
     for i in range(9):
         exact[i, 0] = [0, 1, 0, -1][i % 4] / mpmath.mpf(math.factorial(i))
         exact[i, 1] = [1, 0, -1, 0][i % 4] / mpmath.mpf(math.factorial(i))
@@ -61,9 +61,49 @@ def test_coefficients_rotation_and_lotka_volterra():
     contains_exact(c, np.array([[X[i], Y[i]] for i in range(7)], dtype=object))
 
 
+SERIES_CASES = {
+    # name: (g on jnp, g on mpmath, t0); each series rule alone, on a quadrature y' = g(t)
+    "atan": (jnp.arctan, mpmath.atan, 0.7),
+    "cos": (jnp.cos, mpmath.cos, 1.3),
+    "sin": (jnp.sin, mpmath.sin, -0.4),
+    "negative power": (lambda t: t**-3, lambda t: t**-3, 1.5),
+    "square": (jnp.square, lambda t: t**2, -0.8),
+    "tanh": (jnp.tanh, mpmath.tanh, 0.3),
+    "exp": (jnp.exp, mpmath.exp, 0.2),
+    "log": (jnp.log, mpmath.log, 2.5),
+    "sqrt": (jnp.sqrt, mpmath.sqrt, 0.9),
+    "div": (lambda t: 1.0 / (1.0 + t), lambda t: 1 / (1 + t), 0.25),
+}
+
+
+@pytest.mark.parametrize("name", list(SERIES_CASES))
+def test_each_series_rule_encloses_the_exact_taylor_coefficients(name):
+    """State (t, y) with t' = 1, y' = g(t): y[i + 1] = g_i / (i + 1), where g_i are the
+    Taylor coefficients of g at t0, from mpmath in 30 digits."""
+    g, g_mp, t0 = SERIES_CASES[name]
+    order = 7
+    c = taylor_coefficients(lambda x: jnp.stack([jnp.ones_like(x[0]), g(x[0])]), point(t0, 0.0), order)
+    gi = mpmath.taylor(g_mp, mpmath.mpf(t0), order - 1)
+    exact = np.zeros((order + 1, 2), dtype=object)
+    exact[0] = [t0, 0]
+    exact[1] = [1, gi[0]]
+    for i in range(1, order):
+        exact[i + 1] = [0, gi[i] / (i + 1)]
+    contains_exact(c, exact)
+    width = np.asarray(c.hi - c.lo)[:, 1]
+    scale = np.array([1.0] + [float(abs(v)) + 1e-300 for v in exact[1:, 1]])
+    # tight: the recurrences' rounding grows with the order (the division rule's fastest,
+    # about 3e-12 relative at order 7), far below the widths of an integration step
+    assert np.all(width <= 1e-11 * np.maximum(scale, 1e-3)), (width, scale)
+
+
 def smooth_rhs(x):
-    return jnp.stack([x[1] * jnp.exp(-0.2 * x[0]), -jnp.sin(x[0]) + jnp.log(2.0 + x[1] ** 2) / (1.0 + x[0] ** 2)
-                      + jnp.sqrt(3.0 + x[0]) - jnp.tanh(x[1])])
+    return jnp.stack(
+        [
+            x[1] * jnp.exp(-0.2 * x[0]),
+            -jnp.sin(x[0]) + jnp.log(2.0 + x[1] ** 2) / (1.0 + x[0] ** 2) + jnp.sqrt(3.0 + x[0]) - jnp.tanh(x[1]),
+        ]
+    )
 
 
 def test_series_contain_jet_at_degenerate_boxes_and_cover_boxes():
@@ -119,21 +159,38 @@ def check_contains(res, pts_at_end, k=-1):
 
 
 SYSTEMS = {  # name: (f, f for mpmath, centre, width, t_end, method)
-    "van_der_pol": (lambda x: jnp.stack([x[1], (1 - x[0] ** 2) * x[1] - x[0]]),
-                    lambda y: [y[1], (1 - y[0] ** 2) * y[1] - y[0]], [1.4, 2.4], 1e-3, 1.0, "hybrid"),
-    "lotka_volterra": (lambda x: jnp.stack([1.5 * x[0] - x[0] * x[1], -3 * x[1] + x[0] * x[1]]),
-                       lambda y: [mpmath.mpf("1.5") * y[0] - y[0] * y[1], -3 * y[1] + y[0] * y[1]], [5.0, 2.0], 1e-3,
-                       0.5, "qr"),
-    "sin_exp": (lambda x: jnp.stack([jnp.sin(x[1]), -jnp.exp(0.3 * x[0]) * x[1] - x[0]]),
-                lambda y: [mpmath.sin(y[1]), -mpmath.exp(mpmath.mpf("0.3") * y[0]) * y[1] - y[0]], [0.5, 0.5], 1e-2,
-                1.0, "parallelepiped"),
+    "van_der_pol": (
+        lambda x: jnp.stack([x[1], (1 - x[0] ** 2) * x[1] - x[0]]),
+        lambda y: [y[1], (1 - y[0] ** 2) * y[1] - y[0]],
+        [1.4, 2.4],
+        1e-3,
+        1.0,
+        "hybrid",
+    ),
+    "lotka_volterra": (
+        lambda x: jnp.stack([1.5 * x[0] - x[0] * x[1], -3 * x[1] + x[0] * x[1]]),
+        lambda y: [mpmath.mpf("1.5") * y[0] - y[0] * y[1], -3 * y[1] + y[0] * y[1]],
+        [5.0, 2.0],
+        1e-3,
+        0.5,
+        "qr",
+    ),
+    "sin_exp": (
+        lambda x: jnp.stack([jnp.sin(x[1]), -jnp.exp(0.3 * x[0]) * x[1] - x[0]]),
+        lambda y: [mpmath.sin(y[1]), -mpmath.exp(mpmath.mpf("0.3") * y[0]) * y[1] - y[0]],
+        [0.5, 0.5],
+        1e-2,
+        1.0,
+        "parallelepiped",
+    ),
 }
 
 
 # sin_exp is the slowest to compile (a minute): the other two systems keep the containment check in the
 # default run
-@pytest.mark.parametrize("name", [pytest.param(k, marks=pytest.mark.slow) if k == "sin_exp" else k
-                                  for k in sorted(SYSTEMS)])
+@pytest.mark.parametrize(
+    "name", [pytest.param(k, marks=pytest.mark.slow) if k == "sin_exp" else k for k in sorted(SYSTEMS)]
+)
 def test_containment_against_mpmath(name):
     f, f_mp, c, w, t_end, method = SYSTEMS[name]
     c = np.array(c)

@@ -11,13 +11,12 @@ import jax.numpy as jnp
 import mpmath
 import numpy as np
 import pytest
+from helpers import jet_coefficients
 
 import ivjax as iv
 from ivjax import Interval
 from ivjax.ode import INVALID_TIME_GRID, OK
 from ivjax.taylor import taylor_coefficients, variational_system
-
-from helpers import jet_coefficients
 
 mpmath.mp.dps = 30
 
@@ -67,8 +66,15 @@ def test_batched_core_equals_looped_single_box_calls():
 
 def test_config_is_validated_once_and_hashable():
     assert hash(iv.IntegratorConfig()) == hash(iv.IntegratorConfig())
-    for bad in (dict(order=0), dict(order=2.5), dict(method="rk4"), dict(enclosure="x"), dict(min_step=-1.0),
-                dict(max_substeps=0), dict(remainder_tol=0.0)):
+    for bad in (
+        dict(order=0),
+        dict(order=2.5),
+        dict(method="rk4"),
+        dict(enclosure="x"),
+        dict(min_step=-1.0),
+        dict(max_substeps=0),
+        dict(remainder_tol=0.0),
+    ):
         with pytest.raises(ValueError, match="IntegratorConfig"):
             iv.IntegratorConfig(**bad)
 
@@ -90,8 +96,9 @@ def test_backward_under_jit_contains_the_flow():
     assert not np.allclose(lo[-1], np.asarray(ROT_X0.lo))
 
 
-@pytest.mark.parametrize("t", [[0.0, 0.5, 0.2, 1.0], [0.0, np.nan, 0.5, 1.0], [0.0, 0.0, 0.5, 1.0],
-                               [0.0, 0.5, np.inf, 2.0]])
+@pytest.mark.parametrize(
+    "t", [[0.0, 0.5, 0.2, 1.0], [0.0, np.nan, 0.5, 1.0], [0.0, 0.0, 0.5, 1.0], [0.0, 0.5, np.inf, 2.0]]
+)
 def test_invalid_time_grid_under_jit_is_a_status_and_the_whole_line(t):
     res = _traced_rotation(jnp.asarray(t))
     assert int(res.status) == INVALID_TIME_GRID
@@ -115,8 +122,12 @@ def test_uncertain_parameter_batch():
 
 
 def smooth(x):
-    return jnp.stack([x[1] * jnp.exp(-0.2 * x[0]) + (2.0 + x[0] * x[1]) ** -2,
-                      -jnp.sin(x[0]) + jnp.sqrt(3.0 + x[0]) / (1.0 + x[1] ** 2) - jnp.tanh(x[1]) + jnp.log(2.0 + x[0])])
+    return jnp.stack(
+        [
+            x[1] * jnp.exp(-0.2 * x[0]) + (2.0 + x[0] * x[1]) ** -2,
+            -jnp.sin(x[0]) + jnp.sqrt(3.0 + x[0]) / (1.0 + x[1] ** 2) - jnp.tanh(x[1]) + jnp.log(2.0 + x[0]),
+        ]
+    )
 
 
 @pytest.mark.slow  # the Jacobians' containment is also exercised by every containment test
@@ -147,7 +158,10 @@ def rk4_flow(f, pts, t_end, dt=1e-3):
     x = np.array(pts, dtype=float)
     n = int(round(t_end / dt))
     for _ in range(n):
-        k1 = f(x); k2 = f(x + dt / 2 * k1); k3 = f(x + dt / 2 * k2); k4 = f(x + dt * k3)  # noqa: E702
+        k1 = f(x)
+        k2 = f(x + dt / 2 * k1)
+        k3 = f(x + dt / 2 * k2)
+        k4 = f(x + dt * k3)  # noqa: E702
         x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     return x
 
@@ -157,8 +171,10 @@ def test_van_der_pol_final_widths_within_ten_percent_of_the_true_hull():
     res = iv.integrate(van_der_pol, Interval(lo, hi), np.linspace(0, 5, 51))
     # boundary samples of the initial box: the image of the boundary bounds the image
     s = np.linspace(0, 1, 41)
-    edges = np.concatenate([np.stack([lo[0] + (hi[0] - lo[0]) * s, np.full_like(s, v)], 1) for v in (lo[1], hi[1])]
-                           + [np.stack([np.full_like(s, v), lo[1] + (hi[1] - lo[1]) * s], 1) for v in (lo[0], hi[0])])
+    edges = np.concatenate(
+        [np.stack([lo[0] + (hi[0] - lo[0]) * s, np.full_like(s, v)], 1) for v in (lo[1], hi[1])]
+        + [np.stack([np.full_like(s, v), lo[1] + (hi[1] - lo[1]) * s], 1) for v in (lo[0], hi[0])]
+    )
     vdp_np = lambda x: np.stack([x[:, 1], (1 - x[:, 0] ** 2) * x[:, 1] - x[:, 0]], 1)  # noqa: E731
     end = rk4_flow(vdp_np, edges, 5.0)
     blo, bhi = np.asarray(res.boxes.lo[-1]), np.asarray(res.boxes.hi[-1])
@@ -201,8 +217,9 @@ def test_centered_and_both_forms_never_exclude_points_of_discontinuous_functions
     c = np.random.default_rng(1).uniform(0.05, 0.95, (200, 2))
     boxes = Interval(c - 0.05, c + 0.05)
     enc = jax.vmap(iv.centered(f))(boxes)
-    inside = np.all((pts[:, None, :] >= np.asarray(boxes.lo)[None]) & (pts[:, None, :] <= np.asarray(boxes.hi)[None]),
-                    -1)
+    inside = np.all(
+        (pts[:, None, :] >= np.asarray(boxes.lo)[None]) & (pts[:, None, :] <= np.asarray(boxes.hi)[None]), -1
+    )
     for k in range(200):
         v = vals[inside[:, k]]
         assert np.all(np.asarray(enc.lo)[k] <= v) and np.all(v <= np.asarray(enc.hi)[k])
@@ -222,7 +239,7 @@ def ring(x):
 
 
 def test_sivia_reuses_its_compiled_test_across_calls():
-    from ivjax.sivia import _inclusion_kernel
+    from ivjax._src.sivia import _inclusion_kernel
 
     X0 = Interval(np.array([-2.0, -2.0]), np.array([2.0, 2.0]))
     a = iv.sivia(ring, X0, Interval(np.array([1.0]), np.array([2.0])), 0.1)
@@ -245,7 +262,7 @@ def test_image_sp_checks_eps_and_form_and_intersects_for_both():
             iv.image_sp(pair, X, eps)
     with pytest.raises(ValueError, match="form"):
         iv.image_sp(pair, X, 0.1, form="foo")
-    from ivjax.sivia import _batched_inclusion
+    from ivjax._src.sivia import _batched_inclusion
 
     c = np.random.default_rng(2).uniform(0.1, 0.9, (50, 2))
     boxes = Interval(c - 0.1, c + 0.1)

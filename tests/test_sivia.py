@@ -7,7 +7,7 @@ import pytest
 
 import ivjax as iv
 from ivjax import Interval
-from ivjax.sivia import INNER, REJECTED, UNDETERMINED, bisect_boxes, inclusion_test
+from ivjax.sivia import INNER, UNDETERMINED, bisect_boxes, inclusion_test
 
 X0 = Interval(np.array([-3.0, -3.0]), np.array([3.0, 3.0]))
 RING = Interval(np.array([1.0]), np.array([2.0]))
@@ -60,8 +60,9 @@ def stack_sivia(test, X0, eps):
     while stack:
         lo, hi = stack.pop()
         pad = 256  # same batch shape as the frontier engine's smallest chunk
-        code = int(kernel(Interval._raw(jnp.asarray(np.repeat(lo[None], pad, 0)),
-                                        jnp.asarray(np.repeat(hi[None], pad, 0))))[0])
+        code = int(
+            kernel(Interval._raw(jnp.asarray(np.repeat(lo[None], pad, 0)), jnp.asarray(np.repeat(hi[None], pad, 0))))[0]
+        )
         if code == INNER:
             inner.append((lo, hi))
         elif code == UNDETERMINED:
@@ -83,8 +84,10 @@ def test_frontier_equals_stack_algorithm(problem):
     if problem == "annulus":
         f, Y, box, eps = ring, RING, X0, 0.2
     else:
+
         def f(x):
             return jnp.stack([x[0] * x[1] + jnp.sin(x[0]), x[0] - x[1] ** 2])
+
         Y = Interval(np.array([-0.5, -1.0]), np.array([0.5, 0.2]))
         box, eps = Interval(np.array([-2.0, -2.0]), np.array([2.0, 2.0])), 0.15
     test = inclusion_test(jax.vmap(iv.lift(lambda x: jnp.atleast_1d(f(x)))), Y)
@@ -132,9 +135,10 @@ def test_centered_and_both_forms_are_valid_and_not_worse():
 def test_image_sp_encloses_sampled_images():
     rng = np.random.default_rng(3)
     box = Interval(np.array([0.5, -1.0]), np.array([1.5, 1.0]))
-    for f in (lambda x: jnp.stack([x[0] ** 2, x[0] * x[1]]),
-              lambda x: jnp.stack([jnp.cos(0.7) * x[0] - jnp.sin(0.7) * x[1],
-                                   jnp.sin(0.7) * x[0] + jnp.cos(0.7) * x[1]])):
+    for f in (
+        lambda x: jnp.stack([x[0] ** 2, x[0] * x[1]]),
+        lambda x: jnp.stack([jnp.cos(0.7) * x[0] - jnp.sin(0.7) * x[1], jnp.sin(0.7) * x[0] + jnp.cos(0.7) * x[1]]),
+    ):
         res = iv.image_sp(f, box, 0.05)
         pts = rng.uniform(np.asarray(box.lo), np.asarray(box.hi), (3000, 2))
         pts = np.concatenate([pts, np.asarray([[0.5, -1.0], [1.5, 1.0], [0.5, 1.0], [1.5, -1.0]])])
@@ -184,10 +188,10 @@ def test_per_level_statistics_add_up():
 
 
 def test_paving_contains_equals_brute_force_on_overlapping_boxes_of_mixed_sizes():
-    from ivjax.paving import _hits
+    from ivjax._src.paving import _hits
 
     rng = np.random.default_rng(7)
-    for trial in range(20):
+    for _ in range(20):
         k, n = int(rng.integers(1, 200)), int(rng.integers(1, 4))
         lo = rng.uniform(-1, 1, (k, n))
         hi = lo + rng.uniform(0, 0.5, (k, n)) * (rng.uniform(size=(k, 1)) < 0.5) + rng.uniform(0, 0.05, (k, n))

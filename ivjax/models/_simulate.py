@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import functools
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -47,7 +47,7 @@ def rk4_trajectory(f: Callable, x0, t, *, u=None, substeps: int = 200) -> np.nda
     return np.asarray(_rk4(g, jnp.asarray(x0, jnp.float64), t, jnp.asarray(u, jnp.float64), int(substeps)))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _drop_input(f):
     return lambda x, _u: f(x)
 

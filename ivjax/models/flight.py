@@ -35,8 +35,24 @@ import numpy as np
 from ..interval import Interval
 from ._simulate import bounded_noise, rk4_trajectory
 
-__all__ = ["rhs", "rhs_stability", "derivatives", "elevator", "simulate", "X0", "X0_TRUE", "ERROR", "CZAD",
-           "STABILITY", "STABILITY_TRUE", "stability_prior", "STATE", "H", "T_END", "CONSTANTS"]
+__all__ = [
+    "rhs",
+    "rhs_stability",
+    "derivatives",
+    "elevator",
+    "simulate",
+    "X0",
+    "X0_TRUE",
+    "ERROR",
+    "CZAD",
+    "STABILITY",
+    "STABILITY_TRUE",
+    "stability_prior",
+    "STATE",
+    "H",
+    "T_END",
+    "CONSTANTS",
+]
 
 DATA = json.loads(resources.files("ivjax.data").joinpath("dornier28_standin.json").read_text())
 CONSTANTS = DATA["constants"]
@@ -61,8 +77,11 @@ def derivatives(x, czad, czq, cmad, cmq, dm):
     da = a - _c["alpha0"]
     ddm = dm - _c["dm0"]
     Vdot = (-m * g * jnp.sin(th - a) - qbar_s * (_c["Cx0"] + _c["Cxalpha"] * da + _c["Cxdm"] * ddm)) / m
-    num = (m * g * jnp.cos(th - a)
-           - qbar_s * (_c["Cz0"] + _c["Czalpha"] * da + czq * q * l / V + _c["Czdm"] * ddm) + m * V * q)
+    num = (
+        m * g * jnp.cos(th - a)
+        - qbar_s * (_c["Cz0"] + _c["Czalpha"] * da + czq * q * l / V + _c["Czdm"] * ddm)
+        + m * V * q
+    )
     adot = num / (m * V + qbar_s * czad * l / V)
     qdot = qbar_s * l * (_c["Cmalpha"] * da + cmq * q * l / V + cmad * adot * l / V + _c["Cmdm"] * ddm) / _c["Iyy"]
     return jnp.stack([Vdot, adot, qdot, q])

@@ -1,0 +1,776 @@
+r"""Rigorous elementary functions of intervals, by construction.
+
+No bound here trusts XLA's ``exp``/``sin``/``log``, whose accuracy is not
+documented. Each function reduces its argument with interval constants whose
+enclosures are computed exactly from rationals at import (``π``, ``ln 2``
+from 70-digit decimal strings, Taylor coefficients ``1/k!`` from
+``fractions.Fraction``), evaluates a polynomial by Horner's scheme in
+interval arithmetic (every ``+ - * /`` rounded outward, see
+:mod:`ivjax._rounding`), and adds a proven bound of the truncation error.
+The only operations trusted are IEEE 754's correctly rounded
+``+ - * / sqrt`` and exact bit manipulations.
+
+Point enclosures ``f(x) ∈ [lo, hi]`` at the interval's end points then give
+the hull of the image through monotonicity, and for ``sin``/``cos``/``tan``
+through the location of the extrema/poles, decided from the reduced
+arguments (an end point within rounding of an extremum counts the extremum
+in, which costs nothing: ``sin`` is flat there).
+
+================  =====================================================  ==================
+function          method                                                 width excess (ulp)
+================  =====================================================  ==================
+exp               ``x = n ln2 + r``, ``|r| <= 0.347``, Taylor degree 15   <= 6
+expm1             series ``x Σ x^k/(k+1)!`` for ``|x| <= 1.1``, else exp-1 <= 8
+log               ``x = 2^e m``, ``m ∈ [√½, √2]``, ``2 atanh`` series      <= 8
+log1p             ``2 atanh(x/(2+x))`` near 0, else log(1 + x)            <= 12
+sin, cos          ``x = k π/2 + r`` (3-part π/2), Taylor in ``r²``        <= 7
+tan               ``sin / cos`` at the end points                          <= 16
+atan              ``1/x`` for ``|x|>1``, table ``atan(j/16)``, series     <= 5
+tanh              ``E/(E+2)`` or ``1 - 2/(E+2)``, ``E = expm1(2|x|)``     <= 9
+sinh              ``(E + E/(E+1))/2``, ``E = expm1(|x|)``                  <= 10
+cosh              ``(e + 1/e)/2``, ``e = exp(|x|)``                        <= 7
+asin, acos        via atan and sqrt                                      <= 9
+sqrt              IEEE ``sqrt`` widened by one ulp (exact squares exact)  <= 2
+pow(x, y)         ``exp(y log x)`` (one occurrence of each variable)      grows with ``|y log x|``
+================  =====================================================  ==================
+
+The last column is the largest excess over the true hull measured by the
+test-suite on random well-conditioned intervals (``tests/test_fuzz.py``
+asserts these bounds), in ulps of the true bound. Every widening step
+costs one ulp (see :mod:`ivjax._rounding`), so these are the sums of a few
+such steps.
+(ulps of the larger bound, for well-conditioned arguments; near zeros of
+``sin``/``tan``/``log`` the error is absolute, of the order of the
+reduction's ``1e-16·|k|·2^-66``.) The test-suite checks every function for
+containment against mpmath at 50 digits and for these width bounds.
+
+Domain rules (IEEE 1788): ``sqrt([-2, 4]) = [0, 2]``, ``log([-2, -1]) = ∅``,
+``log([0, 1]) = [-∞, 0]``, ``asin`` / ``acos`` restrict to ``[-1, 1]``,
+``pow`` to ``x >= 0``.
+
+Large arguments: ``sin``/``cos``/``tan`` reduce exactly for ``|x| < 2^22·π/2``
+(about 6.6e6), keep a rigorous but wider enclosure up to ``2^40``, and return
+``[-1, 1]`` (tan: the whole line) beyond.
+"""
+
+from __future__ import annotations
+
+import builtins
+import math
+from fractions import Fraction
+
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from .interval import (  # the algebraic functions live in the interval layer, re-exported here
+    Interval,
+    _broadcast,
+    _with_empty,
+    abs,
+    add_bounds,
+    as_interval,
+    div,
+    div_bounds,
+    intersect,
+    maximum,
+    mig_mag_bounds,
+    minimum,
+    mul,
+    mul_bounds,
+    pown,
+    sqr,
+)
+from .rounding import INF, MAX, down, down_finite, enclose_fraction, product_is_exact, up, up_finite
+
+__all__ = [
+    "sqr",
+    "sqrt",
+    "exp",
+    "log",
+    "sin",
+    "cos",
+    "tan",
+    "atan",
+    "tanh",
+    "abs",
+    "pown",
+    "minimum",
+    "maximum",
+    "expm1",
+    "log1p",
+    "sinh",
+    "cosh",
+    "asin",
+    "acos",
+    "pow",
+    "rsqrt",
+    "PI",
+    "HALF_PI",
+    "LN2",
+]
+
+# --- exact constants -----------------------------------------------------------
+
+_PI_STR = "3.14159265358979323846264338327950288419716939937510582097494459230781640628620899"
+_LN2_STR = "0.69314718055994530941723212145817656807550013436025525412068000949339362196969472"
+# The strings are truncations, so the true value lies in [q, q + 10^-80].
+_PI_Q = Fraction(_PI_STR)
+_LN2_Q = Fraction(_LN2_STR)
+_ULP80 = Fraction(1, 10**80)
+
+
+def _enclose_between(q_lo: Fraction, q_hi: Fraction) -> tuple[float, float]:
+    return enclose_fraction(q_lo)[0], enclose_fraction(q_hi)[1]
+
+
+PI = _enclose_between(_PI_Q, _PI_Q + _ULP80)
+HALF_PI = _enclose_between(_PI_Q / 2, (_PI_Q + _ULP80) / 2)
+LN2 = _enclose_between(_LN2_Q, _LN2_Q + _ULP80)
+
+
+def _truncate(q: Fraction, bits: int) -> float:
+    """``q`` truncated towards zero to ``bits`` significant bits (exact double)."""
+    e = math.floor(math.log2(builtins.abs(q)))
+    scale = Fraction(2) ** (bits - 1 - e)
+    return float(Fraction(math.floor(q * scale)) / scale)
+
+
+def _cody_waite(q_lo: Fraction, q_hi: Fraction, bits: int):
+    """Split ``q`` into ``c1 + c2 + [c3]``: ``c1``, ``c2`` have ``bits`` bits (so
+    ``k * c1`` is exact for ``|k| < 2^(53 - bits)``), ``[c3]`` encloses the rest."""
+    c1 = _truncate(q_lo, bits)
+    c2 = _truncate(q_lo - Fraction(c1), bits)
+    rest_lo = q_lo - Fraction(c1) - Fraction(c2)
+    rest_hi = q_hi - Fraction(c1) - Fraction(c2)
+    return c1, c2, _enclose_between(rest_lo, rest_hi)
+
+
+_HP1, _HP2, _HP3 = _cody_waite(_PI_Q / 2, (_PI_Q + _ULP80) / 2, 31)
+_L2_1, _L2_2, _L2_3 = _cody_waite(_LN2_Q, _LN2_Q + _ULP80, 31)
+_TWO_OVER_PI = float(2 / _PI_Q)
+_INV_LN2 = float(1 / _LN2_Q)
+_TRIG_EXACT_LIMIT = 2.0**22  # |k| below this: k*c1 and k*c2 are exact
+_TRIG_LIMIT = 2.0**40  # beyond: [-1, 1]
+
+
+def _series(terms, top):
+    """Interval coefficients ``(lo[k], hi[k])`` of ``sum_k c_k z^k``.
+
+    ``terms`` are exact rationals; ``top = (a, b)`` encloses the factor of the
+    last power in the remainder (Lagrange form ``z^N θ``, ``θ ∈ [a, b]``),
+    so the truncation error is part of the polynomial and costs no extra
+    rounding.
+    """
+    pairs = [enclose_fraction(q) for q in terms]
+    pairs.append((enclose_fraction(top[0])[0], enclose_fraction(top[1])[1]))
+    return np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+
+
+_F = Fraction
+_fact = math.factorial
+# exp r, |r| <= ln2/2 + tiny: sum_{k<16} r^k/k! + r^16 e^ξ/16!, e^ξ ∈ [0.70, 1.42]
+_EXP_N = 16
+_EXP_C = _series([_F(1, _fact(k)) for k in range(_EXP_N)], (_F(70, 100) / _fact(_EXP_N), _F(142, 100) / _fact(_EXP_N)))
+# expm1 r = r (sum_{k<22} r^k/(k+1)! + r^22 e^ξ/23!), |r| <= 1.1, e^ξ ∈ [0.33, 3.01]
+_EXPM1_N = 22
+_EXPM1_MAX = 1.1
+_EXPM1_C = _series(
+    [_F(1, _fact(k + 1)) for k in range(_EXPM1_N)],
+    (_F(33, 100) / _fact(_EXPM1_N + 1), _F(301, 100) / _fact(_EXPM1_N + 1)),
+)
+# log: 2 s (sum_{k<11} z^k/(2k+1) + z^11 θ), z = s^2 <= 0.02944,
+# θ = sum_m z^m/(23 + 2m) ∈ [1/23, 1/(23 (1 - zmax))]
+_LOG_N = 11
+_LOG_ZMAX = _F(2944, 100000)
+_LOG_C = _series(
+    [_F(1, 2 * k + 1) for k in range(_LOG_N)], (_F(1, 2 * _LOG_N + 1), _F(1, 2 * _LOG_N + 1) / (1 - _LOG_ZMAX))
+)
+_SQRT2 = float(_F(14142135623730951, 10**16))  # a double just above √2 (split point)
+# sin r = r (sum_{j<10} (-1)^j z^j/(2j+1)! + z^10 (-1)^10 cos(ξ)/21!), cos ξ ∈ [0, 1];
+# cos r = sum_{j<10} (-1)^j z^j/(2j)! + z^10 cos(ξ)/20!.   z = r^2, |r| <= π/4 + tiny
+_TRIG_N = 10
+_SIN_C = _series([_F((-1) ** j, _fact(2 * j + 1)) for j in range(_TRIG_N)], (_F(0), _F(1, _fact(2 * _TRIG_N + 1))))
+_COS_C = _series([_F((-1) ** j, _fact(2 * j)) for j in range(_TRIG_N)], (_F(0), _F(1, _fact(2 * _TRIG_N))))
+# atan u = u (sum_{j<6} (-1)^j z^j/(2j+1) + z^6 θ), |u| <= 1/32 + tiny, alternating
+# decreasing tail: θ ∈ [0, 1/13].
+_ATAN_N = 6
+_ATAN_C = _series([_F((-1) ** j, 2 * j + 1) for j in range(_ATAN_N)], (_F(0), _F(1, 2 * _ATAN_N + 1)))
+# atan(j/16), j = 0..16, to 36 digits (checked against mpmath in the tests)
+_ATAN_TABLE_STR = [
+    "0",
+    "0.0624188099959573484739791129855051136",
+    "0.124354994546761435031354849163871026",
+    "0.185347949995694764886025961228544645",
+    "0.244978663126864154172082481211275811",
+    "0.302884868374971405560556094505558213",
+    "0.358770670270572220395920063926460500",
+    "0.412410441597387306899791289667126937",
+    "0.463647609000806116214256231461214402",
+    "0.512389460310737706666601020584259254",
+    "0.558599315343562435971508216401661270",
+    "0.602287346134964181682122694204232910",
+    "0.643501108793284386802809228717322638",
+    "0.682316554874748078256429981711152993",
+    "0.718829999621624505417014151525904654",
+    "0.753151280962194389524739370269028882",
+    "0.785398163397448309615660845819875721",
+]
+_ATAN_TABLE = (
+    np.array([enclose_fraction(_F(t) - (_F(0) if t == "0" else _F(1, 10**37))) for t in _ATAN_TABLE_STR])[:, 0],
+    np.array([enclose_fraction(_F(t) + (_F(0) if t == "0" else _F(1, 10**37))) for t in _ATAN_TABLE_STR])[:, 1],
+)
+_ATAN_TINY = 2.0**-30  # below: atan x in [x - |x|^3/3, x] ⊂ [down(x), x]
+
+
+# --- lean kernels on (lo, hi) pairs: finite values, no empties ------------------------
+
+
+def _add(a, b):
+    return down(a[0] + b[0]), up(a[1] + b[1])
+
+
+def _sub(a, b):
+    return down(a[0] - b[1]), up(a[1] - b[0])
+
+
+def _mul_nonneg(p, q):
+    """``[p] * [q]`` for ``p.lo >= 0``: two products instead of four."""
+    pl = jnp.where(q[0] >= 0, p[0], p[1])
+    ph = jnp.where(q[1] >= 0, p[1], p[0])
+    lo, hi = pl * q[0], ph * q[1]
+    # a zero factor makes the product exactly zero (keeps sin(0) = 0, expm1(0) = 0)
+    lo = jnp.where((pl == 0) | (q[0] == 0), 0.0, down(lo))
+    hi = jnp.where((ph == 0) | (q[1] == 0), 0.0, up(hi))
+    return lo, hi
+
+
+def _mul(a, b):
+    return mul_bounds(a[0], a[1], b[0], b[1])
+
+
+def _div(a, b):
+    return div_bounds(a[0], a[1], b[0], b[1])
+
+
+def _sqr_thin(a):
+    """``[a]^2`` (non-negative result)."""
+    m, M = mig_mag_bounds(a[0], a[1])
+    return jnp.maximum(down(m * m), 0.0), up(M * M)
+
+
+def _sqrt_pair(a):
+    """IEEE sqrt is correctly rounded: widening by one ulp each side is a proof."""
+    lo = jnp.maximum(a[0], 0.0)
+    return jnp.maximum(down(jnp.sqrt(lo)), 0.0), up(jnp.sqrt(jnp.maximum(a[1], 0.0)))
+
+
+def _horner(coeffs, z, nonneg_z: bool, choose=None, alt=None):
+    """``sum_k c_k z^k`` in interval arithmetic; ``coeffs = (lo[k], hi[k])``.
+
+    With ``choose`` (a boolean array) and ``alt`` (a second coefficient set
+    of the same length), element ``i`` uses ``alt`` where ``choose[i]``: one
+    polynomial pass serves two functions (sin/cos, exp/expm1), and the
+    per-step coefficient choice stays a scalar select that XLA fuses.
+    """
+    clo, chi = coeffs
+
+    def coef(k):
+        if choose is None:
+            return clo[k], chi[k]
+        return jnp.where(choose, alt[0][k], clo[k]), jnp.where(choose, alt[1][k], chi[k])
+
+    acc = coef(len(clo) - 1)
+    for k in range(len(clo) - 2, -1, -1):
+        prod = _mul_nonneg_finite(z, acc) if nonneg_z else _mul_finite(z, acc)
+        c = coef(k)
+        acc = down_finite(c[0] + prod[0]), up_finite(c[1] + prod[1])
+    return acc
+
+
+def _mul_nonneg_finite(p, q):
+    """``[p] * [q]``, ``p.lo >= 0``, finite operands (no zero/infinity special cases)."""
+    lo = jnp.where(q[0] >= 0, p[0], p[1]) * q[0]
+    hi = jnp.where(q[1] >= 0, p[1], p[0]) * q[1]
+    return down_finite(lo), up_finite(hi)
+
+
+def _mul_finite(a, b):
+    """General ``[a] * [b]`` for finite operands: four products, no exactness tests."""
+    p1, p2, p3, p4 = a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]
+    lo = jnp.minimum(jnp.minimum(p1, p2), jnp.minimum(p3, p4))
+    hi = jnp.maximum(jnp.maximum(p1, p2), jnp.maximum(p3, p4))
+    return down_finite(lo), up_finite(hi)
+
+
+def _pow2(n):
+    """Exact ``2.0**n`` for integer-valued float ``n`` in [-1022, 1023], by bits."""
+    bits = (n.astype(jnp.int64) + 1023) << 52
+    return lax.bitcast_convert_type(bits, jnp.float64)
+
+
+# --- point enclosures: x is an array of doubles, returns (lo, hi) ----------------------
+
+
+def _pad(coeffs, n):
+    lo, hi = coeffs
+    z = np.zeros(n - len(lo))
+    return np.concatenate([lo, z]), np.concatenate([hi, z])
+
+
+_NCOEF = max(_EXP_N, _EXPM1_N) + 1
+_EXP_CP = _pad(_EXP_C, _NCOEF)
+_EXPM1_CP = _pad(_EXPM1_C, _NCOEF)
+
+
+def _exp_family_point(x, minus_one: bool):
+    """Enclosure of ``exp(x)`` (``minus_one=False``) or ``expm1(x)`` for every double.
+
+    One polynomial per element: for ``expm1`` with ``|x| <= 1.1`` the series
+    ``x Σ x^k/(k+1)!`` (no cancellation), otherwise ``x = n ln2 + r`` with
+    ``|r| <= 0.347``, ``Σ r^k/k!``, an exact scaling by ``2^n`` and, for
+    ``expm1``, a final ``- 1`` (no harmful cancellation once ``|x| > 1.1``).
+    """
+    xc = jnp.clip(x, -746.0, 710.0)
+    series = (jnp.abs(xc) <= _EXPM1_MAX) if minus_one else jnp.zeros(xc.shape, bool)
+    n = jnp.where(series, 0.0, jnp.round(xc * _INV_LN2))
+    # n c1 and n c2 are exact (|n| <= 1077 < 2^22, 31-bit parts); the rest is rounded out.
+    t = xc - n * _L2_1
+    r = (down(t), up(t))
+    r = (jnp.where(n == 0, xc, r[0]), jnp.where(n == 0, xc, r[1]))
+    c2 = n * _L2_2
+    r = (down(r[0] - c2), up(r[1] - c2))
+    c3 = (jnp.minimum(n * _L2_3[0], n * _L2_3[1]), jnp.maximum(n * _L2_3[0], n * _L2_3[1]))
+    r = _sub(r, (down(c3[0]), up(c3[1])))
+    r = (jnp.where(n == 0, xc, r[0]), jnp.where(n == 0, xc, r[1]))
+    if minus_one:
+        p = _horner(_EXP_CP, r, nonneg_z=False, choose=series, alt=_EXPM1_CP)
+    else:
+        p = _horner(_EXP_C, r, nonneg_z=False)  # p > 0 in both cases
+    # p * 2^n as (p * 2^n1) * 2^(n - n1): the first product is exact (p ~ 1, |n1| <= 539),
+    # the second rounds only on under/overflow, and one outward step covers that. (Forming
+    # 2^n first would overflow to inf for n = 1024, i.e. 709.09 < x < 709.78, and make the
+    # lower bound MAX, above the true value; it also flushes 2^n for n < -1022.)
+    n1 = jnp.floor(n / 2)
+    s1, s2 = _pow2(n1), _pow2(n - n1)
+    e_lo = jnp.maximum(down((p[0] * s1) * s2), 0.0)
+    e_hi = up((p[1] * s1) * s2)
+    if minus_one:
+        near = _mul_nonneg(p, r)
+        e_lo = jnp.maximum(down(e_lo - 1.0), -1.0)
+        e_hi = up(e_hi - 1.0)
+        lo = jnp.where(series, near[0], e_lo)
+        hi = jnp.where(series, near[1], e_hi)
+        at_neg_inf = -1.0
+    else:
+        lo, hi = e_lo, e_hi
+        at_neg_inf = 0.0
+    lo = jnp.where(x == -INF, at_neg_inf, jnp.where(x == INF, MAX, lo))
+    hi = jnp.where(x == -INF, at_neg_inf, jnp.where(x == INF, INF, hi))
+    return lo, hi
+
+
+def _exp_point(x):
+    return _exp_family_point(x, minus_one=False)
+
+
+def _expm1_point(x):
+    return _exp_family_point(x, minus_one=True)
+
+
+def _split_exponent(x):
+    """``x = m * 2^e`` with ``m ∈ [√½, √2]`` (exact, by bits; x normal positive)."""
+    bits = lax.bitcast_convert_type(x, jnp.int64)
+    e = ((bits >> 52) & 0x7FF) - 1023
+    m = lax.bitcast_convert_type((bits & ((1 << 52) - 1)) | (1023 << 52), jnp.float64)
+    big = m > _SQRT2
+    m = jnp.where(big, m * 0.5, m)
+    e = jnp.where(big, e + 1, e).astype(jnp.float64)
+    return m, e
+
+
+def _log_series(s):
+    """``2 atanh(s) = log((1+s)/(1-s))`` for ``|s| <= 0.1716``, ``s`` an interval."""
+    z = _sqr_thin(s)
+    p = _horner(_LOG_C, z, nonneg_z=True)
+    r = _mul_nonneg(p, s)
+    return 2.0 * r[0], 2.0 * r[1]
+
+
+def _log_point(x):
+    """Enclosure of ``log(x)`` for doubles ``x > 0`` (``+inf`` -> ``[MAX, inf]``)."""
+    xs = jnp.where((x > 0) & (x < INF), x, 1.0)
+    m, e = _split_exponent(xs)
+    num = m - 1.0  # exact: m ∈ [0.7, 1.42] (Sterbenz)
+    one = jnp.ones_like(m)
+    den = add_bounds(m, m, one, one)
+    s = _div((num, num), den)
+    lm = _log_series(s)
+    # e ln2 = e c1 + e c2 + e [c3]: e c1 and e c2 are exact (|e| <= 1024, 31-bit parts);
+    # add the small parts first so that only the last sum rounds at full magnitude.
+    ec1 = e * _L2_1
+    small = _add(
+        _mul((e, e), (jnp.full_like(e, _L2_2), jnp.full_like(e, _L2_2))),
+        _mul((e, e), (jnp.full_like(e, _L2_3[0]), jnp.full_like(e, _L2_3[1]))),
+    )
+    rest = _add(small, lm)
+    rest = (jnp.where(e == 0, lm[0], rest[0]), jnp.where(e == 0, lm[1], rest[1]))
+    lo, hi = add_bounds(ec1, ec1, rest[0], rest[1])
+    exact_zero = x == 1.0
+    lo = jnp.where(exact_zero, 0.0, lo)
+    hi = jnp.where(exact_zero, 0.0, hi)
+    lo = jnp.where(x == INF, MAX, jnp.where(x == 0, -INF, lo))
+    hi = jnp.where(x == INF, INF, jnp.where(x == 0, -MAX, hi))
+    return lo, hi
+
+
+def _trig_reduce(x):
+    """``x = k π/2 + r``: integer-valued float ``k`` and an interval ``r``, ``|r| <~ π/4``.
+
+    ``k c1`` and ``k c2`` are exact for ``|k| < 2^22`` and the first subtraction
+    is exact by Sterbenz's lemma there; every step is nonetheless rounded out
+    unless :func:`add_bounds` / :func:`mul_bounds` prove it exact, so the
+    enclosure stays valid (only wider) beyond.
+    """
+    xc = jnp.where(jnp.abs(x) <= _TRIG_LIMIT, x, 0.0)
+    k = jnp.round(xc * _TWO_OVER_PI)
+    t1 = mul_bounds(k, k, jnp.full_like(k, _HP1), jnp.full_like(k, _HP1))
+    r = add_bounds(xc, xc, -t1[1], -t1[0])
+    t2 = mul_bounds(k, k, jnp.full_like(k, _HP2), jnp.full_like(k, _HP2))
+    r = add_bounds(r[0], r[1], -t2[1], -t2[0])
+    t3 = _mul((k, k), (jnp.full_like(k, _HP3[0]), jnp.full_like(k, _HP3[1])))
+    r = add_bounds(r[0], r[1], -t3[1], -t3[0])
+    return k, r
+
+
+def _sincos_reduced(k, r, shift):
+    """Enclosure of ``sin(x + shift π/2)`` for ``x = k π/2 + r`` (one polynomial per element)."""
+    q = jnp.mod(k + shift, 4.0)
+    use_sin = (q == 0) | (q == 2)
+    z = _sqr_thin(r)
+    p = _horner(_COS_C, z, nonneg_z=True, choose=use_sin, alt=_SIN_C)
+    s = _mul_nonneg(p, r)  # p ≈ 1 > 0
+    lo = jnp.where(use_sin, s[0], p[0])
+    hi = jnp.where(use_sin, s[1], p[1])
+    negate = q >= 2
+    lo, hi = jnp.where(negate, -hi, lo), jnp.where(negate, -lo, hi)
+    return jnp.clip(lo, -1.0, 1.0), jnp.clip(hi, -1.0, 1.0)
+
+
+def _stacked(point_fn, x: Interval):
+    """Run a point enclosure on both end points.
+
+    (Evaluating a ``jnp.stack``-ed pair in one pass halves the program but
+    runs about 7 times slower on XLA CPU, which fuses it badly.)
+    """
+    return point_fn(x.lo), point_fn(x.hi)
+
+
+def _index_range(x: Interval):
+    """Integers ``j`` with possibly ``x.lo <= j π/2 <= x.hi``: ``[J_lo, J_hi]`` and reductions."""
+    ka, ra = _trig_reduce(x.lo)
+    kb, rb = _trig_reduce(x.hi)
+    j_lo = ka + (ra[0] > 0)
+    j_hi = kb - (rb[1] < 0)
+    return (ka, kb), (ra, rb), j_lo, j_hi
+
+
+def _contains_residue(j_lo, j_hi, residue):
+    """Whether some integer ``j ∈ [j_lo, j_hi]`` has ``j ≡ residue (mod 4)``."""
+    first = j_lo + jnp.mod(residue - j_lo, 4.0)
+    return first <= j_hi
+
+
+def _sin_shifted(x: Interval, shift: int) -> Interval:
+    k, r, j_lo, j_hi = _index_range(x)
+    a = _sincos_reduced(k[0], r[0], shift)
+    b = _sincos_reduced(k[1], r[1], shift)
+    lo = jnp.minimum(a[0], b[0])
+    hi = jnp.maximum(a[1], b[1])
+    # g(x) = sin(x + shift π/2) has its maxima at j π/2 with j + shift ≡ 1 (mod 4)
+    has_max = _contains_residue(j_lo, j_hi, float((1 - shift) % 4))
+    has_min = _contains_residue(j_lo, j_hi, float((3 - shift) % 4))
+    hi = jnp.where(has_max, 1.0, hi)
+    lo = jnp.where(has_min, -1.0, lo)
+    too_big = ~((jnp.abs(x.lo) <= _TRIG_LIMIT) & (jnp.abs(x.hi) <= _TRIG_LIMIT))
+    lo = jnp.where(too_big, -1.0, lo)
+    hi = jnp.where(too_big, 1.0, hi)
+    return _with_empty(Interval._raw(lo, hi), x)
+
+
+def _atan_point(x):
+    """Enclosure of ``atan(x)`` for every double ``x``.
+
+    ``|x| > 1``: ``π/2 - atan(1/|x|)``. Then with ``c = j/16`` nearest to
+    ``y ∈ [0, 1]``: ``atan y = atan(c) + atan(u)``, ``u = (y - c)/(1 + y c)``,
+    ``|u| <= 1/32``, with ``atan(c)`` from a 36-digit table.
+    """
+    ax = jnp.abs(x)
+    big = ax > 1.0
+    y0 = jnp.where(big, 1.0 / jnp.where(big, ax, 1.0), ax)
+    y = (jnp.where(big, jnp.maximum(down(y0), 0.0), y0), jnp.where(big, up(y0), y0))
+    y = (jnp.where(ax == INF, 0.0, y[0]), jnp.where(ax == INF, 0.0, y[1]))
+    j = jnp.round(16.0 * y0)
+    j = jnp.where(ax == INF, 0.0, jnp.clip(j, 0.0, 16.0))
+    c = j * 0.0625
+    num = add_bounds(y[0], y[1], -c, -c)
+    yc = mul_bounds(y[0], y[1], c, c)
+    den = add_bounds(yc[0], yc[1], jnp.ones_like(c), jnp.ones_like(c))
+    u = _div(num, den)
+    u = (jnp.where(j == 0, y[0], u[0]), jnp.where(j == 0, y[1], u[1]))
+    z = _sqr_thin(u)
+    p = _horner(_ATAN_C, z, nonneg_z=True)
+    a = _mul_nonneg(p, u)
+    ji = j.astype(jnp.int32)
+    t = (jnp.asarray(_ATAN_TABLE[0])[ji], jnp.asarray(_ATAN_TABLE[1])[ji])
+    a = (jnp.where(j == 0, a[0], down(t[0] + a[0])), jnp.where(j == 0, a[1], up(t[1] + a[1])))
+    hp = (jnp.full_like(ax, HALF_PI[0]), jnp.full_like(ax, HALF_PI[1]))
+    comp = _sub(hp, a)
+    lo = jnp.where(big, comp[0], a[0])
+    hi = jnp.where(big, comp[1], a[1])
+    tiny = ax <= _ATAN_TINY
+    lo = jnp.where(tiny, jnp.maximum(down(ax), 0.0), lo)
+    hi = jnp.where(tiny, ax, hi)
+    lo = jnp.maximum(lo, 0.0)
+    hi = jnp.minimum(hi, HALF_PI[1])
+    neg = x < 0
+    return jnp.where(neg, -hi, lo), jnp.where(neg, -lo, hi)
+
+
+def _tanh_point(x):
+    """``tanh|x| = E/(E+2)`` with ``E = expm1(2|x|)`` near 0, ``1 - 2/(E+2)`` beyond
+    (both forms are free of cancellation where used)."""
+    ax = jnp.minimum(jnp.abs(x), 40.0)
+    two = (jnp.full_like(ax, 2.0), jnp.full_like(ax, 2.0))
+    e = _expm1_point(2.0 * ax)
+    e2 = _add(e, two)
+    near = _div(e, e2)
+    far = _sub((jnp.ones_like(ax),) * 2, _div(two, e2))
+    small = ax < 0.55
+    lo = jnp.clip(jnp.where(small, near[0], far[0]), 0.0, 1.0)
+    hi = jnp.clip(jnp.where(small, near[1], far[1]), 0.0, 1.0)
+    neg = x < 0
+    return jnp.where(neg, -hi, lo), jnp.where(neg, -lo, hi)
+
+
+_SINH_CLAMP = 709.0  # expm1 below this does not overflow
+
+
+def _sinh_point(x):
+    """``sinh|x| = (E + E/(E+1))/2``, ``E = expm1(|x|)``: two non-negative terms."""
+    ax = jnp.abs(x)
+    a = jnp.minimum(ax, _SINH_CLAMP)
+    e = _expm1_point(a)
+    one = (jnp.ones_like(a),) * 2
+    s = _add(e, _div(e, _add(e, one)))
+    lo = jnp.maximum(s[0] * 0.5, 0.0)  # halving is exact (no underflow: s >= |x| or 0)
+    hi = jnp.where(ax > _SINH_CLAMP, INF, s[1] * 0.5)
+    neg = x < 0
+    return jnp.where(neg, -hi, lo), jnp.where(neg, -lo, hi)
+
+
+def _cosh_point(ax):
+    """``cosh(ax) = (e + 1/e)/2``, ``e = exp(ax)``, for ``ax >= 0``: two positive terms."""
+    a = jnp.minimum(ax, _SINH_CLAMP)
+    e = _exp_point(a)
+    one = (jnp.ones_like(a),) * 2
+    s = _add(e, _div(one, e))
+    lo = jnp.maximum(s[0] * 0.5, 1.0)
+    hi = jnp.where(ax > _SINH_CLAMP, INF, s[1] * 0.5)
+    return lo, hi
+
+
+def _asin_point(x):
+    """``asin`` at ``x ∈ [-1, 1]``: ``atan(x / sqrt((1-x)(1+x)))``."""
+    one_minus = (down(1.0 - x), up(1.0 - x))
+    one_plus = (down(1.0 + x), up(1.0 + x))
+    rt = _sqrt_pair(_mul(one_minus, one_plus))
+    inner = (jnp.where(jnp.abs(x) < 1, x, 0.0),) * 2
+    q = _div(inner, (jnp.where(jnp.abs(x) < 1, rt[0], 1.0), jnp.where(jnp.abs(x) < 1, rt[1], 1.0)))
+    lo, hi = _atan_point(q[0])[0], _atan_point(q[1])[1]
+    end = jnp.abs(x) == 1
+    lo = jnp.where(end, jnp.where(x > 0, HALF_PI[0], -HALF_PI[1]), lo)
+    hi = jnp.where(end, jnp.where(x > 0, HALF_PI[1], -HALF_PI[0]), hi)
+    return lo, hi
+
+
+def _acos_point(x):
+    """``acos`` at ``x ∈ [-1, 1]``: ``2 atan(sqrt((1-x)/(1+x)))``, ``acos(-1) = π``."""
+    one_minus = (down(1.0 - x), up(1.0 - x))
+    one_plus = (down(1.0 + x), up(1.0 + x))
+    ok = x > -1
+    q = _div(one_minus, (jnp.where(ok, one_plus[0], 1.0), jnp.where(ok, one_plus[1], 1.0)))
+    rt = _sqrt_pair(q)
+    lo, hi = 2.0 * _atan_point(rt[0])[0], 2.0 * _atan_point(rt[1])[1]
+    lo = jnp.where(ok, jnp.maximum(lo, 0.0), PI[0])
+    hi = jnp.where(ok, jnp.minimum(hi, PI[1]), PI[1])
+    lo = jnp.where(x == 1, 0.0, lo)
+    hi = jnp.where(x == 1, 0.0, hi)
+    return lo, hi
+
+
+# --- public interval functions ------------------------------------------------------
+
+
+def _increasing(point_fn, x) -> Interval:
+    x = as_interval(x)
+    (alo, _), (_, bhi) = _stacked(point_fn, x)
+    return _with_empty(Interval._raw(alo, bhi), x)
+
+
+def _restrict(x: Interval, lo, hi) -> Interval:
+    return intersect(x, Interval._raw(jnp.full(x.shape, lo), jnp.full(x.shape, hi)))
+
+
+def exp(x) -> Interval:
+    """``exp([x])``: increasing; ``exp([-inf, 0]) = [0, 1]``."""
+    return _increasing(_exp_point, x)
+
+
+def expm1(x) -> Interval:
+    """``exp([x]) - 1`` without cancellation near 0."""
+    return _increasing(_expm1_point, x)
+
+
+def log(x) -> Interval:
+    """``log`` of the part of ``[x]`` in ``(0, +inf]``; ``log([0, 1]) = [-inf, 0]``, ``log([-2,-1]) = ∅``."""
+    x = as_interval(x)
+    xd = _restrict(x, 0.0, INF)
+    xd = _empty_where(xd, xd.hi <= 0)
+    return _increasing(_log_point, xd)
+
+
+def _empty_where(x: Interval, mask) -> Interval:
+    """``x`` with the elements where ``mask`` holds replaced by the empty set."""
+    return Interval._raw(jnp.where(mask, INF, x.lo), jnp.where(mask, -INF, x.hi))
+
+
+def log1p(x) -> Interval:
+    """``log(1 + [x])`` for the part of ``[x]`` in ``(-1, +inf]``, accurate near 0."""
+    x = as_interval(x)
+    xd = _restrict(x, -1.0, INF)
+    xd = _empty_where(xd, xd.hi <= -1)
+
+    def point(v):
+        small = (v >= -0.29) & (v <= 0.41)
+        vs = jnp.where(small, v, 0.0)
+        den = (down(2.0 + vs), up(2.0 + vs))
+        s = _div((vs, vs), den)
+        near = _log_series(s)
+        one_plus = jnp.where(small, 2.0, v)
+        lo1 = _log_point(jnp.maximum(down(1.0 + one_plus), 0.0))[0]
+        hi1 = _log_point(up(1.0 + one_plus))[1]
+        lo = jnp.where(small, near[0], lo1)
+        hi = jnp.where(small, near[1], hi1)
+        lo = jnp.where(v == -1, -INF, lo)
+        lo = jnp.where(v == 0, 0.0, lo)
+        hi = jnp.where(v == 0, 0.0, hi)
+        return lo, hi
+
+    return _increasing(point, xd)
+
+
+def sqrt(x) -> Interval:
+    """``sqrt`` of the part of ``[x]`` in ``[0, +inf]``: ``sqrt([-2, 4]) = [0, 2]``."""
+    x = as_interval(x)
+    xd = _empty_where(_restrict(x, 0.0, INF), x.hi < 0)
+    s_lo = jnp.sqrt(jnp.maximum(xd.lo, 0.0))
+    s_hi = jnp.sqrt(jnp.maximum(xd.hi, 0.0))
+    # IEEE sqrt is correctly rounded: one ulp out is a proof, unless s*s == a proves s exact
+    lo = jnp.where(_exact_root(s_lo, xd.lo), s_lo, jnp.maximum(down(s_lo), 0.0))
+    hi = jnp.where(_exact_root(s_hi, xd.hi), s_hi, up(s_hi))
+    return _with_empty(Interval._raw(lo, hi), xd)
+
+
+def _exact_root(s, a):
+    sq = s * s
+    return (sq == a) & product_is_exact(s, s, sq) & jnp.isfinite(a)
+
+
+def rsqrt(x) -> Interval:
+    """``1 / sqrt([x])``."""
+    return div(1.0, sqrt(x))
+
+
+def sin(x) -> Interval:
+    """``sin([x])``, hull of the image: ``sin([0, 2π/3]) = [0, 1]`` with the 1 exact."""
+    return _sin_shifted(as_interval(x), 0)
+
+
+def cos(x) -> Interval:
+    """``cos([x]) = sin([x] + π/2)``, shifted exactly in the quadrant index."""
+    return _sin_shifted(as_interval(x), 1)
+
+
+def tan(x) -> Interval:
+    """``tan([x])``: the whole line if ``[x]`` may contain a pole ``(2j+1) π/2``."""
+    x = as_interval(x)
+    k, r, j_lo, j_hi = _index_range(x)
+    lo = _div(_sincos_reduced(k[0], r[0], 0), _sincos_reduced(k[0], r[0], 1))[0]
+    hi = _div(_sincos_reduced(k[1], r[1], 0), _sincos_reduced(k[1], r[1], 1))[1]
+    pole = _contains_residue(j_lo, j_hi, 1.0) | _contains_residue(j_lo, j_hi, 3.0)
+    too_big = ~((jnp.abs(x.lo) <= _TRIG_LIMIT) & (jnp.abs(x.hi) <= _TRIG_LIMIT))
+    bad = pole | too_big
+    lo = jnp.where(bad, -INF, lo)
+    hi = jnp.where(bad, INF, hi)
+    return _with_empty(Interval._raw(lo, hi), x)
+
+
+def atan(x) -> Interval:
+    """``atan([x])``, increasing; ``atan([-inf, inf]) = [-π/2, π/2]`` (outward)."""
+    return _increasing(_atan_point, x)
+
+
+def tanh(x) -> Interval:
+    """``tanh([x])``, increasing, within ``[-1, 1]``."""
+    return _increasing(_tanh_point, x)
+
+
+def sinh(x) -> Interval:
+    return _increasing(_sinh_point, x)
+
+
+def cosh(x) -> Interval:
+    """``cosh([x]) = [cosh(mig), cosh(mag)]``."""
+    x = as_interval(x)
+    m, M = mig_mag_bounds(x.lo, x.hi)
+    (lo, _), (_, hi) = _stacked(_cosh_point, Interval._raw(m, M))
+    return _with_empty(Interval._raw(lo, hi), x)
+
+
+def asin(x) -> Interval:
+    """``asin`` of the part of ``[x]`` in ``[-1, 1]``."""
+    return _increasing(_asin_point, _restrict(as_interval(x), -1.0, 1.0))
+
+
+def acos(x) -> Interval:
+    """``acos`` of the part of ``[x]`` in ``[-1, 1]`` (decreasing)."""
+    x = _restrict(as_interval(x), -1.0, 1.0)
+    (_, ahi), (blo, _) = _stacked(_acos_point, x)
+    return _with_empty(Interval._raw(blo, ahi), x)
+
+
+def pow(x, y) -> Interval:
+    """``x^y = exp(y log x)`` on ``x >= 0`` (IEEE 1788 ``pow``), for interval ``y``.
+
+    Each variable occurs once, so the interval evaluation is the hull of the
+    image up to rounding. A point integer ``y`` is handed to :func:`pown`
+    (which also accepts negative ``x``).
+    """
+    if isinstance(y, (int, np.integer)):
+        return pown(x, int(y))
+    if isinstance(y, float) and float(y).is_integer() and builtins.abs(y) < 2**31:
+        return pown(x, int(y))
+    x = as_interval(x)
+    y = as_interval(y)
+    x, y = _broadcast(x, y)
+    xd = _empty_where(_restrict(x, 0.0, INF), x.hi < 0)
+    # log with log(0) = -inf, as the limit needed by pow
+    (alo, _), (_, bhi) = _stacked(_log_point, xd)
+    lx = Interval._raw(alo, jnp.where(xd.hi == 0, -INF, bhi))
+    lx = _with_empty(lx, xd)
+    z = mul(y, lx)
+    out = exp(z)
+    zero_only = (xd.hi == 0) & (y.lo <= 0)
+    out = Interval._raw(out.lo, jnp.where(zero_only & (y.lo < 0), INF, out.hi))
+    return _with_empty(out, xd, y)

@@ -1,0 +1,26 @@
+"""The exceptions of ivjax: one base class, so ``except ivjax.IvjaxError`` catches every
+failure that ivjax itself diagnoses (argument errors stay ``ValueError`` / ``TypeError``)."""
+
+from __future__ import annotations
+
+__all__ = ["IvjaxError", "LiftError", "TaylorError", "EnclosureError", "SiviaLimitError"]
+
+
+class IvjaxError(Exception):
+    """Base class of the errors ivjax raises about a computation it cannot do."""
+
+
+class LiftError(IvjaxError, NotImplementedError):
+    """A primitive without an interval rule, or used in a way that has none."""
+
+
+class TaylorError(IvjaxError, NotImplementedError):
+    """A primitive without a Taylor-series rule (validated integration needs one)."""
+
+
+class EnclosureError(IvjaxError, RuntimeError):
+    """No a priori enclosure could be found above the minimum step."""
+
+
+class SiviaLimitError(IvjaxError, RuntimeError):
+    """A SIVIA run (or a parameter estimation) exceeded ``max_boxes`` evaluations."""

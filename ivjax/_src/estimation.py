@@ -1,0 +1,935 @@
+r"""Bounded-error state and parameter estimation (report chapter IV, DESIGN §7).
+
+The model is ``x' = f(x, p, u)`` with measurements ``y_j = g(x(t_j), p) + e_j``
+and errors known only by bounds, ``e_j ∈ E_j`` (a box). So the admissible
+outputs at ``t_j`` are ``Y_j = y_j - E_j`` and an estimate is a set that
+contains every state (or parameter) consistent with all of them.
+
+**Causal estimator** (Alg. IV.1). From the box at ``t_j`` the validated
+integrator (:mod:`ivjax.ode`, any method) *predicts* an enclosure at
+``t_{j+1}``; the *correction* keeps its part consistent with the measurement,
+``[x_{j+1}] = [x_{j+1}]^+ ∩ g^{-1}(Y_{j+1})``. With ``g`` the identity this is a
+plain intersection. The correction also contracts the Lohner representation
+(DESIGN §7), or the next prediction starts again from a box and the wrapping
+benefit is lost. For the doubleton set ``x = x̂ + C a + B b`` (``a ∈ [r0]``,
+``b ∈ [r]``, the same ``a`` at every time: it is the initial offset) and a
+corrected box ``[x]``:
+
+.. math::
+
+   [r] \cap= [B^{-1}]([x] - x̂ - C[r_0]),\qquad
+   [r_0] \cap= [C^{-1}]([x] - x̂ - B[r]),
+
+with verified inverses (:func:`ivjax.linalg.verified_inverse`); for the
+QR / parallelepiped sets ``x̂ + A[r]``: ``[r] ∩= [A^{-1}]([x] - x̂)``. The box is
+then intersected with the contracted set again.
+
+For a general ``g(x, p)`` (a selection of components, or nonlinear) the
+correction is a *small SIVIA on the state box*: the box is bisected
+``contractor_depth`` times along its widest side (``2^depth`` sub-boxes, fixed
+shapes, one vectorised evaluation of the natural inclusion of ``g``), the
+sub-boxes whose image misses ``Y_j`` are dropped, and the hull of the others is
+the corrected box. It is rigorous for any ``g`` the lifter accepts; its
+resolution is ``width / 2^(depth / n)`` per component.
+
+**Non-causal estimator** (Alg. IV.2): after the causal (forward) pass, a
+backward pass integrates from the last corrected box with ``-h`` and
+intersects with the forward boxes and the measurements; then forward again
+from the new initial box, and so on **until no box shrinks by more than
+``tol``** (relative width), at most ``max_sweeps`` passes. The report stops
+after one backward pass; every pass keeps every consistent trajectory, so
+the fixed point is as valid and tighter.
+
+**Parameter estimation** (Alg. IV.3, corrected as DESIGN §7 says): SIVIA over
+the parameter box (:func:`ivjax.sivia.frontier_sivia`). A parameter box
+``[p]`` is integrated with the extended state ``(x, p)``, ``p' = 0``, across all
+measurement times, and classified *inner* if every ``g([x_j], [p]) ⊆ Y_j``,
+*rejected* if some ``g([x_j], [p]) ∩ Y_j = ∅``, else undetermined. A box whose
+integration fails is undetermined, never rejected. A whole frontier level is
+integrated at once: the boxes go through one compiled, vmapped kernel in
+fixed-size chunks, in blocks of ``block`` measurement intervals; between
+blocks the rejected boxes are dropped and the batch is compacted, so they
+stop costing work.
+
+Status per time (:data:`STATUS_MESSAGES`): ``OK``; ``ENCLOSURE_FAILED`` (the
+prediction could not be proved: from there the boxes are the correction of the
+whole line, still valid, e.g. the measurement box when ``g`` is the identity);
+``INCONSISTENT`` (an empty intersection: no trajectory of the model from the
+initial box is consistent with the data up to that time; the boxes are empty
+from there on). Neither raises: read ``status``, ``inconsistent_time`` and
+``failure_time`` of the result.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from .interval import (
+    Interval,
+    add_fast,
+    bisect,
+    disjoint,
+    empty,
+    intersect,
+    is_empty,
+    sub_fast,
+    subset,
+)
+from .interval import where as iv_where
+from .lift import lift
+from .linalg import matvec, verified_inverse
+from .ode import (
+    ENCLOSURE_FAILED,
+    OK,
+    WRAPPINGS,
+    IntegratorConfig,
+    _initial_state,
+    _normalised_rhs,
+    _output_interval,
+    cached_build,
+    check_rhs_shape,
+)
+from .rounding import sanitize_hi, sanitize_lo
+from .sivia import INNER, REJECTED, UNDETERMINED, SiviaResult, frontier_sivia
+
+__all__ = ["estimate_state", "estimate_parameters", "StateEstimate", "INCONSISTENT", "STATUS_MESSAGES"]
+
+INCONSISTENT = 3
+STATUS_MESSAGES = {
+    OK: "ok",
+    ENCLOSURE_FAILED: "the prediction could not be proved (no a priori enclosure above min_step); "
+    "the boxes from here on are the correction of the whole line",
+    INCONSISTENT: "the data are inconsistent with the model (empty intersection): no trajectory from "
+    "the initial box explains the measurements up to this time",
+}
+
+
+# --- the correction ---------------------------------------------------------------
+
+
+def _meet(a: Interval, b: Interval) -> Interval:
+    """``a ∩ b``, or ``a`` where ``b`` has a NaN bound (from arithmetic on an empty or
+    unbounded set: then ``b`` carries no information)."""
+    nan = jnp.isnan(b.lo) | jnp.isnan(b.hi)
+    return intersect(a, Interval._raw(jnp.where(nan, -jnp.inf, b.lo), jnp.where(nan, jnp.inf, b.hi)))
+
+
+def _all_or_nothing(x: Interval) -> Interval:
+    """A box with one empty component is empty."""
+    return iv_where(jnp.any(is_empty(x)), empty(x.shape), x)
+
+
+def _sivia_contract(G: Callable, box: Interval, Y: Interval, depth: int) -> Interval:
+    """Hull of the ``2^depth`` sub-boxes of ``box`` (widest-side bisection) whose image by
+    the inclusion function ``G`` meets ``Y``; empty if there is none."""
+    lo, hi = box.lo[None], box.hi[None]
+    for _ in range(depth):
+        left, right = bisect(Interval._raw(lo, hi))
+        lo = jnp.concatenate([left.lo, right.lo])
+        hi = jnp.concatenate([left.hi, right.hi])
+    img = jax.vmap(G)(Interval._raw(lo, hi))
+    alive = ~jnp.any(disjoint(img, Interval._raw(Y.lo[None], Y.hi[None])), axis=-1)
+    out = Interval._raw(
+        jnp.min(jnp.where(alive[:, None], lo, jnp.inf), axis=0),
+        jnp.max(jnp.where(alive[:, None], hi, -jnp.inf), axis=0),
+    )
+    return _all_or_nothing(intersect(box, out))
+
+
+def _contract_set(method: str, state, box: Interval):
+    """Contract the integrator's set (module doc) to the corrected box; returns the new
+    state and the box intersected with the contracted set."""
+    reps = state[0]
+    if method == "doubleton":
+        xh, C, r0, Bm, r = reps
+        d = sub_fast(box, xh)
+        r = _meet(r, matvec(verified_inverse(Bm), sub_fast(d, matvec(C, r0))))
+        r0 = _meet(r0, matvec(verified_inverse(C), sub_fast(d, matvec(Bm, r))))
+        hull_set = add_fast(add_fast(xh, matvec(C, r0)), matvec(Bm, r))
+        box = _meet(box, hull_set)
+        reps, pieces = (xh, C, r0, Bm, r), (r0, r)
+    elif method in WRAPPINGS:
+        new, pieces = [], []
+        for xh, A, r in reps:
+            r = _meet(r, matvec(verified_inverse(A), sub_fast(box, xh)))
+            box = _meet(box, add_fast(xh, matvec(A, r)))
+            new.append((xh, A, r))
+            pieces.append(r)
+        reps = tuple(new)
+    else:
+        pieces = ()
+    gone = jnp.any(is_empty(box))
+    for piece in pieces:
+        gone = gone | jnp.any(is_empty(piece))
+    box = iv_where(gone, empty(box.shape), box)
+    return (reps, box), gone
+
+
+def _correct(G, depth: int, nz: int, box: Interval, prior: Interval, ylo, yhi, has_y, gconsts):
+    """``box ∩ prior ∩ g^{-1}(Y)`` (module doc) for one time; ``Y`` ignored if not ``has_y``."""
+    b = _all_or_nothing(intersect(box, prior))
+    if G is None:  # identity on the state part
+        m = ylo.shape[-1]
+        Yz = Interval._raw(
+            jnp.concatenate([ylo, jnp.full((nz - m,), -jnp.inf)]), jnp.concatenate([yhi, jnp.full((nz - m,), jnp.inf)])
+        )
+        c = _all_or_nothing(intersect(b, Yz))
+    else:
+        c = _sivia_contract(lambda z: G(z, *gconsts), b, Interval._raw(ylo, yhi), depth)
+    return iv_where(has_y, c, b)
+
+
+def _measurement_inclusion(g: Callable | None, n: int, uncertain_p: bool, point_p: bool):
+    """``G(z, *consts)``: the natural inclusion of ``g`` on the (extended) state ``z``."""
+    if g is None:
+        return None
+    if uncertain_p:
+        return lift(lambda z: jnp.atleast_1d(g(z[:n], z[n:])))
+    if point_p:
+        return lift(lambda z, p: jnp.atleast_1d(g(z, p)))
+    return lift(lambda z: jnp.atleast_1d(g(z)))
+
+
+# --- the batched filter kernel ------------------------------------------------------
+
+
+@functools.lru_cache(maxsize=16)
+def _filter_kernels(f, config: IntegratorConfig, g, n: int, p_kind: str, has_u: bool, depth: int, n_devices: int = 1):
+    """``(start, block)``: the compiled batched filter for one model and configuration.
+
+    Both estimators run in it (so a state estimation and a parameter estimation of the
+    same model compile once): ``start`` corrects a chunk of initial boxes and builds
+    the integrator's sets; ``block`` predicts and corrects over ``L`` measurement
+    intervals. The direction is a runtime sign (forward and backward passes share the
+    kernel), and so is ``contract`` (contract the Lohner set, or only the box).
+    Per box the carry is ``(set, integrator status, fail time, steps, consistent)``;
+    the outputs are predicted and corrected boxes, status codes, and the parameter
+    test's flags ``rejected`` (an empty correction) and ``not_inner`` (some
+    ``G(prediction) ⊄ Y_j``, or a failed prediction).
+
+    With ``n_devices > 1`` both run under ``shard_map`` over the first ``n_devices`` local
+    devices: each device filters its slice of the chunk, with no communication (boxes
+    are independent), so the results are those of one device.
+    """
+    uncertain_p, point_p = p_kind == "interval", p_kind == "point"
+    rhs = _normalised_rhs(f, n, uncertain_p)
+    F = lift(rhs)
+    G = _measurement_inclusion(g, n, uncertain_p, point_p)
+
+    def output(z: Interval, gconsts) -> Interval:
+        return Interval._raw(z.lo[:n], z.hi[:n]) if G is None else G(z, *gconsts)
+
+    def start(z0, prior, ylo, yhi, has_y, consts):
+        gconsts = tuple(consts) if point_p else ()
+
+        def one(z, pr):
+            nz = z.shape[-1]
+            first = _correct(G, depth, nz, z, pr, ylo, yhi, has_y, gconsts)
+            ok = ~jnp.any(is_empty(first))
+            not_inner = has_y & ~jnp.all(subset(output(z, gconsts), Interval._raw(ylo, yhi)))
+            state = _initial_state(iv_where(ok, first, z), config.method)
+            carry = (state, jnp.array(OK), jnp.array(jnp.nan), jnp.array(0), ok)
+            return carry, iv_where(ok, first, empty(first.shape)), jnp.where(ok, OK, INCONSISTENT), ~ok, not_inner
+
+        return jax.vmap(one)(z0, prior)
+
+    def block(carry, s, sgn, consts, u, prior, ylo, yhi, has_y, contract):
+        gconsts = tuple(consts) if point_p else ()
+
+        def one(c, pr):
+            nz = pr.shape[-1]
+
+            def body(c, j):
+                state, stat, ft, steps, consistent = c
+                dt = jnp.where(consistent, s[j + 1] - s[j], 0.0)
+                args = (sgn,) + tuple(consts) + ((u[j],) if has_u else ())
+                (st, stat2, ft2, steps2), (pbox, _) = _output_interval(
+                    rhs, F, config, (state, stat, ft, steps), s[j], dt, args
+                )
+                Y = Interval._raw(ylo[j], yhi[j])
+                proved = stat2 == OK
+                not_inner = has_y[j] & ~(proved & jnp.all(subset(output(pbox, gconsts), Y)))
+                cbox = _correct(G, depth, nz, pbox, pr[j], ylo[j], yhi[j], has_y[j], gconsts)
+                st_c, gone = _contract_set(config.method, (st[0], cbox), cbox)
+                st_c = jax.tree_util.tree_map(lambda a, b: jnp.where(contract, a, b), st_c, (st[0], cbox))
+                gone = jnp.where(contract, gone, False) | jnp.any(is_empty(cbox))
+                new_state = jax.tree_util.tree_map(lambda a, b: jnp.where(proved, a, b), st_c, st)
+                cbox = iv_where(proved, st_c[1], cbox)
+                consistent2 = consistent & ~gone
+                code = jnp.where(~consistent2, INCONSISTENT, jnp.where(proved, OK, ENCLOSURE_FAILED))
+                pbox = iv_where(consistent, pbox, empty(pbox.shape))
+                cbox = iv_where(consistent2, cbox, empty(cbox.shape))
+                return (new_state, stat2, ft2, steps2, consistent2), (pbox, cbox, code, not_inner & consistent)
+
+            c, (pred, corr, codes, not_inner) = lax.scan(body, c, jnp.arange(s.shape[0] - 1))
+            return c, pred, corr, codes, ~c[4], jnp.any(not_inner)
+
+        return jax.vmap(one)(carry, prior)
+
+    if n_devices > 1:
+        from jax.sharding import Mesh, PartitionSpec
+
+        mesh = Mesh(np.array(jax.local_devices()[:n_devices]), ("b",))
+        B, R = PartitionSpec("b"), PartitionSpec()
+        start = jax.shard_map(start, mesh=mesh, in_specs=(B, B, R, R, R, R), out_specs=B, check_vma=False)
+        block = jax.shard_map(block, mesh=mesh, in_specs=(B, R, R, R, R, B, R, R, R, R), out_specs=B, check_vma=False)
+    return jax.jit(start), jax.jit(block)
+
+
+class _Filter:
+    """Runs the filter kernel over many boxes and all times on the host: chunks of
+    ``chunk`` boxes (padded with copies), blocks of ``L`` intervals (the last block
+    padded with zero-length intervals without measurements, which do no work)."""
+
+    def __init__(self, kernels, prob: _Problem, consts, chunk: int, block: int):
+        grid, ylo, yhi, has_y, u = prob.grid, prob.ylo, prob.yhi, prob.has_y, prob.u
+        self.start, self.block = kernels
+        self.chunk, self.L = int(chunk), int(block)
+        T = grid.size
+        self.T = T
+        self.blocks = -(-(T - 1) // self.L)
+        pad = self.blocks * self.L + 1 - T
+        self.pad = pad
+        self.s = np.concatenate([grid, np.full(pad, grid[-1])])
+        self.ylo = np.concatenate([ylo, np.full((pad, ylo.shape[1]), -np.inf)])
+        self.yhi = np.concatenate([yhi, np.full((pad, yhi.shape[1]), np.inf)])
+        self.has_y = np.concatenate([has_y, np.zeros(pad, bool)])
+        q = 0 if u is None else u.shape[1]
+        uu = np.zeros((T - 1, q)) if u is None else u
+        self.u = np.concatenate([uu, np.zeros((pad, q))])
+        self.consts = consts
+        # the backward pass runs on s = -t reversed with the data reversed; the padding
+        # (zero-length intervals) stays at the end, at the last real value of s
+        self.backward_data = (
+            np.concatenate([-grid[::-1], np.full(pad, -grid[0])]),
+            _flip(self.u, T - 1),
+            _flip(self.ylo, T),
+            _flip(self.yhi, T),
+            _flip(self.has_y, T),
+        )
+        self.box_steps = 0
+        self.seconds = 0.0
+
+    def _chunks(self, k):
+        for a in range(0, k, self.chunk):
+            yield a, min(k, a + self.chunk)
+
+    def run(self, zlo, zhi, prior_lo=None, prior_hi=None, *, backward=False, contract=True, keep_boxes=False):
+        """Filter ``k`` boxes ``(k, nz)`` over the grid (reversed if ``backward``). Returns
+        ``(rejected, not_inner, out)``; ``out`` (if ``keep_boxes``) holds predicted and
+        corrected boxes ``(k, T, nz)`` and codes ``(k, T)`` in the grid's order. Without
+        ``keep_boxes`` the boxes rejected by a block are dropped from the next ones."""
+        tic = time.perf_counter()
+        k, nz = zlo.shape
+        data = self.backward_data if backward else (self.s, self.u, self.ylo, self.yhi, self.has_y)
+        sgn = np.float64(-1.0 if backward else 1.0)
+        plo, phi = self._priors(k, nz, prior_lo, prior_hi, backward)
+        record = _BoxRecord(k, self.T + self.pad, nz) if keep_boxes else None
+        carry, rejected, not_inner = self._start_all(zlo, zhi, plo, phi, data, record)
+        alive = np.arange(k) if keep_boxes else np.nonzero(~rejected)[0]
+        carry = carry if keep_boxes else _take(carry, alive)
+        for j in range(self.blocks):
+            if alive.size == 0:
+                break
+            carry, rej, noti = self._block_all(j, alive, carry, plo, phi, data, sgn, contract, record)
+            rejected[alive] |= rej
+            not_inner[alive] |= noti
+            if not keep_boxes:  # compact: rejected boxes stop costing work
+                alive, carry = alive[~rej], _take(carry, ~rej)
+        self.seconds += time.perf_counter() - tic
+        return rejected, not_inner, (record.result(self.T, backward) if keep_boxes else None)
+
+    def _priors(self, k, nz, prior_lo, prior_hi, backward):
+        """Prior boxes ``(k, T + pad, nz)`` in the pass's time order (unbounded if none)."""
+        full = self.T + self.pad
+        if prior_lo is None:
+            return np.full((k, full, nz), -np.inf), np.full((k, full, nz), np.inf)
+        if backward:
+            prior_lo, prior_hi = prior_lo[:, ::-1], prior_hi[:, ::-1]
+        pad_lo, pad_hi = np.full((k, self.pad, nz), -np.inf), np.full((k, self.pad, nz), np.inf)
+        return np.concatenate([prior_lo, pad_lo], 1), np.concatenate([prior_hi, pad_hi], 1)
+
+    def _start_all(self, zlo, zhi, plo, phi, data, record):
+        """The kernel's ``start`` on every chunk: the corrected first boxes and the
+        integrator's sets. Returns ``(carry, rejected, not_inner)``."""
+        k = zlo.shape[0]
+        _, _, ylo, yhi, has_y = data
+        rejected, not_inner = np.zeros(k, bool), np.zeros(k, bool)
+        carries = []
+        for a, b in self._chunks(k):
+            z = Interval._raw(_pad_rows(zlo[a:b], self.chunk), _pad_rows(zhi[a:b], self.chunk))
+            pr = Interval._raw(_pad_rows(plo[a:b, 0], self.chunk), _pad_rows(phi[a:b, 0], self.chunk))
+            c, first, code, rej, noti = self.start(z, pr, ylo[0], yhi[0], has_y[0], self.consts)
+            carries.append(_take(c, slice(0, b - a)))
+            rejected[a:b] = np.asarray(rej)[: b - a]
+            not_inner[a:b] = np.asarray(noti)[: b - a]
+            if record is not None:
+                first = _take(first, slice(0, b - a))
+                record.put(np.arange(a, b), 0, (zlo[a:b], zhi[a:b]), (first.lo, first.hi), np.asarray(code)[: b - a])
+        return _concat(carries), rejected, not_inner
+
+    def _block_all(self, j, alive, carry, plo, phi, data, sgn, contract, record):
+        """Block ``j`` (intervals ``jL .. (j+1)L``) for the boxes ``alive``, chunk by chunk.
+        Returns ``(carry, rejected, not_inner)`` of those boxes."""
+        s, u, ylo, yhi, has_y = data
+        L = self.L
+        sl, ts = slice(j * L, (j + 1) * L + 1), slice(j * L + 1, (j + 1) * L + 1)
+        outs = []
+        for a, b in self._chunks(alive.size):
+            idx = alive[a:b]
+            pr = Interval._raw(_pad_rows(plo[idx, ts], self.chunk), _pad_rows(phi[idx, ts], self.chunk))
+            res = self.block(
+                _pad_rows(_take(carry, slice(a, b)), self.chunk),
+                s[sl],
+                sgn,
+                self.consts,
+                u[j * L : (j + 1) * L],
+                pr,
+                ylo[ts],
+                yhi[ts],
+                has_y[ts],
+                np.bool_(contract),
+            )
+            o = _take(res, slice(0, b - a))
+            outs.append(o)
+            self.box_steps += (b - a) * min(L, self.T - 1 - j * L)
+            if record is not None:
+                record.put(idx, ts, (o[1].lo, o[1].hi), (o[2].lo, o[2].hi), o[3])
+        return (
+            _concat([o[0] for o in outs]),
+            np.concatenate([o[4] for o in outs]),
+            np.concatenate([o[5] for o in outs]),
+        )
+
+
+class _BoxRecord:
+    """Predicted and corrected boxes ``(k, T, nz)`` and codes ``(k, T)`` of a pass, filled
+    block by block in the pass's time order."""
+
+    def __init__(self, k, full, nz):
+        self.pred = [np.empty((k, full, nz)), np.empty((k, full, nz))]
+        self.corr = [np.empty((k, full, nz)), np.empty((k, full, nz))]
+        self.codes = np.full((k, full), OK, np.int8)
+
+    def put(self, idx, ts, pred, corr, codes):
+        self.pred[0][idx, ts], self.pred[1][idx, ts] = pred
+        self.corr[0][idx, ts], self.corr[1][idx, ts] = corr
+        self.codes[idx, ts] = codes
+
+    def result(self, T, backward):
+        order = slice(None, None, -1) if backward else slice(None)
+        arrays = (self.pred[0], self.pred[1], self.corr[0], self.corr[1], self.codes)
+        return tuple(x[:, :T][:, order] for x in arrays)
+
+
+def _flip(a: np.ndarray, n: int) -> np.ndarray:
+    """The first ``n`` rows reversed, the rest (padding) kept in place."""
+    return np.concatenate([a[:n][::-1], a[n:]])
+
+
+def _take(tree, idx):
+    return jax.tree_util.tree_map(lambda a: np.asarray(a)[idx], tree)
+
+
+def _concat(trees):
+    return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *trees)
+
+
+def _pad_rows(tree, size):
+    def pad(a):
+        a = np.asarray(a)
+        if a.shape[0] == size:
+            return a
+        return np.concatenate([a, np.repeat(a[:1], size - a.shape[0], axis=0)])
+
+    return jax.tree_util.tree_map(pad, tree)
+
+
+@dataclass
+class StateEstimate:
+    """Result of :func:`estimate_state` (host arrays).
+
+    Attributes:
+        t: times ``(T,)``: ``t0`` (when given) then the measurement times.
+        boxes: the estimate, ``Interval (T, n)``: causal boxes for ``causal=True``, the
+            fixed point of the forward–backward sweeps otherwise.
+        predicted: the predictions of the last forward pass before correction, ``(T, n)``.
+        causal: the causal (first forward pass) boxes, ``(T, n)``.
+        parameters: for an uncertain ``p``, its contracted boxes per time ``(T, m)``
+            (the joint state–parameter estimate); else ``None``.
+        status: ``(T,)`` codes of :data:`STATUS_MESSAGES`.
+        sweeps: number of passes run (1 for the causal estimator).
+        shrink: largest relative width reduction of any box made by each pass after
+            the first.
+        inconsistent_time: first time with an empty intersection, or ``None``.
+        failure_time: time at which an enclosure could not be proved, or ``None``.
+        seconds: wall time; ``first_pass_seconds``: of which the first pass (with the
+            compilation, on the first call for a model).
+    """
+
+    t: np.ndarray
+    boxes: Interval
+    predicted: Interval
+    causal: Interval
+    parameters: Interval | None
+    status: np.ndarray
+    sweeps: int
+    shrink: list = field(default_factory=list)
+    inconsistent_time: float | None = None
+    failure_time: float | None = None
+    seconds: float = 0.0
+    first_pass_seconds: float = 0.0
+
+    @property
+    def consistent(self) -> bool:
+        return self.inconsistent_time is None
+
+    def message(self) -> str:
+        """One line per kind of status met."""
+        return (
+            "; ".join(
+                f"{STATUS_MESSAGES[int(c)]} (from t = {self.t[int(np.argmax(self.status == c))]:.6g})"
+                for c in np.unique(self.status)
+                if c != OK
+            )
+            or "ok"
+        )
+
+    def __repr__(self):
+        w = np.asarray(self.boxes.hi - self.boxes.lo)
+        return (
+            f"StateEstimate(T={self.t.size}, n={w.shape[-1]}, sweeps={self.sweeps}, "
+            f"max width at the end {np.max(w[-1]) if w.size else float('nan'):.3g}, status: {self.message()})"
+        )
+
+
+# --- argument checks ------------------------------------------------------------------
+
+
+def _box_arg(name: str, x, shape_hint: str, finite: bool = True) -> Interval:
+    """An ``Interval``, a ``(lo, hi)`` pair of arrays, or a point array, checked."""
+    if isinstance(x, Interval):
+        lo, hi = np.asarray(x.lo), np.asarray(x.hi)
+    elif isinstance(x, tuple) and len(x) == 2:
+        lo, hi = np.asarray(x[0], dtype=np.float64), np.asarray(x[1], dtype=np.float64)
+        if lo.shape != hi.shape:
+            raise ValueError(f"{name}: lo and hi have different shapes {lo.shape} and {hi.shape}")
+    else:
+        try:
+            lo = hi = np.asarray(x, dtype=np.float64)
+        except Exception as exc:  # noqa: BLE001 - re-raised with the argument's name
+            raise TypeError(f"{name} must be an ivjax.Interval {shape_hint} or a (lo, hi) pair") from exc
+    if np.any(np.isnan(lo) | np.isnan(hi)):
+        raise ValueError(f"{name} has NaN bounds")
+    if np.any(lo > hi):
+        raise ValueError(f"{name} has lo > hi at indices {np.argwhere(lo > hi).tolist()}")
+    if finite and not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError(f"{name} must be bounded (finite bounds)")
+    return Interval._raw(jnp.asarray(lo), jnp.asarray(hi))
+
+
+@dataclass
+class _Problem:
+    """The checked arrays of an estimation problem.
+
+    ``grid`` ``(T,)``: the integration times (``t0`` first when given); ``ylo, yhi``
+    ``(T, m)``: the boxes ``y_j - E_j`` that ``g(x(t_j))`` must meet (unbounded rows where
+    ``has_y`` is false); ``p_kind``: ``"none"``, ``"point"`` (exact array) or
+    ``"interval"``; ``u`` ``(T - 1, q)`` or ``None``."""
+
+    x0: Interval
+    grid: np.ndarray
+    ylo: np.ndarray
+    yhi: np.ndarray
+    has_y: np.ndarray
+    p: object
+    p_kind: str
+    u: np.ndarray | None
+    m: int
+
+    @property
+    def n(self) -> int:
+        return self.x0.shape[0]
+
+
+def _refuse_traced(who, *args):
+    if any(isinstance(v, jax.core.Tracer) for v in jax.tree_util.tree_leaves(args)):
+        raise TypeError(
+            f"{who} runs on the host (the frontier's size and the number of sweeps depend on the "
+            "data), so it cannot be called under jax.jit/vmap with traced arguments; call it "
+            "outside jit: its filter kernel is what is compiled"
+        )
+
+
+def _time_grid(t, t0, who):
+    t = np.asarray(t, dtype=np.float64)
+    if t.ndim != 1 or t.size < 1:
+        raise ValueError(f"{who}: t must be a 1-D array of measurement times, got shape {t.shape}")
+    grid = t if t0 is None else np.concatenate([[float(t0)], t])
+    if grid.size < 2 or not np.all(np.isfinite(grid)) or not np.all(np.diff(grid) > 0):
+        raise ValueError(f"{who}: t (after t0) must be finite and strictly increasing; got grid {grid!r}")
+    return t, grid
+
+
+def _measurement_boxes(y, e, t, has_t0, n, full_state, who):
+    """``(ylo, yhi, has_y, m)``: the outward-rounded boxes ``y - E`` per time."""
+    y = np.asarray(y, dtype=np.float64)
+    if y.ndim == 1:
+        y = y[:, None]
+    if y.ndim != 2 or y.shape[0] != t.size:
+        raise ValueError(f"{who}: y must have shape (N, m) with N = len(t) = {t.size}; got {y.shape}")
+    if not np.all(np.isfinite(y)):
+        bad = np.argwhere(~np.isfinite(y))[:5].tolist()
+        raise ValueError(f"{who}: y has NaN or infinite entries at (time, output) {bad}")
+    m = y.shape[1]
+    if full_state and m != n:
+        raise ValueError(f"{who}: without g the measurements are the full state: y needs {n} columns, got {m}")
+    e = _box_arg("e", e, f"of shape ({m},) or ({t.size}, {m})")
+    if e.shape not in ((m,), (t.size, m)):
+        raise ValueError(f"{who}: e must have shape ({m},) or ({t.size}, {m}) to match y; got {e.shape}")
+    elo = np.broadcast_to(np.asarray(e.lo), y.shape)
+    ehi = np.broadcast_to(np.asarray(e.hi), y.shape)
+    # y = g(x) + e with e in E  =>  g(x) in y - E: one correctly rounded subtraction, widened
+    # by one ulp, then subnormals rounded outward (XLA would read them as zero)
+    ylo = sanitize_lo(np.nextafter(y - ehi, -np.inf))
+    yhi = sanitize_hi(np.nextafter(y - elo, np.inf))
+    has_y = np.ones(t.size, bool)
+    if has_t0:
+        ylo = np.concatenate([np.full((1, m), -np.inf), ylo])
+        yhi = np.concatenate([np.full((1, m), np.inf), yhi])
+        has_y = np.concatenate([[False], has_y])
+    return ylo, yhi, has_y, m
+
+
+def _parameters(p, who):
+    """``(p, kind)``: an interval box, an exact point array, or ``None``."""
+    if isinstance(p, Interval):
+        p = _box_arg("p", p, "of shape (m,)")
+        if p.ndim != 1:
+            raise ValueError(f"{who}: p must have shape (m,), got {p.shape}")
+        return p, "interval"
+    if p is None:
+        return None, "none"
+    p = np.atleast_1d(np.asarray(p, dtype=np.float64))
+    if not np.all(np.isfinite(p)):
+        raise ValueError(f"{who}: p has NaN or infinite entries")
+    return p, "point"
+
+
+def _inputs(u, n_intervals, who):
+    if u is None:
+        return None
+    u = np.asarray(u, dtype=np.float64)
+    if u.ndim == 1:
+        u = u[:, None]
+    if u.shape[0] != n_intervals:
+        raise ValueError(
+            f"{who}: u needs one row per time interval, {n_intervals} rows "
+            f"(piecewise constant on the measurement grid); got {u.shape[0]}"
+        )
+    if not np.all(np.isfinite(u)):
+        raise ValueError(f"{who}: u has NaN or infinite entries")
+    return u
+
+
+def _problem(f, g, x0, t, y, e, p, u, t0, who) -> _Problem:
+    """The checked arrays of a problem (every malformed argument raises, naming it)."""
+    _refuse_traced(who, x0, t, y, e, p, u, t0)
+    x0 = _box_arg("x0", x0, "of shape (n,)")
+    if x0.ndim != 1:
+        raise ValueError(f"{who}: x0 must be a box of shape (n,), got shape {x0.shape}")
+    t, grid = _time_grid(t, t0, who)
+    ylo, yhi, has_y, m = _measurement_boxes(y, e, t, t0 is not None, x0.shape[0], g is None, who)
+    p, p_kind = _parameters(p, who)
+    return _Problem(x0, grid, ylo, yhi, has_y, p, p_kind, _inputs(u, grid.size - 1, who), m)
+
+
+def _check_model_shapes(f, g, n, p, p_kind, u, m, who):
+    p_shape = None if p_kind == "none" else np.shape(p.lo if isinstance(p, Interval) else p)
+    check_rhs_shape(f, n, p_shape, None if u is None else u.shape[1:], who)
+    if g is not None:
+        gargs = [jax.ShapeDtypeStruct(p_shape, jnp.float64)] if p_shape is not None else []
+        out = jax.eval_shape(lambda *a: jnp.atleast_1d(g(*a)), jax.ShapeDtypeStruct((n,), jnp.float64), *gargs)
+        if out.shape != (m,):
+            raise ValueError(f"{who}: g must return shape ({m},) like a row of y; got {out.shape}")
+
+
+# --- the state estimator -----------------------------------------------------------------
+
+
+def _rel_shrink(old_lo, old_hi, new_lo, new_hi) -> float:
+    wo, wn = old_hi - old_lo, new_hi - new_lo
+    ok = np.isfinite(wo) & np.isfinite(wn) & (wo > 0)
+    return float(np.max(np.where(ok, (wo - wn) / np.where(ok, wo, 1.0), 0.0), initial=0.0))
+
+
+def _devices(devices, chunk_size, who) -> int:
+    available = len(jax.local_devices())
+    nd = 1 if devices is None else devices
+    if not (isinstance(nd, (int, np.integer)) and 1 <= nd <= available):
+        raise ValueError(f"{who}: devices must be an integer in 1..{available} (local devices), got {devices!r}")
+    if chunk_size % nd:
+        if devices is not None:
+            raise ValueError(f"{who}: chunk_size={chunk_size} must be a multiple of devices={nd}")
+        nd = 1  # a chunk that does not split evenly runs on one device
+    return int(nd)
+
+
+def _check_options(who, **opts):
+    for name, v in opts.items():
+        if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1):
+            raise ValueError(f"{who}: {name} must be an integer >= 1, got {v!r}")
+
+
+def estimate_state(
+    f: Callable,
+    x0,
+    t,
+    y,
+    e,
+    *,
+    p=None,
+    g: Callable | None = None,
+    u=None,
+    t0=None,
+    causal: bool = True,
+    max_sweeps: int = 8,
+    tol: float = 1e-3,
+    contract_set: bool = True,
+    contractor_depth: int = 8,
+    chunk_size: int = 64,
+    block: int = 10,
+    devices: int | None = None,
+    order: int = 8,
+    method: str = "doubleton",
+    **integrator_options,
+) -> StateEstimate:
+    r"""Guaranteed state estimation from bounded-error measurements (module doc).
+
+    Args:
+        f: right-hand side ``f(x)``, ``f(x, p)``, ``f(x, p, u)`` or ``f(x, u)`` (``jax.numpy``).
+        x0: initial box ``Interval (n,)`` at ``t0`` (or at ``t[0]`` when ``t0`` is None).
+        t: measurement times ``(N,)``, strictly increasing.
+        y: measurements ``(N, m)``.
+        e: error box ``Interval (m,)`` (all times) or ``(N, m)``: ``y_j - g(x_j) ∈ e_j``.
+        p: parameters: ``None``, a point array, or an ``Interval`` (uncertain, estimated
+            jointly with the state: see ``parameters`` in the result).
+        g: observation ``g(x)`` / ``g(x, p)``; ``None`` is the full state (``m = n``).
+        u: piecewise-constant inputs, one row per time interval (``(N-1, q)``, or ``(N, q)``
+            with ``t0``).
+        t0: time of ``x0`` before the first measurement; ``None``: ``x0`` is at ``t[0]``
+            and corrected by ``y[0]``.
+        causal: ``True``: Alg. IV.1; ``False``: forward–backward sweeps to the fixed point.
+        max_sweeps: the most passes of the non-causal estimator.
+        tol: the sweeps stop when no box shrinks by more than ``tol`` (relative width).
+        contract_set: contract the Lohner set by each correction (``False``: the box
+            only, as a plain implementation of Alg. IV.1 would; for comparisons).
+        contractor_depth: bisections of the small SIVIA correction for a general ``g``.
+        chunk_size, block: the batch shape of the compiled filter; the defaults are
+            those of :func:`estimate_parameters`, so both estimators of one model share
+            one compiled kernel (the state estimate is one real box of the batch).
+        devices: how many local devices share each chunk (``shard_map``; ``None``: one).
+            Measured on 2 cores with 2 host devices (three-parameter compartment model):
+            chunks of 64 take 3.9 s on 2 devices against 3.0 s on one (XLA already uses
+            both cores for one device), chunks of 256 take 3.4 s against 5.8 s.
+        order, method, **integrator_options: passed to :class:`ivjax.IntegratorConfig`.
+
+    Returns:
+        :class:`StateEstimate`. Inconsistent data and enclosure failures are statuses,
+        not exceptions.
+
+    Raises:
+        ValueError: malformed arguments (naming the argument).
+    """
+    who = "ivjax.estimate_state"
+    config = IntegratorConfig(order=order, method=method, **integrator_options)
+    _check_options(who, max_sweeps=max_sweeps, contractor_depth=contractor_depth, chunk_size=chunk_size, block=block)
+    if not (tol >= 0):
+        raise ValueError(f"{who}: tol must be >= 0, got {tol!r}")
+    prob = _problem(f, g, x0, t, y, e, p, u, t0, who)
+    x0, grid, p, p_kind, n = prob.x0, prob.grid, prob.p, prob.p_kind, prob.n
+    _check_model_shapes(f, g, n, p, p_kind, prob.u, prob.m, who)
+    zlo, zhi = np.asarray(x0.lo), np.asarray(x0.hi)
+    if p_kind == "interval":
+        zlo, zhi = np.concatenate([zlo, np.asarray(p.lo)]), np.concatenate([zhi, np.asarray(p.hi)])
+    consts = (np.asarray(p),) if p_kind == "point" else ()
+    nd = _devices(devices, chunk_size, who)
+    flt = _Filter(
+        cached_build(_filter_kernels, who, f, config, g, n, p_kind, prob.u is not None, int(contractor_depth), nd),
+        prob,
+        consts,
+        chunk_size,
+        block,
+    )
+    tic = time.perf_counter()
+    _, _, (plo, phi, clo, chi, codes) = flt.run(zlo[None], zhi[None], contract=contract_set, keep_boxes=True)
+    first_pass = time.perf_counter() - tic
+    causal_lo, causal_hi = clo, chi
+    sweeps, shrink = 1, []
+    if not causal:
+        backward = True
+        while sweeps < max_sweeps and np.all(codes == OK):
+            start = -1 if backward else 0
+            _, _, out = flt.run(
+                clo[:, start], chi[:, start], clo, chi, backward=backward, contract=contract_set, keep_boxes=True
+            )
+            sweeps += 1
+            shrink.append(_rel_shrink(clo, chi, out[2], out[3]))
+            if not backward:
+                plo, phi = out[0], out[1]
+            clo, chi, cd = out[2], out[3], out[4]
+            if np.any(cd != OK):  # found by this pass: report its statuses and stop
+                codes = cd
+                break
+            backward = not backward
+            if shrink[-1] <= tol:
+                break
+    seconds = time.perf_counter() - tic
+    codes = codes[0]
+    inconsistent = np.nonzero(codes == INCONSISTENT)[0]
+    failed = np.nonzero(codes == ENCLOSURE_FAILED)[0]
+
+    def box(lo, hi, sl):
+        return Interval._raw(jnp.asarray(lo[0][:, sl]), jnp.asarray(hi[0][:, sl]))
+
+    xs = slice(0, n)
+    return StateEstimate(
+        t=grid,
+        boxes=box(clo, chi, xs),
+        predicted=box(plo, phi, xs),
+        causal=box(causal_lo, causal_hi, xs),
+        parameters=box(clo, chi, slice(n, None)) if p_kind == "interval" else None,
+        status=codes,
+        sweeps=sweeps,
+        shrink=shrink,
+        inconsistent_time=float(grid[inconsistent[0]]) if inconsistent.size else None,
+        failure_time=float(grid[failed[0]]) if failed.size else None,
+        seconds=seconds,
+        first_pass_seconds=first_pass,
+    )
+
+
+# --- parameter estimation ----------------------------------------------------------------
+
+
+class _ParameterTest:
+    """The frontier classifier of :func:`estimate_parameters` (host side)."""
+
+    def __init__(self, flt: _Filter, x0: Interval, n: int, bisect_x0: bool):
+        self.flt = flt
+        self.x0lo, self.x0hi = np.asarray(x0.lo), np.asarray(x0.hi)
+        self.bisect_x0 = bisect_x0
+
+    def __call__(self, lo, hi):
+        if not self.bisect_x0:
+            k = lo.shape[0]
+            lo = np.concatenate([np.repeat(self.x0lo[None], k, 0), lo], 1)
+            hi = np.concatenate([np.repeat(self.x0hi[None], k, 0), hi], 1)
+        rejected, not_inner, _ = self.flt.run(lo, hi)
+        return np.where(rejected, REJECTED, np.where(not_inner, UNDETERMINED, INNER)).astype(np.int8)
+
+
+def estimate_parameters(
+    f: Callable,
+    x0,
+    p0: Interval,
+    t,
+    y,
+    e,
+    eps: float,
+    *,
+    g: Callable | None = None,
+    u=None,
+    t0=None,
+    bisect_x0: bool = False,
+    contractor_depth: int = 8,
+    chunk_size: int = 64,
+    block: int = 10,
+    max_boxes: int | None = None,
+    progress: bool = False,
+    keep_rejected: bool = False,
+    on_level: Callable | None = None,
+    checkpoint: str | None = None,
+    checkpoint_every: float = 30.0,
+    devices: int | None = None,
+    order: int = 8,
+    method: str = "doubleton",
+    **integrator_options,
+) -> SiviaResult:
+    r"""Guaranteed parameter estimation by SIVIA over ``p0`` (module doc, Alg. IV.3 corrected).
+
+    Args:
+        f: right-hand side ``f(x, p)`` or ``f(x, p, u)``.
+        x0: initial box ``Interval (n,)`` (uncertain: every start in it is considered).
+        p0: prior parameter box ``Interval (m,)``; a zero-width side is a known parameter
+            (never bisected).
+        t, y, e, u, t0, g: as in :func:`estimate_state` (``g(x, p)``).
+        eps: boxes narrower than this (widest side) are not bisected.
+        bisect_x0: bisect the initial state too: the search runs over ``(x0, p)`` and the
+            result's paving is its projection onto ``p`` (boxes may overlap; the joint
+            paving is ``result.paving.meta["joint"]``).
+        contractor_depth: as in :func:`estimate_state` (general ``g`` only).
+        chunk_size: boxes per kernel call (one compiled shape); block: measurement
+            intervals integrated between two compactions of the batch.
+        devices: local devices sharing each chunk (default one; see :func:`estimate_state`).
+        max_boxes, progress, keep_rejected: as in :func:`ivjax.sivia_test`.
+        on_level, checkpoint, checkpoint_every: a callback per level and a resumable
+            checkpoint file (:func:`ivjax.sivia.frontier_sivia`).
+        order, method, **integrator_options: :class:`ivjax.IntegratorConfig`.
+
+    Returns:
+        :class:`ivjax.SiviaResult`: inner boxes are proved consistent (every parameter
+        in them explains every measurement from every start in ``x0``); rejected ones
+        are proved inconsistent; the rest is the boundary. ``paving.meta`` holds
+        ``box_steps`` and ``kernel_seconds``.
+
+    Each box is predicted *and corrected* at every measurement time (the filter of
+    :func:`estimate_state`): a correction never changes a box that passes the inner
+    test, and an empty correction proves the box inconsistent, so this rejects at
+    least as much as comparing predictions with ``Y_j``.
+    """
+    who = "ivjax.estimate_parameters"
+    config = IntegratorConfig(order=order, method=method, **integrator_options)
+    _check_options(who, contractor_depth=contractor_depth, chunk_size=chunk_size, block=block)
+    p0 = _box_arg("p0", p0, "of shape (m,)")
+    if p0.ndim != 1:
+        raise ValueError(f"{who}: p0 must be a box of shape (m,), got shape {p0.shape}")
+    prob = _problem(f, g, x0, t, y, e, p0, u, t0, who)
+    x0, n = prob.x0, prob.n
+    _check_model_shapes(f, g, n, p0, "interval", prob.u, prob.m, who)
+    nd = _devices(devices, chunk_size, who)
+    flt = _Filter(
+        cached_build(_filter_kernels, who, f, config, g, n, "interval", prob.u is not None, int(contractor_depth), nd),
+        prob,
+        (),
+        chunk_size,
+        block,
+    )
+    test = _ParameterTest(flt, x0, n, bisect_x0)
+    search = p0 if not bisect_x0 else Interval._raw(jnp.concatenate([x0.lo, p0.lo]), jnp.concatenate([x0.hi, p0.hi]))
+    res = frontier_sivia(
+        test,
+        search,
+        eps,
+        max_boxes=max_boxes,
+        progress=progress,
+        keep_rejected=keep_rejected,
+        label="estimate_parameters",
+        on_level=on_level,
+        checkpoint=checkpoint,
+        checkpoint_every=checkpoint_every,
+    )
+    res.paving.meta.update(box_steps=flt.box_steps, kernel_seconds=flt.seconds)
+    if bisect_x0:
+        joint = res.paving
+        res.paving = joint.project(range(n, n + p0.shape[0]))
+        res.paving.meta["joint"] = joint
+    return res

@@ -1,0 +1,922 @@
+r"""Inclusion functions by interpreting jaxprs in interval arithmetic.
+
+``lift(f)`` turns a function written with ``jax.numpy`` on arrays into its
+*natural inclusion function* (report §II.3): ``f`` is traced once per input
+signature with :func:`jax.make_jaxpr`, and its jaxpr is evaluated with one
+interval rule per primitive, all registered in the primitive table :mod:`ivjax.rules` (modelled on
+``jax.experimental.jet``'s rule table). Structural primitives (reshape,
+slice, gather, ...) act on ``lo`` and ``hi`` alike; arithmetic ones use
+:mod:`ivjax.interval` / :mod:`ivjax.elementary`; a comparison whose answer
+is uncertain makes ``select_n`` and ``cond`` return the hull of the branches
+that can be taken.
+
+Values. Inside the interpreter a variable holds either a *point* (a plain
+array: exact, from the caller, a literal or a structural operation on
+points) or an interval. Float arithmetic on points is never done in plain
+floating point, which would round: it is promoted to degenerate intervals,
+so a lifted function is an inclusion function even for its constant
+sub-expressions. Booleans of uncertain value are :class:`BoolInterval`\ s
+(``certain``, ``possible``), integers derived from them :class:`IntInterval`\ s.
+
+``centered(f)`` is the mean-value form ``f(m) + [J]([x] - m)`` with
+``[J] = lift(jax.jacfwd(f))([x])`` (report §II.3.2), usually much tighter than
+``lift(f)`` on small boxes.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+from jax.extend.core import DropVar as _DropVar
+from jax.extend.core import Literal as _Literal
+
+from . import elementary as el
+from . import interval as ivm
+from . import rules
+from .interval import Interval, as_interval, interval_sum
+from .rounding import INF, TINY, down, up
+
+__all__ = ["lift", "centered", "register", "BoolInterval", "IntInterval", "LiftError"]
+
+
+from .errors import LiftError  # noqa: E402  (re-exported here, where it is raised)
+
+
+class _BoundsPair:
+    """Two arrays as one pytree (the base of the uncertain boolean / integer values)."""
+
+    _fields = ("lo", "hi")
+
+    def __init__(self, a, b):
+        setattr(self, self._fields[0], a)
+        setattr(self, self._fields[1], b)
+
+    def tree_flatten(self):
+        return tuple(getattr(self, k) for k in self._fields), None
+
+    @classmethod
+    def tree_unflatten(cls, aux, ch):
+        return cls(*ch)
+
+    @property
+    def shape(self):
+        return jnp.shape(getattr(self, self._fields[0]))
+
+
+@jax.tree_util.register_pytree_node_class
+class BoolInterval(_BoundsPair):
+    """A boolean of possibly uncertain value: ``certain`` ⇒ true, ``possible`` ⇐ true."""
+
+    _fields = ("certain", "possible")
+
+
+@jax.tree_util.register_pytree_node_class
+class IntInterval(_BoundsPair):
+    """An integer range ``[lo, hi]`` (e.g. a branch index from an uncertain test)."""
+
+
+_UNCERTAIN = (Interval, BoolInterval, IntInterval)
+
+
+def _is_point(v) -> bool:
+    return not isinstance(v, _UNCERTAIN)
+
+
+def _is_float_dtype(dt) -> bool:
+    return jnp.issubdtype(dt, jnp.floating)
+
+
+# --- rule registry: the shared primitive table (ivjax._src.rules) --------------------
+
+register = rules.definterval
+"""Decorator registering the interval rule of primitives (:func:`ivjax.rules.definterval`)."""
+
+rules.defexact(
+    "broadcast_in_dim",
+    "reshape",
+    "squeeze",
+    "expand_dims",
+    "concatenate",
+    "slice",
+    "dynamic_slice",
+    "dynamic_update_slice",
+    "gather",
+    "scatter",
+    "transpose",
+    "rev",
+    "pad",
+    "select_n",
+    "lt",
+    "le",
+    "gt",
+    "ge",
+    "eq",
+    "ne",
+    "and",
+    "or",
+    "not",
+    "xor",
+    "iota",
+    "max",
+    "min",
+    "neg",
+    "abs",
+    "sign",
+    "floor",
+    "ceil",
+    "round",
+    "copy",
+    "copy_p",
+    "reduce_max",
+    "reduce_min",
+    "argmax",
+    "argmin",
+    "is_finite",
+    "clamp",
+    "stack",
+    "split",
+    "sort",
+    "stop_gradient",
+    "reduce_and",
+    "reduce_or",
+)
+# Primitives at which a function of the state can jump: a mean-value form through them
+# would use a derivative (zero, from jacfwd) that says nothing about the jump.
+rules.defjump(
+    "floor", "ceil", "round", "sign", "rem", "nextafter", "is_finite", "argmax", "argmin", "while", "scan", "sort"
+)
+
+
+def _bind(eqn, invals):
+    out = eqn.primitive.bind(*invals, **eqn.params)
+    return list(out) if eqn.primitive.multiple_results else [out]
+
+
+def _to_iv(v) -> Interval:
+    if isinstance(v, Interval):
+        return v
+    if isinstance(v, (BoolInterval, IntInterval)):
+        return Interval._raw(
+            jnp.asarray(v.lo if isinstance(v, IntInterval) else v.certain, jnp.float64),
+            jnp.asarray(v.hi if isinstance(v, IntInterval) else v.possible, jnp.float64),
+        )
+    return as_interval(v)
+
+
+def _bounds_apply(fn, v):
+    """Apply an exact, monotone (order-preserving) map to both bounds."""
+    if isinstance(v, Interval):
+        return Interval._raw(fn(v.lo), fn(v.hi))
+    if isinstance(v, IntInterval):
+        return IntInterval(fn(v.lo), fn(v.hi))
+    if isinstance(v, BoolInterval):
+        return BoolInterval(fn(v.certain), fn(v.possible))
+    return fn(v)
+
+
+# --- evaluation ---------------------------------------------------------------------
+
+
+def eval_jaxpr(jaxpr, consts, *args):
+    """Evaluate ``jaxpr`` on points and intervals; returns the list of outputs."""
+    env: dict[Any, Any] = {}
+
+    def read(v):
+        if isinstance(v, _Literal):
+            return v.val
+        return env[v]
+
+    for v, val in zip(jaxpr.constvars, consts):
+        env[v] = val
+    for v, val in zip(jaxpr.invars, args):
+        env[v] = val
+    for eqn in jaxpr.eqns:
+        outs = eval_eqn(eqn, [read(v) for v in eqn.invars])
+        for v, val in zip(eqn.outvars, outs):
+            if not isinstance(v, _DropVar):
+                env[v] = val
+    return [read(v) for v in jaxpr.outvars]
+
+
+def eval_eqn(eqn, invals):
+    """One equation on points/intervals: exact point primitives bind, the rest use their
+    interval rule from the primitive table."""
+    name = eqn.primitive.name
+    info = rules.entry(name)
+    all_points = all(_is_point(v) for v in invals)
+    if (
+        all_points
+        and not info.higher_order
+        and (
+            info.exact_on_points or not any(_is_float_dtype(v.aval.dtype) for v in list(eqn.invars) + list(eqn.outvars))
+        )
+    ):
+        return _bind(eqn, invals)
+    rule = info.interval
+    if rule is None:
+        raise LiftError(
+            f"ivjax.lift: no interval rule for primitive '{name}' "
+            f"(equation: {eqn}). Rewrite that part of the model with supported operations, "
+            f"or register a rule with @ivjax.rules.definterval('{name}') (see ivjax.rules)."
+        )
+    outs = rule(eqn, invals)
+    return list(outs) if isinstance(outs, (list, tuple)) else [outs]
+
+
+def _eval_closed(closed, *args):
+    return eval_jaxpr(closed.jaxpr, closed.consts, *args)
+
+
+# --- lift / centered ---------------------------------------------------------------
+
+
+def _is_array_leaf(x) -> bool:
+    return isinstance(x, (jax.Array, np.ndarray, np.generic, jax.core.Tracer))
+
+
+_TRACE_CACHE_SIZE = 64  # traced jaxprs kept per lifted function (least recently used dropped)
+
+
+def lift(f: Callable) -> Callable:
+    """The natural interval extension of ``f``.
+
+    Args:
+        f: a function of arrays (pytrees of arrays) written with ``jax.numpy``
+            / ``lax``.
+
+    Returns:
+        ``F`` with the same signature, where any array argument may be an
+        :class:`Interval` (or a pytree containing them). Arrays stay exact
+        points, Python scalars and other non-array arguments are taken as
+        static (baked into the trace, like ``functools.partial``). Float
+        outputs are :class:`Interval`\\ s that contain ``f(x)`` for every
+        point ``x`` in the input boxes. ``F`` is ``jit``- and ``vmap``-able.
+
+    Raises:
+        LiftError: naming the first primitive without an interval rule.
+    """
+    cache: dict = {}
+
+    @functools.wraps(f)
+    def lifted(*args, **kwargs):
+        leaves, treedef = jax.tree_util.tree_flatten((args, kwargs), is_leaf=lambda x: isinstance(x, Interval))
+        dyn_idx, dyn_vals, standins, static = [], [], [], []
+        for i, leaf in enumerate(leaves):
+            if isinstance(leaf, Interval):
+                dyn_idx.append(i)
+                dyn_vals.append(leaf)
+                standins.append(jax.ShapeDtypeStruct(leaf.shape, jnp.float64))
+            elif _is_array_leaf(leaf):
+                dyn_idx.append(i)
+                dyn_vals.append(leaf)
+                standins.append(jax.ShapeDtypeStruct(jnp.shape(leaf), jnp.result_type(leaf)))
+            else:
+                static.append((i, leaf))
+        try:
+            key = (treedef, tuple(static), tuple((s.shape, s.dtype) for s in standins))
+            hash(key)
+        except TypeError:
+            key = None
+
+        def flat_f(*dyn):
+            full = list(leaves)
+            for i, v in zip(dyn_idx, dyn):
+                full[i] = v
+            a, kw = jax.tree_util.tree_unflatten(treedef, full)
+            return f(*a, **kw)
+
+        if key is not None and key in cache:
+            closed, out_tree = cache.pop(key)
+            cache[key] = (closed, out_tree)  # most recently used last
+        else:
+            closed, out_shape = jax.make_jaxpr(flat_f, return_shape=True)(*standins)
+            check_static_indices(closed.jaxpr, closed.consts)
+            out_tree = jax.tree_util.tree_structure(out_shape)
+            if key is not None:
+                cache[key] = (closed, out_tree)
+                if len(cache) > _TRACE_CACHE_SIZE:  # bounded: one entry per static-argument value
+                    cache.pop(next(iter(cache)))
+        outs = _eval_closed(closed, *dyn_vals)
+        outs = [_finish_output(o, v.aval) for o, v in zip(outs, closed.jaxpr.outvars)]
+        return jax.tree_util.tree_unflatten(out_tree, outs)
+
+    return lifted
+
+
+def _finish_output(o, aval):
+    if _is_float_dtype(aval.dtype):
+        return _to_iv(o)
+    return o
+
+
+def _out_of_range(idx, size, extent) -> bool:
+    return bool(np.any(idx < 0) or np.any(idx + size > extent))
+
+
+@rules.defindexcheck("dynamic_slice")
+def _dynamic_slice_check(eqn, vals, fail):
+    if all(x is not None for x in vals[1:]):
+        shape, sizes = eqn.invars[0].aval.shape, eqn.params["slice_sizes"]
+        idx = np.array([int(x) for x in vals[1:]])
+        if _out_of_range(idx, np.array(sizes), np.array(shape)):
+            fail("dynamic_slice", shape, idx)
+
+
+@rules.defindexcheck("dynamic_update_slice")
+def _dynamic_update_slice_check(eqn, vals, fail):
+    if all(x is not None for x in vals[2:]):
+        shape, upd = eqn.invars[0].aval.shape, eqn.invars[1].aval.shape
+        idx = np.array([int(x) for x in vals[2:]])
+        if _out_of_range(idx, np.array(upd), np.array(shape)):
+            fail("dynamic_update_slice", shape, idx)
+
+
+def _check_index_rows(name, shape, index, axes, sizes, fail):
+    if index is None or not len(axes):
+        return
+    idx = np.asarray(index).reshape(-1, len(axes))
+    for k, axis in enumerate(axes):
+        if _out_of_range(idx[:, k], sizes[k], shape[axis]):
+            fail(name, shape, idx[:, k])
+
+
+@rules.defindexcheck("gather")
+def _gather_check(eqn, vals, fail):
+    dn, sizes = eqn.params["dimension_numbers"], eqn.params["slice_sizes"]
+    axes = dn.start_index_map
+    _check_index_rows("gather", eqn.invars[0].aval.shape, vals[1], axes, [sizes[a] for a in axes], fail)
+
+
+@rules.defindexcheck(
+    "scatter",
+    "scatter-add",
+    "scatter_add",
+    "scatter-mul",
+    "scatter_mul",
+    "scatter-min",
+    "scatter_min",
+    "scatter-max",
+    "scatter_max",
+)
+def _scatter_check(eqn, vals, fail):
+    axes = eqn.params["dimension_numbers"].scatter_dims_to_operand_dims
+    _check_index_rows(eqn.primitive.name, eqn.invars[0].aval.shape, vals[1], axes, [1] * len(axes), fail)
+
+
+def _index_error(what, shape, idx):
+    raise IndexError(
+        f"ivjax.lift: the function indexes out of range: {what} of an array of shape {tuple(shape)} "
+        f"at index {np.asarray(idx).tolist()}. JAX clamps out-of-range indices, so the result would "
+        "bound a different function; check the dimension of the box (e.g. x[2] needs n >= 3)."
+    )
+
+
+def _fold_constant(eqn, vals):
+    """The outputs of ``eqn`` when all its inputs are known, else ``None``."""
+    if any(x is None for x in vals) or any(k in eqn.params for k in ("jaxpr", "branches", "body_jaxpr")):
+        return None
+    try:
+        with jax.ensure_compile_time_eval():
+            out = eqn.primitive.bind(*[jnp.asarray(x) for x in vals], **eqn.params)
+    except Exception:  # noqa: BLE001 - a constant we cannot fold is simply not known
+        return None
+    return out if eqn.primitive.multiple_results else [out]
+
+
+def check_static_indices(jaxpr, consts=(), known=None) -> None:
+    """Raise ``IndexError`` where ``jaxpr`` indexes out of range at an index known before
+    running (a Python integer or a constant): JAX clamps such indices (``x[2]`` of a
+    2-vector reads ``x[1]``), so the lifted function would bound a different function.
+
+    A small constant propagation: equations whose inputs are all literals or constants
+    are evaluated eagerly, and each primitive with an index check in the primitive table
+    (``dynamic_slice``, ``dynamic_update_slice``, ``gather``, ``scatter*``) checks the
+    indices it knows against the operand's shape.
+    """
+    env: dict = dict(known or {})
+    for v, c in zip(jaxpr.constvars, consts):
+        env[v] = np.asarray(c)
+
+    def value(v):
+        if isinstance(v, _Literal):
+            return np.asarray(v.val)
+        return env.get(v)
+
+    for eqn in jaxpr.eqns:
+        info = rules.entry(eqn.primitive.name)
+        vals = [value(v) for v in eqn.invars]
+        if info.index_check is not None:
+            info.index_check(eqn, vals, _index_error)
+        if info.call:
+            inner, inner_consts = rules.sub_jaxpr(eqn)
+            if inner is not None:
+                check_static_indices(inner, inner_consts, {iv: x for iv, x in zip(inner.invars, vals) if x is not None})
+            continue
+        outs = _fold_constant(eqn, vals)
+        for v, o in zip(eqn.outvars, outs or ()):
+            env[v] = np.asarray(o)
+
+
+def discontinuities(jaxpr, depends) -> list[str]:
+    """Names of the primitives of ``jaxpr`` through which its outputs may jump as the
+    inputs flagged in ``depends`` (one bool per invar) vary: rounding functions, branch
+    selections and conversions to integers whose operand depends on those inputs.
+    ``abs``, ``max``, ``min``, ``clamp`` are continuous (piecewise smooth) and are not listed."""
+    dep = {v for v, d in zip(jaxpr.invars, depends) if d}
+    found: list[str] = []
+
+    def is_dep(v):
+        return not isinstance(v, _Literal) and v in dep
+
+    for eqn in jaxpr.eqns:
+        ins = [is_dep(v) for v in eqn.invars]
+        name = eqn.primitive.name
+        if rules.entry(name).call:
+            inner = eqn.params.get("jaxpr", eqn.params.get("call_jaxpr", eqn.params.get("fun_jaxpr")))
+            found += discontinuities(getattr(inner, "jaxpr", inner), ins)
+        elif name in ("select_n", "cond") and ins[0]:
+            found.append(name)
+        elif name == "convert_element_type" and ins[0] and not _is_float_dtype(eqn.params["new_dtype"]):
+            found.append(name)
+        elif rules.entry(name).jump and any(ins):
+            found.append(name)
+        if any(ins):
+            dep.update(eqn.outvars)
+    return found
+
+
+def centered(f: Callable) -> Callable:
+    """Mean-value (centred) inclusion function of ``f`` in its first argument.
+
+    ``F_c([x]) = [f](m) + [J]([x]) ([x] - m)``, ``m = mid([x])``, where
+    ``[f](m)`` is the lifted ``f`` at the degenerate box (so rounding in
+    ``f(m)`` is enclosed too) and ``[J] = lift(jax.jacfwd(f))``. The first
+    argument is an interval array of shape ``(n,)`` (or ``()``); ``f`` may
+    return any array shape. Further arguments are passed through as in
+    :func:`lift`. The result is intersected with nothing: combine with
+    ``lift(f)`` through :func:`ivjax.intersect` for the best of both.
+
+    The mean-value theorem needs ``f`` continuous along every segment of the box
+    (piecewise smooth is enough: ``abs``, ``maximum``, a ``where`` between branches
+    that agree is not detected as such, see below). Where ``f`` may jump in its
+    first argument — ``floor``, ``sign``, ``round``, a ``where``/``cond`` whose
+    predicate depends on it, a conversion to integers — ``jacfwd`` returns a
+    derivative blind to the jump, so the form is not valid: ``centered`` then
+    returns the natural inclusion ``lift(f)`` instead (still an enclosure, never a
+    false one). :func:`discontinuities` lists what was found.
+    """
+    lf = lift(f)
+    lj = lift(jax.jacfwd(f))
+    jumps_cache: dict = {}
+
+    def has_jumps(x, args, kwargs):
+        # keyed like lift's trace cache: array arguments by shape and dtype, the rest by value
+        leaves, tree = jax.tree_util.tree_flatten((args, kwargs), is_leaf=lambda v: isinstance(v, Interval))
+        sig = tuple(
+            (jnp.shape(v), str(jnp.result_type(v))) if isinstance(v, Interval) or _is_array_leaf(v) else v
+            for v in leaves
+        )
+        try:
+            key = hash((x.shape, tree, sig)) and (x.shape, tree, sig)
+        except TypeError:
+            key = None
+        if key is None or key not in jumps_cache:
+            std = jax.ShapeDtypeStruct(x.shape, jnp.float64)
+            closed = jax.make_jaxpr(lambda z: f(z, *args, **kwargs))(std)
+            found = discontinuities(closed.jaxpr, [True])
+            if key is None:
+                return found
+            jumps_cache[key] = found
+        return jumps_cache[key]
+
+    @functools.wraps(f)
+    def centred(x, *args, **kwargs):
+        x = as_interval(x)
+        if has_jumps(x, args, kwargs):
+            return lf(x, *args, **kwargs)
+        m = ivm.mid(x)
+        fm = lf(Interval._raw(m, m), *args, **kwargs)
+        J = lj(x, *args, **kwargs)
+        d = ivm.sub(x, m)
+        nd = len(x.shape)
+        # sum over the input axes of J (the trailing nd axes)
+        prod = ivm.mul(J, Interval._raw(d.lo, d.hi))
+        axes = tuple(range(len(J.shape) - nd, len(J.shape)))
+        lin = interval_sum(prod, axes) if axes else prod
+        return ivm.add(fm, lin)
+
+    return centred
+
+
+def _binary(fn):
+    def rule(eqn, invals):
+        a, b = invals
+        return [fn(_to_iv(a), _to_iv(b))]
+
+    return rule
+
+
+def _unary(fn):
+    def rule(eqn, invals):
+        return [fn(_to_iv(invals[0]))]
+
+    return rule
+
+
+rules.definterval("add", "add_any")(_binary(ivm.add))
+rules.definterval("sub")(_binary(ivm.sub))
+rules.definterval("mul")(_binary(ivm.mul))
+rules.definterval("div")(_binary(ivm.div))
+rules.definterval("max")(_binary(el.maximum))
+rules.definterval("min")(_binary(el.minimum))
+rules.definterval("neg")(_unary(lambda x: -x))
+rules.definterval("abs")(_unary(el.abs))
+rules.definterval("sqrt")(_unary(el.sqrt))
+rules.definterval("rsqrt")(_unary(el.rsqrt))
+rules.definterval("exp")(_unary(el.exp))
+rules.definterval("expm1")(_unary(el.expm1))
+rules.definterval("log")(_unary(el.log))
+rules.definterval("log1p")(_unary(el.log1p))
+rules.definterval("sin")(_unary(el.sin))
+rules.definterval("cos")(_unary(el.cos))
+rules.definterval("tan")(_unary(el.tan))
+rules.definterval("atan")(_unary(el.atan))
+rules.definterval("tanh")(_unary(el.tanh))
+rules.definterval("sinh")(_unary(el.sinh))
+rules.definterval("cosh")(_unary(el.cosh))
+rules.definterval("asin")(_unary(el.asin))
+rules.definterval("acos")(_unary(el.acos))
+rules.definterval("square")(_unary(el.sqr))
+rules.definterval("logistic")(_unary(lambda x: ivm.div(1.0, ivm.add(1.0, el.exp(-x)))))
+rules.definterval("exp2")(
+    _unary(lambda x: el.exp(ivm.mul(x, Interval._raw(jnp.asarray(el.LN2[0]), jnp.asarray(el.LN2[1])))))
+)
+
+
+@rules.definterval("integer_pow")
+def _integer_pow_rule(eqn, invals):
+    return [el.pown(_to_iv(invals[0]), eqn.params["y"])]
+
+
+@rules.definterval("pow")
+def _pow_rule(eqn, invals):
+    x, y = invals
+    if _is_point(y) and not isinstance(y, jax.core.Tracer):
+        ya = np.asarray(y)
+        if ya.ndim == 0 and float(ya).is_integer() and abs(float(ya)) < 2**31:
+            return [el.pown(_to_iv(x), int(ya))]
+    return [el.pow(_to_iv(x), _to_iv(y))]
+
+
+@rules.definterval("sign", "floor", "ceil", "round")
+def _monotone_exact_rule(eqn, invals):
+    return [_bounds_apply(lambda v: eqn.primitive.bind(v, **eqn.params), invals[0])]
+
+
+@rules.definterval("clamp")
+def _clamp_rule(eqn, invals):
+    lo, x, hi = invals
+    return [el.minimum(el.maximum(_to_iv(x), _to_iv(lo)), _to_iv(hi))]
+
+
+@rules.definterval("reduce_sum")
+def _reduce_sum_rule(eqn, invals):
+    return [interval_sum(_to_iv(invals[0]), eqn.params["axes"])]
+
+
+@rules.definterval("reduce_max", "reduce_min", "cummax", "cummin")
+def _reduce_order_rule(eqn, invals):
+    x = _to_iv(invals[0])
+    return [_bounds_apply(lambda v: eqn.primitive.bind(v, **eqn.params), x)]
+
+
+def dot_general_intervals(eqn, a: Interval, b: Interval, mul: Callable = None) -> Interval:
+    """``dot_general`` of two interval arrays with the equation's dimension numbers:
+    elementwise interval products (``mul``, default :func:`ivjax.interval.mul`) and one
+    rigorous sum over the contracting axes."""
+    mul = ivm.mul if mul is None else mul
+    (lc, rc), (lb, rb) = eqn.params["dimension_numbers"]
+    lf = [d for d in range(a.ndim) if d not in lc and d not in lb]
+    rf = [d for d in range(b.ndim) if d not in rc and d not in rb]
+    perm_a = list(lb) + lf + list(lc)
+    perm_b = list(rb) + rf + list(rc)
+    at = Interval._raw(jnp.transpose(a.lo, perm_a), jnp.transpose(a.hi, perm_a))
+    bt = Interval._raw(jnp.transpose(b.lo, perm_b), jnp.transpose(b.hi, perm_b))
+    nb, nlf, nrf, nc = len(lb), len(lf), len(rf), len(lc)
+    bshape = at.shape[:nb]
+    lfs = at.shape[nb : nb + nlf]
+    rfs = bt.shape[nb : nb + nrf]
+    cs = at.shape[nb + nlf :]
+    a_e = at.reshape(bshape + lfs + (1,) * nrf + cs)
+    b_e = bt.reshape(bshape + (1,) * nlf + rfs + cs)
+    prod = mul(a_e, b_e)
+    axes = tuple(range(nb + nlf + nrf, nb + nlf + nrf + nc))
+    return interval_sum(prod, axes) if nc else prod
+
+
+@rules.definterval("dot_general")
+def _dot_general_rule(eqn, invals):
+    return [dot_general_intervals(eqn, _to_iv(invals[0]), _to_iv(invals[1]))]
+
+
+# --- structural rules: the same map on both bounds ------------------------------------
+
+
+def _structural(eqn, invals):
+    """Apply the primitive to lo and hi; point operands are shared by both."""
+    if not any(isinstance(v, _UNCERTAIN) for v in invals):
+        return _bind(eqn, invals)
+    float_ops = [isinstance(v, Interval) or (_is_point(v) and _is_float_dtype(jnp.result_type(v))) for v in invals]
+    kinds = {type(v) for v in invals if isinstance(v, _UNCERTAIN)}
+    if len(kinds) > 1:
+        raise LiftError(f"ivjax.lift: '{eqn.primitive.name}' mixes interval kinds {kinds}")
+    kind = kinds.pop()
+    lo_args, hi_args = [], []
+    for v, is_f in zip(invals, float_ops):
+        if kind is Interval and is_f:
+            iv = _to_iv(v)
+            lo_args.append(iv.lo)
+            hi_args.append(iv.hi)
+        elif isinstance(v, IntInterval):
+            lo_args.append(v.lo)
+            hi_args.append(v.hi)
+        elif isinstance(v, BoolInterval):
+            lo_args.append(v.certain)
+            hi_args.append(v.possible)
+        else:
+            lo_args.append(v)
+            hi_args.append(v)
+    lo = _bind(eqn, lo_args)
+    hi = _bind(eqn, hi_args)
+    return [kind._raw(l, h) if kind is Interval else kind(l, h) for l, h in zip(lo, hi)]
+
+
+def _structural_index_checked(eqn, invals, data_positions):
+    for i, v in enumerate(invals):
+        if i not in data_positions and isinstance(v, _UNCERTAIN):
+            raise LiftError(
+                f"ivjax.lift: '{eqn.primitive.name}' with an uncertain index operand is not supported "
+                "(indices must not depend on interval inputs)"
+            )
+    return _structural(eqn, invals)
+
+
+for _name in (
+    "broadcast_in_dim",
+    "reshape",
+    "squeeze",
+    "expand_dims",
+    "concatenate",
+    "slice",
+    "transpose",
+    "rev",
+    "copy",
+    "copy_p",
+    "stack",
+    "split",
+    "pad",
+    "reduce_precision",
+):
+    rules.definterval(_name)(_structural)
+
+
+def _indexed_rule(data_positions):
+    """Rule for primitives with data operands at ``data_positions`` and point indices:
+    data operands are promoted together to intervals, then mapped on both bounds."""
+
+    def rule(eqn, invals):
+        if any(isinstance(invals[k], Interval) for k in data_positions):
+            invals = [_to_iv(v) if k in data_positions else v for k, v in enumerate(invals)]
+        return _structural_index_checked(eqn, invals, data_positions)
+
+    return rule
+
+
+rules.definterval("dynamic_slice", "gather")(_indexed_rule({0}))
+rules.definterval("dynamic_update_slice")(_indexed_rule({0, 1}))
+rules.definterval("scatter")(_indexed_rule({0, 2}))
+
+
+@rules.definterval("scatter-add", "scatter_add")
+def _scatter_add_rule(eqn, invals):
+    """Scatter-add rounds like a sum: bound it by the count of terms per slot."""
+    op, idx, upd = invals
+    if isinstance(idx, _UNCERTAIN):
+        raise LiftError("ivjax.lift: scatter-add with uncertain indices is not supported")
+    op, upd = _to_iv(op), _to_iv(upd)
+    bind = lambda o, u: eqn.primitive.bind(o, idx, u, **eqn.params)  # noqa: E731
+    slo, shi = bind(op.lo, upd.lo), bind(op.hi, upd.hi)
+    alo = bind(jnp.abs(op.lo), jnp.abs(upd.lo))
+    ahi = bind(jnp.abs(op.hi), jnp.abs(upd.hi))
+    cnt = bind(jnp.ones_like(op.lo), jnp.ones_like(upd.lo))  # terms per slot (exact small ints)
+    # per-slot error <= γ_{cnt-1} Σ|terms| <= 2 (cnt - 1) u Σ|.| for cnt u << 1
+    fac = (cnt - 1.0) * 2.0**-52 * 1.01
+    lo = down(slo - up(alo * fac + (cnt - 1.0) * TINY))
+    hi = up(shi + up(ahi * fac + (cnt - 1.0) * TINY))
+    exact = cnt <= 1.0
+    return [Interval._raw(jnp.where(exact, slo, lo), jnp.where(exact, shi, hi))]
+
+
+@rules.definterval("convert_element_type")
+def _convert_rule(eqn, invals):
+    (x,) = invals
+    new = eqn.params["new_dtype"]
+    if isinstance(x, Interval):
+        if _is_float_dtype(new):
+            if jnp.dtype(new) != jnp.float64:
+                raise LiftError(f"ivjax.lift: conversion of intervals to {new} is not supported (use float64)")
+            return [x]
+        if jnp.issubdtype(new, jnp.integer):
+            return [IntInterval(x.lo.astype(new), x.hi.astype(new))]  # truncation is monotone
+        if new == jnp.bool_:
+            nonzero_certain = (x.lo > 0) | (x.hi < 0)
+            nonzero_possible = ~((x.lo == 0) & (x.hi == 0))
+            return [BoolInterval(nonzero_certain, nonzero_possible)]
+    if isinstance(x, BoolInterval):
+        if _is_float_dtype(new):
+            return [Interval._raw(x.certain.astype(jnp.float64), x.possible.astype(jnp.float64))]
+        return [IntInterval(x.certain.astype(new), x.possible.astype(new))]
+    if isinstance(x, IntInterval):
+        if _is_float_dtype(new):
+            return [Interval._raw(x.lo.astype(jnp.float64), x.hi.astype(jnp.float64))]
+        return [IntInterval(x.lo.astype(new), x.hi.astype(new))]
+    # a point: int -> float64 is exact below 2^53; float64 -> float64 is a no-op
+    if _is_float_dtype(new) and jnp.dtype(new) != jnp.float64:
+        raise LiftError(f"ivjax.lift: conversion to {new} rounds; compute in float64")
+    return _bind(eqn, [x])
+
+
+# --- comparisons and logic ---------------------------------------------------------
+
+
+def _cmp(kind):
+    def rule(eqn, invals):
+        a, b = invals
+        if isinstance(a, (BoolInterval, IntInterval)) or isinstance(b, (BoolInterval, IntInterval)):
+            a, b = _to_iv(a), _to_iv(b)
+        a, b = ivm._broadcast(_to_iv(a), _to_iv(b))
+        if kind == "lt":
+            return [BoolInterval(a.hi < b.lo, a.lo < b.hi)]
+        if kind == "le":
+            return [BoolInterval(a.hi <= b.lo, a.lo <= b.hi)]
+        if kind == "gt":
+            return [BoolInterval(a.lo > b.hi, a.hi > b.lo)]
+        if kind == "ge":
+            return [BoolInterval(a.lo >= b.hi, a.hi >= b.lo)]
+        same = (a.lo == a.hi) & (b.lo == b.hi) & (a.lo == b.lo)
+        overlap = ~ivm.disjoint(a, b)
+        if kind == "eq":
+            return [BoolInterval(same, overlap)]
+        return [BoolInterval(~overlap, ~same)]  # ne
+
+    return rule
+
+
+for _k in ("lt", "le", "gt", "ge", "eq", "ne"):
+    rules.definterval(_k)(_cmp(_k))
+
+
+def _as_bool_iv(v) -> BoolInterval:
+    if isinstance(v, BoolInterval):
+        return v
+    v = jnp.asarray(v)
+    return BoolInterval(v, v)
+
+
+@rules.definterval("not")
+def _not_rule(eqn, invals):
+    b = invals[0]
+    if isinstance(b, BoolInterval):
+        return [BoolInterval(~b.possible, ~b.certain)]
+    raise LiftError("ivjax.lift: 'not' on uncertain integers is not supported")
+
+
+@rules.definterval("and")
+def _and_rule(eqn, invals):
+    a, b = (_as_bool_iv(v) for v in invals)
+    return [BoolInterval(a.certain & b.certain, a.possible & b.possible)]
+
+
+@rules.definterval("or")
+def _or_rule(eqn, invals):
+    a, b = (_as_bool_iv(v) for v in invals)
+    return [BoolInterval(a.certain | b.certain, a.possible | b.possible)]
+
+
+def _hull_values(vals):
+    out = _to_iv(vals[0])
+    for v in vals[1:]:
+        out = ivm.hull(out, _to_iv(v))
+    return out
+
+
+def _select_by_range(lo_idx, hi_idx, cases):
+    """Hull of ``cases[j]`` over the (elementwise) index range ``[lo_idx, hi_idx]``."""
+    cases = [_to_iv(c) for c in cases]
+    cases = ivm._broadcast(*cases)
+    shape = cases[0].shape
+    lo_idx = jnp.broadcast_to(lo_idx, shape)
+    hi_idx = jnp.broadcast_to(hi_idx, shape)
+    lo = jnp.full(shape, INF)
+    hi = jnp.full(shape, -INF)
+    for j, c in enumerate(cases):
+        take = (lo_idx <= j) & (j <= hi_idx)
+        lo = jnp.where(take, jnp.minimum(lo, c.lo), lo)
+        hi = jnp.where(take, jnp.maximum(hi, c.hi), hi)
+    return Interval._raw(lo, hi)
+
+
+@rules.definterval("select_n")
+def _select_n_rule(eqn, invals):
+    pred, *cases = invals
+    if _is_point(pred):
+        if all(_is_point(c) for c in cases):
+            return _bind(eqn, invals)
+        if any(isinstance(c, (BoolInterval, IntInterval)) for c in cases):
+            raise LiftError("ivjax.lift: select_n over uncertain booleans/integers is not supported")
+        cs = ivm._broadcast(*[_to_iv(c) for c in cases])
+        lo = lax.select_n(pred, *[c.lo for c in cs])
+        hi = lax.select_n(pred, *[c.hi for c in cs])
+        return [Interval._raw(lo, hi)]
+    if isinstance(pred, BoolInterval):
+        lo_idx = pred.certain.astype(jnp.int32)
+        hi_idx = pred.possible.astype(jnp.int32)
+    else:
+        lo_idx, hi_idx = pred.lo, pred.hi
+    if all(isinstance(c, BoolInterval) or (_is_point(c) and jnp.result_type(c) == jnp.bool_) for c in cases):
+        bs = [_as_bool_iv(c) for c in cases]
+        cert = jnp.ones(jnp.shape(lo_idx), bool)
+        poss = jnp.zeros(jnp.shape(lo_idx), bool)
+        for j, b in enumerate(bs):
+            take = (lo_idx <= j) & (j <= hi_idx)
+            cert = cert & (~take | b.certain)
+            poss = poss | (take & b.possible)
+        return [BoolInterval(cert, poss)]
+    return [_select_by_range(lo_idx, hi_idx, cases)]
+
+
+# --- higher-order primitives -----------------------------------------------------------
+
+
+def _closed(j):
+    return j if hasattr(j, "consts") else jax.extend.core.ClosedJaxpr(j, ())
+
+
+@rules.definterval("pjit", "jit", "closed_call", "core_call", "remat", "checkpoint")
+def _call_rule(eqn, invals):
+    j = eqn.params.get("jaxpr", eqn.params.get("call_jaxpr"))
+    return _eval_closed(_closed(j), *invals)
+
+
+@rules.definterval("custom_jvp_call")
+def _custom_jvp_rule(eqn, invals):
+    return _eval_closed(_closed(eqn.params["call_jaxpr"]), *invals)
+
+
+@rules.definterval("custom_vjp_call", "custom_vjp_call_jaxpr")
+def _custom_vjp_rule(eqn, invals):
+    j = eqn.params.get("call_jaxpr", eqn.params.get("fun_jaxpr"))
+    return _eval_closed(_closed(j), *invals)
+
+
+@rules.definterval("cond")
+def _cond_rule(eqn, invals):
+    idx, *ops = invals
+    branches = eqn.params["branches"]
+    outs = [_eval_closed(b, *ops) for b in branches]
+    nb = len(branches)
+    if _is_point(idx):
+        lo_idx = hi_idx = jnp.clip(idx, 0, nb - 1)
+    elif isinstance(idx, BoolInterval):
+        lo_idx, hi_idx = idx.certain.astype(jnp.int32), idx.possible.astype(jnp.int32)
+    else:
+        lo_idx, hi_idx = jnp.clip(idx.lo, 0, nb - 1), jnp.clip(idx.hi, 0, nb - 1)
+    results = []
+    for k in range(len(outs[0])):
+        vals = [o[k] for o in outs]
+        if all(_is_point(v) for v in vals) and _is_point(idx):
+            results.append(lax.select_n(lo_idx, *vals) if nb > 1 else vals[0])
+        else:
+            results.append(_select_by_range(lo_idx, hi_idx, vals))
+    return results
+
+
+@rules.definterval("while", "scan")
+def _loop_rule(eqn, invals):
+    if all(_is_point(v) for v in invals) and not any(
+        _is_float_dtype(v.aval.dtype) for v in list(eqn.invars) + list(eqn.outvars)
+    ):
+        return _bind(eqn, invals)
+    raise LiftError(
+        f"ivjax.lift: '{eqn.primitive.name}' loops over interval values are not supported; "
+        "unroll the loop in Python (its trip count is static) or lift the loop body instead"
+    )
+
+
+del _name, _k

@@ -1,0 +1,740 @@
+r"""Validated integration of ``x' = f(x, *args)`` by interval Taylor series (chapter III).
+
+One step from ``t_j`` to ``t_j + h`` with order ``k`` (DESIGN §5):
+
+1. **A priori enclosure** ``[x~] ⊇ x([t_j, t_j + h])`` for every start in
+   ``[x_j]``: the Picard–Lindelöf operator test
+   ``[x_j] + [0, h] f([x~]) ⊆ [x~]`` (the report's ``h f([x~])`` is wrong:
+   for ``x' = 1``, ``x_j = 0``, ``h = 1`` it accepts ``[1, 1]``), iterated a
+   bounded number of times from ``[x_j] + [0,h] f([x_j])`` with relative and
+   absolute inflation. On failure the step is halved (never past the next
+   output time); below ``min_step`` integration of that box stops with a
+   failure status and :func:`integrate` raises :class:`EnclosureError`
+   saying when, for which box and why.
+2. **Point part and remainder**:
+   ``[v] = x̂ + Σ_{1<=i<k} h^i x[i](x̂) + h^k x[k]([x~])`` with ``x̂ = mid([x_j])``
+   (coefficients at the degenerate box, so rounding is enclosed).
+3. **Mean-value (direct) step** (Alg. III.2): ``[S] = I + Σ_{1<=i<k} h^i J(x[i], [x_j])``,
+   ``[x_{j+1}] = [v] + [S]([x_j] - x̂)``; the Jacobians ``J = ∂x[i]/∂x(0)`` over
+   ``[x_j]`` are forward-mode tangents through the series interpreter
+   (:func:`ivjax.taylor.taylor_coefficients` with ``jacobians=True``).
+4. **Lohner step** (Alg. III.3): the set is ``x̂_j + A_j [r_j]``;
+   ``[x_{j+1}] = [v] + ([S] A_j)[r_j]``, ``x̂_{j+1} = mid([v])``,
+   ``A_{j+1} = mid([S] A_j)`` (``"parallelepiped"``) or the Q factor of it
+   with columns sorted by length (``"qr"``, Lohner's choice), and
+   ``[r_{j+1}] = ([B][S]A_j)[r_j] + [B]([v] - x̂_{j+1})`` with ``[B]`` a
+   verified enclosure of ``A_{j+1}^{-1}`` (:func:`ivjax.linalg.verified_inverse`).
+5. **Doubleton** (``"doubleton"``, the C⁰ Lohner set of CAPD): the set is
+   ``x̂_j + C_j [r_0] + B_j [r_j]`` where the initial box ``[r_0]`` is never
+   re-wrapped: ``C_{j+1} = mid([S] C_j)`` carries it exactly (its hull is the
+   hull of a parallelepiped, computed without loss) and ``([S] C_j - C_{j+1})[r_0]``
+   joins the local errors, which live in a QR-controlled ``B_j [r_j]``. On small
+   boxes this follows the true hull closely for long times.
+6. **Naive box method** (``"box"``): ``Σ_{i<k} h^i x[i]([x_j]) + h^k x[k]([x~])``
+   on boxes only: it shows the wrapping effect of §III.3.2.
+
+Structure. :class:`IntegratorConfig` is a frozen, validated, hashable set of
+options (also the compile-cache key). :func:`integrate_boxes` is the pure,
+batched core: a leading batch axis of boxes, usable under ``jit``, ``vmap``
+and sharding, with a status per box instead of exceptions (time grids are
+checked there too, so a traced ``t`` that is not strictly monotone gives
+``INVALID_TIME_GRID``, never a silent answer). :func:`integrate` is the host
+wrapper: it normalises the arguments, caches one compiled kernel per
+configuration and raises on failures.
+
+Uncertain parameters (an :class:`Interval` ``p``) enter as extra states with
+``p' = 0`` (Remark III.2); point parameters and per-interval inputs ``u`` as
+exact constants. Decreasing ``t`` integrates ``s = -t`` with right-hand side
+``-f``: the sign is a runtime value, so the same kernel runs both directions.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from . import elementary as el
+from . import interval as ivm
+from .interval import Interval, as_interval, entire, hull, mid, subset
+from .lift import lift
+from .linalg import matmul, matvec, verified_inverse
+from .taylor import taylor_coefficients
+
+__all__ = [
+    "integrate",
+    "integrate_boxes",
+    "IntegratorConfig",
+    "ODEResult",
+    "EnclosureError",
+    "a_priori_enclosure",
+    "taylor_step_parts",
+    "mean_value_step",
+    "lohner_step",
+    "doubleton_step",
+    "box_step",
+    "high_order_enclosure",
+    "OK",
+    "ENCLOSURE_FAILED",
+    "INVALID_TIME_GRID",
+    "STATUS_MESSAGES",
+    "METHODS",
+]
+
+OK, ENCLOSURE_FAILED, INVALID_TIME_GRID = 0, 1, 2
+STATUS_MESSAGES = {
+    OK: "ok",
+    ENCLOSURE_FAILED: "no a priori enclosure above min_step (or max_substeps reached)",
+    INVALID_TIME_GRID: "the time grid is not finite and strictly monotone",
+}
+METHODS = ("doubleton", "hybrid", "qr", "parallelepiped", "mean_value", "box")
+
+
+from .errors import EnclosureError  # noqa: E402  (re-exported here, where it is raised)
+
+
+@dataclass(frozen=True)
+class IntegratorConfig:
+    """Options of the validated integrator, checked once (hashable: the compile-cache key).
+
+    Attributes:
+        order: Taylor order ``k >= 1``.
+        method: one of :data:`METHODS` (see the module doc).
+        enclosure: ``"first_order"`` (``[x] + [0,h] f([x~]) ⊆ [x~]``) or
+            ``"taylor"`` (high-order test: longer steps, more work per try).
+        min_step: below this step without an a priori enclosure, fail.
+        max_substeps: sub-steps (tries included) allowed inside one output interval.
+        iterations: inflation iterations of the a priori enclosure test.
+        remainder_tol: step-size control: a step whose Lagrange remainder is wider
+            than ``remainder_tol`` times the new box is retried with half the step,
+            at most ``accuracy_halvings`` times per output interval (``inf``: never).
+        accuracy_halvings: the most halvings the step control may make (the
+            shortest step it asks for is ``dt / 2**accuracy_halvings``).
+    """
+
+    order: int = 8
+    method: str = "doubleton"
+    enclosure: str = "first_order"
+    min_step: float = 1e-8
+    max_substeps: int = 64
+    iterations: int = 8
+    remainder_tol: float = 1e-3
+    accuracy_halvings: int = 3
+
+    def __post_init__(self):
+        def check(ok, msg):
+            if not ok:
+                raise ValueError(f"ivjax.IntegratorConfig: {msg}")
+
+        check(
+            isinstance(self.order, (int, np.integer)) and not isinstance(self.order, bool) and self.order >= 1,
+            f"order must be an integer >= 1, got {self.order!r}",
+        )
+        check(self.method in METHODS, f"method must be one of {METHODS}, got {self.method!r}")
+        check(
+            self.enclosure in ("first_order", "taylor"),
+            f"enclosure must be 'first_order' or 'taylor', got {self.enclosure!r}",
+        )
+        check(
+            isinstance(self.min_step, (int, float)) and np.isfinite(self.min_step) and self.min_step > 0,
+            f"min_step must be a finite number > 0, got {self.min_step!r}",
+        )
+        check(
+            isinstance(self.remainder_tol, (int, float)) and self.remainder_tol > 0,
+            f"remainder_tol must be a number > 0 (inf disables the step control), got {self.remainder_tol!r}",
+        )
+        for name in ("max_substeps", "iterations", "accuracy_halvings"):
+            v = getattr(self, name)
+            check(
+                isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1,
+                f"{name} must be an integer >= 1, got {v!r}",
+            )
+        object.__setattr__(self, "order", int(self.order))
+        object.__setattr__(self, "min_step", float(self.min_step))
+        object.__setattr__(self, "max_substeps", int(self.max_substeps))
+        object.__setattr__(self, "iterations", int(self.iterations))
+        object.__setattr__(self, "remainder_tol", float(self.remainder_tol))
+        object.__setattr__(self, "accuracy_halvings", int(self.accuracy_halvings))
+
+
+def _zero_to(h):
+    """The interval ``[0, h]`` (``h >= 0``)."""
+    return Interval._raw(jnp.zeros_like(h), h)
+
+
+def a_priori_enclosure(
+    F: Callable, x: Interval, h, *, iterations: int = 8, rel: float = 0.1, abs_: float = 1e-9, operator: bool = False
+):
+    """A box ``[x~]`` containing every solution from ``[x]`` over ``[0, h]``, and success flag.
+
+    ``F`` is an inclusion function of ``f`` (box -> box); the test is
+    ``[x] + [0, h] F([x~]) ⊆ [x~]``. With ``operator=True``, ``F`` is the
+    whole operator (``[x~] -> enclosure``), as in :func:`high_order_enclosure`.
+    Returns ``(enclosure, ok)``; ``ok`` false means no enclosure was proved.
+    """
+    t = _zero_to(h)
+    apply = F if operator else (lambda b: ivm.add_fast(x, ivm.mul_fast(t, F(b))))
+    first = apply(x)
+
+    def inflate(b):
+        w = b.hi - b.lo
+        d = rel * w + abs_ + rel * 1e-3 * jnp.maximum(jnp.abs(b.lo), jnp.abs(b.hi))
+        return Interval._raw(b.lo - d, b.hi + d)
+
+    def body(carry):
+        k, cand, _, _ = carry
+        trial = inflate(cand)
+        img = apply(trial)
+        ok = jnp.all(subset(img, trial)) & jnp.all(jnp.isfinite(img.lo) & jnp.isfinite(img.hi))
+        return k + 1, hull(img, cand), ok, img
+
+    # stop at the first proved enclosure (under vmap: once every box has one)
+    _, _, found, enc = lax.while_loop(lambda c: (c[0] < iterations) & ~c[2], body, (0, first, jnp.array(False), first))
+    return enc, found
+
+
+def high_order_enclosure(
+    f: Callable, x: Interval, h, order: int, args, *, iterations: int = 8, rel: float = 0.1, abs_: float = 1e-9
+):
+    """The high-order a priori test (DESIGN §5):
+    ``[x_j] + Σ_{1<=i<k} [0,h]^i x[i]([x_j]) + [0,h]^k x[k]([x~]) ⊆ [x~]``.
+
+    It proves an enclosure for much longer steps than the first-order test
+    (the unknown enters only through the ``k``-th coefficient). Returns
+    ``(enclosure, ok)`` like :func:`a_priori_enclosure`.
+    """
+    t = _zero_to(h)
+    c = taylor_coefficients(f, x, order - 1, *args)
+    poly = _poly_in_h(c, t, order - 1)  # Σ_{i<k} [0,h]^i x[i]([x_j]), includes [x_j]
+    tk = el.pown(t, order)
+
+    def op(b):
+        return ivm.add_fast(poly, ivm.mul_fast(tk, taylor_coefficients(f, b, order, *args)[order]))
+
+    return a_priori_enclosure(op, x, h, iterations=iterations, rel=rel, abs_=abs_, operator=True)
+
+
+def _poly_in_h(coeffs: Interval, h, upto: int) -> Interval:
+    """``Σ_{i<=upto} h^i c_i`` by Horner in interval arithmetic (rows of ``coeffs``)."""
+    acc = coeffs[upto]
+    for i in range(upto - 1, -1, -1):
+        acc = ivm.add_fast(coeffs[i], ivm.mul_fast(h, acc))
+    return acc
+
+
+def _coefficients_pair(f, a: Interval, b: Interval, order: int, args):
+    """Taylor coefficients ``0..order`` over two boxes in one (vmapped) interpreter run:
+    one program instead of two, which matters for compile time."""
+    both = Interval._raw(jnp.stack([a.lo, b.lo]), jnp.stack([a.hi, b.hi]))
+    c = jax.vmap(lambda z: taylor_coefficients(f, z, order, *args))(both)
+    return c[0], c[1]
+
+
+def taylor_step_parts(f: Callable, x: Interval, enc: Interval, h, order: int, args, center=None):
+    """``([v], [S], x̂, [rem])`` of one step (see module doc; ``[rem] = h^k x[k]([x~])``
+    is the Lagrange remainder); ``center`` (default ``mid([x])``) must lie in ``[x]``."""
+    xh = mid(x) if center is None else center
+    pt, re = _coefficients_pair(f, Interval._raw(xh, xh), enc, order, args)
+    rem = ivm.mul_fast(el.pown(as_interval(h), order), re[order])
+    v = ivm.add_fast(_poly_in_h(pt, h, order - 1), rem)
+    _, J = taylor_coefficients(f, x, order - 1, *args, jacobians=True)
+    acc = J[order - 1]
+    for i in range(order - 2, -1, -1):
+        acc = ivm.add_fast(J[i], ivm.mul_fast(h, acc))
+    return v, acc, xh, rem
+
+
+def box_step(f, x: Interval, enc: Interval, h, order: int, args):
+    """Naive step on boxes: Taylor polynomial over ``[x_j]`` plus remainder (wraps).
+    Returns ``(box, remainder)``."""
+    c, re = _coefficients_pair(f, x, enc, order, args)
+    rem = ivm.mul_fast(el.pown(as_interval(h), order), re[order])
+    return ivm.add_fast(_poly_in_h(c, h, order - 1), rem), rem
+
+
+def mean_value_step(f, x: Interval, enc: Interval, h, order: int, args):
+    """Direct method (Alg. III.2): ``[v] + [S]([x_j] - x̂)``. Returns ``(box, remainder)``."""
+    v, S, xh, rem = taylor_step_parts(f, x, enc, h, order, args)
+    return ivm.add_fast(v, matvec(S, ivm.sub_fast(x, xh))), rem
+
+
+def _sorted_qr(M: jnp.ndarray, r_width: jnp.ndarray) -> jnp.ndarray:
+    """Q of ``M`` with columns taken longest first, the length of column ``i``
+    being that of the parallelepiped's edge ``M[:, i] w([r_i])`` (Lohner's pivoting)."""
+    order = jnp.argsort(-jnp.linalg.norm(M * r_width[None, :], axis=0))
+    Q, _ = jnp.linalg.qr(M[:, order])
+    return Q
+
+
+WRAPPINGS = {"qr": ("qr",), "parallelepiped": ("parallelepiped",), "hybrid": ("qr", "parallelepiped")}
+
+
+def _rewrap(SA: Interval, r: Interval, vk: Interval, kind: str):
+    """New Lohner set ``(x̂, A, [r])`` enclosing ``[vk] + ([S]A)[r]``."""
+    xh_new = mid(vk)
+    A_mid = mid(SA)
+    A_new = A_mid if kind == "parallelepiped" else _sorted_qr(A_mid, r.hi - r.lo)
+    B = verified_inverse(A_new)
+    r_new = ivm.add_fast(matvec(matmul(B, SA), r), matvec(B, ivm.sub_fast(vk, xh_new)))
+    return xh_new, A_new, r_new
+
+
+def lohner_step(f, state, enc: Interval, h, order: int, args, wrapping: str = "qr"):
+    """Extended mean-value step (Alg. III.3).
+
+    ``state = (reps, [x])`` where ``reps`` is a tuple of Lohner sets
+    ``(x̂, A, [r])``, one per wrapping control in ``WRAPPINGS[wrapping]``
+    (``"hybrid"`` carries a QR and a parallelepiped set side by side), and
+    ``[x]`` the box enclosing their intersection. The Taylor parts are
+    computed once, at ``c = mid([x])``: ``x(h; x̂ + A r) ∈ [v] + [S](x̂ - c) + ([S] A)[r]``
+    by the mean-value theorem on ``[x]`` (which contains ``x̂ + A r``).
+    Returns ``(new state, remainder)``.
+    """
+    reps, x = state
+    v, S, c, rem = taylor_step_parts(f, x, enc, h, order, args)
+    new_reps, box = [], None
+    for (xh, A, r), kind in zip(reps, WRAPPINGS[wrapping]):
+        vk = ivm.add_fast(v, matvec(S, ivm.sub_fast(xh, c)))
+        SA = matmul(S, A)
+        x_new = ivm.add_fast(vk, matvec(SA, r))
+        new_reps.append(_rewrap(SA, r, vk, kind))
+        box = x_new if box is None else ivm.intersect(box, x_new)
+    return (tuple(new_reps), box), rem
+
+
+def doubleton_step(f, state, enc: Interval, h, order: int, args):
+    """One step of the doubleton set ``x̂ + C [r0] + B [r]`` (module doc, item 5).
+
+    ``state = ((x̂, C, [r0], B, [r]), [x])``. With ``[v], [S]`` at ``c = mid([x])``:
+    ``x(h) ∈ [q] + C' [r0] + ([S]B)[r]``, ``C' = mid([S]C)``,
+    ``[q] = [v] + [S](x̂ - c) + ([S]C - C')[r0]``; then ``([S]B)[r] + [q]`` is
+    re-wrapped by QR into ``x̂' + B'[r']``. The box is that direct sum.
+    Returns ``(new state, remainder)``.
+    """
+    (xh, C, r0, Bm, r), x = state
+    v, S, c, rem = taylor_step_parts(f, x, enc, h, order, args)
+    SC = matmul(S, C)
+    C_new = mid(SC)
+    q = ivm.add_fast(ivm.add_fast(v, matvec(S, ivm.sub_fast(xh, c))), matvec(ivm.sub_fast(SC, C_new), r0))
+    SB = matmul(S, Bm)
+    box = ivm.add_fast(ivm.add_fast(q, matvec(C_new, r0)), matvec(SB, r))
+    xh_new, B_new, r_new = _rewrap(SB, r, q, "qr")
+    return ((xh_new, C_new, r0, B_new, r_new), box), rem
+
+
+@jax.tree_util.register_pytree_node_class
+@dataclass
+class ODEResult:
+    """Result of :func:`integrate` / :func:`integrate_boxes` (a pytree).
+
+    Attributes:
+        t: output times ``(T,)``.
+        boxes: enclosures of the states at ``t``, ``Interval (T, n)`` (or ``(B, T, n)``);
+            the whole line ``[-inf, inf]`` from the first output a failed box did not reach.
+        tube: a priori enclosures over each output interval, ``Interval (T-1, n)``
+            (the whole line where not proved).
+        status: ``OK`` (0), ``ENCLOSURE_FAILED`` (1) or ``INVALID_TIME_GRID`` (2) per box
+            (:data:`STATUS_MESSAGES`).
+        fail_time: time at which integration of a failed box stopped (``nan`` if ok).
+        steps: number of Taylor steps tried.
+    """
+
+    t: jnp.ndarray
+    boxes: Interval
+    tube: Interval
+    status: jnp.ndarray
+    fail_time: jnp.ndarray
+    steps: jnp.ndarray
+
+    def tree_flatten(self):
+        return (self.t, self.boxes, self.tube, self.status, self.fail_time, self.steps), None
+
+    def __repr__(self):
+        if isinstance(self.status, jax.core.Tracer):
+            return f"ODEResult(traced, boxes {self.boxes.shape})"
+        st = np.atleast_1d(np.asarray(self.status))
+        w = np.asarray(self.boxes.hi) - np.asarray(self.boxes.lo)
+        ok = int(np.sum(st == OK))
+        final = w[..., -1, :] if w.ndim >= 2 else w
+        return (
+            f"ODEResult({np.asarray(self.t).size} times, boxes {tuple(self.boxes.shape)}, "
+            f"{ok}/{st.size} ok, max final width {np.max(final):.3g}, steps {int(np.sum(self.steps))})"
+        )
+
+    @classmethod
+    def tree_unflatten(cls, aux, ch):
+        return cls(*ch)
+
+
+def _initial_state(x0: Interval, method: str):
+    n = x0.shape[-1]
+    xh = mid(x0)
+    eye = jnp.eye(n)
+    zero = Interval._raw(jnp.zeros(n), jnp.zeros(n))
+    if method == "doubleton":
+        return ((xh, eye, ivm.sub_fast(x0, xh), eye, zero), x0)
+    if method in WRAPPINGS:
+        rep = (xh, eye, ivm.sub_fast(x0, xh))
+        return (tuple(rep for _ in WRAPPINGS[method]), x0)
+    return ((), x0)
+
+
+def _advance(rhs, F, state, h, args, cfg: IntegratorConfig):
+    """One Taylor step of length ``h`` from ``state``: ``(new state, [x~], proved, accurate)``.
+
+    ``accurate`` is the step-size control: the Lagrange remainder ``h^k x[k]([x~])``
+    is at most ``remainder_tol`` times the width of the new box (componentwise);
+    where it is not, a shorter step gives a tighter enclosure (the remainder
+    shrinks like ``h^k``, the rest like ``h``)."""
+    x = state[1]
+    if cfg.enclosure == "taylor":
+        enc, ok = high_order_enclosure(rhs, x, h, cfg.order, args, iterations=cfg.iterations)
+    else:
+        enc, ok = a_priori_enclosure(lambda b: F(b, *args), x, h, iterations=cfg.iterations)
+    if cfg.method in ("box", "mean_value"):
+        step = box_step if cfg.method == "box" else mean_value_step
+        box, rem = step(rhs, x, enc, h, cfg.order, args)
+        new = (state[0], box)
+    elif cfg.method == "doubleton":
+        new, rem = doubleton_step(rhs, state, enc, h, cfg.order, args)
+    else:
+        new, rem = lohner_step(rhs, state, enc, h, cfg.order, args, wrapping=cfg.method)
+    w_new = new[1].hi - new[1].lo
+    accurate = jnp.all((rem.hi - rem.lo) <= cfg.remainder_tol * w_new)
+    # the bulk kernels are rigorous for finite operands only: a non-finite bound anywhere
+    # in the step reaches the new box (NaN and inf propagate), and such a step is not proved
+    finite = jnp.all(jnp.isfinite(new[1].lo) & jnp.isfinite(new[1].hi))
+    return new, enc, ok & finite, accurate
+
+
+def _output_interval(rhs, F, cfg: IntegratorConfig, carry, t0, dt, args):
+    """Integrate one box across one output interval ``[t0, t0 + dt]`` with step halving."""
+    state, status, fail_t, steps = carry
+    n = state[1].shape[-1]
+
+    def cond(c):
+        st, remaining, h_try, stat, nsub, tube, _ = c
+        return (remaining > 0) & (stat == OK) & (nsub < cfg.max_substeps)
+
+    def body(c):
+        st, remaining, h_try, stat, nsub, tube, ft = c
+        h = jnp.minimum(h_try, remaining)
+        new, enc, proved, accurate = _advance(rhs, F, st, h, args, cfg)
+        # an inaccurate step is retried shorter, at most accuracy_halvings times per interval
+        ok = proved & (accurate | (h <= dt * 0.5**cfg.accuracy_halvings))
+        st2 = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, st)
+        tube2 = Interval._raw(
+            jnp.where(ok, jnp.minimum(tube.lo, enc.lo), tube.lo), jnp.where(ok, jnp.maximum(tube.hi, enc.hi), tube.hi)
+        )
+        remaining2 = jnp.where(ok, jnp.where(h >= remaining, 0.0, remaining - h), remaining)
+        h_next = jnp.where(ok, h_try, h * 0.5)
+        failed = ~proved & (h * 0.5 < cfg.min_step)
+        time_now = t0 + (dt - remaining)
+        return (
+            st2,
+            remaining2,
+            h_next,
+            jnp.where(failed, ENCLOSURE_FAILED, stat),
+            nsub + 1,
+            tube2,
+            jnp.where(failed, time_now, ft),
+        )
+
+    empty_tube = Interval._raw(jnp.full((n,), jnp.inf), jnp.full((n,), -jnp.inf))
+    c0 = (state, dt, dt, status, jnp.array(0), empty_tube, fail_t)
+    st, remaining, _, stat, nsub, tube, ft = lax.while_loop(cond, body, c0)
+    unfinished = (remaining > 0) & (stat == OK)
+    ft = jnp.where(unfinished, t0 + (dt - remaining), ft)
+    stat = jnp.where(unfinished, ENCLOSURE_FAILED, stat)
+    bad = stat != OK
+    whole = entire((n,))
+    box = ivm.where(bad, whole, st[1])
+    tube = ivm.where(bad, whole, tube)
+    return (st, stat, ft, steps + nsub), (box, tube)
+
+
+def _integrate_one(rhs, cfg: IntegratorConfig, x0: Interval, s, sgn, consts, u):
+    """One box over the increasing grid ``s``; ``rhs(z, sgn, *consts, u_j)``."""
+    F = lift(rhs)
+    dts = jnp.diff(s)
+    valid = jnp.all(jnp.isfinite(s)) & jnp.all(dts > 0)
+    status0 = jnp.where(valid, OK, INVALID_TIME_GRID)
+    dts = jnp.where(valid, dts, 0.0)  # an invalid grid does no work
+
+    def body(carry, j):
+        args = (sgn,) + tuple(consts) + ((u[j],) if u is not None else ())
+        return _output_interval(rhs, F, cfg, carry, s[j], dts[j], args)
+
+    carry0 = (_initial_state(x0, cfg.method), status0, jnp.array(jnp.nan), jnp.array(0))
+    (_, status, fail_t, steps), (boxes, tubes) = lax.scan(body, carry0, jnp.arange(dts.shape[0]))
+    first = ivm.where(valid, x0, entire(x0.shape))
+    boxes = Interval._raw(jnp.concatenate([first.lo[None], boxes.lo]), jnp.concatenate([first.hi[None], boxes.hi]))
+    tubes = ivm.where(valid, tubes, entire(tubes.shape))
+    return boxes, tubes, status, fail_t, steps
+
+
+def _normalised_rhs(f: Callable, n: int, uncertain_p: bool) -> Callable:
+    """``rhs(z, sgn, *consts) = sgn · f(...)``: ``z = (x, p)`` with ``p' = 0`` for
+    uncertain parameters (Remark III.2); ``consts`` are the point parameters and the
+    current input row, passed through to ``f``."""
+    if uncertain_p:
+
+        def base(z, *rest):
+            x, q = z[:n], z[n:]
+            return jnp.concatenate([f(x, q, *rest), jnp.zeros_like(q)])
+    else:
+        base = f
+
+    def rhs(z, sgn, *rest):
+        return sgn * base(z, *rest)
+
+    return rhs
+
+
+def integrate_boxes(
+    f: Callable, x0: Interval, t, *, p=None, u=None, config: IntegratorConfig = IntegratorConfig()
+) -> ODEResult:
+    """The batched, jit-safe integration core: one compiled program for a whole batch.
+
+    Args:
+        f: right-hand side ``f(x)``, ``f(x, p)``, ``f(x, p, u)`` or (``p=None``)
+            ``f(x, u)``, written with ``jax.numpy``.
+        x0: initial boxes ``Interval (B, n)``.
+        t: output times ``(T,)`` (``T >= 2``), strictly increasing or strictly
+            decreasing (backward); checked at run time (``INVALID_TIME_GRID``).
+        p: ``None``; point parameters ``(m,)`` shared by the batch; or an
+            ``Interval`` ``(m,)`` / ``(B, m)`` of uncertain parameters (extra states).
+        u: ``None`` or piecewise-constant inputs ``(T-1, q)``, row ``j`` on ``[t_j, t_{j+1}]``.
+        config: :class:`IntegratorConfig` (static).
+
+    Returns:
+        :class:`ODEResult` with ``boxes (B, T, n)``, ``tube (B, T-1, n)`` and
+        ``status``, ``fail_time``, ``steps`` of shape ``(B,)``. Nothing is
+        raised for failures: check ``status``.
+
+    Pure and traceable: call it inside ``jax.jit`` (``f`` and ``config`` static),
+    ``vmap`` it, or shard ``x0`` over devices along the batch axis.
+    """
+    x0 = as_interval(x0)
+    B, n = x0.shape
+    t = jnp.asarray(t, jnp.float64)
+    uncertain_p = isinstance(p, Interval)
+    consts = ()
+    if uncertain_p:
+        pe = ivm._broadcast(p, Interval._raw(jnp.zeros((B,) + p.shape[-1:]), jnp.zeros((B,) + p.shape[-1:])))[0]
+        x0 = Interval._raw(jnp.concatenate([x0.lo, pe.lo], -1), jnp.concatenate([x0.hi, pe.hi], -1))
+    elif p is not None:
+        consts = (jnp.asarray(p, jnp.float64),)
+    uu = None if u is None else jnp.asarray(u, jnp.float64)
+    if uu is not None and (uu.ndim != 2 or uu.shape[0] != t.shape[0] - 1):  # static shapes: checked under jit too
+        raise ValueError(
+            f"ivjax.integrate_boxes: u needs one row per time interval, shape ({t.shape[0] - 1}, q); "
+            f"got shape {uu.shape}"
+        )
+    rhs = _normalised_rhs(f, n, uncertain_p)
+    sgn = jnp.where(t[-1] < t[0], -1.0, 1.0)
+    s = sgn * t
+
+    def one(b):
+        return _integrate_one(rhs, config, b, s, sgn, consts, uu)
+
+    boxes, tubes, status, fail_t, steps = jax.vmap(one)(x0)
+    fail_t = sgn * fail_t
+    if uncertain_p:  # report the states; the parameter components are constant
+        boxes, tubes = boxes[..., :n], tubes[..., :n]
+    return ODEResult(t, boxes, tubes, status, fail_t, steps)
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled_core(f, config: IntegratorConfig, has_p: bool, uncertain_p: bool, has_u: bool):
+    """One jitted core per ``(f, config, argument kinds)``; bounded, so it keeps at most
+    32 right-hand sides alive."""
+
+    def run(x0, t, p, u):
+        return integrate_boxes(f, x0, t, p=p if has_p else None, u=u if has_u else None, config=config)
+
+    return jax.jit(run)
+
+
+def integrate(
+    f: Callable,
+    x0,
+    t,
+    *,
+    p=None,
+    u=None,
+    order: int = 8,
+    method: str = "doubleton",
+    min_step: float = 1e-8,
+    max_substeps: int = 64,
+    iterations: int = 8,
+    enclosure: str = "first_order",
+    raise_on_failure: bool = True,
+) -> ODEResult:
+    """Guaranteed enclosures of the solutions of ``x' = f(x[, p][, u])`` from a box.
+
+    Args:
+        f: right-hand side, ``f(x)``, ``f(x, p)`` or ``f(x, p, u)`` with
+            ``jax.numpy`` (``p=None`` with inputs: ``f(x, u)``).
+        x0: initial box ``Interval (n,)`` or a batch ``(B, n)``.
+        t: output times ``(T,)``, increasing or decreasing (backward), any spacing.
+        p: parameters: an array (exact) or an ``Interval`` (uncertain: extra
+            states with ``p' = 0``).
+        u: piecewise-constant inputs ``(T-1, m)``: ``u[j]`` holds on ``[t_j, t_{j+1}]``.
+        order: Taylor order ``k``.
+        method: ``"doubleton"`` (default: the initial box carried by an exact
+            point matrix, local errors by QR; tightest on small boxes),
+            ``"hybrid"`` (Lohner's QR set and the parallelepiped set side by
+            side, their boxes intersected), ``"qr"`` (Lohner with QR),
+            ``"parallelepiped"``, ``"mean_value"`` or ``"box"`` (naive, wraps).
+        min_step: below this step without an a priori enclosure, fail.
+        enclosure: ``"first_order"`` (``[x] + [0,h] f([x~]) ⊆ [x~]``) or
+            ``"taylor"`` (the high-order test: longer steps, more work per try).
+        max_substeps: sub-steps allowed inside one output interval.
+        raise_on_failure: raise :class:`EnclosureError` (or ``ValueError`` for an
+            invalid time grid) when the result is concrete; else only flag it in
+            ``status`` (the boxes after a failure are the whole line).
+
+    Returns:
+        :class:`ODEResult`: ``boxes`` ``(T, n)`` (or ``(B, T, n)``) enclosing every solution
+        from ``x0`` at each output time, ``tube`` the a priori enclosures over each output
+        interval, and ``status``, ``fail_time``, ``steps``.
+
+    Raises:
+        ValueError: malformed arguments (naming the argument), before compiling.
+        EnclosureError: no enclosure could be proved (says when, for which box and why).
+
+    Example::
+
+        rot = lambda x: jnp.stack([x[1], -x[0]])
+        res = iv.integrate(rot, iv.Interval(jnp.array([-.1, .9]), jnp.array([.1, 1.1])),
+                           jnp.linspace(0, 2 * jnp.pi, 41))
+        res.boxes[-1]          # encloses the rotated box, width 0.2 (no wrapping)
+
+    The first call for a new ``f`` compiles the integrator (10–90 s, a notice is printed
+    to stderr); later calls with the same ``f`` and options reuse it. Under ``jax.jit``
+    nothing can be raised: read ``status``.
+    """
+    config = IntegratorConfig(
+        order=order,
+        method=method,
+        enclosure=enclosure,
+        min_step=min_step,
+        max_substeps=max_substeps,
+        iterations=iterations,
+    )
+    x0 = as_interval(x0)
+    t = jnp.asarray(t, dtype=jnp.float64)
+    if not isinstance(t, jax.core.Tracer):
+        tn = np.asarray(t)
+        d = np.diff(tn) if tn.ndim == 1 else np.zeros(0)
+        if tn.ndim != 1 or tn.size < 2 or not np.all(np.isfinite(tn)) or not (np.all(d > 0) or np.all(d < 0)):
+            raise ValueError(
+                "ivjax.integrate: t must be a 1-D array of at least 2 finite times, "
+                f"strictly increasing or strictly decreasing; got {tn!r}"
+            )
+    _check_arguments(f, x0, t, p, u)
+    single = x0.ndim == 1
+    xb = Interval._raw(x0.lo[None], x0.hi[None]) if single else x0
+    uu = None if u is None else jnp.asarray(u, jnp.float64)
+    pp = p if (p is None or isinstance(p, Interval)) else jnp.asarray(p, jnp.float64)
+    if isinstance(pp, Interval) and pp.ndim == 2 and single:
+        raise ValueError("ivjax.integrate: a batch of parameter boxes needs a batch of initial boxes")
+    run = cached_build(
+        _compiled_core, "ivjax.integrate", f, config, p is not None, isinstance(p, Interval), u is not None
+    )
+    res = run(xb, t, pp if p is not None else 0.0, uu if u is not None else 0.0)
+    if single:
+        res = jax.tree_util.tree_map(lambda a: a[0], res)
+        res.t = t
+    if raise_on_failure and not isinstance(res.status, jax.core.Tracer):
+        _raise_on_status(res, min_step)
+    return res
+
+
+def cached_build(builder, who: str, f, config: IntegratorConfig, *key):
+    """``builder(f, config, *key)`` from its ``lru_cache`` (built for this call only when
+    ``f`` is unhashable), with one line on stderr when a new validated integrator will be
+    compiled: that takes seconds to minutes and would otherwise look like a hang."""
+    misses = builder.cache_info().misses
+    try:
+        built = builder(f, config, *key)
+    except TypeError:  # an unhashable f
+        built, misses = builder.__wrapped__(f, config, *key), -1
+    if builder.cache_info().misses != misses:
+        name = getattr(f, "__qualname__", type(f).__name__)
+        print(
+            f"{who}: compiling the validated integrator for {name} (order {config.order}, {config.method}); "
+            "first call only, this takes 10-90 s",
+            file=sys.stderr,
+            flush=True,
+        )
+    return built
+
+
+def _check_arguments(f, x0: Interval, t, p, u) -> None:
+    """The checks of :func:`integrate` made before compiling (each names the argument)."""
+    who = "ivjax.integrate"
+    if x0.ndim not in (1, 2) or x0.shape[-1] == 0:
+        raise ValueError(f"{who}: x0 must be a box of shape (n,) or a batch (B, n); got shape {x0.shape}")
+    if not isinstance(x0.lo, jax.core.Tracer):
+        lo, hi = np.asarray(x0.lo), np.asarray(x0.hi)
+        if np.any(lo > hi):
+            raise ValueError(f"{who}: x0 is empty in components {np.argwhere(lo > hi).tolist()}")
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise ValueError(
+                f"{who}: x0 has infinite bounds in components "
+                f"{np.argwhere(~(np.isfinite(lo) & np.isfinite(hi))).tolist()}: an unbounded initial "
+                "set has no validated flow; give a bounded box"
+            )
+    n = x0.shape[-1]
+    if u is not None:
+        ushape = np.shape(u)
+        if len(ushape) != 2 or ushape[0] != t.shape[0] - 1:
+            raise ValueError(
+                f"{who}: u needs one row per time interval, shape ({t.shape[0] - 1}, q) for "
+                f"{t.shape[0]} output times; got shape {ushape}"
+            )
+    pshape = None if p is None else (p.shape[-1:] if isinstance(p, Interval) else np.shape(p))
+    check_rhs_shape(f, n, pshape, None if u is None else np.shape(u)[1:], who)
+
+
+def check_rhs_shape(f, n: int, p_shape, u_shape, who: str) -> None:
+    """``f(x[, p][, u])`` must accept ``x`` of shape ``(n,)`` and return shape ``(n,)``:
+    checked on shapes only (``jax.eval_shape``), before anything is compiled."""
+    args = [jax.ShapeDtypeStruct(tuple(sh), jnp.float64) for sh in (p_shape, u_shape) if sh is not None]
+    try:
+        out = jax.eval_shape(f, jax.ShapeDtypeStruct((n,), jnp.float64), *args)
+    except IndexError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - re-raised with what was tried
+        raise ValueError(
+            f"{who}: calling f(x{', p' if p_shape is not None else ''}"
+            f"{', u' if u_shape is not None else ''}) with x of shape ({n},) failed: {exc}"
+        ) from exc
+    if getattr(out, "shape", None) != (n,):
+        raise ValueError(
+            f"{who}: f must return an array of shape ({n},) like x0; got {getattr(out, 'shape', type(out).__name__)}"
+        )
+
+
+def _raise_on_status(res: ODEResult, min_step: float):
+    st = np.atleast_1d(np.asarray(res.status))
+    if np.all(st == OK):
+        return
+    k = int(np.nonzero(st != OK)[0][0])
+    if st[k] == INVALID_TIME_GRID:
+        raise ValueError(f"ivjax.integrate: {STATUS_MESSAGES[INVALID_TIME_GRID]} (t = {np.asarray(res.t)!r})")
+    ft = float(np.atleast_1d(np.asarray(res.fail_time))[k])
+    raise EnclosureError(
+        f"ivjax.integrate: no a priori enclosure at t = {ft:.6g} for box {k} "
+        f"({int(np.sum(st != OK))} of {st.size} boxes failed): the step fell below min_step={min_step:g} "
+        "or max_substeps was reached; the solution may blow up, or the system is too stiff for "
+        "this order/step (use more output times, a higher order, or smaller boxes)"
+    )

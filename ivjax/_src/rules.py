@@ -1,0 +1,158 @@
+"""The primitive table: one entry per JAX primitive, shared by the interval interpreter
+(:mod:`ivjax.lift`) and the series interpreter (:mod:`ivjax.taylor`).
+
+In the style of :mod:`jax.experimental.jet`, a rule and the kind of its primitive are
+registered in one line next to the rule's code, and both interpreters read the same
+entry:
+
+=====================  ============================================================
+registration           meaning
+=====================  ============================================================
+``definterval(p)``     ``rule(eqn, invals) -> outvals``: the natural interval
+                       extension of ``p`` (``lift``).
+``defexact(p)``        ``p`` is exact on points of any dtype (structure, comparisons,
+                       ``floor``...): on point inputs ``lift`` binds it as it is.
+``defcall(p)``         ``p`` calls a sub-jaxpr (``pjit``, ``custom_jvp_call``...):
+                       both interpreters inline it.
+``defcontrol(p)``      higher-order control flow (``cond``, ``while``, ``scan``):
+                       never bound on points, even integer ones, without its rule.
+``defjump(p)``         ``p``'s output can jump as a float input varies (``floor``,
+                       ``sign``...): ``centered`` falls back to the natural form.
+``deflinear(p)``       Taylor coefficient ``i`` of the output is ``p`` applied to
+                       the inputs' coefficients ``i``: the series interpreter uses
+                       the interval rule coefficient by coefficient.
+``defseries(p)``       ``rule(ctx, eqn, ins, outs, i)``: coefficient ``i`` of the
+                       output series; ``hidden(eqn) -> {tag: shape}`` declares the
+                       auxiliary series the rule keeps (``cos`` next to ``sin``).
+``defindexcheck(p)``   ``check(eqn, values, fail)``: refuse out-of-range indices that
+                       are known before running (JAX would clamp them).
+=====================  ============================================================
+
+The public registration functions are re-exported by :mod:`ivjax.rules`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+
+@dataclasses.dataclass
+class PrimitiveEntry:
+    """What ivjax knows about one primitive (see the module docstring for each field)."""
+
+    interval: Callable | None = None
+    exact_on_points: bool = False
+    call: bool = False
+    control: bool = False
+    jump: bool = False
+    linear: bool = False
+    series: Callable | None = None
+    hidden: Callable | None = None
+    index_check: Callable | None = None
+
+    @property
+    def higher_order(self) -> bool:
+        return self.call or self.control
+
+
+PRIMITIVES: dict[str, PrimitiveEntry] = {}
+"""Primitive name -> :class:`PrimitiveEntry`."""
+
+_EMPTY = PrimitiveEntry()
+
+
+def entry(name: str) -> PrimitiveEntry:
+    """The entry of primitive ``name`` (an empty one, not stored, if none is registered)."""
+    return PRIMITIVES.get(name, _EMPTY)
+
+
+def _entry_for_update(name: str) -> PrimitiveEntry:
+    return PRIMITIVES.setdefault(name, PrimitiveEntry())
+
+
+def _set_flag(field: str, names) -> None:
+    for n in names:
+        setattr(_entry_for_update(n), field, True)
+
+
+def _rule_decorator(field: str, names, **extra):
+    if not names or not all(isinstance(n, str) for n in names):
+        raise TypeError(f"ivjax.rules: give the primitive names as strings, e.g. def{field}('sin')")
+
+    def deco(fn):
+        for n in names:
+            e = _entry_for_update(n)
+            setattr(e, field, fn)
+            for k, v in extra.items():
+                setattr(e, k, v)
+        return fn
+
+    return deco
+
+
+def definterval(*names: str):
+    """Decorator: ``rule(eqn, invals) -> list of outvals`` is the interval rule of the
+    primitives ``names``. ``invals`` are points (arrays), :class:`~ivjax.Interval`\\ s or
+    the uncertain booleans/integers of :mod:`ivjax.lift`; the outputs must enclose the
+    primitive's value at every point of the inputs, rounding included."""
+    return _rule_decorator("interval", names)
+
+
+def defseries(*names: str, hidden: Callable | None = None):
+    """Decorator: ``rule(ctx, eqn, ins, outs, i)`` returns coefficient ``i`` of the output
+    series of the primitives ``names`` (see :mod:`ivjax.taylor`); ``hidden(eqn)`` returns
+    ``{tag: shape}``, the auxiliary series the rule reads and writes through ``ctx``."""
+    return _rule_decorator("series", names, hidden=hidden)
+
+
+def defindexcheck(*names: str):
+    """Decorator: ``check(eqn, values, fail)``, where ``values`` holds the operands known
+    before running (``None`` otherwise), calls ``fail(what, shape, index)`` on an index out
+    of range."""
+    return _rule_decorator("index_check", names)
+
+
+def defexact(*names: str) -> None:
+    """The primitives ``names`` are exact on points of any dtype."""
+    _set_flag("exact_on_points", names)
+
+
+def defcall(*names: str) -> None:
+    """The primitives ``names`` call a sub-jaxpr; both interpreters inline it."""
+    _set_flag("call", names)
+
+
+def defcontrol(*names: str) -> None:
+    """The primitives ``names`` are higher-order control flow, interpreted by their rule."""
+    _set_flag("control", names)
+
+
+def defjump(*names: str) -> None:
+    """The outputs of the primitives ``names`` may jump as a float input varies."""
+    _set_flag("jump", names)
+
+
+def deflinear(*names: str) -> None:
+    """The primitives ``names`` act on Taylor coefficients one order at a time."""
+    _set_flag("linear", names)
+
+
+def sub_jaxpr(eqn):
+    """``(jaxpr, consts)`` of the sub-jaxpr a call primitive's equation calls."""
+    inner = eqn.params.get("jaxpr", eqn.params.get("call_jaxpr", eqn.params.get("fun_jaxpr")))
+    return getattr(inner, "jaxpr", inner), getattr(inner, "consts", ())
+
+
+defcall(
+    "pjit",
+    "jit",
+    "closed_call",
+    "core_call",
+    "remat",
+    "checkpoint",
+    "custom_jvp_call",
+    "custom_vjp_call",
+    "custom_vjp_call_jaxpr",
+)
+defcontrol("cond", "while", "scan")

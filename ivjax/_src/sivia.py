@@ -1,0 +1,690 @@
+r"""Set inversion (SIVIA) and direct image (ImageSP) by breadth-first frontiers.
+
+SIVIA (report Alg. II.1) approximates ``X = f^{-1}(Y) ∩ X0`` by a paving.
+The report pops one box at a time from a stack; here the whole *frontier*
+of undecided boxes is an array ``(N, n)`` and a level is processed at once
+(DESIGN §6):
+
+1. the inclusion test runs on the frontier in fixed-size chunks under one
+   compiled kernel (static shapes: the last chunk is padded with copies of
+   a real box and the padding is ignored), so the kernel compiles once per
+   chunk size, not once per level;
+2. each box is classified *inner* (``[f]([x]) ⊆ Y``), *rejected*
+   (``[f]([x]) ∩ Y = ∅``) or *undetermined*;
+3. undetermined boxes wider than ``ε`` are bisected along their widest side
+   into the next frontier, the others are kept as *boundary*.
+
+Memory cap: a frontier larger than ``max_frontier`` boxes is split into
+pieces processed depth-first (a stack of pieces), so memory stays bounded
+and no box is ever dropped. Every box of ``X0`` ends up inner, boundary or
+rejected, so their volumes add up to ``vol(X0)``; the result reports the
+relative discrepancy (rounding only) as ``volume_error``.
+
+Both host CPU devices are used when JAX exposes more than one (e.g. with
+``XLA_FLAGS=--xla_force_host_platform_device_count=2``): each chunk is
+sharded along the batch axis.
+
+Domain caveat: ``sivia(f, ...)`` classifies with the interval extension of
+``f``. For functions defined on all of ``X0`` the inner boxes are proved in
+``f^{-1}(Y)``. If ``f`` is only partially defined on ``X0`` (``sqrt``/``log``
+of possibly negative arguments), IEEE 1788 interval functions ignore the
+points outside the domain, so an inner box may contain points where ``f`` is
+undefined; boxes whose image is empty are rejected.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .errors import SiviaLimitError
+from .interval import Interval, disjoint, intersect, subset
+from .lift import centered, lift
+from .paving import Paving, box_volumes
+
+__all__ = [
+    "sivia",
+    "sivia_test",
+    "image_sp",
+    "SiviaResult",
+    "REJECTED",
+    "INNER",
+    "UNDETERMINED",
+    "bisect_boxes",
+    "inclusion_test",
+]
+
+REJECTED, INNER, UNDETERMINED = 0, 1, 2
+
+
+@dataclass
+class SiviaResult:
+    """Result of :func:`sivia` / :func:`sivia_test`.
+
+    Attributes:
+        paving: the :class:`~ivjax.paving.Paving`.
+        levels: per-depth statistics (frontier size, inner / boundary /
+            rejected / bisected counts, seconds), depth 0 being ``X0``.
+        boxes_evaluated: number of inclusion tests run (padding excluded).
+        seconds: wall time.
+        volume_error: ``|vol(inner + boundary + rejected) - vol(X0)| / vol(X0)``.
+    """
+
+    paving: Paving
+    levels: list = field(default_factory=list)
+    boxes_evaluated: int = 0
+    seconds: float = 0.0
+    volume_error: float = 0.0
+
+    def __repr__(self):
+        return (
+            f"SiviaResult({self.paving!r}, {self.boxes_evaluated} boxes evaluated in "
+            f"{self.seconds:.3f} s, {len(self.levels)} levels, volume error {self.volume_error:.2e})"
+        )
+
+
+def bisect_boxes(lo: np.ndarray, hi: np.ndarray):
+    """Bisect ``(N, n)`` boxes along their widest side (first one on ties); returns the
+    ``2N`` children, each pair adjacent. The split point is the rounded midpoint,
+    clipped into the side, so the two halves cover the parent exactly."""
+    w = hi - lo
+    k = np.argmax(w, axis=1)
+    rows = np.arange(lo.shape[0])
+    m = 0.5 * lo[rows, k] + 0.5 * hi[rows, k]
+    m = np.clip(m, lo[rows, k], hi[rows, k])
+    llo, lhi = lo.copy(), hi.copy()
+    rlo, rhi = lo.copy(), hi.copy()
+    lhi[rows, k] = m
+    rlo[rows, k] = m
+    out_lo = np.empty((2 * lo.shape[0], lo.shape[1]))
+    out_hi = np.empty_like(out_lo)
+    out_lo[0::2], out_lo[1::2] = llo, rlo
+    out_hi[0::2], out_hi[1::2] = lhi, rhi
+    return out_lo, out_hi
+
+
+def _validate_prior(X0) -> tuple[np.ndarray, np.ndarray]:
+    if not isinstance(X0, Interval):
+        raise TypeError("X0 must be an ivjax.Interval box of shape (n,)")
+    if isinstance(X0.lo, jax.core.Tracer) or isinstance(X0.hi, jax.core.Tracer):
+        raise TypeError(
+            "SIVIA runs on the host (each level's size depends on the previous one), so it cannot "
+            "be called under jax.jit/vmap with a traced X0; call it outside jit: the inclusion "
+            "test is what is compiled"
+        )
+    lo = np.asarray(X0.lo, dtype=float).reshape(-1)
+    hi = np.asarray(X0.hi, dtype=float).reshape(-1)
+    if np.any(lo > hi):
+        raise ValueError(f"X0 has empty components at indices {np.nonzero(lo > hi)[0].tolist()}")
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        bad = np.nonzero(~(np.isfinite(lo) & np.isfinite(hi)))[0].tolist()
+        raise ValueError(f"X0 has infinite bounds at indices {bad}: SIVIA bisects X0, give a bounded box")
+    return lo, hi
+
+
+def _checked_codes(out, size: int) -> np.ndarray:
+    """The classifier's output as int8 codes, refusing what is not one integer per box
+    (a float or wrong-shaped result would otherwise be silently cast)."""
+    a = np.asarray(out)
+    if a.shape != (size,):
+        raise ValueError(f"sivia: the test must return one code per box, shape ({size},); got shape {a.shape}")
+    if not (np.issubdtype(a.dtype, np.integer) or a.dtype == np.bool_):
+        raise ValueError(
+            f"sivia: the test must return integer codes (REJECTED=0, INNER=1, UNDETERMINED=2); got dtype {a.dtype}"
+        )
+    return a.astype(np.int8)
+
+
+class _ChunkRunner:
+    """Runs a batched test on arrays of boxes in fixed-size padded chunks."""
+
+    def __init__(self, test: Callable, chunk_size: int, args: tuple = (), devices: int | None = None):
+        self.chunk_size = int(chunk_size)
+        self.args = tuple(args)
+        available = jax.local_devices()
+        if devices is not None and not (isinstance(devices, (int, np.integer)) and 1 <= devices <= len(available)):
+            raise ValueError(
+                f"sivia: devices must be an integer in 1..{len(available)} (local devices), got {devices!r}"
+            )
+        devices = available if devices is None else available[:devices]
+        self.n_dev = len(devices)
+        if self.n_dev > 1:
+            mesh = jax.sharding.Mesh(np.array(devices), ("b",))
+            self.sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("b", None))
+        else:
+            self.sharding = None
+        # jit of the user's own function object: JAX reuses the compiled kernel when the
+        # same test is run again (benchmarks, repeated estimation sweeps); an already
+        # jitted test (``sivia``'s cached kernels) is used as it is.
+        self.kernel = test if hasattr(test, "lower") else jax.jit(test)
+
+    def _size_for(self, n: int) -> int:
+        # chunk sizes 256 * 4^k: few distinct shapes, so few compilations
+        k = max(0, int(np.ceil(np.log(max(n, 1) / 256) / np.log(4))))
+        size = min(256 * 4**k, self.chunk_size)
+        return max(size, self.n_dev) // self.n_dev * self.n_dev
+
+    def __call__(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        n = lo.shape[0]
+        codes = np.empty(n, dtype=np.int8)
+        size = self._size_for(n)
+        for s in range(0, n, size):
+            clo, chi = lo[s : s + size], hi[s : s + size]
+            m = clo.shape[0]
+            if m < size:  # pad with copies of a real box: valid intervals, results ignored
+                clo = np.concatenate([clo, np.repeat(clo[:1], size - m, axis=0)])
+                chi = np.concatenate([chi, np.repeat(chi[:1], size - m, axis=0)])
+            if self.sharding is not None:
+                clo = jax.device_put(clo, self.sharding)
+                chi = jax.device_put(chi, self.sharding)
+            out = self.kernel(Interval._raw(clo, chi), *self.args)
+            codes[s : s + m] = _checked_codes(out, size)[:m]
+        return codes
+
+
+def sivia_test(
+    test: Callable,
+    X0: Interval,
+    eps: float,
+    *,
+    chunk_size: int = 65536,
+    max_frontier: int = 2_000_000,
+    keep_rejected: bool = False,
+    max_boxes: int | None = None,
+    progress: bool = False,
+    test_args: tuple = (),
+    devices: int | None = None,
+) -> SiviaResult:
+    """SIVIA with a user classifier.
+
+    Args:
+        test: ``test(boxes) -> codes`` for an :class:`Interval` of shape
+            ``(batch, n)``, returning an int array ``(batch,)`` of
+            :data:`REJECTED` (0), :data:`INNER` (1) or :data:`UNDETERMINED`
+            (2). Must be ``jit``-able (it is compiled once per chunk size).
+        X0: prior box, an :class:`Interval` of shape ``(n,)``, bounded.
+        eps: boxes narrower than this (widest side) are not bisected.
+        chunk_size: boxes per kernel call (a power of two is best).
+        max_frontier: frontier size above which the frontier is processed
+            in pieces, depth-first.
+        keep_rejected: also return the rejected boxes (memory).
+        max_boxes: stop with an error beyond this many evaluations.
+        progress: print one line per depth to stderr.
+        test_args: extra runtime arguments, ``test(boxes, *test_args)``: data that
+            changes between calls (a target box, measurements) without recompiling.
+        devices: how many local devices each chunk is sharded over (default: all of them;
+            with ``XLA_FLAGS=--xla_force_host_platform_device_count=2`` both CPU cores).
+    """
+    run = _ChunkRunner(test, chunk_size, test_args, devices)
+    return frontier_sivia(
+        run, X0, eps, max_frontier=max_frontier, keep_rejected=keep_rejected, max_boxes=max_boxes, progress=progress
+    )
+
+
+_CHECKPOINT_FORMAT = "ivjax-frontier-1"
+
+
+def _stacked_rows(parts, n):
+    return np.concatenate(parts) if parts else np.zeros((0, n))
+
+
+class _FrontierState:
+    """Everything a frontier run accumulates: the stack of frontiers still to classify,
+    the boxes found so far (inner, boundary, rejected), the statistics per level.
+
+    Saved and loaded whole (:meth:`save`, :meth:`load`), so a run resumes box for box."""
+
+    def __init__(self, lo0, hi0, eps, keep_rejected):
+        self.lo0, self.hi0, self.eps, self.keep_rejected = lo0, hi0, float(eps), keep_rejected
+        self.stack = [(0, lo0[None, :], hi0[None, :])]
+        self.found = {k: [] for k in ("inner_lo", "inner_hi", "bnd_lo", "bnd_hi", "rej_lo", "rej_hi")}
+        self.rejected_volume = 0.0
+        self.levels: dict[int, dict] = {}
+        self.evaluated = 0
+
+    def record(self, depth, flo, fhi, codes):
+        """File the boxes of one classified frontier; push the ones to bisect. Returns
+        the masks ``(inner, boundary, rejected, bisected)``."""
+        ins, rej, und = codes == INNER, codes == REJECTED, codes == UNDETERMINED
+        small = und & (np.max(fhi - flo, axis=1) <= self.eps)
+        split = und & ~small
+        f = self.found
+        f["inner_lo"].append(flo[ins])
+        f["inner_hi"].append(fhi[ins])
+        f["bnd_lo"].append(flo[small])
+        f["bnd_hi"].append(fhi[small])
+        self.rejected_volume += float(np.sum(box_volumes(flo[rej], fhi[rej])))
+        if self.keep_rejected:
+            f["rej_lo"].append(flo[rej])
+            f["rej_hi"].append(fhi[rej])
+        st = self.levels.setdefault(
+            depth,
+            {"depth": depth, "frontier": 0, "inner": 0, "boundary": 0, "rejected": 0, "bisected": 0, "seconds": 0.0},
+        )
+        for key, mask in (("inner", ins), ("boundary", small), ("rejected", rej), ("bisected", split)):
+            st[key] += int(mask.sum())
+        st["frontier"] += int(flo.shape[0])
+        if split.any():
+            clo, chi = bisect_boxes(flo[split], fhi[split])
+            self.stack.append((depth + 1, clo, chi))
+        return ins, small, rej, split
+
+    def paving(self) -> Paving:
+        n, f = self.lo0.shape[0], self.found
+
+        def cat(key):
+            return _stacked_rows(f[key], n)
+
+        rej = (cat("rej_lo"), cat("rej_hi")) if self.keep_rejected else (None, None)
+        pav = Paving(cat("inner_lo"), cat("inner_hi"), cat("bnd_lo"), cat("bnd_hi"), self.lo0, self.hi0, *rej)
+        pav.meta.update(eps=self.eps, rejected_volume=self.rejected_volume)
+        return pav
+
+    def save(self, path):
+        n = self.lo0.shape[0]
+        arrays = dict(
+            format=np.array(_CHECKPOINT_FORMAT),
+            lo0=self.lo0,
+            hi0=self.hi0,
+            eps=np.array(self.eps),
+            stack_depth=np.array([d for d, _, _ in self.stack], np.int64),
+            stack_size=np.array([a.shape[0] for _, a, _ in self.stack], np.int64),
+            stack_lo=_stacked_rows([a for _, a, _ in self.stack], n),
+            stack_hi=_stacked_rows([b for _, _, b in self.stack], n),
+            rejected_volume=np.array(self.rejected_volume),
+            levels=np.array(json.dumps(self.levels)),
+            evaluated=np.array(self.evaluated),
+            **{k: _stacked_rows(v, n) for k, v in self.found.items()},
+        )
+        tmp = path + ".tmp"
+        with open(tmp, "wb") as fh:  # written whole, then renamed: an interruption leaves the old file
+            np.savez(fh, **arrays)
+        os.replace(tmp, path)
+
+    def load(self, path):
+        with np.load(path, allow_pickle=False) as d:
+            same = np.array_equal(d["lo0"], self.lo0) and np.array_equal(d["hi0"], self.hi0)
+            if str(d["format"]) != _CHECKPOINT_FORMAT or not (same and float(d["eps"]) == self.eps):
+                raise ValueError(
+                    f"checkpoint {path!r} belongs to another problem (prior box or eps differ); "
+                    "delete it to start again"
+                )
+            self.stack, at = [], 0
+            for depth, size in zip(d["stack_depth"], d["stack_size"]):
+                self.stack.append((int(depth), d["stack_lo"][at : at + size], d["stack_hi"][at : at + size]))
+                at += size
+            self.found = {k: [d[k]] for k in self.found}
+            self.levels = {int(k): v for k, v in json.loads(str(d["levels"])).items()}
+            self.rejected_volume = float(d["rejected_volume"])
+            self.evaluated = int(d["evaluated"])
+
+
+def _check_eps(eps, label):
+    if (
+        isinstance(eps, bool)
+        or not isinstance(eps, (int, float, np.integer, np.floating))
+        or not (eps > 0)
+        or not np.isfinite(eps)
+    ):
+        raise ValueError(f"{label}: eps must be a finite number > 0, got {eps!r}")
+
+
+def _valid_codes(codes, size, label, depth, evaluated, max_boxes):
+    codes = _checked_codes(codes, size)
+    if max_boxes is not None and evaluated > max_boxes:
+        raise SiviaLimitError(
+            f"{label}: more than max_boxes={max_boxes} boxes evaluated (depth {depth}); increase eps or max_boxes"
+        )
+    bad = (codes != REJECTED) & (codes != INNER) & (codes != UNDETERMINED)
+    if bad.any():
+        raise ValueError(f"sivia: test returned codes outside {{0, 1, 2}}: {np.unique(codes[bad]).tolist()}")
+    return codes
+
+
+def frontier_sivia(
+    classify: Callable,
+    X0: Interval,
+    eps: float,
+    *,
+    max_frontier: int = 2_000_000,
+    keep_rejected: bool = False,
+    max_boxes: int | None = None,
+    progress: bool = False,
+    label: str = "sivia",
+    on_level: Callable | None = None,
+    checkpoint: str | None = None,
+    checkpoint_every: float = 30.0,
+) -> SiviaResult:
+    """The breadth-first frontier engine behind :func:`sivia_test` and
+    :func:`ivjax.estimate_parameters`.
+
+    ``classify(lo, hi) -> codes`` is a host function on numpy arrays ``(N, n)`` returning
+    one code per box (:data:`REJECTED`, :data:`INNER`, :data:`UNDETERMINED`); it sees a
+    whole level (or a piece of at most ``max_frontier`` boxes) at once. Other arguments
+    as in :func:`sivia_test`, and:
+
+    - ``on_level(depth, frontier, (inner, boundary, rejected))``: called after each level;
+    - ``checkpoint``: a file where the whole state (the stack of frontiers, the boxes
+      found so far, the statistics) is saved at most every ``checkpoint_every`` seconds
+      (and at the end of each level when it is 0); when the file exists at the start,
+      the run resumes from it. The stack is saved in order and the classifier is a
+      function of the boxes, so a resumed run ends with the same paving, box for box.
+    """
+    _check_eps(eps, label)
+    lo0, hi0 = _validate_prior(X0)
+    t0 = time.perf_counter()
+    state = _FrontierState(lo0, hi0, eps, keep_rejected)
+    if checkpoint is not None and os.path.exists(checkpoint):
+        state.load(checkpoint)
+    saved = time.perf_counter()
+    while state.stack:
+        if checkpoint is not None and time.perf_counter() - saved >= checkpoint_every:
+            state.save(checkpoint)
+            saved = time.perf_counter()
+        depth, flo, fhi = state.stack.pop()
+        if flo.shape[0] > max_frontier:  # memory cap: split, process depth-first
+            for s in reversed(range(0, flo.shape[0], max_frontier)):
+                state.stack.append((depth, flo[s : s + max_frontier], fhi[s : s + max_frontier]))
+            continue
+        tl = time.perf_counter()
+        state.evaluated += flo.shape[0]
+        codes = _valid_codes(classify(flo, fhi), flo.shape[0], label, depth, state.evaluated, max_boxes)
+        ins, small, rej, split = state.record(depth, flo, fhi, codes)
+        dt = time.perf_counter() - tl
+        state.levels[depth]["seconds"] += dt
+        if on_level is not None:
+            on_level(depth, int(flo.shape[0]), (int(ins.sum()), int(small.sum()), int(rej.sum())))
+        if progress:
+            print(
+                f"{label} depth {depth:3d}: frontier {flo.shape[0]:9d}  inner {int(ins.sum()):8d}  "
+                f"boundary {int(small.sum()):8d}  rejected {int(rej.sum()):8d}  bisected {int(split.sum()):8d}  "
+                f"{flo.shape[0] / max(dt, 1e-9):9.0f} boxes/s",
+                file=sys.stderr,
+                flush=True,
+            )
+    pav = state.paving()
+    vol0 = float(np.prod(hi0 - lo0))
+    total = pav.inner_volume + pav.boundary_volume + state.rejected_volume
+    verr = abs(total - vol0) / vol0 if vol0 > 0 else 0.0
+    levels = [state.levels[d] for d in sorted(state.levels)]
+    return SiviaResult(pav, levels, state.evaluated, time.perf_counter() - t0, verr)
+
+
+def inclusion_test(F: Callable, Y: Interval) -> Callable:
+    """Classifier for ``F([x]) ⊆ Y`` from a batched inclusion function ``F``."""
+
+    def test(boxes: Interval):
+        img = F(boxes)
+        if img.shape[-1:] != Y.shape[-1:]:
+            raise ValueError(f"f's output has shape {img.shape[1:]} but Y has shape {Y.shape}")
+        inside = jnp.all(subset(img, Y), axis=-1)
+        out = jnp.any(disjoint(img, Y), axis=-1)
+        return jnp.where(out, REJECTED, jnp.where(inside, INNER, UNDETERMINED))
+
+    return test
+
+
+def sivia(
+    f: Callable,
+    X0: Interval,
+    Y: Interval,
+    eps: float,
+    *,
+    form: str = "natural",
+    chunk_size: int = 65536,
+    max_frontier: int = 2_000_000,
+    keep_rejected: bool = False,
+    max_boxes: int | None = None,
+    progress: bool = False,
+    devices: int | None = None,
+) -> SiviaResult:
+    """Set inversion ``f^{-1}(Y) ∩ X0`` (report Alg. II.1), breadth-first.
+
+    Args:
+        f: plain JAX function ``f(x) -> y`` for ``x`` of shape ``(n,)``,
+            ``y`` of shape ``(m,)`` (or scalar for ``m = 1``), float-valued; lifted
+            automatically.
+        X0: prior box ``(n,)``, bounded.
+        Y: target box ``(m,)``.
+        eps: precision (widest side of boundary boxes), a number > 0.
+        form: ``"natural"`` (``lift(f)``), ``"centered"`` (mean-value form)
+            or ``"both"`` (their intersection: the tightest, costs both).
+        chunk_size, max_frontier, keep_rejected, max_boxes, progress, devices: as in
+            :func:`sivia_test` (boxes per kernel call, the frontier size processed
+            at once, keep the rejected boxes, a limit on evaluations, one line per level,
+            local devices to shard each chunk over).
+
+    Returns:
+        :class:`SiviaResult` (its ``paving``: inner boxes proved in ``f^{-1}(Y)``).
+
+    The driver runs on the host (it decides how many boxes the next level has), so
+    ``sivia`` cannot be called under ``jit``; the inclusion test is what is compiled.
+    Domain caveat: for an ``f`` only partly defined on ``X0`` (``sqrt``, ``log`` of
+    possibly negative arguments) the interval functions ignore points outside the
+    domain (IEEE 1788), so an inner box may contain points where ``f`` is undefined.
+    """
+    kwargs = dict(
+        chunk_size=chunk_size,
+        max_frontier=max_frontier,
+        keep_rejected=keep_rejected,
+        max_boxes=max_boxes,
+        progress=progress,
+        devices=devices,
+    )
+    Y = Y if isinstance(Y, Interval) else Interval(*Y)
+    lo0, _ = _validate_prior(X0)
+    n = lo0.shape[0]
+
+    def g(x):
+        return jnp.atleast_1d(f(x))
+
+    try:
+        out = jax.eval_shape(g, jax.ShapeDtypeStruct((n,), jnp.float64))
+    except Exception as e:  # noqa: BLE001 - report what the user function did
+        raise ValueError(f"sivia: f cannot be evaluated on a vector of shape ({n},): {e}") from e
+    if not jnp.issubdtype(out.dtype, jnp.floating):
+        raise ValueError(
+            f"sivia: f must return floats, got dtype {out.dtype} (cast its result, e.g. "
+            "jnp.asarray(y, float), if an integer-valued function is meant)"
+        )
+    out_shape = out.shape
+    Yb = Interval._raw(jnp.reshape(Y.lo, (-1,)), jnp.reshape(Y.hi, (-1,)))
+    if out_shape != Yb.shape:
+        raise ValueError(f"sivia: f returns shape {out_shape} but Y has shape {Yb.shape}")
+    _check_form(form)
+    try:
+        kernel = _inclusion_kernel(f, form)
+    except TypeError:  # unhashable f: compile for this call only
+        kernel = _inclusion_kernel.__wrapped__(f, form)
+    return sivia_test(kernel, X0, eps, test_args=(Yb.lo, Yb.hi), **kwargs)
+
+
+def _check_form(form):
+    if form not in ("natural", "centered", "both"):
+        raise ValueError(f"form must be 'natural', 'centered' or 'both', got {form!r}")
+
+
+def _batched_inclusion(f: Callable, form: str) -> Callable:
+    """``F(boxes (b, n)) -> Interval (b, m)`` for ``f`` in the given form."""
+
+    def g(x):
+        return jnp.atleast_1d(f(x))
+
+    nat = jax.vmap(lift(g))
+    if form == "natural":
+        return nat
+    cen = jax.vmap(centered(g))
+    if form == "centered":
+        return cen
+    return lambda b: intersect(nat(b), cen(b))
+
+
+@functools.lru_cache(maxsize=32)
+def _inclusion_kernel(f: Callable, form: str):
+    """One compiled classifier per ``(f, form)``, the target box a runtime argument:
+    repeated ``sivia`` calls with the same ``f`` do not recompile (bounded: 32 entries)."""
+    F = _batched_inclusion(f, form)
+
+    @jax.jit
+    def kernel(boxes: Interval, ylo, yhi):
+        return inclusion_test(F, Interval._raw(ylo, yhi))(boxes)
+
+    return kernel
+
+
+def _grid_counts(lo: np.ndarray, hi: np.ndarray, eps: float) -> np.ndarray:
+    """Cells per side, ``2^k >= width / eps``: the finest level of the bisection paving."""
+    w = hi - lo
+    with np.errstate(divide="ignore"):
+        k = np.where(w > eps, np.ceil(np.log2(np.where(w > 0, w, 1.0) / eps)), 0.0)
+    return (2 ** k.astype(np.int64)).astype(np.int64)
+
+
+def _edges(lo: float, hi: float, count: int) -> np.ndarray:
+    """``count + 1`` monotone edges from ``lo`` to ``hi`` exactly (shared by adjacent cells,
+    so the cells cover ``[lo, hi]`` without gaps)."""
+    e = lo + (hi - lo) * (np.arange(count + 1) / count)
+    e[0], e[-1] = lo, hi
+    return np.maximum.accumulate(np.clip(e, lo, hi))
+
+
+def _hashed(xlo: np.ndarray, xhi: np.ndarray, eps: float, chunk: int):
+    """The boxes of ``X`` cut into a regular grid of sides ``<= eps``, in chunks (bounded memory)."""
+    for lo, hi in zip(xlo, xhi):
+        counts = _grid_counts(lo, hi, eps)
+        edges = [_edges(lo[d], hi[d], int(counts[d])) for d in range(lo.size)]
+        total = int(np.prod(counts))
+        for s in range(0, total, chunk):
+            idx = np.unravel_index(np.arange(s, min(total, s + chunk)), tuple(counts))
+            yield (
+                np.stack([edges[d][idx[d]] for d in range(lo.size)], 1),
+                np.stack([edges[d][idx[d] + 1] for d in range(lo.size)], 1),
+            )
+
+
+def _mark(D: np.ndarray, first: np.ndarray, last: np.ndarray) -> None:
+    """Add 1 to the cell ranges ``[first, last]`` (rows of ``(k, m)``) in the difference
+    array ``D`` (a cumulative sum along every axis then counts the ranges per cell)."""
+    ok = np.all(first <= last, axis=1)
+    first, last = first[ok], last[ok]
+    m = first.shape[1]
+    for corner in range(2**m):
+        bits = [(corner >> d) & 1 for d in range(m)]
+        idx = tuple(np.where(bits[d], last[:, d] + 1, first[:, d]) for d in range(m))
+        np.add.at(D, idx, -1 if sum(bits) % 2 else 1)
+
+
+def image_sp(
+    f: Callable,
+    X,
+    eps: float,
+    *,
+    form: str = "natural",
+    chunk_size: int = 65536,
+    max_cells: int = 2**25,
+    progress: bool = False,
+) -> SiviaResult:
+    """Direct image ``f(X)`` enclosed in a regular paving (report Alg. II.2, ImageSP).
+
+    1. *hashing*: pave ``X`` (a box, or a :class:`Paving` whose inner and
+       boundary boxes are used) into a regular grid of boxes with sides ``<= eps``,
+       generated chunk by chunk;
+    2. *evaluation*: enclose ``f`` on each (one compiled kernel), giving image boxes ``U``;
+    3. *regularisation*: on the regular grid of sides ``<= eps`` over ``[f](X)`` (the
+       finest level of a SIVIA paving of it), a cell inside one image box is inner,
+       a cell meeting one is boundary, the others are rejected. Each image box marks
+       its ranges of cells in a difference array as soon as it is computed, so memory
+       is one chunk of boxes plus one counter per cell (at most ``max_cells``), never
+       ``boxes × image boxes``. ``f(X) ⊆`` inner ∪ boundary of the returned paving.
+
+    With ``progress=True`` one line per chunk of hashed boxes goes to stderr.
+    """
+    if isinstance(eps, bool) or not (
+        isinstance(eps, (int, float, np.floating, np.integer)) and np.isfinite(eps) and eps > 0
+    ):
+        raise ValueError(f"image_sp: eps must be a finite number > 0, got {eps!r}")
+    _check_form(form)
+    t0 = time.perf_counter()
+    if isinstance(X, Paving):
+        xlo = np.concatenate([X.inner_lo, X.boundary_lo])
+        xhi = np.concatenate([X.inner_hi, X.boundary_hi])
+    else:
+        l0, h0 = _validate_prior(X)
+        xlo, xhi = l0[None], h0[None]
+    F = jax.jit(_batched_inclusion(f, form))
+    whole = F(Interval._raw(jnp.asarray(xlo), jnp.asarray(xhi)))  # [f] on each box of X contains its images
+    glo, ghi = np.min(np.asarray(whole.lo), 0), np.max(np.asarray(whole.hi), 0)
+    with np.errstate(over="ignore"):  # an overflowing width is what the test looks for
+        width_ok = np.all(np.isfinite(ghi - glo))
+    if not (np.all(np.isfinite(glo)) and np.all(np.isfinite(ghi)) and width_ok):
+        raise ValueError(
+            "image_sp: f has unbounded enclosures on X (e.g. a division by an interval "
+            "containing 0); the image cannot be paved"
+        )
+    counts = _grid_counts(glo, ghi, eps)
+    cells = int(np.prod(counts))
+    if cells > max_cells:
+        raise ValueError(
+            f"image_sp: a regular paving of [f](X) = [{glo.tolist()}, {ghi.tolist()}] with sides <= "
+            f"{eps:g} has {cells} cells, more than max_cells={max_cells}; increase eps or max_cells"
+        )
+    edges = [_edges(glo[d], ghi[d], int(counts[d])) for d in range(glo.size)]
+    meet = np.zeros(tuple(counts + 1), np.int32)
+    inside = np.zeros(tuple(counts + 1), np.int32)
+    n_src = n_img = 0
+    for hlo, hhi in _hashed(xlo, xhi, eps, chunk_size):
+        img = F(Interval._raw(jnp.asarray(hlo), jnp.asarray(hhi)))
+        ulo, uhi = np.asarray(img.lo), np.asarray(img.hi)
+        keep = np.all(ulo <= uhi, axis=1)  # empty images (outside f's domain) mark nothing
+        ulo, uhi = ulo[keep], uhi[keep]
+        n_src += hlo.shape[0]
+        n_img += ulo.shape[0]
+        if progress:
+            print(
+                f"image_sp: {n_src} boxes of X evaluated, {n_img} image boxes marked on {cells} cells "
+                f"({time.perf_counter() - t0:.1f} s)",
+                file=sys.stderr,
+                flush=True,
+            )
+        m = glo.size
+        # cell i = [e_i, e_{i+1}] meets [a, b] iff e_i <= b and e_{i+1} >= a; lies inside iff a <= e_i, e_{i+1} <= b
+        f_meet = np.stack([np.searchsorted(edges[d][1:], ulo[:, d], "left") for d in range(m)], 1)
+        l_meet = np.stack([np.searchsorted(edges[d][:-1], uhi[:, d], "right") - 1 for d in range(m)], 1)
+        f_in = np.stack([np.searchsorted(edges[d][:-1], ulo[:, d], "left") for d in range(m)], 1)
+        l_in = np.stack([np.searchsorted(edges[d][1:], uhi[:, d], "right") - 1 for d in range(m)], 1)
+        _mark(meet, f_meet, np.minimum(l_meet, counts - 1))
+        _mark(inside, f_in, np.minimum(l_in, counts - 1))
+    for D in (meet, inside):
+        for ax in range(D.ndim):
+            np.cumsum(D, axis=ax, out=D)
+    core = tuple(slice(0, int(c)) for c in counts)
+    is_in = inside[core] > 0
+    is_bnd = (meet[core] > 0) & ~is_in
+
+    def boxes(mask):
+        idx = np.nonzero(mask)
+        return (
+            np.stack([edges[d][idx[d]] for d in range(len(idx))], 1).reshape(-1, glo.size),
+            np.stack([edges[d][idx[d] + 1] for d in range(len(idx))], 1).reshape(-1, glo.size),
+        )
+
+    ilo, ihi = boxes(is_in)
+    blo, bhi = boxes(is_bnd)
+    pav = Paving(ilo, ihi, blo, bhi, glo, ghi)
+    vol0 = float(np.prod(ghi - glo))
+    # the cells tile the hull exactly (shared edges): their float volume sum differs from
+    # vol0 by rounding only, and it factorises over the axes
+    cell_total = float(np.prod([np.sum(np.diff(e)) for e in edges]))
+    rejected = cell_total - pav.inner_volume - pav.boundary_volume
+    verr = abs(cell_total - vol0) / vol0 if vol0 > 0 else 0.0
+    pav.meta.update(eps=eps, rejected_volume=rejected, n_source_boxes=n_src, n_image_boxes=n_img, cells=cells)
+    return SiviaResult(pav, [], n_src, time.perf_counter() - t0, verr)

@@ -1,0 +1,822 @@
+r"""Interval Taylor-mode AD over a model's jaxpr: ODE Taylor coefficients (DESIGN §4).
+
+For ``x' = f(x, p)`` the normalised Taylor coefficients ``x[i] = x^{(i)}(t)/i!``
+satisfy ``x[i+1] = (f∘x)[i] / (i+1)``. This module computes enclosures of
+``x[0..k]`` over a box of initial states (and of parameters) by running
+``f``'s jaxpr in *series* arithmetic: every variable holds the interval
+coefficients ``v[0..k]`` of its Taylor series, and one pass over the
+equations computes coefficient ``i`` of every variable from coefficients
+``<= i`` with one rule per primitive — the recurrences of
+``jax.experimental.jet`` written in interval arithmetic:
+
+=====================  =====================================================================
+primitive              coefficient ``i`` (``u, w`` inputs, ``v`` output)
+=====================  =====================================================================
+add, sub, neg, linear  coefficient-wise
+mul, dot_general       Cauchy product ``Σ_{j<=i} u_j w_{i-j}``
+div                    ``v_i = (u_i - Σ_{j<i} v_j w_{i-j}) / w_0``
+exp                    ``v_i = (1/i) Σ_{j=1..i} j u_j v_{i-j}``
+sin, cos (together)    ``s_i = (1/i) Σ j u_j c_{i-j}``, ``c_i = -(1/i) Σ j u_j s_{i-j}``
+log                    ``v_i = (u_i - (1/i) Σ_{j=1..i-1} j v_j u_{i-j}) / u_0``
+sqrt                   ``v_i = (u_i - Σ_{j=1..i-1} v_j v_{i-j}) / (2 v_0)``
+atan                   ``v_i = (i u_i - Σ_{j=1..i-1} j v_j g_{i-j}) / (i g_0)``, ``g = 1 + u²``
+tanh                   ``v_i = (1/i) Σ j u_j g_{i-j}``, ``g = 1 - v²``
+integer_pow            chained Cauchy products (``1/·`` for negative powers)
+=====================  =====================================================================
+
+The orders run in a ``lax.fori_loop`` (coefficient ``i`` is a traced
+index, sums are masked over a fixed length ``k+1``), so the compiled program
+has the size of ``f``'s jaxpr whatever ``k`` is. Sub-expressions that do not
+depend on the state (parameters, constants) are folded once, with
+:mod:`ivjax.lift`'s interval rules, before the loop.
+
+The Jacobians ``∂x[i]/∂x(0)`` needed by the mean-value and Lohner steps are
+forward-mode tangents carried through the same recurrences (``jacobians=True``:
+every series holds a :class:`Dual`, value plus ``n`` tangent directions, and each
+rule applies the product, quotient and chain rules in interval arithmetic). This
+is ``n`` directions per primitive instead of the ``n²`` series of the dense
+variational system ``V' = J_f V`` (:func:`variational_system`, kept as a
+cross-check). The series arithmetic uses the bulk kernels of ``ivjax.interval``
+(rigorous for finite operands; callers reject non-finite results).
+
+``jax.experimental.jet`` is the point reference: the tests check that the
+series at degenerate boxes contain jet's point series.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+from jax.extend.core import Literal
+
+from . import elementary as el
+from . import interval as ivm
+from . import rules
+from .interval import Interval, as_interval, interval_sum
+from .lift import BoolInterval, IntInterval, dot_general_intervals, eval_eqn
+
+__all__ = [
+    "taylor_coefficients",
+    "variational_system",
+    "extend_parameters",
+    "extend_time",
+    "TaylorError",
+    "ode_taylor_kernel",
+]
+
+
+from .errors import TaylorError  # noqa: E402  (re-exported here, where it is raised)
+
+# Coefficient i of these depends only on the inputs' coefficients i (structure, sums,
+# selections with point predicates): lift's rule is applied coefficient by coefficient.
+rules.deflinear(
+    "broadcast_in_dim",
+    "reshape",
+    "squeeze",
+    "expand_dims",
+    "slice",
+    "concatenate",
+    "stack",
+    "transpose",
+    "reduce_sum",
+    "convert_element_type",
+    "copy",
+    "copy_p",
+    "dynamic_slice",
+    "gather",
+    "rev",
+    "pad",
+    "select_n",
+    "split",
+)
+
+
+def _flatten(jaxpr, consts, in_keys, ops, counter, const_env):
+    """Inline nested calls: a flat list of (eqn, in_keys, out_keys); literals become constants."""
+    env = {}
+    for v, c in zip(jaxpr.constvars, consts):
+        key = f"c{next(counter)}"
+        const_env[key] = c
+        env[v] = key
+    for v, k in zip(jaxpr.invars, in_keys):
+        env[v] = k
+
+    def key_of(v):
+        if isinstance(v, Literal):
+            key = f"c{next(counter)}"
+            const_env[key] = v.val
+            return key
+        return env[v]
+
+    for eqn in jaxpr.eqns:
+        ins = [key_of(v) for v in eqn.invars]
+        name = eqn.primitive.name
+        if rules.entry(name).call:
+            inner, inner_consts = rules.sub_jaxpr(eqn)
+            outs = _flatten(inner, inner_consts, ins, ops, counter, const_env)
+        else:
+            outs = [f"v{next(counter)}" for _ in eqn.outvars]
+            ops.append((eqn, ins, outs))
+        for v, k in zip(eqn.outvars, outs):
+            env[v] = k
+    return [key_of(v) for v in jaxpr.outvars]
+
+
+# --- series algebra: intervals, optionally with first-order tangents -----------------------
+
+
+@jax.tree_util.register_pytree_node_class
+class Dual:
+    r"""An interval value with its tangents in the initial state: ``v + d · δx(0)``.
+
+    ``v`` is an :class:`Interval` of any shape, ``d`` an :class:`Interval` of
+    shape ``v.shape + (n,)``: ``d[..., k]`` encloses ``∂v/∂x_k(0)`` over the
+    box. The operations below are the product, quotient and chain rules
+    evaluated in interval arithmetic, so ``d`` encloses the true derivative at
+    every point of the box (natural inclusion of the derivative expression).
+    This replaces the dense variational system ``V' = J_f V`` of DESIGN §4:
+    ``n`` directions through each primitive instead of ``n²`` series through
+    ``J_f`` — the same enclosure of ``∂x[i]/∂x(0)``, at a fraction of the work.
+    """
+
+    def __init__(self, v: Interval, d: Interval):
+        self.v = v
+        self.d = d
+
+    def tree_flatten(self):
+        return (self.v, self.d), None
+
+    @classmethod
+    def tree_unflatten(cls, aux, ch):
+        return cls(*ch)
+
+    @property
+    def shape(self):
+        return self.v.shape
+
+
+def _val(a):
+    return a.v if isinstance(a, Dual) else a
+
+
+def _tan(a: Interval) -> Interval:
+    return Interval._raw(a.lo[..., None], a.hi[..., None])
+
+
+# The series arithmetic uses the bulk kernels of ``ivjax.interval`` (no IEEE 1788
+# special cases, no exactness proofs): operands are finite boxes, and the integrator
+# rejects any step whose result has a non-finite bound (see ``ivjax.interval.mul_bulk``).
+# A raw array operand is an exact point (a model constant, a weight ``j``, ``1/i``).
+
+
+def _iv(a) -> Interval:
+    return a if isinstance(a, Interval) else as_interval(a)
+
+
+def _add(a, b):
+    v = ivm.add_bulk(_iv(_val(a)), _iv(_val(b)))
+    ds = [x.d for x in (a, b) if isinstance(x, Dual)]
+    if not ds:
+        return v
+    d = ds[0] if len(ds) == 1 else ivm.add_bulk(*ds)
+    shape = v.shape + d.shape[-1:]  # a constant term has zero tangents
+    return Dual(v, Interval._raw(jnp.broadcast_to(d.lo, shape), jnp.broadcast_to(d.hi, shape)))
+
+
+def _neg(a):
+    return Dual(-a.v, -a.d) if isinstance(a, Dual) else -a
+
+
+def _sub(a, b):
+    return _add(a, _neg(b))
+
+
+def _is_point(a) -> bool:
+    return not isinstance(a, (Interval, Dual))
+
+
+def _mul(a, b):
+    """Product rule: ``(uw)' = u' w + u w'`` (a point factor costs two products)."""
+    if _is_point(a):
+        a, b = b, a
+    if _is_point(b):
+        c = jnp.asarray(b, jnp.float64)
+        if isinstance(a, Dual):
+            return Dual(ivm.scale_bulk(a.v, c), ivm.scale_bulk(a.d, c[..., None]))
+        return ivm.scale_bulk(_iv(a), c)
+    if isinstance(a, Dual) and isinstance(b, Dual):
+        return Dual(ivm.mul_bulk(a.v, b.v), ivm.add_bulk(ivm.mul_bulk(a.d, _tan(b.v)), ivm.mul_bulk(_tan(a.v), b.d)))
+    if isinstance(a, Dual) or isinstance(b, Dual):
+        x, c = (a, b) if isinstance(a, Dual) else (b, a)
+        return Dual(ivm.mul_bulk(x.v, c), ivm.mul_bulk(x.d, _tan(c)))
+    return ivm.mul_bulk(a, b)
+
+
+def _div_index(a, c):
+    """``a / c`` for a positive exact point ``c`` (``i``, ``i + 1``; a scalar)."""
+    return _map(lambda x: ivm.div_by_positive_bulk(x, c), a)
+
+
+def _div(a, b):
+    """Quotient rule: ``(u/w)' = (u' - (u/w) w') / w``."""
+    b_dual = isinstance(b, Dual)
+    q = ivm.div_fast(_val(a), _val(b) if b_dual else _iv(b))
+    if not b_dual:
+        return Dual(q, ivm.div_fast(a.d, _tan(_iv(b)))) if isinstance(a, Dual) else q
+    wq = ivm.mul_bulk(_tan(q), b.d)
+    num = ivm.sub_bulk(a.d, wq) if isinstance(a, Dual) else -wq
+    return Dual(q, ivm.div_fast(num, _tan(b.v)))
+
+
+def _where(pred, a, b):
+    if isinstance(a, Dual) or isinstance(b, Dual):
+        n = (a if isinstance(a, Dual) else b).d.shape[-1]
+        da = a.d if isinstance(a, Dual) else _zero_tangent(a, n)
+        db = b.d if isinstance(b, Dual) else _zero_tangent(b, n)
+        return Dual(ivm.where(pred, _val(a), _val(b)), ivm.where(jnp.asarray(pred)[..., None], da, db))
+    return ivm.where(pred, a, b)
+
+
+def _zero_tangent(a: Interval, n: int) -> Interval:
+    z = jnp.zeros(a.shape + (n,))
+    return Interval._raw(z, z)
+
+
+def _zero_like(x: Interval) -> Interval:
+    z = jnp.zeros(x.shape)
+    return Interval._raw(z, z)
+
+
+def _map(fn, *xs):
+    """``fn`` on the value and on the tangent parts (both Intervals) of series/coefficients."""
+    if isinstance(xs[0], Dual):
+        return Dual(fn(*[x.v for x in xs]), fn(*[x.d for x in xs]))
+    return fn(*xs)
+
+
+def _coef_iv(S: Interval, i) -> Interval:
+    return Interval._raw(
+        lax.dynamic_index_in_dim(S.lo, i, 0, keepdims=False), lax.dynamic_index_in_dim(S.hi, i, 0, keepdims=False)
+    )
+
+
+def _coef(S, i):
+    """Coefficient ``i`` of a series (leading axis)."""
+    return _map(lambda x: _coef_iv(x, i), S)
+
+
+def _set_iv(S: Interval, i, v: Interval) -> Interval:
+    v = ivm._broadcast(v, Interval._raw(S.lo[0], S.hi[0]))[0]
+    return Interval._raw(
+        lax.dynamic_update_index_in_dim(S.lo, v.lo, i, 0), lax.dynamic_update_index_in_dim(S.hi, v.hi, i, 0)
+    )
+
+
+def _set(S, i, v):
+    """The series ``S`` with coefficient ``i`` replaced by ``v`` (a constant ``v`` on a
+    tangent-carrying series gets zero tangents)."""
+    if isinstance(S, Dual):
+        if not isinstance(v, Dual):
+            v = Dual(as_interval(v), _zero_tangent(as_interval(v), S.d.shape[-1]))
+        return Dual(_set_iv(S.v, i, v.v), _set_iv(S.d, i, v.d))
+    return _set_iv(S, i, _val(v))
+
+
+def _align(S: Interval, nd: int) -> Interval:
+    """Insert singleton axes after the coefficient axis so that trailing shapes broadcast."""
+    extra = nd - S.ndim
+    if extra == 0:
+        return S
+    shape = (S.shape[0],) + (1,) * extra + S.shape[1:]
+    return Interval._raw(S.lo.reshape(shape), S.hi.reshape(shape))
+
+
+def _align_series(S, nd: int):
+    if isinstance(S, Dual):
+        return Dual(_align(S.v, nd), _align(S.d, nd + 1))
+    return _align(S, nd)
+
+
+def _sum0(x):
+    return _map(lambda a: interval_sum(a, (0,)), x)
+
+
+def _conv(A, B, i, jmin: int, jmax_back: int, weight: str | None = None):
+    """``Σ_{j=jmin}^{i-jmax_back} w_j A_j B_{i-j}`` (w_j = j if weight == 'j'), masked to a fixed length."""
+    K1 = _val(A).shape[0]
+    nd = max(_val(A).ndim, _val(B).ndim)
+    A, B = _align_series(A, nd), _align_series(B, nd)  # numpy broadcasting of the coefficient shapes
+    j = jnp.arange(K1)
+    idx = jnp.clip(i - j, 0, K1 - 1)
+    Br = _map(lambda b: Interval._raw(jnp.take(b.lo, idx, axis=0), jnp.take(b.hi, idx, axis=0)), B)
+    mask = ((j >= jmin) & (j <= i - jmax_back)).reshape((-1,) + (1,) * (nd - 1))
+
+    def masked(x: Interval) -> Interval:  # exact zeros outside the sum's range
+        m = _align_mask(mask, x)
+        return Interval._raw(jnp.where(m, x.lo, 0.0), jnp.where(m, x.hi, 0.0))
+
+    # mask (and weight) the factor without tangents where there is one: fewer elements,
+    # and a zero factor zeroes the value and the tangents of the product alike
+    if isinstance(Br, Dual) and not isinstance(A, Dual):
+        A, Br = Br, A
+    Br = _map(masked, Br)
+    if weight == "j":
+        Br = _mul(Br, j.astype(jnp.float64).reshape((-1,) + (1,) * (nd - 1)))
+    return _sum0(_mul(A, Br))
+
+
+class _Program:
+    """A flattened jaxpr with constant folding, ready for series evaluation."""
+
+    def __init__(self, fn: Callable, n_state: int, const_args):
+        closed = jax.make_jaxpr(fn)(
+            jax.ShapeDtypeStruct((n_state,), jnp.float64),
+            *[jax.ShapeDtypeStruct(jnp.shape(a.lo if isinstance(a, Interval) else a), jnp.float64) for a in const_args],
+        )
+        counter = itertools.count()
+        self.ops = []
+        self.consts = {}
+        in_keys = ["x"] + [f"p{k}" for k in range(len(const_args))]
+        self.out_keys = _flatten(closed.jaxpr, closed.consts, in_keys, self.ops, counter, self.consts)
+        self.const_args = const_args
+        # which keys depend on the state
+        dep = {"x"}
+        for _eqn, ins, outs in self.ops:
+            if any(k in dep for k in ins):
+                dep.update(outs)
+        self.dep = dep
+        for eqn, ins, _outs in self.ops:
+            name = eqn.primitive.name
+            if any(k in dep for k in ins) and not _has_series_rule(name):
+                raise TaylorError(
+                    f"ivjax.taylor: no series rule for primitive '{name}' on the state (equation: {eqn}); "
+                    "Taylor coefficients need smooth operations"
+                )
+
+    def fold_constants(self):
+        """Values of all state-independent keys (points or intervals), computed once."""
+        vals = dict(self.consts)
+        for k, a in enumerate(self.const_args):
+            vals[f"p{k}"] = a
+        for eqn, ins, outs in self.ops:
+            if all(k not in self.dep for k in ins):
+                res = eval_eqn(eqn, [vals[k] for k in ins])
+                for o, r in zip(outs, res):
+                    vals[o] = r
+        return vals
+
+
+def _const_at(c, i) -> Interval:
+    """Series coefficient ``i`` of a constant: ``c`` at ``i = 0``, else 0 (the series
+    algebra broadcasts it against the other operand)."""
+    c = as_interval(c)
+    z = jnp.zeros(c.shape)
+    return Interval._raw(jnp.where(i == 0, c.lo, z), jnp.where(i == 0, c.hi, z))
+
+
+def _has_series_rule(name: str) -> bool:
+    info = rules.entry(name)
+    return info.series is not None or info.linear
+
+
+def _shape_of(eqn):
+    return eqn.outvars[0].aval.shape
+
+
+def _coef_or_const(ctx, k, i):
+    """Coefficient ``i`` of key ``k``: its series'; a float constant's (``c`` at order 0,
+    else 0); an integer or boolean constant (index, predicate) as it is."""
+    if not ctx.is_const(k):
+        return _coef(ctx.series[k], i)
+    return _const_at(ctx.val(k), i) if _is_float_key(ctx.consts, k) else ctx.val(k)
+
+
+@rules.defseries("add", "add_any", "sub")
+def _add_series(ctx, eqn, ins, outs, i):
+    a, b = (_coef_or_const(ctx, k, i) for k in ins)
+    return [_sub(a, b) if eqn.primitive.name == "sub" else _add(a, b)]
+
+
+@rules.defseries("neg")
+def _neg_series(ctx, eqn, ins, outs, i):
+    return [_neg(_coef(ctx.series[ins[0]], i))]
+
+
+@rules.defseries("mul")
+def _mul_series(ctx, eqn, ins, outs, i):
+    a, b = ins
+    if ctx.is_const(a) or ctx.is_const(b):
+        c, s = (a, b) if ctx.is_const(a) else (b, a)
+        return [_mul(_coef(ctx.series[s], i), ctx.val(c))]
+    return [_conv(ctx.series[a], ctx.series[b], i, 0, 0)]
+
+
+def _dot_one(eqn, x: Interval, y: Interval) -> Interval:
+    return dot_general_intervals(eqn, _iv(x), _iv(y), mul=ivm.mul_bulk)
+
+
+def _dot(eqn, a, b, batched: bool):
+    """``dot_general`` of coefficients with the product rule on tangents (leading axis
+    of ``a``, ``b`` mapped when ``batched``; tangents are the trailing axis)."""
+    base = jax.vmap(lambda x, y: _dot_one(eqn, x, y)) if batched else (lambda x, y: _dot_one(eqn, x, y))
+    v = base(_val(a), _val(b))
+    parts = []
+    if isinstance(a, Dual):
+        parts.append(jax.vmap(lambda da: base(da, _val(b)), in_axes=-1, out_axes=-1)(a.d))
+    if isinstance(b, Dual):
+        parts.append(jax.vmap(lambda db: base(_val(a), db), in_axes=-1, out_axes=-1)(b.d))
+    if not parts:
+        return v
+    d = parts[0] if len(parts) == 1 else ivm.add_bulk(parts[0], parts[1])
+    return Dual(v, d)
+
+
+@rules.defseries("dot_general")
+def _dot_series(ctx, eqn, ins, outs, i):
+    a, b = ins
+    if ctx.is_const(a) or ctx.is_const(b):
+        av = as_interval(ctx.val(a)) if ctx.is_const(a) else _coef(ctx.series[a], i)
+        bv = as_interval(ctx.val(b)) if ctx.is_const(b) else _coef(ctx.series[b], i)
+        return [_dot(eqn, av, bv, False)]
+    A, B = ctx.series[a], ctx.series[b]
+    K1 = _val(A).shape[0]
+    j = jnp.arange(K1)
+    idx = jnp.clip(i - j, 0, K1 - 1)
+    Br = _map(lambda x: Interval._raw(jnp.take(x.lo, idx, axis=0), jnp.take(x.hi, idx, axis=0)), B)
+    terms = _dot(eqn, A, Br, True)
+    mask = (j <= i).reshape((-1,) + (1,) * (_val(terms).ndim - 1))
+    terms = _map(
+        lambda x: Interval._raw(jnp.where(_align_mask(mask, x), x.lo, 0.0), jnp.where(_align_mask(mask, x), x.hi, 0.0)),
+        terms,
+    )
+    return [_sum0(terms)]
+
+
+def _align_mask(mask, x):
+    return mask.reshape(mask.shape + (1,) * (x.ndim - mask.ndim))
+
+
+@rules.defseries("div")
+def _div_series(ctx, eqn, ins, outs, i):
+    a, b = ins
+    (q,) = outs
+    Q = ctx.series[q]
+    num = _coef_or_const(ctx, a, i)
+    if ctx.is_const(b):
+        return [_div(num, as_interval(ctx.val(b)))]
+    B = ctx.series[b]
+    acc = _conv(Q, B, i, 0, 1)  # Σ_{j<i} q_j b_{i-j}
+    return [_div(_sub(num, acc), _coef(B, 0))]
+
+
+def _order_zero(i, u0, value, tangent_factor):
+    """Order-0 coefficient ``v_0 = fn(u_0)`` (zeros at other orders): the elementary
+    function runs once per series (``lax.cond`` on the unbatched loop index stays a
+    real branch under vmap). ``tangent_factor(v_0, u_0)`` encloses ``fn'(u_0)``; the
+    chain rule gives ``d v_0 = fn'(u_0) d u_0``."""
+
+    def at_zero():
+        v0 = value(_val(u0))
+        if not isinstance(u0, Dual):
+            return v0
+        return Dual(v0, ivm.mul_fast(_tan(tangent_factor(v0, u0.v)), u0.d))
+
+    def elsewhere():
+        z = _zero_like(_val(u0))
+        return z if not isinstance(u0, Dual) else Dual(z, _zero_like(u0.d))
+
+    return lax.cond(i == 0, at_zero, elsewhere)
+
+
+def _unary_parts(ctx, ins, outs, i, fn, tangent_factor):
+    """``(U, V, u0, fn(u0) at order 0)`` for a unary series rule ``v = fn(u)``."""
+    (u,), (v,) = ins, outs
+    U, V = ctx.series[u], ctx.series[v]
+    u0 = _coef(U, 0)
+    return U, V, u0, _order_zero(i, u0, fn, tangent_factor)
+
+
+def _index_over_i(i):
+    """``i`` as an exact float divisor (1 at ``i = 0``, where the recurrence is not used)."""
+    return jnp.maximum(i, 1).astype(jnp.float64)
+
+
+@rules.defseries("exp")
+def _exp_series(ctx, eqn, ins, outs, i):
+    U, V, _, zero = _unary_parts(ctx, ins, outs, i, el.exp, lambda v0, u0: v0)
+    rec = _div_index(_conv(U, V, i, 1, 0, "j"), _index_over_i(i))
+    return [_where(i == 0, zero, rec)]
+
+
+@rules.defseries("sin", "cos", hidden=lambda eqn: {"sincos": _shape_of(eqn)})
+def _sincos_series(ctx, eqn, ins, outs, i):
+    (u,), (v,) = ins, outs
+    other = ctx.hidden_key(eqn, "sincos")
+    is_sin = eqn.primitive.name == "sin"
+    U = ctx.series[u]
+    S, C = (ctx.series[v], ctx.series[other]) if is_sin else (ctx.series[other], ctx.series[v])
+    u0 = _coef(U, 0)
+
+    def at_zero():
+        s0, c0 = el.sin(_val(u0)), el.cos(_val(u0))
+        if not isinstance(u0, Dual):
+            return s0, c0
+        return Dual(s0, ivm.mul_fast(_tan(c0), u0.d)), Dual(c0, -ivm.mul_fast(_tan(s0), u0.d))
+
+    def elsewhere():
+        z = _zero_like(_val(u0))
+        z = z if not isinstance(u0, Dual) else Dual(z, _zero_like(u0.d))
+        return z, z
+
+    z0 = lax.cond(i == 0, at_zero, elsewhere)
+    ii = _index_over_i(i)
+    s_i = _where(i == 0, z0[0], _div_index(_conv(U, C, i, 1, 0, "j"), ii))
+    c_i = _where(i == 0, z0[1], _neg(_div_index(_conv(U, S, i, 1, 0, "j"), ii)))
+    ctx.hidden_updates[other] = c_i if is_sin else s_i
+    return [s_i if is_sin else c_i]
+
+
+@rules.defseries("log")
+def _log_series(ctx, eqn, ins, outs, i):
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.log, lambda v0, u0: ivm.div_fast(1.0, u0))
+    ii = _index_over_i(i)
+    acc = _div_index(_conv(V, U, i, 1, 1, "j"), ii)
+    rec = _div(_sub(_coef(U, i), acc), u0)
+    return [_where(i == 0, zero, rec)]
+
+
+@rules.defseries("sqrt")
+def _sqrt_series(ctx, eqn, ins, outs, i):
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.sqrt, lambda v0, u0: ivm.div_fast(1.0, ivm.mul_fast(2.0, v0)))
+    acc = _conv(V, V, i, 1, 1)
+    rec = _div(_sub(_coef(U, i), acc), _mul(_coef(V, 0), 2.0))
+    return [_where(i == 0, zero, rec)]
+
+
+@rules.defseries("atan", hidden=lambda eqn: {"atan_g": _shape_of(eqn)})
+def _atan_series(ctx, eqn, ins, outs, i):
+    U, V, u0, zero = _unary_parts(
+        ctx, ins, outs, i, el.atan, lambda v0, u0: ivm.div_fast(1.0, ivm.add_fast(1.0, el.sqr(u0)))
+    )
+    g = ctx.hidden_key(eqn, "atan_g")  # g = 1 + u^2, coefficient i computed first
+    g_i = _add(_const_at(1.0, i), _conv(U, U, i, 0, 0))
+    G = _set(ctx.series[g], i, g_i)
+    ctx.hidden_updates[g] = g_i
+    ii = _index_over_i(i)
+    num = _sub(_mul(_coef(U, i), ii), _conv(V, G, i, 1, 1, "j"))
+    rec = _div(num, _mul(_coef(G, 0), ii))
+    return [_where(i == 0, zero, rec)]
+
+
+@rules.defseries("tanh", hidden=lambda eqn: {"tanh_g": _shape_of(eqn)})
+def _tanh_series(ctx, eqn, ins, outs, i):
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.tanh, lambda v0, u0: ivm.sub_fast(1.0, el.sqr(v0)))
+    g = ctx.hidden_key(eqn, "tanh_g")  # g = 1 - v^2, coefficients < i available
+    G = ctx.series[g]
+    ii = _index_over_i(i)
+    v_i = _where(i == 0, zero, _div_index(_conv(U, G, i, 1, 0, "j"), ii))
+    V2 = _set(V, i, v_i)
+    ctx.hidden_updates[g] = _sub(_const_at(1.0, i), _conv(V2, V2, i, 0, 0))
+    return [v_i]
+
+
+def _power_hidden(eqn):
+    """``u^m`` is built by a chain of hidden series ``u^2, ..., u^m``."""
+    m = 2 if eqn.primitive.name == "square" else abs(int(eqn.params["y"]))
+    return {f"pow{e}": eqn.invars[0].aval.shape for e in range(2, m + 1)}
+
+
+@rules.defseries("integer_pow", "square", hidden=_power_hidden)
+def _pow_series(ctx, eqn, ins, outs, i):
+    (u,) = ins
+    n = 2 if eqn.primitive.name == "square" else int(eqn.params["y"])
+    U = ctx.series[u]
+    if n == 0:
+        return [_const_at(1.0, i)]
+    m = abs(n)
+    # u^m by a chain of hidden series u^2, u^3, ..., u^m (small m in models)
+    prev = U
+    for e in range(2, m + 1):
+        key = ctx.hidden_key(eqn, f"pow{e}")
+        c = _conv(prev, U, i, 0, 0)
+        ctx.hidden_updates[key] = c
+        prev = _set(ctx.series[key], i, c)
+    if n > 0:
+        return [_coef(prev, i)]
+    (q,) = outs
+    num = _const_at(1.0, i)
+    acc = _conv(ctx.series[q], prev, i, 0, 1)
+    return [_div(_sub(num, acc), _coef(prev, 0))]
+
+
+class _Ctx:
+    def __init__(self, prog, series, consts, hidden_keys):
+        self.prog = prog
+        self.series = series
+        self.consts = consts
+        self.hidden_keys = hidden_keys
+        self.hidden_updates = {}
+
+    def is_const(self, k):
+        return k not in self.prog.dep
+
+    def val(self, k):
+        return self.consts[k]
+
+    def hidden_key(self, eqn, tag):
+        return self.hidden_keys[(id(eqn), tag)]
+
+
+def _hidden_specs(prog):
+    """``{(id(eqn), tag): shape}``: the hidden series the series rules of ``prog`` declare."""
+    specs = {}
+    for eqn, ins, _outs in prog.ops:
+        hidden = rules.entry(eqn.primitive.name).hidden
+        if hidden is not None and any(k in prog.dep for k in ins):
+            specs.update({(id(eqn), tag): shape for tag, shape in hidden(eqn).items()})
+    return specs
+
+
+def _linear_eqn(eqn, coefs):
+    """A linear/structural primitive on coefficients: ``lift``'s rule on the values and,
+    vmapped over the trailing axis, on the tangents (float constants have zero tangent;
+    integer and boolean operands — indices, predicates — are shared)."""
+    vals = [_val(c) for c in coefs]
+    res = [_to_interval(r) for r in eval_eqn(eqn, vals)]
+    duals = [c for c in coefs if isinstance(c, Dual)]
+    if not duals:
+        return res
+    n = duals[0].d.shape[-1]
+    axes, targs = [], []
+    for c in coefs:
+        if isinstance(c, Dual):
+            axes.append(-1)
+            targs.append(c.d)
+        elif isinstance(c, Interval) or (
+            not isinstance(c, (BoolInterval, IntInterval)) and jnp.issubdtype(jnp.result_type(c), jnp.floating)
+        ):
+            axes.append(None)
+            targs.append(_zero_like(as_interval(c)))
+        else:
+            axes.append(None)
+            targs.append(c)
+    tans = jax.vmap(
+        lambda *a: [_to_interval(r) for r in eval_eqn(eqn, list(a))], in_axes=axes, out_axes=-1, axis_size=n
+    )(*targs)
+    return [Dual(v, d) for v, d in zip(res, tans)]
+
+
+def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians: bool = False):
+    """Enclosures of the normalised Taylor coefficients ``x[0..order]`` of ``x' = f(x, *params)``.
+
+    Args:
+        f: right-hand side ``f(x, *params) -> dx/dt`` written with ``jax.numpy``
+            (autonomous; see :func:`extend_time` otherwise).
+        x: box of states at the expansion time, :class:`Interval` ``(n,)``
+            (a degenerate box gives the coefficients at a point).
+        order: ``k``; coefficients ``0..k`` are returned.
+        *params: parameters, arrays (exact) or :class:`Interval` s.
+        jacobians: also return ``∂x[i]/∂x(0)`` over the box, propagated as
+            ``n`` forward-mode tangents through the same series recurrences.
+
+    Returns:
+        :class:`Interval` of shape ``(order + 1, n)``: row ``i`` encloses
+        ``x^{(i)}/i!`` for every initial state in ``x`` and parameter in
+        ``params``; with ``jacobians=True`` also an :class:`Interval`
+        ``(order + 1, n, n)`` whose ``[i, a, b]`` encloses ``∂x_a[i]/∂x_b(0)``.
+        ``jit``/``vmap``-able.
+    """
+    x = as_interval(x)
+    n = x.shape[-1]
+    prog = _Program(f, n, params)
+    out_key = prog.out_keys[0]
+    if out_key not in prog.dep:
+        raise TaylorError("ivjax.taylor: f does not depend on the state")
+    consts = prog.fold_constants()
+    specs = _hidden_specs(prog)
+    hidden_keys = {spec: f"h{idx}" for idx, spec in enumerate(specs)}
+    series = _zero_series(prog, specs, hidden_keys, order + 1, n, jacobians)
+    eye = jnp.eye(n)
+    series["x"] = _set(series["x"], 0, Dual(x, Interval._raw(eye, eye)) if jacobians else x)
+
+    def body(i, series):
+        cur = _series_order(prog, consts, hidden_keys, dict(series), i)
+        # x[i+1] = f[i] / (i + 1)
+        cur["x"] = _set(cur["x"], i + 1, _div_index(_coef(cur[out_key], i), (i + 1).astype(jnp.float64)))
+        return cur
+
+    series = lax.fori_loop(0, order, body, series)
+    xs = series["x"]
+    return (xs.v, xs.d) if jacobians else xs
+
+
+def _zero_series(prog, specs, hidden_keys, K1: int, n: int, jacobians: bool) -> dict:
+    """Zero series (``K1`` coefficients; with ``n`` tangents if ``jacobians``) for the state,
+    every state-dependent key of ``prog`` and every hidden series."""
+    shapes = {"x": (n,)}
+    for eqn, _ins, outs in prog.ops:
+        for o, ov in zip(outs, eqn.outvars):
+            shapes[o] = ov.aval.shape
+    shapes.update({key: specs[spec] for spec, key in hidden_keys.items()})
+
+    def zeros(shape):
+        z = jnp.zeros((K1,) + tuple(shape))
+        s = Interval._raw(z, z)
+        if not jacobians:
+            return s
+        zt = jnp.zeros((K1,) + tuple(shape) + (n,))
+        return Dual(s, Interval._raw(zt, zt))
+
+    return {k: zeros(shapes[k]) for k in list(prog.dep) + list(hidden_keys.values())}
+
+
+def _series_order(prog, consts, hidden_keys, cur: dict, i) -> dict:
+    """Coefficient ``i`` of every state-dependent key (and hidden series), in program order,
+    from the coefficients ``< i`` (and ``x[i]``) already in ``cur``."""
+    ctx = _Ctx(prog, cur, consts, hidden_keys)
+    for eqn, ins, outs in prog.ops:
+        if not any(k in prog.dep for k in ins):
+            continue
+        series_rule = rules.entry(eqn.primitive.name).series
+        if series_rule is not None:
+            res = series_rule(ctx, eqn, ins, outs, i)
+        else:  # linear / structural: lift's rule on the coefficients
+            res = _linear_eqn(eqn, [_coef_or_const(ctx, k, i) for k in ins])
+        for o, r in zip(outs, res):
+            cur[o] = _set(cur[o], i, r if isinstance(r, Dual) else _to_interval(r))
+        for hk, hv in ctx.hidden_updates.items():
+            cur[hk] = _set(cur[hk], i, hv)
+        ctx.hidden_updates = {}
+    return cur
+
+
+def _is_float_key(consts, k):
+    v = consts[k]
+    if isinstance(v, (Interval,)):
+        return True
+    if isinstance(v, (BoolInterval, IntInterval)):
+        return False
+    return jnp.issubdtype(jnp.result_type(v), jnp.floating)
+
+
+def _to_interval(r):
+    if isinstance(r, Interval):
+        return r
+    if isinstance(r, (BoolInterval, IntInterval)):
+        raise TaylorError("ivjax.taylor: uncertain boolean/integer values on the state are not supported")
+    return as_interval(r)
+
+
+# --- system transformations ---------------------------------------------------------
+
+
+def variational_system(f: Callable, n: int) -> Callable:
+    """The augmented right-hand side ``(x, vec V) -> (f(x), vec(J_f(x) V))``.
+
+    Its Taylor coefficients from ``V(0) = I`` are ``(x[i], ∂x[i]/∂x(0))``.
+    """
+    jac = jax.jacfwd(f, argnums=0)
+
+    def aug(z, *params):
+        x = z[:n]
+        V = z[n:].reshape(n, n)
+        return jnp.concatenate([f(x, *params), (jac(x, *params) @ V).reshape(-1)])
+
+    return aug
+
+
+def ode_taylor_kernel(f: Callable, x: Interval, order: int, *params):
+    """Coefficients ``x[0..order]`` and Jacobians ``∂x[i]/∂x(0)`` over the box ``x``.
+
+    Returns ``(coeffs (order+1, n), jacobians (order+1, n, n))`` (forward-mode
+    tangents through the series interpreter; :func:`variational_system` is the
+    dense formulation of the same quantity, kept as a cross-check).
+    """
+    return taylor_coefficients(f, as_interval(x), order, *params, jacobians=True)
+
+
+def extend_parameters(f: Callable, n_state: int) -> Callable:
+    """Uncertain parameters as extra states with ``p' = 0`` (Remark III.2).
+
+    ``f(x, p)`` becomes ``g(z) = (f(z[:n], z[n:]), 0)`` with ``z = (x, p)``.
+    """
+
+    def g(z, *rest):
+        x, p = z[:n_state], z[n_state:]
+        return jnp.concatenate([f(x, p, *rest), jnp.zeros_like(p)])
+
+    return g
+
+
+def extend_time(f: Callable) -> Callable:
+    """A non-autonomous ``f(t, x, *args)`` as an autonomous one in ``z = (x, t)``, ``t' = 1`` (Remark III.1)."""
+
+    def g(z, *rest):
+        x, t = z[:-1], z[-1]
+        return jnp.concatenate([f(t, x, *rest), jnp.ones((1,))])
+
+    return g

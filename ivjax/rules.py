@@ -1,0 +1,48 @@
+"""The primitive table shared by ``lift`` (interval rules) and the Taylor interpreter
+(series rules): the public way to teach ivjax a new primitive.
+
+Example: an interval rule for a primitive ``my_clip01`` that clips to ``[0, 1]`` (monotone,
+so it maps the bounds)::
+
+    import ivjax as iv
+
+    @iv.rules.definterval("my_clip01")
+    def _clip01(eqn, invals):
+        x = iv.as_interval(invals[0])
+        return [iv.Interval(jnp.clip(x.lo, 0, 1), jnp.clip(x.hi, 0, 1))]
+
+A rule must return, for every output, a value that encloses the primitive's result at
+every point of the input intervals, rounding included. ``defjump`` marks a primitive
+whose output can jump (``centered`` then falls back to the natural form), ``defexact``
+one that is exact on points, ``deflinear`` one that the Taylor interpreter may apply to
+the series coefficients one order at a time. ``defseries`` rules use the series
+interpreter's internal context (see ``ivjax/_src/taylor.py``) and are for advanced use.
+"""
+
+from ._src.rules import (
+    PRIMITIVES,
+    PrimitiveEntry,
+    defcall,
+    defcontrol,
+    defexact,
+    defindexcheck,
+    definterval,
+    defjump,
+    deflinear,
+    defseries,
+    entry,
+)
+
+__all__ = [
+    "PRIMITIVES",
+    "PrimitiveEntry",
+    "entry",
+    "definterval",
+    "defexact",
+    "defcall",
+    "defcontrol",
+    "defjump",
+    "deflinear",
+    "defseries",
+    "defindexcheck",
+]

@@ -1,0 +1,114 @@
+"""Interval linear algebra and the rigorous sum against exact rational results."""
+
+from fractions import Fraction
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ivjax as iv
+from ivjax import Interval
+from ivjax.interval import interval_sum
+from ivjax.linalg import matmul, matvec, verified_inverse
+
+
+def encloses_exact(enc: Interval, exact):
+    """Every entry of ``exact`` (Fractions) lies in ``enc``, compared exactly."""
+    lo, hi = np.asarray(enc.lo), np.asarray(enc.hi)
+    for idx in np.ndindex(lo.shape):
+        assert Fraction(float(lo[idx])) <= exact[idx] <= Fraction(float(hi[idx])), (idx, lo[idx], hi[idx])
+
+
+def fractions(a):
+    return np.vectorize(lambda v: Fraction(float(v)), otypes=[object])(np.asarray(a))
+
+
+def test_matmul_of_small_integers_is_exact_and_of_decimals_encloses_the_rational_product():
+    A = np.array([[1.0, 2.0, -3.0], [4.0, 0.5, 6.0]])
+    B = np.array([[2.0, -1.0], [0.25, 3.0], [1.0, 1.0]])
+    P = matmul(A, B)
+    # products and sums of these dyadic numbers are exact in float64: the enclosure may
+    # only widen by the summation error bound, a few ulps of sum(|a_ik b_kj|)
+    encloses_exact(P, fractions(A) @ fractions(B))
+    assert np.all(np.asarray(P.hi - P.lo) <= 1e-14 * (np.abs(A) @ np.abs(B)))
+    # 0.1, 0.2, 0.3 are not representable: the exact rational product of the stored
+    # floats must still be inside
+    C = np.array([[0.1, 0.2], [0.3, -0.7]])
+    encloses_exact(matmul(C, C), fractions(C) @ fractions(C))
+
+
+def test_matmul_and_matvec_of_intervals_enclose_every_corner_product():
+    A = Interval(np.array([[1.0, -2.0], [0.5, 3.0]]), np.array([[1.5, -1.0], [0.5, 4.0]]))
+    x = Interval(np.array([-1.0, 2.0]), np.array([1.0, 2.5]))
+    y = matvec(A, x)
+    alo, ahi, xlo, xhi = (np.asarray(v) for v in (A.lo, A.hi, x.lo, x.hi))
+    # exact hull of a row: each term a_ij x_j ranges over [min, max] of its corner products
+    for i in range(2):
+        corners = [
+            [Fraction(float(a)) * Fraction(float(b)) for a in (alo[i, j], ahi[i, j]) for b in (xlo[j], xhi[j])]
+            for j in range(2)
+        ]
+        lo, hi = sum(min(c) for c in corners), sum(max(c) for c in corners)
+        assert Fraction(float(y.lo[i])) <= lo and hi <= Fraction(float(y.hi[i]))
+        # tight: the interval sum adds at most its rounding bound
+        assert float(y.lo[i]) >= float(lo) - 1e-13 and float(y.hi[i]) <= float(hi) + 1e-13
+    M = matmul(A, Interval(x.lo[:, None], x.hi[:, None]))
+    np.testing.assert_array_equal(np.asarray(M.lo)[:, 0], np.asarray(y.lo))
+    np.testing.assert_array_equal(np.asarray(M.hi)[:, 0], np.asarray(y.hi))
+
+
+@pytest.mark.parametrize(
+    "A, inverse",
+    [
+        ([[2.0, 1.0], [1.0, 1.0]], [[1, -1], [-1, 2]]),  # an exactly representable inverse
+        ([[4.0, 1.0], [2.0, 3.0]], [[Fraction(3, 10), Fraction(-1, 10)], [Fraction(-1, 5), Fraction(2, 5)]]),
+        ([[1.0, 0.5, 0.25], [0.5, 1.0, 0.5], [0.25, 0.5, 1.0]], None),  # a 3x3 by exact elimination
+    ],
+)
+def test_verified_inverse_encloses_the_exact_rational_inverse_tightly(A, inverse):
+    A = np.array(A)
+    if inverse is None:
+        inverse = _exact_inverse(fractions(A))
+    inverse = np.array(inverse, dtype=object)
+    enc = verified_inverse(jnp.asarray(A))
+    encloses_exact(enc, np.vectorize(Fraction, otypes=[object])(inverse))
+    # tight: a few tens of ulps of the inverse's norm (the bound is beta ||R|| / (1 - beta))
+    norm = float(max(sum(abs(v) for v in row) for row in inverse))
+    assert np.all(np.asarray(enc.hi - enc.lo) < 64 * 2.0**-52 * norm)
+    # the same under jit (the test on ||I - RA|| is traced)
+    enc_jit = jax.jit(verified_inverse)(jnp.asarray(A))
+    np.testing.assert_array_equal(np.asarray(enc_jit.lo), np.asarray(enc.lo))
+
+
+def _exact_inverse(A):
+    n = A.shape[0]
+    M = np.concatenate([A, np.eye(n, dtype=int).astype(object) * Fraction(1)], axis=1)
+    for c in range(n):
+        M[c] = M[c] / M[c, c]
+        for r in range(n):
+            if r != c:
+                M[r] = M[r] - M[r, c] * M[c]
+    return M[:, n:]
+
+
+def test_verified_inverse_of_a_singular_matrix_is_the_whole_line():
+    enc = verified_inverse(jnp.array([[1.0, 2.0], [2.0, 4.0]]))
+    assert np.all(np.asarray(enc.lo) == -np.inf) and np.all(np.asarray(enc.hi) == np.inf)
+
+
+def test_interval_sum_encloses_the_exact_sum_whatever_the_order():
+    rng = np.random.default_rng(3)
+    # terms of very different magnitudes and signs: a float sum in any order is wrong
+    x = np.concatenate([rng.uniform(-1, 1, 500) * 10.0 ** rng.integers(-20, 20, 500), [1e20, -1e20, 0.1]])
+    exact = sum(Fraction(float(v)) for v in x)
+    for perm in (np.arange(x.size), rng.permutation(x.size), np.argsort(x)):
+        s = interval_sum(Interval(x[perm], x[perm]), (0,))
+        assert Fraction(float(s.lo)) <= exact <= Fraction(float(s.hi))
+    # integers: the sum is exact, and the bound stays within the error of n terms
+    k = np.arange(1.0, 1001.0)
+    s = interval_sum(Interval(k, k), (0,))
+    assert float(s.lo) <= 500500.0 <= float(s.hi) and float(s.hi - s.lo) <= 1000 * 2.0**-52 * 500500.0 * 2
+    # an empty element makes the sum empty
+    e = Interval._raw(jnp.array([0.0, jnp.inf]), jnp.array([1.0, -jnp.inf]))
+    assert bool(iv.is_empty(interval_sum(e, (0,))))

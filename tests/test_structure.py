@@ -1,0 +1,102 @@
+"""Package structure: public modules vs functions, the primitive table, layer order."""
+
+import ast
+import pathlib
+import subprocess
+import sys
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.extend.core import Primitive
+
+import ivjax as iv
+
+SRC = pathlib.Path(iv.__file__).parent / "_src"
+
+# DESIGN §1, bottom to top: a module may only import modules of a lower layer
+LAYERS = {
+    "rounding": 0, "errors": 0, "modules": 0, "rules": 0,
+    "interval": 1, "elementary": 2, "lift": 3, "linalg": 4, "taylor": 5, "ode": 6,
+    "paving": 7, "sivia": 8, "estimation": 9,
+}  # fmt: skip
+
+
+def _relative_imports(path):
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.level == 1:
+            if node.module:
+                yield node.module.split(".")[0]
+            else:
+                yield from (a.name for a in node.names)
+
+
+def test_every_implementation_module_imports_only_lower_layers():
+    found = {p.stem for p in SRC.glob("*.py")} - {"__init__"}
+    assert found == set(LAYERS), f"modules not placed in a layer: {found ^ set(LAYERS)}"
+    for path in SRC.glob("*.py"):
+        if path.stem == "__init__":
+            continue
+        for dep in _relative_imports(path):
+            assert LAYERS[dep] < LAYERS[path.stem], f"{path.stem} imports {dep}, a layer at or above it"
+
+
+def test_no_sys_modules_lookups_or_name_checks_in_the_library():
+    for path in list(SRC.glob("*.py")) + list(SRC.parent.glob("*.py")):
+        text = path.read_text()
+        if path.name != "cli.py":  # the command line registers the user's model files it loads
+            assert "sys.modules" not in text, path
+        assert '__name__ == "Literal"' not in text and "__name__ != " not in text, path
+
+
+def test_public_modules_and_functions_share_their_names():
+    # in a fresh interpreter: `import ivjax.lift as L` must give the module, with `register`
+    code = "import ivjax.lift as L, types; print(isinstance(L, types.ModuleType), callable(L.register))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["True", "True"], out.stdout
+    assert iv.lift.lift is iv.lift.__wrapped__ and iv.sivia.sivia is iv.sivia.__wrapped__
+    assert float(iv.interval("0.1").lo) < 0.1 <= float(iv.interval("0.1").hi)
+    for name in iv.__all__:
+        assert hasattr(iv, name), name
+
+
+def test_a_rule_registered_through_ivjax_rules_is_used_by_lift_and_named_when_missing():
+    clip = Primitive("ivjax_test_clip01")
+    clip.def_impl(lambda x: jnp.clip(x, 0, 1))
+    clip.def_abstract_eval(lambda x: x)
+
+    def f(x):
+        return clip.bind(x) * 2.0
+
+    with pytest.raises(iv.LiftError, match="ivjax_test_clip01.*ivjax.rules.definterval"):
+        iv.lift(f)(iv.Interval(-0.5, 0.3))
+
+    @iv.rules.definterval("ivjax_test_clip01")
+    def _clip_rule(eqn, invals):
+        x = iv.as_interval(invals[0])
+        return [iv.Interval(jnp.clip(x.lo, 0, 1), jnp.clip(x.hi, 0, 1))]
+
+    try:
+        r = iv.lift(f)(iv.Interval(-0.5, 0.3))
+        assert float(r.lo) == 0.0 and 0.6 <= float(r.hi) <= 0.6 + 1e-15
+        # a jump declared in the table makes centered fall back to the natural form
+        iv.rules.defjump("ivjax_test_clip01")
+        box = iv.Interval(np.array([-0.5]), np.array([0.3]))
+        np.testing.assert_array_equal(np.asarray(iv.centered(f)(box).hi), np.asarray(iv.lift(f)(box).hi))
+        assert iv.rules.entry("ivjax_test_clip01").jump
+    finally:
+        del iv.rules.PRIMITIVES["ivjax_test_clip01"]
+
+
+def test_the_two_interpreters_read_one_table():
+    # every primitive the series interpreter treats as linear has an interval rule (the
+    # linear rule is lift's rule applied to the coefficients), and every call primitive is
+    # inlined by both
+    for name, info in iv.rules.PRIMITIVES.items():
+        if info.linear:
+            assert info.interval is not None, name
+        if info.call:
+            assert info.interval is not None, name
+    assert iv.rules.entry("sin").series is not None and iv.rules.entry("sin").hidden is not None
+    with pytest.raises(TypeError, match="primitive names"):
+        iv.rules.definterval(lambda eqn, invals: None)
