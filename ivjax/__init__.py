@@ -13,13 +13,15 @@ if "xla_cpu_enable_concurrency_optimized_scheduler" not in _os.environ.get("XLA_
         _os.environ.get("XLA_FLAGS", "") + " --xla_cpu_enable_concurrency_optimized_scheduler=false"
     ).strip()
 
-import jax as _jax  # noqa: E402
+import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
-from . import elementary, errors, estimation, interval, lift, linalg, models, ode, paving, rules, sivia, taylor  # noqa: E402  # noqa: E402  (the modules; made callable below)
-from ._src.modules import make_callable as _make_callable  # noqa: E402
-from .elementary import (  # noqa: E402
+# the layer modules (ivjax.interval, ivjax.lift, ivjax.sivia are made callable below)
+from . import elementary, errors, estimation, interval, lift, linalg, models, ode, paving, rules, sivia, taylor
+from ._src.cache import enable_compilation_cache
+from ._src.modules import make_callable as _make_callable
+from .elementary import (
     abs,
     acos,
     asin,
@@ -42,10 +44,10 @@ from .elementary import (  # noqa: E402
     tan,
     tanh,
 )
-from .errors import EnclosureError, IvjaxError, LiftError, SiviaLimitError, TaylorError  # noqa: E402
-from .estimation import INCONSISTENT, StateEstimate, estimate_parameters, estimate_state  # noqa: E402
-from .estimation import STATUS_MESSAGES as ESTIMATION_STATUS_MESSAGES  # noqa: E402
-from .interval import (  # noqa: E402
+from .errors import EnclosureError, IvjaxError, LiftError, SiviaLimitError, TaylorError
+from .estimation import INCONSISTENT, StateEstimate, estimate_parameters, estimate_state
+from .estimation import STATUS_MESSAGES as ESTIMATION_STATUS_MESSAGES
+from .interval import (
     Interval,
     as_interval,
     bisect,
@@ -68,11 +70,11 @@ from .interval import (  # noqa: E402
     volume,
     width,
 )
-from .lift import centered  # noqa: E402
-from .ode import ENCLOSURE_FAILED, INVALID_TIME_GRID, OK, IntegratorConfig, ODEResult, integrate, integrate_boxes  # noqa: E402
-from .ode import STATUS_MESSAGES as ODE_STATUS_MESSAGES  # noqa: E402
-from .paving import Paving  # noqa: E402
-from .sivia import INNER, REJECTED, UNDETERMINED, SiviaResult, image_sp, sivia_test  # noqa: E402
+from .lift import centered
+from .ode import ENCLOSURE_FAILED, INVALID_TIME_GRID, OK, IntegratorConfig, ODEResult, integrate, integrate_boxes
+from .ode import STATUS_MESSAGES as ODE_STATUS_MESSAGES
+from .paving import Paving
+from .sivia import INNER, REJECTED, UNDETERMINED, SiviaResult, image_sp, sivia_test
 
 # ``ivjax.interval``, ``ivjax.lift`` and ``ivjax.sivia`` are both public modules (``import
 # ivjax.lift as L; L.register``) and the public functions of DESIGN §8 (``iv.lift(f)``): a
@@ -167,6 +169,8 @@ __all__ = [
     "errors",
     "rules",
     "models",
+    # persistent cache of compiled kernels (opt-in)
+    "enable_compilation_cache",
     # errors
     "IvjaxError",
     "LiftError",

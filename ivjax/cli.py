@@ -56,6 +56,8 @@ from typing import Any
 
 import numpy as np
 
+from ._src.cache import enable_compilation_cache
+
 __all__ = ["main", "load_problem", "run_problem", "run_sweep", "ProblemError"]
 
 
@@ -404,6 +406,26 @@ def _write_table(path, rows):
     os.replace(tmp, path)
 
 
+def _cache_arguments(p) -> None:
+    p.add_argument(
+        "--cache-dir",
+        default=None,
+        help="persistent cache of compiled kernels (default $IVJAX_CACHE_DIR or ~/.cache/ivjax/xla): "
+        "a second run of the same model skips the XLA compile",
+    )
+    p.add_argument("--no-cache", action="store_true", help="do not read or write the compilation cache")
+
+
+def use_compilation_cache(args) -> None:
+    """Turn on the persistent compilation cache unless ``--no-cache`` (or ``IVJAX_NO_CACHE=1``)."""
+    if args.no_cache or os.environ.get("IVJAX_NO_CACHE", "") not in ("", "0"):
+        return
+    try:
+        enable_compilation_cache(args.cache_dir)
+    except OSError as exc:  # a read-only home: run without the cache, say so
+        print(f"ivjax: compilation cache disabled ({exc})", file=sys.stderr)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="ivjax", description="Guaranteed estimation from the command line.")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -415,7 +437,10 @@ def main(argv=None) -> int:
     sw.add_argument("sweep")
     sw.add_argument("--out", default=None)
     sw.add_argument("--quiet", action="store_true")
+    for p in (est, sw):
+        _cache_arguments(p)
     args = ap.parse_args(argv)
+    use_compilation_cache(args)
     try:
         if args.command == "estimate":
             out = args.out or os.path.splitext(args.problem)[0] + "_out"

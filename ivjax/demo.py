@@ -25,6 +25,8 @@ import time
 
 import numpy as np
 
+from .cli import _cache_arguments, use_compilation_cache
+
 
 def _log(msg: str, t0: float) -> None:
     print(f"[{time.perf_counter() - t0:7.1f} s] {msg}", file=sys.stderr, flush=True)
@@ -245,7 +247,9 @@ def main(argv=None) -> int:
     ap.add_argument("--eps1", type=float, default=0.02, help="eps of the Czα̇ estimation")
     ap.add_argument("--eps4", type=float, default=1.0, help="eps of the four-parameter estimation")
     ap.add_argument("--order", type=int, default=8, help="Taylor order of the validated integrator")
+    _cache_arguments(ap)
     args = ap.parse_args(argv)
+    use_compilation_cache(args)
     import matplotlib
 
     matplotlib.use("Agg")

@@ -124,3 +124,20 @@ def test_a_killed_sweep_resumes_and_ends_as_an_uninterrupted_one(tmp_path):
     rows_k = (killed / "table.csv").read_text().splitlines()
     rows_c = (clean / "table.csv").read_text().splitlines()
     assert len(rows_k) == len(rows_c) == 3
+
+
+def test_the_compilation_cache_is_written_and_reused_by_a_second_process(tmp_path):
+    code = (
+        "import sys, jax, jax.numpy as jnp, ivjax as iv\n"
+        "jax.config.update('jax_explain_cache_misses', True)\n"
+        "iv.enable_compilation_cache(sys.argv[1], min_compile_seconds=0)\n"
+        "f = jax.jit(lambda x: iv.lift(lambda v: jnp.sin(v) * jnp.exp(v))(iv.Interval(x, x + 1)).hi)\n"
+        "print(float(f(0.5)))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "IVJAX_NO_CACHE"}
+    first = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, env=env)
+    assert first.returncode == 0, first.stderr
+    assert "PERSISTENT COMPILATION CACHE MISS" in first.stderr and any(tmp_path.iterdir())
+    second = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, env=env)
+    assert second.returncode == 0 and second.stdout == first.stdout
+    assert "PERSISTENT COMPILATION CACHE MISS" not in second.stderr, second.stderr  # loaded, not compiled

@@ -90,6 +90,7 @@ __all__ = [
     "log",
     "sin",
     "cos",
+    "sincos",
     "tan",
     "atan",
     "tanh",
@@ -481,8 +482,9 @@ def _contains_residue(j_lo, j_hi, residue):
     return first <= j_hi
 
 
-def _sin_shifted(x: Interval, shift: int) -> Interval:
-    k, r, j_lo, j_hi = _index_range(x)
+def _sin_shifted(x: Interval, shift: int, reduced=None) -> Interval:
+    """``sin([x] + shift π/2)`` (``reduced``: :func:`_index_range` of ``x``, if known)."""
+    k, r, j_lo, j_hi = _index_range(x) if reduced is None else reduced
     a = _sincos_reduced(k[0], r[0], shift)
     b = _sincos_reduced(k[1], r[1], shift)
     lo = jnp.minimum(a[0], b[0])
@@ -700,6 +702,14 @@ def sin(x) -> Interval:
 def cos(x) -> Interval:
     """``cos([x]) = sin([x] + π/2)``, shifted exactly in the quadrant index."""
     return _sin_shifted(as_interval(x), 1)
+
+
+def sincos(x) -> tuple[Interval, Interval]:
+    """``(sin([x]), cos([x]))``, each exactly as :func:`sin` and :func:`cos` return it, from
+    one argument reduction (half the work of calling both)."""
+    x = as_interval(x)
+    reduced = _index_range(x)
+    return _sin_shifted(x, 0, reduced), _sin_shifted(x, 1, reduced)
 
 
 def tan(x) -> Interval:

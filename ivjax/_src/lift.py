@@ -183,24 +183,59 @@ def _bounds_apply(fn, v):
 # --- evaluation ---------------------------------------------------------------------
 
 
+def _literal_key(v):
+    a = np.asarray(v.val)
+    return ("literal", str(a.dtype), a.shape, a.tobytes())  # bytes: 0.0 and -0.0 differ
+
+
 def eval_jaxpr(jaxpr, consts, *args):
-    """Evaluate ``jaxpr`` on points and intervals; returns the list of outputs."""
+    """Evaluate ``jaxpr`` on points and intervals; returns the list of outputs.
+
+    Repeated pure equations (same primitive, parameters and inputs) are evaluated once,
+    and ``sin`` and ``cos`` of one interval share their argument reduction
+    (:func:`ivjax.elementary.sincos`): models write ``sin(th - a)`` and ``cos(th - a)``,
+    and each rigorous sine is a few thousand operations in every compiled kernel."""
     env: dict[Any, Any] = {}
+    canonical: dict[Any, Any] = {}  # var -> the var of the first equal subexpression
+    seen: dict[Any, list] = {}  # equation key -> output values
 
     def read(v):
         if isinstance(v, _Literal):
             return v.val
         return env[v]
 
+    def ident(v):
+        return _literal_key(v) if isinstance(v, _Literal) else canonical.get(v, v)
+
     for v, val in zip(jaxpr.constvars, consts):
         env[v] = val
     for v, val in zip(jaxpr.invars, args):
         env[v] = val
     for eqn in jaxpr.eqns:
-        outs = eval_eqn(eqn, [read(v) for v in eqn.invars])
+        ids = [ident(v) for v in eqn.invars]
+        key = rules.equation_key(eqn, ids)
+        if key is not None and key in seen:
+            outs = seen[key]
+        else:
+            invals = [read(v) for v in eqn.invars]
+            name = eqn.primitive.name
+            if key is not None and name in ("sin", "cos") and isinstance(invals[0], Interval):
+                s, c = el.sincos(invals[0])
+                outs = [s] if name == "sin" else [c]
+                other = (("cos" if name == "sin" else "sin"),) + key[1:]
+                seen[other] = [c] if name == "sin" else [s]
+            else:
+                outs = eval_eqn(eqn, invals)
+            if key is not None:
+                seen[key] = outs
         for v, val in zip(eqn.outvars, outs):
             if not isinstance(v, _DropVar):
                 env[v] = val
+        if key is not None:
+            first = seen.setdefault(("outvars",) + key, list(eqn.outvars))
+            for v, f in zip(eqn.outvars, first):
+                if f is not v:
+                    canonical[v] = f
     return [read(v) for v in jaxpr.outvars]
 
 

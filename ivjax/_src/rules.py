@@ -144,6 +144,20 @@ def sub_jaxpr(eqn):
     return getattr(inner, "jaxpr", inner), getattr(inner, "consts", ())
 
 
+def equation_key(eqn, in_keys):
+    """A hashable key of an equation's primitive, parameters and (canonical) inputs, or
+    ``None`` where it cannot be common-subexpression-eliminated (effects, unhashable or
+    sub-jaxpr parameters)."""
+    if eqn.effects or entry(eqn.primitive.name).higher_order:
+        return None
+    try:
+        key = (eqn.primitive.name, tuple(in_keys), tuple(sorted(eqn.params.items())))
+        hash(key)
+    except TypeError:
+        return None
+    return key
+
+
 defcall(
     "pjit",
     "jit",

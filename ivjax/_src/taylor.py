@@ -95,8 +95,13 @@ rules.deflinear(
 )
 
 
-def _flatten(jaxpr, consts, in_keys, ops, counter, const_env):
-    """Inline nested calls: a flat list of (eqn, in_keys, out_keys); literals become constants."""
+def _flatten(jaxpr, consts, in_keys, ops, counter, const_env, seen=None):
+    """Inline nested calls: a flat list of (eqn, in_keys, out_keys); literals become constants.
+
+    Common subexpressions are merged (``seen``: equation key -> output keys): models
+    repeat pure subexpressions (``sin(th - a)`` and ``cos(th - a)`` trace two ``sub``),
+    and every repeated equation is a repeated series in every Taylor order."""
+    seen = {} if seen is None else seen
     env = {}
     for v, c in zip(jaxpr.constvars, consts):
         key = f"c{next(counter)}"
@@ -115,12 +120,17 @@ def _flatten(jaxpr, consts, in_keys, ops, counter, const_env):
     for eqn in jaxpr.eqns:
         ins = [key_of(v) for v in eqn.invars]
         name = eqn.primitive.name
+        key = rules.equation_key(eqn, ins)
         if rules.entry(name).call:
             inner, inner_consts = rules.sub_jaxpr(eqn)
-            outs = _flatten(inner, inner_consts, ins, ops, counter, const_env)
+            outs = _flatten(inner, inner_consts, ins, ops, counter, const_env, seen)
+        elif key is not None and key in seen:
+            outs = seen[key]
         else:
             outs = [f"v{next(counter)}" for _ in eqn.outvars]
             ops.append((eqn, ins, outs))
+            if key is not None:
+                seen[key] = outs
         for v, k in zip(eqn.outvars, outs):
             env[v] = k
     return [key_of(v) for v in jaxpr.outvars]
@@ -349,6 +359,7 @@ class _Program:
             if any(k in dep for k in ins):
                 dep.update(outs)
         self.dep = dep
+        self.trig_pairs = _trig_pairs(self.ops, dep)
         for eqn, ins, _outs in self.ops:
             name = eqn.primitive.name
             if any(k in dep for k in ins) and not _has_series_rule(name):
@@ -368,6 +379,22 @@ class _Program:
                 for o, r in zip(outs, res):
                     vals[o] = r
         return vals
+
+
+def _trig_pairs(ops, dep) -> dict:
+    """``sin(u)`` and ``cos(u)`` of one series ``u`` are each other's hidden series:
+    ``id(eqn) -> (partner's output key, whether this equation computes both)``."""
+    by_input: dict = {}
+    for pos, (eqn, ins, outs) in enumerate(ops):
+        if eqn.primitive.name in ("sin", "cos") and ins[0] in dep:
+            by_input.setdefault(ins[0], {}).setdefault(eqn.primitive.name, (pos, eqn, outs[0]))
+    pairs = {}
+    for d in by_input.values():
+        if len(d) == 2:
+            (ps, es, os_), (pc, ec, oc) = d["sin"], d["cos"]
+            pairs[id(es)] = (oc, ps < pc)
+            pairs[id(ec)] = (os_, pc < ps)
+    return pairs
 
 
 def _const_at(c, i) -> Interval:
@@ -515,14 +542,17 @@ def _exp_series(ctx, eqn, ins, outs, i):
 @rules.defseries("sin", "cos", hidden=lambda eqn: {"sincos": _shape_of(eqn)})
 def _sincos_series(ctx, eqn, ins, outs, i):
     (u,), (v,) = ins, outs
-    other = ctx.hidden_key(eqn, "sincos")
+    pair = ctx.prog.trig_pairs.get(id(eqn))
+    if pair is not None and not pair[1]:  # its partner, earlier, computed this coefficient
+        return [_coef(ctx.series[v], i)]
+    other = pair[0] if pair is not None else ctx.hidden_key(eqn, "sincos")
     is_sin = eqn.primitive.name == "sin"
     U = ctx.series[u]
     S, C = (ctx.series[v], ctx.series[other]) if is_sin else (ctx.series[other], ctx.series[v])
     u0 = _coef(U, 0)
 
     def at_zero():
-        s0, c0 = el.sin(_val(u0)), el.cos(_val(u0))
+        s0, c0 = el.sincos(_val(u0))
         if not isinstance(u0, Dual):
             return s0, c0
         return Dual(s0, ivm.mul_fast(_tan(c0), u0.d)), Dual(c0, -ivm.mul_fast(_tan(s0), u0.d))
@@ -636,7 +666,7 @@ def _hidden_specs(prog):
     specs = {}
     for eqn, ins, _outs in prog.ops:
         hidden = rules.entry(eqn.primitive.name).hidden
-        if hidden is not None and any(k in prog.dep for k in ins):
+        if hidden is not None and any(k in prog.dep for k in ins) and id(eqn) not in prog.trig_pairs:
             specs.update({(id(eqn), tag): shape for tag, shape in hidden(eqn).items()})
     return specs
 
