@@ -194,14 +194,24 @@ _BIN = {
 }
 
 
-def check_binary(op: str, n: int, seed: int = 0, inner: int = 2) -> Report:
+def check_binary(op: str, n: int, seed: int = 0, inner: int = 2, impl=None, finite_operands: bool = False) -> Report:
+    """Containment of ``a op b`` for sampled points of random interval pairs.
+
+    ``impl``: the implementation under test (default the operator); ``finite_operands``:
+    the bulk-kernel contract (finite operands only; a result with a non-finite bound is
+    rejected by the caller, so only finite results are checked)."""
     rng = np.random.default_rng(seed)
     alo, ahi = random_intervals(n, rng)
     blo, bhi = random_intervals(n, rng)
     perm = rng.permutation(n)
     blo, bhi = blo[perm], bhi[perm]
-    res = _BIN[op][0](iv.Interval(alo, ahi), iv.Interval(blo, bhi))
+    if finite_operands:
+        keep = np.isfinite(alo) & np.isfinite(ahi) & np.isfinite(blo) & np.isfinite(bhi)
+        alo, ahi, blo, bhi = alo[keep], ahi[keep], blo[keep], bhi[keep]
+    impl = impl or _BIN[op][0]
+    res = impl(iv.Interval(alo, ahi), iv.Interval(blo, bhi))
     rlo, rhi = np.asarray(res.lo), np.asarray(res.hi)
+    checked = np.isfinite(rlo) & np.isfinite(rhi) if finite_operands else np.ones(rlo.shape, bool)
     pa = sample_points(alo, ahi, rng, inner)
     pb = sample_points(blo, bhi, rng, inner)[:, rng.permutation(inner + 2)]
     exact_f, np_f = _BIN[op]
@@ -215,14 +225,14 @@ def check_binary(op: str, n: int, seed: int = 0, inner: int = 2) -> Report:
     empty = rlo > rhi
     for i, _ in zip(*np.nonzero(empty[:, None] & finite)):
         fails.append((op, (alo[i], ahi[i]), (blo[i], bhi[i]), "empty result"))
-    todo = np.nonzero(near & finite & ~empty[:, None])
+    todo = np.nonzero(near & finite & ~empty[:, None] & checked[:, None])
     for i, j in zip(*todo):
         v = exact_f(Fraction(float(pa[i, j])), Fraction(float(pb[i, j])))
         lo_ok = rlo[i] == -np.inf or Fraction(float(rlo[i])) <= v
         hi_ok = rhi[i] == np.inf or v <= Fraction(float(rhi[i]))
         if not (lo_ok and hi_ok):
             fails.append((op, (alo[i], ahi[i]), (blo[i], bhi[i]), (pa[i, j], pb[i, j]), (rlo[i], rhi[i])))
-    return Report(op, n, int(finite.sum()), len(todo[0]), fails)
+    return Report(op, int(alo.size), int((finite & checked[:, None]).sum()), len(todo[0]), fails)
 
 
 def check_pown(n_exp: int, n: int, seed: int = 0) -> Report:

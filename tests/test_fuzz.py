@@ -6,9 +6,13 @@ intervals per function (500 000 points).
 """
 
 import os
+from fractions import Fraction
 
 import fuzz  # tests/ is on sys.path under pytest
+import numpy as np
 import pytest
+
+from ivjax._src import interval as ivm
 
 N = int(os.environ.get("IVJAX_FUZZ_N", "20000"))
 
@@ -61,6 +65,44 @@ def test_unary_containment(fname):
 def test_binary_containment(op):
     rep = fuzz.check_binary(op, N, seed=12)
     assert not rep.failures, f"{rep}; first: {rep.failures[:3]}"
+
+
+# the kernels without exactness proofs that the integrator and the estimators run on
+FAST = {"add": "add_fast", "sub": "sub_fast", "mul": "mul_fast", "div": "div_fast"}
+BULK = {"add": "add_bulk", "sub": "sub_bulk", "mul": "mul_bulk"}
+
+
+@pytest.mark.parametrize("op", sorted(FAST))
+def test_fast_kernels_containment(op):
+    rep = fuzz.check_binary(op, N // 2, seed=16, impl=getattr(ivm, FAST[op]))
+    assert not rep.failures, f"{rep}; first: {rep.failures[:3]}"
+
+
+@pytest.mark.parametrize("op", sorted(BULK))
+def test_bulk_kernels_containment_on_finite_operands(op):
+    rep = fuzz.check_binary(op, N // 2, seed=17, impl=getattr(ivm, BULK[op]), finite_operands=True)
+    assert rep.points > N // 4  # most results are finite and were checked
+    assert not rep.failures, f"{rep}; first: {rep.failures[:3]}"
+
+
+def test_bulk_scale_and_division_by_a_positive_point_contain_the_exact_results():
+    rng = np.random.default_rng(18)
+    lo, hi = fuzz.random_intervals(N // 2, rng)
+    keep = np.isfinite(lo) & np.isfinite(hi)
+    lo, hi = lo[keep], hi[keep]
+    c = rng.choice([3.0, 0.1, 1e-300, 7e300, 1.0 / 3.0], lo.size) * rng.choice([-1.0, 1.0], lo.size)
+    x = ivm.Interval(lo, hi)
+    for name, res, exact in (
+        ("scale", ivm.scale_bulk(x, c), lambda a, k: a * k),
+        ("div_by_positive", ivm.div_by_positive_bulk(x, np.abs(c)), lambda a, k: a / abs(k)),
+    ):
+        rlo, rhi = np.asarray(res.lo), np.asarray(res.hi)
+        ok = np.isfinite(rlo) & np.isfinite(rhi)
+        assert ok.mean() > 0.5, name
+        for i in np.nonzero(ok)[0][:4000]:
+            for a in (lo[i], hi[i]):
+                v = exact(Fraction(float(a)), Fraction(float(c[i])))
+                assert Fraction(float(rlo[i])) <= v <= Fraction(float(rhi[i])), (name, a, c[i], rlo[i], rhi[i])
 
 
 @pytest.mark.parametrize("n", [2, 3, 4, 5, 7, -1, -2, -3])

@@ -186,3 +186,27 @@ def test_point_float_constants_are_enclosed():
     import mpmath
 
     assert mpmath.mpf(float(r.lo)) <= mpmath.sqrt(2) <= mpmath.mpf(float(r.hi))
+
+
+def test_repeated_subexpressions_and_sin_cos_pairs_are_evaluated_once_and_exactly_as_alone():
+    def f(x):
+        d1, d2 = x[0] - x[1], x[0] - x[1]  # two equal `sub` equations
+        return jnp.stack([jnp.sin(d1) * x[1], jnp.cos(d2), x[0] + 1.0, x[0] + 2.0, x[0] * 0.0, x[0] * -0.0])
+
+    box = Interval(np.array([0.3, -1e6]), np.array([0.4, -1e6 + 3.0]))
+    out = iv.lift(f)(box)
+    d = box[0] - box[1]
+    by_hand = iv.stack([iv.sin(d) * box[1], iv.cos(d), box[0] + 1.0, box[0] + 2.0, box[0] * 0.0, box[0] * -0.0])
+    same(out, by_hand)  # literals that differ are never merged, the shared reduction changes nothing
+    s, c = iv.elementary.sincos(d)
+    same(s, iv.sin(d))
+    same(c, iv.cos(d))
+
+
+def test_sincos_is_sin_and_cos_bit_for_bit_on_hard_arguments():
+    lo = np.array([-np.inf, 0.0, 1e300, -3.0, 1.5707963267948966, 7e15, -1e-300, np.inf])
+    hi = np.array([np.inf, 0.0, 1e300, 4.0, 1.5707963267948966, 7e15 + 8, 1e-300, -np.inf])  # last: empty
+    x = Interval._raw(jnp.asarray(lo), jnp.asarray(hi))
+    s, c = iv.elementary.sincos(x)
+    same(s, iv.sin(x))
+    same(c, iv.cos(x))
