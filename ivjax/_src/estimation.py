@@ -191,11 +191,12 @@ def _measurement_inclusion(g: Callable | None, n: int, uncertain_p: bool, point_
     """``G(z, *consts)``: the natural inclusion of ``g`` on the (extended) state ``z``."""
     if g is None:
         return None
+    # proof-free arithmetic (tight=False): evaluated on every sub-box of every correction
     if uncertain_p:
-        return lift(lambda z: jnp.atleast_1d(g(z[:n], z[n:])))
+        return lift(lambda z: jnp.atleast_1d(g(z[:n], z[n:])), tight=False)
     if point_p:
-        return lift(lambda z, p: jnp.atleast_1d(g(z, p)))
-    return lift(lambda z: jnp.atleast_1d(g(z)))
+        return lift(lambda z, p: jnp.atleast_1d(g(z, p)), tight=False)
+    return lift(lambda z: jnp.atleast_1d(g(z)), tight=False)
 
 
 # --- the batched filter kernel ------------------------------------------------------
@@ -221,7 +222,7 @@ def _filter_kernels(f, config: IntegratorConfig, g, n: int, p_kind: str, has_u: 
     """
     uncertain_p, point_p = p_kind == "interval", p_kind == "point"
     rhs = _normalised_rhs(f, n, uncertain_p)
-    F = lift(rhs)
+    F = lift(rhs, tight=False)
     G = _measurement_inclusion(g, n, uncertain_p, point_p)
 
     def output(z: Interval, gconsts) -> Interval:

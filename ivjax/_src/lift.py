@@ -25,6 +25,8 @@ sub-expressions. Booleans of uncertain value are :class:`BoolInterval`\ s
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import functools
 from collections.abc import Callable
 from typing import Any
@@ -253,7 +255,7 @@ def eval_eqn(eqn, invals):
         )
     ):
         return _bind(eqn, invals)
-    rule = info.interval
+    rule = info.interval_fast if (info.interval_fast is not None and not _TIGHT.get()) else info.interval
     if rule is None:
         raise LiftError(
             f"ivjax.lift: no interval rule for primitive '{name}' "
@@ -278,12 +280,33 @@ def _is_array_leaf(x) -> bool:
 _TRACE_CACHE_SIZE = 64  # traced jaxprs kept per lifted function (least recently used dropped)
 
 
-def lift(f: Callable) -> Callable:
+# Whether the evaluation in progress proves exact results exact (``lift(f)``) or widens
+# every result (``lift(f, tight=False)``). A context variable, set only while a lifted
+# function is evaluated, so the rules (and the sub-jaxprs they evaluate) need no argument.
+_TIGHT: contextvars.ContextVar[bool] = contextvars.ContextVar("ivjax_lift_tight", default=True)
+
+
+@contextlib.contextmanager
+def _arithmetic(tight: bool):
+    token = _TIGHT.set(tight)
+    try:
+        yield
+    finally:
+        _TIGHT.reset(token)
+
+
+def lift(f: Callable, *, tight: bool = True) -> Callable:
     """The natural interval extension of ``f``.
 
     Args:
         f: a function of arrays (pytrees of arrays) written with ``jax.numpy``
             / ``lax``.
+        tight: ``True`` (default): arithmetic proves exact results exact, so bounds are
+            as tight as IEEE 1788 asks (``[1, 2] + [3, 4] = [4, 6]``). ``False``: every
+            ``+ - * /`` result is widened by one ulp instead (``[4 - ulp, 6 + ulp]``),
+            equally rigorous, with a third of the operations: for compiled kernels that
+            evaluate ``f`` many times, where compile time and throughput matter more
+            than an ulp (the integrator's a priori enclosure uses it).
 
     Returns:
         ``F`` with the same signature, where any array argument may be an
@@ -337,7 +360,8 @@ def lift(f: Callable) -> Callable:
                 cache[key] = (closed, out_tree)
                 if len(cache) > _TRACE_CACHE_SIZE:  # bounded: one entry per static-argument value
                     cache.pop(next(iter(cache)))
-        outs = _eval_closed(closed, *dyn_vals)
+        with _arithmetic(tight):
+            outs = _eval_closed(closed, *dyn_vals)
         outs = [_finish_output(o, v.aval) for o, v in zip(outs, closed.jaxpr.outvars)]
         return jax.tree_util.tree_unflatten(out_tree, outs)
 
@@ -568,6 +592,10 @@ rules.definterval("add", "add_any")(_binary(ivm.add))
 rules.definterval("sub")(_binary(ivm.sub))
 rules.definterval("mul")(_binary(ivm.mul))
 rules.definterval("div")(_binary(ivm.div))
+rules.definterval("add", "add_any", fast=True)(_binary(ivm.add_fast))
+rules.definterval("sub", fast=True)(_binary(ivm.sub_fast))
+rules.definterval("mul", fast=True)(_binary(ivm.mul_fast))
+rules.definterval("div", fast=True)(_binary(ivm.div_fast))
 rules.definterval("max")(_binary(el.maximum))
 rules.definterval("min")(_binary(el.minimum))
 rules.definterval("neg")(_unary(lambda x: -x))
@@ -658,6 +686,11 @@ def dot_general_intervals(eqn, a: Interval, b: Interval, mul: Callable = None) -
 @rules.definterval("dot_general")
 def _dot_general_rule(eqn, invals):
     return [dot_general_intervals(eqn, _to_iv(invals[0]), _to_iv(invals[1]))]
+
+
+@rules.definterval("dot_general", fast=True)
+def _dot_general_fast_rule(eqn, invals):
+    return [dot_general_intervals(eqn, _to_iv(invals[0]), _to_iv(invals[1]), mul=ivm.mul_fast)]
 
 
 # --- structural rules: the same map on both bounds ------------------------------------

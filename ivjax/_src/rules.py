@@ -10,6 +10,8 @@ registration           meaning
 =====================  ============================================================
 ``definterval(p)``     ``rule(eqn, invals) -> outvals``: the natural interval
                        extension of ``p`` (``lift``).
+``definterval(p,       the same without proving exact results exact (every result
+fast=True)``           widened by one ulp): what ``lift(f, tight=False)`` uses.
 ``defexact(p)``        ``p`` is exact on points of any dtype (structure, comparisons,
                        ``floor``...): on point inputs ``lift`` binds it as it is.
 ``defcall(p)``         ``p`` calls a sub-jaxpr (``pjit``, ``custom_jvp_call``...):
@@ -42,6 +44,7 @@ class PrimitiveEntry:
     """What ivjax knows about one primitive (see the module docstring for each field)."""
 
     interval: Callable | None = None
+    interval_fast: Callable | None = None
     exact_on_points: bool = False
     call: bool = False
     control: bool = False
@@ -91,12 +94,14 @@ def _rule_decorator(field: str, names, **extra):
     return deco
 
 
-def definterval(*names: str):
+def definterval(*names: str, fast: bool = False):
     """Decorator: ``rule(eqn, invals) -> list of outvals`` is the interval rule of the
     primitives ``names``. ``invals`` are points (arrays), :class:`~ivjax.Interval`\\ s or
     the uncertain booleans/integers of :mod:`ivjax.lift`; the outputs must enclose the
-    primitive's value at every point of the inputs, rounding included."""
-    return _rule_decorator("interval", names)
+    primitive's value at every point of the inputs, rounding included. ``fast=True``
+    registers the variant that ``lift(f, tight=False)`` uses (as rigorous, possibly an
+    ulp wider, a smaller program); without one, that mode uses the tight rule."""
+    return _rule_decorator("interval_fast" if fast else "interval", names)
 
 
 def defseries(*names: str, hidden: Callable | None = None):
