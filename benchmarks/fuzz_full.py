@@ -25,27 +25,7 @@ def main():
     ap.add_argument("--n", type=int, default=100_000)
     args = ap.parse_args()
     rows, failed = [], 0
-    checks = [
-        (f, lambda f=f: fuzz.check_unary(f, args.n, seed=101))
-        for f in [
-            "exp",
-            "expm1",
-            "log",
-            "log1p",
-            "sqrt",
-            "sin",
-            "cos",
-            "tan",
-            "atan",
-            "tanh",
-            "sinh",
-            "cosh",
-            "asin",
-            "acos",
-            "sqr",
-            "abs",
-        ]
-    ]
+    checks = [(f, lambda f=f: fuzz.check_unary(f, args.n, seed=101)) for f in fuzz.UNARY]
     checks += [(op, lambda op=op: fuzz.check_binary(op, args.n, seed=102)) for op in ["add", "sub", "mul", "div"]]
     checks += [(f"pown{k}", lambda k=k: fuzz.check_pown(k, args.n, seed=103)) for k in [2, 3, 5, -1, -2]]
     checks += [("pow", lambda: fuzz.check_pow(args.n, seed=104))]

@@ -2,12 +2,5 @@
 :class:`IvjaxError`).
 """
 
-from ._src.errors import (
-    EnclosureError,
-    IvjaxError,
-    LiftError,
-    SiviaLimitError,
-    TaylorError,
-)
-
-__all__ = ["IvjaxError", "LiftError", "TaylorError", "EnclosureError", "SiviaLimitError"]
+from ._src.errors import *  # noqa: F403  (the public names: ivjax._src.errors.__all__)
+from ._src.errors import __all__  # noqa: F401

@@ -2,12 +2,5 @@
 estimators, parameter estimation by SIVIA whose test integrates the model.
 """
 
-from ._src.estimation import (
-    INCONSISTENT,
-    STATUS_MESSAGES,
-    StateEstimate,
-    estimate_parameters,
-    estimate_state,
-)
-
-__all__ = ["estimate_state", "estimate_parameters", "StateEstimate", "INCONSISTENT", "STATUS_MESSAGES"]
+from ._src.estimation import *  # noqa: F403  (the public names: ivjax._src.estimation.__all__)
+from ._src.estimation import __all__  # noqa: F401

@@ -6,13 +6,5 @@ raises :class:`LiftError`; :func:`register` adds an interval rule for a new prim
 (see :mod:`ivjax.rules` for the other kinds of rule).
 """
 
-from ._src.lift import (
-    BoolInterval,
-    IntInterval,
-    LiftError,
-    centered,
-    lift,
-    register,
-)
-
-__all__ = ["lift", "centered", "register", "BoolInterval", "IntInterval", "LiftError"]
+from ._src.lift import *  # noqa: F403  (the public names: ivjax._src.lift.__all__)
+from ._src.lift import __all__  # noqa: F401

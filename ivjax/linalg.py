@@ -2,10 +2,5 @@
 inverse of a point matrix.
 """
 
-from ._src.linalg import (
-    matmul,
-    matvec,
-    verified_inverse,
-)
-
-__all__ = ["matmul", "matvec", "verified_inverse"]
+from ._src.linalg import *  # noqa: F403  (the public names: ivjax._src.linalg.__all__)
+from ._src.linalg import __all__  # noqa: F401

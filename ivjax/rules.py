@@ -19,30 +19,5 @@ the series coefficients one order at a time. ``defseries`` rules use the series
 interpreter's internal context (see ``ivjax/_src/taylor.py``) and are for advanced use.
 """
 
-from ._src.rules import (
-    PRIMITIVES,
-    PrimitiveEntry,
-    defcall,
-    defcontrol,
-    defexact,
-    defindexcheck,
-    definterval,
-    defjump,
-    deflinear,
-    defseries,
-    entry,
-)
-
-__all__ = [
-    "PRIMITIVES",
-    "PrimitiveEntry",
-    "entry",
-    "definterval",
-    "defexact",
-    "defcall",
-    "defcontrol",
-    "defjump",
-    "deflinear",
-    "defseries",
-    "defindexcheck",
-]
+from ._src.rules import *  # noqa: F403  (the public names: ivjax._src.rules.__all__)
+from ._src.rules import __all__  # noqa: F401

@@ -2,20 +2,5 @@
 Taylor coefficients of an ODE solution and, as forward-mode tangents, their Jacobians.
 """
 
-from ._src.taylor import (
-    TaylorError,
-    extend_parameters,
-    extend_time,
-    ode_taylor_kernel,
-    taylor_coefficients,
-    variational_system,
-)
-
-__all__ = [
-    "taylor_coefficients",
-    "variational_system",
-    "extend_parameters",
-    "extend_time",
-    "TaylorError",
-    "ode_taylor_kernel",
-]
+from ._src.taylor import *  # noqa: F403  (the public names: ivjax._src.taylor.__all__)
+from ._src.taylor import __all__  # noqa: F401

@@ -64,6 +64,8 @@ NP = {
     "sqr": np.square,
     "abs": np.abs,
 }
+# the unary functions fuzzed (tests/test_fuzz.py, benchmarks/fuzz_full.py)
+UNARY = list(NP)
 # domain of each function (closed), for samples
 DOMAIN = {
     "log": (0.0, np.inf),

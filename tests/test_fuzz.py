@@ -16,24 +16,7 @@ from ivjax._src import interval as ivm
 
 N = int(os.environ.get("IVJAX_FUZZ_N", "20000"))
 
-UNARY = [
-    "exp",
-    "expm1",
-    "log",
-    "log1p",
-    "sqrt",
-    "sin",
-    "cos",
-    "tan",
-    "atan",
-    "tanh",
-    "sinh",
-    "cosh",
-    "asin",
-    "acos",
-    "sqr",
-    "abs",
-]
+UNARY = fuzz.UNARY
 
 # Measured worst excess (ulps of the true bound) over well-conditioned random intervals,
 # with a little headroom; the table in ivjax/elementary.py states the same numbers.

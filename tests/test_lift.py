@@ -210,3 +210,21 @@ def test_sincos_is_sin_and_cos_bit_for_bit_on_hard_arguments():
     s, c = iv.elementary.sincos(x)
     same(s, iv.sin(x))
     same(c, iv.cos(x))
+
+
+def test_proof_free_lift_contains_the_tight_one_and_every_sample():
+    fast = iv.lift(model, tight=False)(BOX, P)
+    tight = iv.lift(model)(BOX, P)
+    assert np.all(np.asarray(fast.lo) <= np.asarray(tight.lo)) and np.all(np.asarray(tight.hi) <= np.asarray(fast.hi))
+    # an ulp per operation, not more: model has about 30 primitives
+    scale = np.maximum(np.abs(np.asarray(tight.lo)), np.abs(np.asarray(tight.hi)))
+    assert np.all(np.asarray(fast.hi - fast.lo) - np.asarray(tight.hi - tight.lo) <= 64 * 2.0**-52 * scale)
+    pts = np.random.default_rng(5).uniform(np.asarray(BOX.lo), np.asarray(BOX.hi), (100, 3))
+    contains_points(fast, np.array([model(jnp.asarray(q), P) for q in pts]))
+    # exact sums are widened (not proved exact): [1, 2] + [3, 4] strictly contains [4, 6]
+    s = iv.lift(lambda a, b: a + b, tight=False)(Interval(1.0, 2.0), Interval(3.0, 4.0))
+    assert float(s.lo) < 4.0 and float(s.hi) > 6.0
+    # and the non-smooth, discontinuous primitives keep their (exact) rules
+    g = iv.lift(lambda x: jnp.floor(x) + jnp.abs(x) + jnp.where(x > 0.3, 1.0, 0.0), tight=False)
+    r = g(Interval(-0.5, 0.5))
+    assert float(r.lo) <= -1.0 and float(r.hi) >= 1.5

@@ -99,20 +99,29 @@ def _is_float_dtype(dt) -> bool:
 register = rules.definterval
 """Decorator registering the interval rule of primitives (:func:`ivjax.rules.definterval`)."""
 
-rules.defexact(
+# Structural primitives: the same map on lo and hi (exact on points, and for intervals
+# it is the primitive applied to both bounds, see _structural below).
+_STRUCTURAL = (
     "broadcast_in_dim",
     "reshape",
     "squeeze",
     "expand_dims",
     "concatenate",
     "slice",
+    "transpose",
+    "rev",
+    "copy",
+    "copy_p",
+    "stack",
+    "split",
+    "pad",
+)
+rules.defexact(
+    *_STRUCTURAL,
     "dynamic_slice",
     "dynamic_update_slice",
     "gather",
     "scatter",
-    "transpose",
-    "rev",
-    "pad",
     "select_n",
     "lt",
     "le",
@@ -133,16 +142,12 @@ rules.defexact(
     "floor",
     "ceil",
     "round",
-    "copy",
-    "copy_p",
     "reduce_max",
     "reduce_min",
     "argmax",
     "argmin",
     "is_finite",
     "clamp",
-    "stack",
-    "split",
     "sort",
     "stop_gradient",
     "reduce_and",
@@ -735,22 +740,7 @@ def _structural_index_checked(eqn, invals, data_positions):
     return _structural(eqn, invals)
 
 
-for _name in (
-    "broadcast_in_dim",
-    "reshape",
-    "squeeze",
-    "expand_dims",
-    "concatenate",
-    "slice",
-    "transpose",
-    "rev",
-    "copy",
-    "copy_p",
-    "stack",
-    "split",
-    "pad",
-    "reduce_precision",
-):
+for _name in (*_STRUCTURAL, "reduce_precision"):
     rules.definterval(_name)(_structural)
 
 

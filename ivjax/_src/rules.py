@@ -38,6 +38,20 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 
+__all__ = [
+    "PRIMITIVES",
+    "PrimitiveEntry",
+    "entry",
+    "definterval",
+    "defexact",
+    "defcall",
+    "defcontrol",
+    "defjump",
+    "deflinear",
+    "defseries",
+    "defindexcheck",
+]
+
 
 @dataclasses.dataclass
 class PrimitiveEntry:
