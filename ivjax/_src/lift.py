@@ -597,10 +597,13 @@ rules.definterval("add", "add_any")(_binary(ivm.add))
 rules.definterval("sub")(_binary(ivm.sub))
 rules.definterval("mul")(_binary(ivm.mul))
 rules.definterval("div")(_binary(ivm.div))
+# Proof-free variants for lift(f, tight=False). Not for div: with div_fast (quotients
+# widened without the exactness test) XLA CPU fuses the flight model's divisions into a
+# program that runs 400x slower (5.6 s against 14 ms for 4096 boxes, measured); the tight
+# division keeps its speed there.
 rules.definterval("add", "add_any", fast=True)(_binary(ivm.add_fast))
 rules.definterval("sub", fast=True)(_binary(ivm.sub_fast))
 rules.definterval("mul", fast=True)(_binary(ivm.mul_fast))
-rules.definterval("div", fast=True)(_binary(ivm.div_fast))
 rules.definterval("max")(_binary(el.maximum))
 rules.definterval("min")(_binary(el.minimum))
 rules.definterval("neg")(_unary(lambda x: -x))
