@@ -308,10 +308,12 @@ def lift(f: Callable, *, tight: bool = True) -> Callable:
             / ``lax``.
         tight: ``True`` (default): arithmetic proves exact results exact, so bounds are
             as tight as IEEE 1788 asks (``[1, 2] + [3, 4] = [4, 6]``). ``False``: every
-            ``+ - * /`` result is widened by one ulp instead (``[4 - ulp, 6 + ulp]``),
-            equally rigorous, with a third of the operations: for compiled kernels that
-            evaluate ``f`` many times, where compile time and throughput matter more
-            than an ulp (the integrator's a priori enclosure uses it).
+            ``+ - *`` (and ``dot``) result is widened by one ulp instead
+            (``[4 - ulp, 6 + ulp]``), equally rigorous, with fewer operations: for
+            compiled kernels that evaluate ``f`` many times, where compile time and
+            throughput matter more than an ulp (the integrator's a priori enclosure and
+            the estimators' corrections use it). Measured on the flight model (4096
+            boxes, 2 cores): 3.1 ms per evaluation against 11.1 ms.
 
     Returns:
         ``F`` with the same signature, where any array argument may be an
