@@ -141,3 +141,22 @@ def test_the_compilation_cache_is_written_and_reused_by_a_second_process(tmp_pat
     second = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, env=env)
     assert second.returncode == 0 and second.stdout == first.stdout
     assert "PERSISTENT COMPILATION CACHE MISS" not in second.stderr, second.stderr  # loaded, not compiled
+
+
+def test_compiled_programs_are_the_same_in_every_process_so_the_cache_can_hit():
+    # the persistent cache is keyed by the program's text: iterating a set of names (whose
+    # order changes with PYTHONHASHSEED) while tracing would make every process miss
+    code = (
+        "import hashlib, jax, jax.numpy as jnp, numpy as np, ivjax as iv\n"
+        "f = lambda x: jnp.stack([x[1] / (1 + x[0] ** 2), -jnp.sin(x[0] - x[1]) + jnp.cos(x[0] - x[1])])\n"
+        "g = lambda lo, hi: iv.taylor.taylor_coefficients(f, iv.Interval._raw(lo, hi), 4, jacobians=True)[1].hi\n"
+        "text = jax.jit(g).lower(jnp.zeros(2), jnp.ones(2)).as_text()\n"
+        "print(hashlib.sha256(text.encode()).hexdigest())\n"
+    )
+    outs = []
+    for seed in ("1", "2"):
+        env = dict(os.environ, PYTHONHASHSEED=seed)
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+        assert r.returncode == 0, r.stderr
+        outs.append(r.stdout)
+    assert outs[0] == outs[1]

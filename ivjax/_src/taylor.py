@@ -353,11 +353,13 @@ class _Program:
         in_keys = ["x"] + [f"p{k}" for k in range(len(const_args))]
         self.out_keys = _flatten(closed.jaxpr, closed.consts, in_keys, self.ops, counter, self.consts)
         self.const_args = const_args
-        # which keys depend on the state
-        dep = {"x"}
+        # which keys depend on the state, in program order: a dict, not a set, so that the
+        # traced program (and the persistent compilation cache's key) is the same in every
+        # process (a set of strings iterates in an order that changes with PYTHONHASHSEED)
+        dep = {"x": None}
         for _eqn, ins, outs in self.ops:
             if any(k in dep for k in ins):
-                dep.update(outs)
+                dep.update(dict.fromkeys(outs))
         self.dep = dep
         self.trig_pairs = _trig_pairs(self.ops, dep)
         for eqn, ins, _outs in self.ops:
