@@ -154,10 +154,11 @@ def _near(est: np.ndarray, lo: np.ndarray, hi: np.ndarray, ulps: float = 64.0) -
     return ~(deep & np.isfinite(est))
 
 
-def check_unary(fname: str, n: int, seed: int = 0, inner: int = 3) -> Report:
+def check_unary(fname: str, n: int, seed: int = 0, inner: int = 3, impl=None) -> Report:
+    """Containment of ``fname`` (``impl``: the implementation under test, default ``iv.<fname>``)."""
     rng = np.random.default_rng(seed)
     lo, hi = random_intervals(n, rng, fname)
-    fn = getattr(iv, fname)
+    fn = impl or getattr(iv, fname)
     res = fn(iv.Interval(lo, hi))
     rlo, rhi = np.asarray(res.lo), np.asarray(res.hi)
     pts = sample_points(lo, hi, rng, inner)

@@ -88,6 +88,15 @@ def test_bulk_scale_and_division_by_a_positive_point_contain_the_exact_results()
                 assert Fraction(float(rlo[i])) <= v <= Fraction(float(rhi[i])), (name, a, c[i], rlo[i], rhi[i])
 
 
+@pytest.mark.parametrize("which", [0, 1])
+def test_kernel_sincos_with_a_widened_reduction_contains_the_truth(which):
+    from ivjax._src.elementary import sincos
+
+    rep = fuzz.check_unary(["sin", "cos"][which], N, seed=19, impl=lambda x: sincos(x, tight=False)[which])
+    assert rep.points > N
+    assert not rep.failures, f"{rep}; first: {rep.failures[:3]}"
+
+
 @pytest.mark.parametrize("n", [2, 3, 4, 5, 7, -1, -2, -3])
 def test_pown_containment(n):
     rep = fuzz.check_pown(n, N // 4, seed=13)

@@ -425,7 +425,7 @@ def _log_point(x):
     return lo, hi
 
 
-def _trig_reduce(x):
+def _trig_reduce(x, tight: bool = True):
     """``x = k π/2 + r``: integer-valued float ``k`` and an interval ``r``, ``|r| <~ π/4``.
 
     ``k c1`` and ``k c2`` are exact for ``|k| < 2^22`` and the first subtraction
@@ -435,6 +435,13 @@ def _trig_reduce(x):
     """
     xc = jnp.where(jnp.abs(x) <= _TRIG_LIMIT, x, 0.0)
     k = jnp.round(xc * _TWO_OVER_PI)
+    if not tight:  # every step widened instead of proved exact (see ``sincos``)
+        t1 = (down(k * _HP1), up(k * _HP1))
+        r = (down(xc - t1[1]), up(xc - t1[0]))
+        t2 = (down(k * _HP2), up(k * _HP2))
+        r = _sub(r, t2)
+        t3 = _mul((k, k), (jnp.full_like(k, _HP3[0]), jnp.full_like(k, _HP3[1])))
+        return k, _sub(r, t3)
     t1 = mul_bounds(k, k, jnp.full_like(k, _HP1), jnp.full_like(k, _HP1))
     r = add_bounds(xc, xc, -t1[1], -t1[0])
     t2 = mul_bounds(k, k, jnp.full_like(k, _HP2), jnp.full_like(k, _HP2))
@@ -467,10 +474,10 @@ def _stacked(point_fn, x: Interval):
     return point_fn(x.lo), point_fn(x.hi)
 
 
-def _index_range(x: Interval):
+def _index_range(x: Interval, tight: bool = True):
     """Integers ``j`` with possibly ``x.lo <= j π/2 <= x.hi``: ``[J_lo, J_hi]`` and reductions."""
-    ka, ra = _trig_reduce(x.lo)
-    kb, rb = _trig_reduce(x.hi)
+    ka, ra = _trig_reduce(x.lo, tight)
+    kb, rb = _trig_reduce(x.hi, tight)
     j_lo = ka + (ra[0] > 0)
     j_hi = kb - (rb[1] < 0)
     return (ka, kb), (ra, rb), j_lo, j_hi
@@ -704,11 +711,15 @@ def cos(x) -> Interval:
     return _sin_shifted(as_interval(x), 1)
 
 
-def sincos(x) -> tuple[Interval, Interval]:
+def sincos(x, tight: bool = True) -> tuple[Interval, Interval]:
     """``(sin([x]), cos([x]))``, each exactly as :func:`sin` and :func:`cos` return it, from
-    one argument reduction (half the work of calling both)."""
+    one argument reduction (half the work of calling both).
+
+    ``tight=False``: the reduction ``x - k π/2`` widens each of its steps instead of
+    proving them exact (about an ulp of ``k π/2`` wider, a smaller program; what the
+    compiled kernels use, through ``lift(f, tight=False)``)."""
     x = as_interval(x)
-    reduced = _index_range(x)
+    reduced = _index_range(x, tight)
     return _sin_shifted(x, 0, reduced), _sin_shifted(x, 1, reduced)
 
 

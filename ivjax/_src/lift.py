@@ -227,7 +227,7 @@ def eval_jaxpr(jaxpr, consts, *args):
             invals = [read(v) for v in eqn.invars]
             name = eqn.primitive.name
             if key is not None and name in ("sin", "cos") and isinstance(invals[0], Interval):
-                s, c = el.sincos(invals[0])
+                s, c = el.sincos(invals[0], _TIGHT.get())
                 outs = [s] if name == "sin" else [c]
                 other = (("cos" if name == "sin" else "sin"),) + key[1:]
                 seen[other] = [c] if name == "sin" else [s]
@@ -618,6 +618,8 @@ rules.definterval("log")(_unary(el.log))
 rules.definterval("log1p")(_unary(el.log1p))
 rules.definterval("sin")(_unary(el.sin))
 rules.definterval("cos")(_unary(el.cos))
+rules.definterval("sin", fast=True)(_unary(lambda x: el.sincos(x, tight=False)[0]))
+rules.definterval("cos", fast=True)(_unary(lambda x: el.sincos(x, tight=False)[1]))
 rules.definterval("tan")(_unary(el.tan))
 rules.definterval("atan")(_unary(el.atan))
 rules.definterval("tanh")(_unary(el.tanh))

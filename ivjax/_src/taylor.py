@@ -554,7 +554,7 @@ def _sincos_series(ctx, eqn, ins, outs, i):
     u0 = _coef(U, 0)
 
     def at_zero():
-        s0, c0 = el.sincos(_val(u0))
+        s0, c0 = el.sincos(_val(u0), tight=False)  # bulk, like the rest of the series
         if not isinstance(u0, Dual):
             return s0, c0
         return Dual(s0, ivm.mul_fast(_tan(c0), u0.d)), Dual(c0, -ivm.mul_fast(_tan(s0), u0.d))
