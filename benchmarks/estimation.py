@@ -101,7 +101,7 @@ def stack_comparison(eps):
     tic = time.perf_counter()
     frontier = iv.estimate_parameters(cm.rhs, x0, p0, d["t"], d["y"], d["e"], eps, t0=0.0)
     t_frontier = time.perf_counter() - tic
-    prob = _problem(cm.rhs, None, x0, d["t"], d["y"], d["e"], p0, None, 0.0, "b")
+    prob = _problem(None, x0, d["t"], d["y"], d["e"], p0, None, 0.0, "b")
     single = _ParameterTest(
         _Filter(
             _filter_kernels(cm.rhs, IntegratorConfig(), None, 2, "interval", False, 8, 1),

@@ -57,6 +57,7 @@ from typing import Any
 import numpy as np
 
 from ._src.cache import enable_compilation_cache
+from ._src.files import atomic_write
 
 __all__ = ["main", "load_problem", "run_problem", "run_sweep", "ProblemError"]
 
@@ -312,7 +313,7 @@ def run_problem(
             final_lo=np.asarray(res.boxes.lo)[-1].tolist(),
             final_hi=np.asarray(res.boxes.hi)[-1].tolist(),
         )
-    with open(os.path.join(out, "summary.json"), "w") as fh:
+    with atomic_write(os.path.join(out, "summary.json")) as fh:  # a sweep's "case finished" mark
         json.dump(summary, fh, indent=1)
     if not quiet:
         print(f"[{label}] done in {seconds:.1f} s -> {out}", file=sys.stderr, flush=True)
@@ -398,12 +399,10 @@ def run_sweep(path: str, out: str, *, quiet: bool = False) -> list[dict]:
 
 def _write_table(path, rows):
     keys = list(dict.fromkeys(k for r in rows for k in r))
-    tmp = path + ".tmp"
-    with open(tmp, "w", newline="") as fh:
+    with atomic_write(path, newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys)
         w.writeheader()
         w.writerows(rows)
-    os.replace(tmp, path)
 
 
 def _cache_arguments(p) -> None:

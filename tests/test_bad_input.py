@@ -226,7 +226,7 @@ def test_measurement_boxes_are_rounded_outward_past_subnormals():
     from ivjax._src.estimation import _problem
 
     # y - e is -1e-310, a subnormal that XLA would read as 0 (above the true value)
-    prob = _problem(rot, None, BOX, [1.0], [[-1e-310, 0.0]], Interval(np.zeros(2)), None, None, 0.0, "test")
+    prob = _problem(None, BOX, [1.0], [[-1e-310, 0.0]], Interval(np.zeros(2)), None, None, 0.0, "test")
     ylo, yhi = prob.ylo, prob.yhi
     assert ylo[1, 0] == -(2.0**-1022) and yhi[1, 0] == 0.0
     assert ylo[1, 0] <= -1e-310 <= yhi[1, 0]

@@ -196,7 +196,7 @@ def test_parameter_estimation_encloses_the_truth_and_inner_boxes_explain_the_dat
 
 
 def test_batched_and_one_box_at_a_time_tests_classify_alike(compartment_estimate):
-    prob = _problem(cm.rhs, None, CM_X0, CM["t"], CM["y"], CM["e"], CM_P0, None, 0.0, "test")
+    prob = _problem(None, CM_X0, CM["t"], CM["y"], CM["e"], CM_P0, None, 0.0, "test")
     flt = _Filter(
         _filter_kernels(cm.rhs, IntegratorConfig(), None, 2, "interval", False, 8, 1),
         prob,

@@ -221,6 +221,9 @@ def test_proof_free_lift_contains_the_tight_one_and_every_sample():
     assert np.all(np.asarray(fast.hi - fast.lo) - np.asarray(tight.hi - tight.lo) <= 64 * 2.0**-52 * scale)
     pts = np.random.default_rng(5).uniform(np.asarray(BOX.lo), np.asarray(BOX.hi), (100, 3))
     contains_points(fast, np.array([model(jnp.asarray(q), P) for q in pts]))
+    # under jit with a traced box (the kernels' case), the same bounds as eagerly
+    jitted = jax.jit(lambda lo, hi: iv.lift(model, tight=False)(Interval._raw(lo, hi), P))(BOX.lo, BOX.hi)
+    same(jitted, fast)
     # exact sums are widened (not proved exact): [1, 2] + [3, 4] strictly contains [4, 6]
     s = iv.lift(lambda a, b: a + b, tight=False)(Interval(1.0, 2.0), Interval(3.0, 4.0))
     assert float(s.lo) < 4.0 and float(s.hi) > 6.0

@@ -435,20 +435,22 @@ def _trig_reduce(x, tight: bool = True):
     """
     xc = jnp.where(jnp.abs(x) <= _TRIG_LIMIT, x, 0.0)
     k = jnp.round(xc * _TWO_OVER_PI)
-    if not tight:  # every step widened instead of proved exact (see ``sincos``)
-        t1 = (down(k * _HP1), up(k * _HP1))
-        r = (down(xc - t1[1]), up(xc - t1[0]))
-        t2 = (down(k * _HP2), up(k * _HP2))
-        r = _sub(r, t2)
-        t3 = _mul((k, k), (jnp.full_like(k, _HP3[0]), jnp.full_like(k, _HP3[1])))
-        return k, _sub(r, t3)
-    t1 = mul_bounds(k, k, jnp.full_like(k, _HP1), jnp.full_like(k, _HP1))
-    r = add_bounds(xc, xc, -t1[1], -t1[0])
-    t2 = mul_bounds(k, k, jnp.full_like(k, _HP2), jnp.full_like(k, _HP2))
-    r = add_bounds(r[0], r[1], -t2[1], -t2[0])
+    if tight:  # exact steps proved exact
+
+        def times_k(c):
+            return mul_bounds(k, k, jnp.full_like(k, c), jnp.full_like(k, c))
+
+        def minus(r, t):
+            return add_bounds(r[0], r[1], -t[1], -t[0])
+    else:  # every step widened instead (see ``sincos``)
+
+        def times_k(c):
+            return down(k * c), up(k * c)
+
+        minus = _sub
+    r = minus(minus((xc, xc), times_k(_HP1)), times_k(_HP2))
     t3 = _mul((k, k), (jnp.full_like(k, _HP3[0]), jnp.full_like(k, _HP3[1])))
-    r = add_bounds(r[0], r[1], -t3[1], -t3[0])
-    return k, r
+    return k, minus(r, t3)
 
 
 def _sincos_reduced(k, r, shift):

@@ -76,6 +76,7 @@ from .interval import (
     Interval,
     add_fast,
     bisect,
+    check_box_bounds,
     disjoint,
     empty,
     intersect,
@@ -299,23 +300,22 @@ class _Filter:
         self.blocks = -(-(T - 1) // self.L)
         pad = self.blocks * self.L + 1 - T
         self.pad = pad
-        self.s = np.concatenate([grid, np.full(pad, grid[-1])])
-        self.ylo = np.concatenate([ylo, np.full((pad, ylo.shape[1]), -np.inf)])
-        self.yhi = np.concatenate([yhi, np.full((pad, yhi.shape[1]), np.inf)])
-        self.has_y = np.concatenate([has_y, np.zeros(pad, bool)])
         q = 0 if u is None else u.shape[1]
-        uu = np.zeros((T - 1, q)) if u is None else u
-        self.u = np.concatenate([uu, np.zeros((pad, q))])
-        self.consts = consts
-        # the backward pass runs on s = -t reversed with the data reversed; the padding
-        # (zero-length intervals) stays at the end, at the last real value of s
-        self.backward_data = (
-            np.concatenate([-grid[::-1], np.full(pad, -grid[0])]),
-            _flip(self.u, T - 1),
-            _flip(self.ylo, T),
-            _flip(self.yhi, T),
-            _flip(self.has_y, T),
+        # (s, u, ylo, yhi, has_y) per direction, padded with zero-length intervals without
+        # measurements; the backward pass runs on s = -t reversed with the data reversed, the
+        # padding staying at the end, at the last real value of s
+        forward = (
+            np.concatenate([grid, np.full(pad, grid[-1])]),
+            np.concatenate([np.zeros((T - 1, q)) if u is None else u, np.zeros((pad, q))]),
+            np.concatenate([ylo, np.full((pad, ylo.shape[1]), -np.inf)]),
+            np.concatenate([yhi, np.full((pad, yhi.shape[1]), np.inf)]),
+            np.concatenate([has_y, np.zeros(pad, bool)]),
         )
+        _, fu, flo, fhi, fhas = forward
+        backward = (np.concatenate([-grid[::-1], np.full(pad, -grid[0])]), _flip(fu, T - 1), _flip(flo, T),
+                    _flip(fhi, T), _flip(fhas, T))  # fmt: skip
+        self.data = {False: forward, True: backward}
+        self.consts = consts
         self.box_steps = 0
         self.seconds = 0.0
 
@@ -330,7 +330,7 @@ class _Filter:
         ``keep_boxes`` the boxes rejected by a block are dropped from the next ones."""
         tic = time.perf_counter()
         k, nz = zlo.shape
-        data = self.backward_data if backward else (self.s, self.u, self.ylo, self.yhi, self.has_y)
+        data = self.data[backward]
         sgn = np.float64(-1.0 if backward else 1.0)
         plo, phi = self._priors(k, nz, prior_lo, prior_hi, backward)
         record = _BoxRecord(k, self.T + self.pad, nz) if keep_boxes else None
@@ -528,12 +528,7 @@ def _box_arg(name: str, x, shape_hint: str, finite: bool = True) -> Interval:
             lo = hi = np.asarray(x, dtype=np.float64)
         except Exception as exc:  # noqa: BLE001 - re-raised with the argument's name
             raise TypeError(f"{name} must be an ivjax.Interval {shape_hint} or a (lo, hi) pair") from exc
-    if np.any(np.isnan(lo) | np.isnan(hi)):
-        raise ValueError(f"{name} has NaN bounds")
-    if np.any(lo > hi):
-        raise ValueError(f"{name} has lo > hi at indices {np.argwhere(lo > hi).tolist()}")
-    if finite and not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-        raise ValueError(f"{name} must be bounded (finite bounds)")
+    check_box_bounds(name, lo, hi, bounded=finite)
     return Interval._raw(jnp.asarray(lo), jnp.asarray(hi))
 
 
@@ -554,11 +549,14 @@ class _Problem:
     p: object
     p_kind: str
     u: np.ndarray | None
-    m: int
 
     @property
     def n(self) -> int:
         return self.x0.shape[0]
+
+    @property
+    def m(self) -> int:
+        return self.ylo.shape[1]
 
 
 def _refuse_traced(who, *args):
@@ -581,7 +579,7 @@ def _time_grid(t, t0, who):
 
 
 def _measurement_boxes(y, e, t, has_t0, n, full_state, who):
-    """``(ylo, yhi, has_y, m)``: the outward-rounded boxes ``y - E`` per time."""
+    """``(ylo, yhi, has_y)``: the outward-rounded boxes ``y - E`` per time."""
     y = np.asarray(y, dtype=np.float64)
     if y.ndim == 1:
         y = y[:, None]
@@ -607,7 +605,7 @@ def _measurement_boxes(y, e, t, has_t0, n, full_state, who):
         ylo = np.concatenate([np.full((1, m), -np.inf), ylo])
         yhi = np.concatenate([np.full((1, m), np.inf), yhi])
         has_y = np.concatenate([[False], has_y])
-    return ylo, yhi, has_y, m
+    return ylo, yhi, has_y
 
 
 def _parameters(p, who):
@@ -641,16 +639,16 @@ def _inputs(u, n_intervals, who):
     return u
 
 
-def _problem(f, g, x0, t, y, e, p, u, t0, who) -> _Problem:
+def _problem(g, x0, t, y, e, p, u, t0, who) -> _Problem:
     """The checked arrays of a problem (every malformed argument raises, naming it)."""
     _refuse_traced(who, x0, t, y, e, p, u, t0)
     x0 = _box_arg("x0", x0, "of shape (n,)")
     if x0.ndim != 1:
         raise ValueError(f"{who}: x0 must be a box of shape (n,), got shape {x0.shape}")
     t, grid = _time_grid(t, t0, who)
-    ylo, yhi, has_y, m = _measurement_boxes(y, e, t, t0 is not None, x0.shape[0], g is None, who)
+    ylo, yhi, has_y = _measurement_boxes(y, e, t, t0 is not None, x0.shape[0], g is None, who)
     p, p_kind = _parameters(p, who)
-    return _Problem(x0, grid, ylo, yhi, has_y, p, p_kind, _inputs(u, grid.size - 1, who), m)
+    return _Problem(x0, grid, ylo, yhi, has_y, p, p_kind, _inputs(u, grid.size - 1, who))
 
 
 def _check_model_shapes(f, g, n, p, p_kind, u, m, who):
@@ -755,7 +753,7 @@ def estimate_state(
     _check_options(who, max_sweeps=max_sweeps, contractor_depth=contractor_depth, chunk_size=chunk_size, block=block)
     if not (tol >= 0):
         raise ValueError(f"{who}: tol must be >= 0, got {tol!r}")
-    prob = _problem(f, g, x0, t, y, e, p, u, t0, who)
+    prob = _problem(g, x0, t, y, e, p, u, t0, who)
     x0, grid, p, p_kind, n = prob.x0, prob.grid, prob.p, prob.p_kind, prob.n
     _check_model_shapes(f, g, n, p, p_kind, prob.u, prob.m, who)
     zlo, zhi = np.asarray(x0.lo), np.asarray(x0.hi)
@@ -903,7 +901,7 @@ def estimate_parameters(
     p0 = _box_arg("p0", p0, "of shape (m,)")
     if p0.ndim != 1:
         raise ValueError(f"{who}: p0 must be a box of shape (m,), got shape {p0.shape}")
-    prob = _problem(f, g, x0, t, y, e, p0, u, t0, who)
+    prob = _problem(g, x0, t, y, e, p0, u, t0, who)
     x0, n = prob.x0, prob.n
     _check_model_shapes(f, g, n, p0, "interval", prob.u, prob.m, who)
     nd = _devices(devices, chunk_size, who)

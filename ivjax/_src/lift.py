@@ -204,7 +204,7 @@ def eval_jaxpr(jaxpr, consts, *args):
     and each rigorous sine is a few thousand operations in every compiled kernel."""
     env: dict[Any, Any] = {}
     canonical: dict[Any, Any] = {}  # var -> the var of the first equal subexpression
-    seen: dict[Any, list] = {}  # equation key -> output values
+    seen: dict[Any, tuple] = {}  # equation key -> (output values, its output vars or None)
 
     def read(v):
         if isinstance(v, _Literal):
@@ -219,31 +219,34 @@ def eval_jaxpr(jaxpr, consts, *args):
     for v, val in zip(jaxpr.invars, args):
         env[v] = val
     for eqn in jaxpr.eqns:
-        ids = [ident(v) for v in eqn.invars]
-        key = rules.equation_key(eqn, ids)
-        if key is not None and key in seen:
-            outs = seen[key]
-        else:
-            invals = [read(v) for v in eqn.invars]
-            name = eqn.primitive.name
-            if key is not None and name in ("sin", "cos") and isinstance(invals[0], Interval):
-                s, c = el.sincos(invals[0], _TIGHT.get())
-                outs = [s] if name == "sin" else [c]
-                other = (("cos" if name == "sin" else "sin"),) + key[1:]
-                seen[other] = [c] if name == "sin" else [s]
+        key = rules.equation_key(eqn, [ident(v) for v in eqn.invars])
+        if key is None:
+            outs = eval_eqn(eqn, [read(v) for v in eqn.invars])
+        elif key in seen:
+            outs, first = seen[key]
+            if first is None:  # computed by its partner: this equation's vars are the first
+                seen[key] = (outs, list(eqn.outvars))
             else:
-                outs = eval_eqn(eqn, invals)
-            if key is not None:
-                seen[key] = outs
+                canonical.update({v: f for v, f in zip(eqn.outvars, first)})
+        else:
+            outs = _eval_with_partner(eqn, key, [read(v) for v in eqn.invars], seen)
+            seen[key] = (outs, list(eqn.outvars))
         for v, val in zip(eqn.outvars, outs):
             if not isinstance(v, _DropVar):
                 env[v] = val
-        if key is not None:
-            first = seen.setdefault(("outvars",) + key, list(eqn.outvars))
-            for v, f in zip(eqn.outvars, first):
-                if f is not v:
-                    canonical[v] = f
     return [read(v) for v in jaxpr.outvars]
+
+
+def _eval_with_partner(eqn, key, invals, seen):
+    """Evaluate ``eqn``; for a primitive with a partner in the table (``sin`` / ``cos``) on
+    an interval, evaluate both jointly and file the partner's result under its own key."""
+    partner = rules.entry(eqn.primitive.name).partner
+    if partner is None or not isinstance(invals[0], Interval):
+        return eval_eqn(eqn, invals)
+    other, joint, index = partner
+    both = joint(invals[0], _TIGHT.get())
+    seen.setdefault((other,) + key[1:], ([both[1 - index]], None))
+    return [both[index]]
 
 
 def eval_eqn(eqn, invals):
@@ -595,43 +598,53 @@ def _unary(fn):
     return rule
 
 
-rules.definterval("add", "add_any")(_binary(ivm.add))
-rules.definterval("sub")(_binary(ivm.sub))
-rules.definterval("mul")(_binary(ivm.mul))
-rules.definterval("div")(_binary(ivm.div))
+_LN2 = Interval._raw(np.float64(el.LN2[0]), np.float64(el.LN2[1]))  # ln 2, enclosed (numpy: no device work at import)
+_BINARY = {
+    "add": ivm.add,
+    "add_any": ivm.add,
+    "sub": ivm.sub,
+    "mul": ivm.mul,
+    "div": ivm.div,
+    "max": el.maximum,
+    "min": el.minimum,
+}
 # Proof-free variants for lift(f, tight=False). Not for div: with div_fast (quotients
 # widened without the exactness test) XLA CPU fuses the flight model's divisions into a
 # program that runs 400x slower (5.6 s against 14 ms for 4096 boxes, measured); the tight
 # division keeps its speed there.
-rules.definterval("add", "add_any", fast=True)(_binary(ivm.add_fast))
-rules.definterval("sub", fast=True)(_binary(ivm.sub_fast))
-rules.definterval("mul", fast=True)(_binary(ivm.mul_fast))
-rules.definterval("max")(_binary(el.maximum))
-rules.definterval("min")(_binary(el.minimum))
-rules.definterval("neg")(_unary(lambda x: -x))
-rules.definterval("abs")(_unary(el.abs))
-rules.definterval("sqrt")(_unary(el.sqrt))
-rules.definterval("rsqrt")(_unary(el.rsqrt))
-rules.definterval("exp")(_unary(el.exp))
-rules.definterval("expm1")(_unary(el.expm1))
-rules.definterval("log")(_unary(el.log))
-rules.definterval("log1p")(_unary(el.log1p))
-rules.definterval("sin")(_unary(el.sin))
-rules.definterval("cos")(_unary(el.cos))
-rules.definterval("sin", fast=True)(_unary(lambda x: el.sincos(x, tight=False)[0]))
-rules.definterval("cos", fast=True)(_unary(lambda x: el.sincos(x, tight=False)[1]))
-rules.definterval("tan")(_unary(el.tan))
-rules.definterval("atan")(_unary(el.atan))
-rules.definterval("tanh")(_unary(el.tanh))
-rules.definterval("sinh")(_unary(el.sinh))
-rules.definterval("cosh")(_unary(el.cosh))
-rules.definterval("asin")(_unary(el.asin))
-rules.definterval("acos")(_unary(el.acos))
-rules.definterval("square")(_unary(el.sqr))
-rules.definterval("logistic")(_unary(lambda x: ivm.div(1.0, ivm.add(1.0, el.exp(-x)))))
-rules.definterval("exp2")(
-    _unary(lambda x: el.exp(ivm.mul(x, Interval._raw(jnp.asarray(el.LN2[0]), jnp.asarray(el.LN2[1])))))
-)
+_BINARY_FAST = {"add": ivm.add_fast, "add_any": ivm.add_fast, "sub": ivm.sub_fast, "mul": ivm.mul_fast}
+_UNARY = {
+    "neg": lambda x: -x,
+    "abs": el.abs,
+    "sqrt": el.sqrt,
+    "rsqrt": el.rsqrt,
+    "exp": el.exp,
+    "expm1": el.expm1,
+    "log": el.log,
+    "log1p": el.log1p,
+    "sin": el.sin,
+    "cos": el.cos,
+    "tan": el.tan,
+    "atan": el.atan,
+    "tanh": el.tanh,
+    "sinh": el.sinh,
+    "cosh": el.cosh,
+    "asin": el.asin,
+    "acos": el.acos,
+    "square": el.sqr,
+    "logistic": lambda x: ivm.div(1.0, ivm.add(1.0, el.exp(-x))),
+    "exp2": lambda x: el.exp(ivm.mul(x, _LN2)),
+}
+_UNARY_FAST = {"sin": lambda x: el.sincos(x, tight=False)[0], "cos": lambda x: el.sincos(x, tight=False)[1]}
+for _table, _wrap, _fast in (
+    (_BINARY, _binary, False),
+    (_BINARY_FAST, _binary, True),
+    (_UNARY, _unary, False),
+    (_UNARY_FAST, _unary, True),
+):
+    for _name, _fn in _table.items():
+        rules.definterval(_name, fast=_fast)(_wrap(_fn))
+rules.defpartners("sin", "cos", el.sincos)
 
 
 @rules.definterval("integer_pow")

@@ -62,7 +62,7 @@ from jax import lax
 
 from . import elementary as el
 from . import interval as ivm
-from .interval import Interval, as_interval, entire, hull, mid, subset
+from .interval import Interval, as_interval, check_box_bounds, entire, hull, mid, subset
 from .lift import lift
 from .linalg import matmul, matvec, verified_inverse
 from .taylor import taylor_coefficients
@@ -684,15 +684,8 @@ def _check_arguments(f, x0: Interval, t, p, u) -> None:
     if x0.ndim not in (1, 2) or x0.shape[-1] == 0:
         raise ValueError(f"{who}: x0 must be a box of shape (n,) or a batch (B, n); got shape {x0.shape}")
     if not isinstance(x0.lo, jax.core.Tracer):
-        lo, hi = np.asarray(x0.lo), np.asarray(x0.hi)
-        if np.any(lo > hi):
-            raise ValueError(f"{who}: x0 is empty in components {np.argwhere(lo > hi).tolist()}")
-        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-            raise ValueError(
-                f"{who}: x0 has infinite bounds in components "
-                f"{np.argwhere(~(np.isfinite(lo) & np.isfinite(hi))).tolist()}: an unbounded initial "
-                "set has no validated flow; give a bounded box"
-            )
+        why = ": an unbounded initial set has no validated flow; give a bounded box"
+        check_box_bounds("x0", x0.lo, x0.hi, who=who, why=why)
     n = x0.shape[-1]
     if u is not None:
         ushape = np.shape(u)

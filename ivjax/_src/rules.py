@@ -28,6 +28,10 @@ fast=True)``           widened by one ulp): what ``lift(f, tight=False)`` uses.
                        auxiliary series the rule keeps (``cos`` next to ``sin``).
 ``defindexcheck(p)``   ``check(eqn, values, fail)``: refuse out-of-range indices that
                        are known before running (JAX would clamp them).
+``defpartners(p, q,    ``p(u)`` and ``q(u)`` of one argument come from one joint
+joint)``               evaluation ``joint(x, tight) -> (p(x), q(x))`` (``sin``, ``cos``):
+                       ``lift`` evaluates the pair once; the Taylor interpreter keeps one
+                       pair of series.
 =====================  ============================================================
 
 The public registration functions are re-exported by :mod:`ivjax.rules`.
@@ -50,6 +54,7 @@ __all__ = [
     "deflinear",
     "defseries",
     "defindexcheck",
+    "defpartners",
 ]
 
 
@@ -67,6 +72,7 @@ class PrimitiveEntry:
     series: Callable | None = None
     hidden: Callable | None = None
     index_check: Callable | None = None
+    partner: tuple | None = None
 
     @property
     def higher_order(self) -> bool:
@@ -155,6 +161,13 @@ def defjump(*names: str) -> None:
 def deflinear(*names: str) -> None:
     """The primitives ``names`` act on Taylor coefficients one order at a time."""
     _set_flag("linear", names)
+
+
+def defpartners(first: str, second: str, joint: Callable) -> None:
+    """``first(u)`` and ``second(u)`` are computed together by ``joint(x, tight)``, which
+    returns them in that order (each exactly as the primitive's own rule would)."""
+    _entry_for_update(first).partner = (second, joint, 0)
+    _entry_for_update(second).partner = (first, joint, 1)
 
 
 def sub_jaxpr(eqn):

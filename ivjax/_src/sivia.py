@@ -47,7 +47,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .errors import SiviaLimitError
-from .interval import Interval, disjoint, intersect, subset
+from .files import atomic_write
+from .interval import Interval, check_box_bounds, disjoint, intersect, subset
 from .lift import centered, lift
 from .paving import Paving, box_volumes
 
@@ -123,11 +124,7 @@ def _validate_prior(X0) -> tuple[np.ndarray, np.ndarray]:
         )
     lo = np.asarray(X0.lo, dtype=float).reshape(-1)
     hi = np.asarray(X0.hi, dtype=float).reshape(-1)
-    if np.any(lo > hi):
-        raise ValueError(f"X0 has empty components at indices {np.nonzero(lo > hi)[0].tolist()}")
-    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-        bad = np.nonzero(~(np.isfinite(lo) & np.isfinite(hi)))[0].tolist()
-        raise ValueError(f"X0 has infinite bounds at indices {bad}: SIVIA bisects X0, give a bounded box")
+    check_box_bounds("X0", lo, hi, why=": SIVIA bisects X0, give a bounded box")
     return lo, hi
 
 
@@ -305,10 +302,8 @@ class _FrontierState:
             evaluated=np.array(self.evaluated),
             **{k: _stacked_rows(v, n) for k, v in self.found.items()},
         )
-        tmp = path + ".tmp"
-        with open(tmp, "wb") as fh:  # written whole, then renamed: an interruption leaves the old file
+        with atomic_write(path, "wb") as fh:
             np.savez(fh, **arrays)
-        os.replace(tmp, path)
 
     def load(self, path):
         with np.load(path, allow_pickle=False) as d:

@@ -361,7 +361,7 @@ class _Program:
             if any(k in dep for k in ins):
                 dep.update(dict.fromkeys(outs))
         self.dep = dep
-        self.trig_pairs = _trig_pairs(self.ops, dep)
+        self.partners = _partner_pairs(self.ops, dep)
         for eqn, ins, _outs in self.ops:
             name = eqn.primitive.name
             if any(k in dep for k in ins) and not _has_series_rule(name):
@@ -383,19 +383,20 @@ class _Program:
         return vals
 
 
-def _trig_pairs(ops, dep) -> dict:
-    """``sin(u)`` and ``cos(u)`` of one series ``u`` are each other's hidden series:
-    ``id(eqn) -> (partner's output key, whether this equation computes both)``."""
+def _partner_pairs(ops, dep) -> dict:
+    """Primitives with a partner in the table (``sin(u)`` and ``cos(u)``) on one series
+    ``u`` are each other's hidden series: ``id(eqn) -> (partner's output key, whether this
+    equation, the earlier of the two, computes both)``."""
     by_input: dict = {}
     for pos, (eqn, ins, outs) in enumerate(ops):
-        if eqn.primitive.name in ("sin", "cos") and ins[0] in dep:
+        if rules.entry(eqn.primitive.name).partner is not None and ins[0] in dep:
             by_input.setdefault(ins[0], {}).setdefault(eqn.primitive.name, (pos, eqn, outs[0]))
     pairs = {}
     for d in by_input.values():
-        if len(d) == 2:
-            (ps, es, os_), (pc, ec, oc) = d["sin"], d["cos"]
-            pairs[id(es)] = (oc, ps < pc)
-            pairs[id(ec)] = (os_, pc < ps)
+        for name, (pos, eqn, _) in d.items():
+            other = d.get(rules.entry(name).partner[0])
+            if other is not None:
+                pairs[id(eqn)] = (other[2], pos < other[0])
     return pairs
 
 
@@ -544,7 +545,7 @@ def _exp_series(ctx, eqn, ins, outs, i):
 @rules.defseries("sin", "cos", hidden=lambda eqn: {"sincos": _shape_of(eqn)})
 def _sincos_series(ctx, eqn, ins, outs, i):
     (u,), (v,) = ins, outs
-    pair = ctx.prog.trig_pairs.get(id(eqn))
+    pair = ctx.prog.partners.get(id(eqn))
     if pair is not None and not pair[1]:  # its partner, earlier, computed this coefficient
         return [_coef(ctx.series[v], i)]
     other = pair[0] if pair is not None else ctx.hidden_key(eqn, "sincos")
@@ -668,7 +669,7 @@ def _hidden_specs(prog):
     specs = {}
     for eqn, ins, _outs in prog.ops:
         hidden = rules.entry(eqn.primitive.name).hidden
-        if hidden is not None and any(k in prog.dep for k in ins) and id(eqn) not in prog.trig_pairs:
+        if hidden is not None and any(k in prog.dep for k in ins) and id(eqn) not in prog.partners:
             specs.update({(id(eqn), tag): shape for tag, shape in hidden(eqn).items()})
     return specs
 
