@@ -62,7 +62,10 @@ def run_case(method: str, order: int, nb: int, steps: int = 50) -> dict:
     # shard_map: each device integrates its own slice of the batch, no communication
     # (plain jit sharding replicated the QR custom calls and did not scale)
     spec = jax.sharding.PartitionSpec("b")
-    fn = jax.jit(jax.shard_map(local, mesh=mesh, in_specs=(spec, spec), out_specs=(spec,) * 4, check_vma=False))
+    fn = jax.jit(
+        jax.shard_map(local, mesh=mesh, in_specs=(spec, spec), out_specs=(spec,) * 4, check_vma=False),
+        compiler_options=iv.compiler_options(nb // len(devices)),  # what integrate and the estimators use
+    )
     t0 = time.perf_counter()
     lowered = fn.lower(boxes.lo, boxes.hi)
     t1 = time.perf_counter()

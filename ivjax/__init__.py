@@ -19,7 +19,7 @@ _jax.config.update("jax_enable_x64", True)
 
 # the layer modules (ivjax.interval, ivjax.lift, ivjax.sivia are made callable below)
 from . import elementary, errors, estimation, interval, lift, linalg, models, ode, paving, rules, sivia, taylor
-from ._src.cache import enable_compilation_cache
+from ._src.cache import compiler_options, enable_compilation_cache
 from ._src.modules import make_callable as _make_callable
 from .elementary import (
     abs,
@@ -171,6 +171,7 @@ __all__ = [
     "models",
     # persistent cache of compiled kernels (opt-in)
     "enable_compilation_cache",
+    "compiler_options",
     # errors
     "IvjaxError",
     "LiftError",

@@ -1,4 +1,5 @@
-"""An opt-in persistent cache of compiled kernels (JAX's compilation cache)."""
+"""Compiling kernels: an opt-in persistent cache (JAX's compilation cache), and the XLA
+options chosen per kernel by its batch size."""
 
 from __future__ import annotations
 
@@ -7,6 +8,37 @@ import os
 import jax
 
 DEFAULT_DIRECTORY = os.path.join("~", ".cache", "ivjax", "xla")
+
+#: Boxes per device up to which :func:`compiler_options` asks for XLA CPU's classic
+#: (non-MLIR) fusion emitters.
+SMALL_BATCH = 128
+
+
+def compiler_options(batch_per_device: int) -> dict | None:
+    """XLA options for a validated kernel run on ``batch_per_device`` boxes per device.
+
+    XLA CPU's MLIR fusion emitters (its default) generate faster loops over long batches
+    but take much longer to compile a validated integrator, whose program is large and
+    mostly small loops. On this project's 2-core machine (batch model of
+    ``benchmarks/ode_batch.py``, doubleton, order 8; both settings in one session) the
+    classic emitters compiled Van der Pol's single-box integrator in 3.8 s instead of
+    7.2 s and ran 64 boxes 27 % faster (9,460 against 7,420 box-steps/s), but ran 512
+    boxes 14 % and 4096 boxes 22 % slower; the test suite took 354 s instead of 443 s.
+    So: the classic emitters up to :data:`SMALL_BATCH` boxes per device, XLA's default
+    above. Pass the result as ``jax.jit(..., compiler_options=...)``. The options change
+    how XLA generates code, not the arithmetic: every kernel rounds outward the same way.
+    """
+    return {"xla_cpu_use_fusion_emitters": False} if batch_per_device <= SMALL_BATCH else None
+
+
+def at_top_level() -> bool:
+    """Whether no JAX transformation is tracing the caller: only then may a ``jax.jit``
+    carry ``compiler_options`` (JAX refuses them on a nested jit)."""
+    try:
+        from jax._src.core import trace_state_clean
+    except ImportError:  # pragma: no cover - a JAX without it: never pass options
+        return False
+    return bool(trace_state_clean())
 
 
 def enable_compilation_cache(directory: str | None = None, min_compile_seconds: float = 1.0) -> str:

@@ -72,6 +72,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from .cache import compiler_options
 from .interval import (
     Interval,
     add_fast,
@@ -204,7 +205,9 @@ def _measurement_inclusion(g: Callable | None, n: int, uncertain_p: bool, point_
 
 
 @functools.lru_cache(maxsize=16)
-def _filter_kernels(f, config: IntegratorConfig, g, n: int, p_kind: str, has_u: bool, depth: int, n_devices: int = 1):
+def _filter_kernels(
+    f, config: IntegratorConfig, g, n: int, p_kind: str, has_u: bool, depth: int, n_devices: int = 1, batch: int = 64
+):
     """``(start, block)``: the compiled batched filter for one model and configuration.
 
     Both estimators run in it (so a state estimation and a parameter estimation of the
@@ -219,7 +222,8 @@ def _filter_kernels(f, config: IntegratorConfig, g, n: int, p_kind: str, has_u: 
 
     With ``n_devices > 1`` both run under ``shard_map`` over the first ``n_devices`` local
     devices: each device filters its slice of the chunk, with no communication (boxes
-    are independent), so the results are those of one device.
+    are independent), so the results are those of one device. ``batch`` (boxes per
+    device) picks the XLA options (:func:`ivjax.compiler_options`).
     """
     uncertain_p, point_p = p_kind == "interval", p_kind == "point"
     rhs = _normalised_rhs(f, n, uncertain_p)
@@ -283,7 +287,8 @@ def _filter_kernels(f, config: IntegratorConfig, g, n: int, p_kind: str, has_u: 
         B, R = PartitionSpec("b"), PartitionSpec()
         start = jax.shard_map(start, mesh=mesh, in_specs=(B, B, R, R, R, R), out_specs=B, check_vma=False)
         block = jax.shard_map(block, mesh=mesh, in_specs=(B, R, R, R, R, B, R, R, R, R), out_specs=B, check_vma=False)
-    return jax.jit(start), jax.jit(block)
+    options = compiler_options(batch)
+    return jax.jit(start, compiler_options=options), jax.jit(block, compiler_options=options)
 
 
 class _Filter:
@@ -762,7 +767,19 @@ def estimate_state(
     consts = (np.asarray(p),) if p_kind == "point" else ()
     nd = _devices(devices, chunk_size, who)
     flt = _Filter(
-        cached_build(_filter_kernels, who, f, config, g, n, p_kind, prob.u is not None, int(contractor_depth), nd),
+        cached_build(
+            _filter_kernels,
+            who,
+            f,
+            config,
+            g,
+            n,
+            p_kind,
+            prob.u is not None,
+            int(contractor_depth),
+            nd,
+            chunk_size // nd,
+        ),
         prob,
         consts,
         chunk_size,
@@ -906,7 +923,19 @@ def estimate_parameters(
     _check_model_shapes(f, g, n, p0, "interval", prob.u, prob.m, who)
     nd = _devices(devices, chunk_size, who)
     flt = _Filter(
-        cached_build(_filter_kernels, who, f, config, g, n, "interval", prob.u is not None, int(contractor_depth), nd),
+        cached_build(
+            _filter_kernels,
+            who,
+            f,
+            config,
+            g,
+            n,
+            "interval",
+            prob.u is not None,
+            int(contractor_depth),
+            nd,
+            chunk_size // nd,
+        ),
         prob,
         (),
         chunk_size,

@@ -62,9 +62,11 @@ from jax import lax
 
 from . import elementary as el
 from . import interval as ivm
+from .cache import SMALL_BATCH, at_top_level, compiler_options
 from .interval import Interval, as_interval, check_box_bounds, entire, hull, mid, subset
 from .lift import lift
 from .linalg import matmul, matvec, verified_inverse
+from .loops import batched_like
 from .taylor import taylor_coefficients
 
 __all__ = [
@@ -195,7 +197,8 @@ def a_priori_enclosure(
         return k + 1, hull(img, cand), ok, img
 
     # stop at the first proved enclosure (under vmap: once every box has one)
-    _, _, found, enc = lax.while_loop(lambda c: (c[0] < iterations) & ~c[2], body, (0, first, jnp.array(False), first))
+    init = batched_like((0, first, jnp.array(False), first), x.lo)
+    _, _, found, enc = lax.while_loop(lambda c: (c[0] < iterations) & ~c[2], body, init)
     return enc, found
 
 
@@ -447,7 +450,7 @@ def _output_interval(rhs, F, cfg: IntegratorConfig, carry, t0, dt, args):
         )
 
     empty_tube = Interval._raw(jnp.full((n,), jnp.inf), jnp.full((n,), -jnp.inf))
-    c0 = (state, dt, dt, status, jnp.array(0), empty_tube, fail_t)
+    c0 = batched_like((state, dt, dt, status, jnp.array(0), empty_tube, fail_t), state[1].lo)
     st, remaining, _, stat, nsub, tube, ft = lax.while_loop(cond, body, c0)
     unfinished = (remaining > 0) & (stat == OK)
     ft = jnp.where(unfinished, t0 + (dt - remaining), ft)
@@ -471,7 +474,7 @@ def _integrate_one(rhs, cfg: IntegratorConfig, x0: Interval, s, sgn, consts, u):
         args = (sgn,) + tuple(consts) + ((u[j],) if u is not None else ())
         return _output_interval(rhs, F, cfg, carry, s[j], dts[j], args)
 
-    carry0 = (_initial_state(x0, cfg.method), status0, jnp.array(jnp.nan), jnp.array(0))
+    carry0 = batched_like((_initial_state(x0, cfg.method), status0, jnp.array(jnp.nan), jnp.array(0)), x0.lo)
     (_, status, fail_t, steps), (boxes, tubes) = lax.scan(body, carry0, jnp.arange(dts.shape[0]))
     first = ivm.where(valid, x0, entire(x0.shape))
     boxes = Interval._raw(jnp.concatenate([first.lo[None], boxes.lo]), jnp.concatenate([first.hi[None], boxes.hi]))
@@ -520,6 +523,8 @@ def integrate_boxes(
 
     Pure and traceable: call it inside ``jax.jit`` (``f`` and ``config`` static),
     ``vmap`` it, or shard ``x0`` over devices along the batch axis.
+    ``jax.jit(..., compiler_options=ivjax.compiler_options(B))`` compiles a small batch
+    about twice as fast (what :func:`integrate` and the estimators do).
     """
     x0 = as_interval(x0)
     B, n = x0.shape
@@ -552,14 +557,15 @@ def integrate_boxes(
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled_core(f, config: IntegratorConfig, has_p: bool, uncertain_p: bool, has_u: bool):
-    """One jitted core per ``(f, config, argument kinds)``; bounded, so it keeps at most
-    32 right-hand sides alive."""
+def _compiled_core(f, config: IntegratorConfig, has_p: bool, uncertain_p: bool, has_u: bool, small_batch: bool):
+    """One jitted core per ``(f, config, argument kinds, small_batch)``; bounded, so it keeps
+    at most 32 right-hand sides alive. ``small_batch`` (a small batch, called outside any
+    JAX transformation) picks the fast-compiling XLA options (:func:`ivjax.compiler_options`)."""
 
     def run(x0, t, p, u):
         return integrate_boxes(f, x0, t, p=p if has_p else None, u=u if has_u else None, config=config)
 
-    return jax.jit(run)
+    return jax.jit(run, compiler_options=compiler_options(1 if small_batch else SMALL_BATCH + 1))
 
 
 def integrate(
@@ -647,7 +653,14 @@ def integrate(
     if isinstance(pp, Interval) and pp.ndim == 2 and single:
         raise ValueError("ivjax.integrate: a batch of parameter boxes needs a batch of initial boxes")
     run = cached_build(
-        _compiled_core, "ivjax.integrate", f, config, p is not None, isinstance(p, Interval), u is not None
+        _compiled_core,
+        "ivjax.integrate",
+        f,
+        config,
+        p is not None,
+        isinstance(p, Interval),
+        u is not None,
+        xb.shape[0] <= SMALL_BATCH and at_top_level(),  # options are refused under an outer jit
     )
     res = run(xb, t, pp if p is not None else 0.0, uu if u is not None else 0.0)
     if single:

@@ -58,6 +58,7 @@ from . import interval as ivm
 from . import rules
 from .interval import Interval, as_interval, interval_sum
 from .lift import BoolInterval, IntInterval, dot_general_intervals, eval_eqn
+from .loops import batched_like
 
 __all__ = [
     "taylor_coefficients",
@@ -742,7 +743,7 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians
         cur["x"] = _set(cur["x"], i + 1, _div_index(_coef(cur[out_key], i), (i + 1).astype(jnp.float64)))
         return cur
 
-    series = lax.fori_loop(0, order, body, series)
+    series = lax.fori_loop(0, order, body, batched_like(series, x.lo))
     xs = series["x"]
     return (xs.v, xs.d) if jacobians else xs
 
