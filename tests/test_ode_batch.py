@@ -101,6 +101,38 @@ def test_batched_like_batches_every_carry_leaf_and_keeps_values():
     assert f(ref[0])[0] == 0 and f(ref[0])[1].shape == (3,)  # outside vmap: the identity
 
 
+def test_row_reads_and_writes_equal_lax_slices_under_nested_vmap_and_batched_indices():
+    from jax import lax
+
+    from ivjax._src.loops import read_row, update_row
+
+    S = jnp.arange(2 * 3 * 5 * 4, dtype=jnp.float64).reshape(2, 3, 5, 4)  # (outer, inner, rows, cols)
+    v = -jnp.arange(2 * 3 * 4, dtype=jnp.float64).reshape(2, 3, 4)
+
+    def mine(S, v, i):
+        return update_row(S, v, i), read_row(S, i)
+
+    def ref(S, v, i):
+        return lax.dynamic_update_index_in_dim(S, v, i, 0), lax.dynamic_index_in_dim(S, i, 0, keepdims=False)
+
+    for i in (0, 3, 4):  # an unbatched index: slices
+        got = jax.vmap(jax.vmap(lambda a, b: mine(a, b, i)))(S, v)
+        want = jax.vmap(jax.vmap(lambda a, b: ref(a, b, i)))(S, v)
+        for g, w in zip(got, want):
+            np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+    idx = jnp.array([[0, 1, 4], [2, 3, 0]])  # a batched index: JAX's own rule
+    got = jax.vmap(jax.vmap(mine))(S, v, idx)
+    want = jax.vmap(jax.vmap(ref))(S, v, idx)
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+    # unbatched operand, batched update (the zero series of a traced loop)
+    got = jax.vmap(lambda b: update_row(S[0, 0], b, 2))(v[0])
+    want = jax.vmap(lambda b: lax.dynamic_update_index_in_dim(S[0, 0], b, 2, 0))(v[0])
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+    hlo = jax.jit(jax.vmap(lambda a, b: mine(a, b, 2))).lower(S[0], v[0]).as_text()
+    assert "scatter" not in hlo and "gather" not in hlo
+
+
 def test_config_is_validated_once_and_hashable():
     assert hash(iv.IntegratorConfig()) == hash(iv.IntegratorConfig())
     for bad in (

@@ -13,11 +13,13 @@ pass of a ``while_loop`` then has the same key as the first (JAX caches it).
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
-from jax import lax
+from jax import custom_batching, lax
 
-__all__ = ["batched_like"]
+__all__ = ["batched_like", "update_row", "read_row"]
 
 
 def batched_like(tree, ref):
@@ -35,3 +37,66 @@ def batched_like(tree, ref):
         return lax.select(jnp.broadcast_to(same, a.shape), a, a)
 
     return jax.tree_util.tree_map(tie, tree)
+
+
+# --- row reads and writes that stay slices under vmap --------------------------------------
+#
+# ``vmap`` turns ``dynamic_update_slice`` into a scatter and ``dynamic_slice`` into a
+# gather, even when the index is not batched; XLA CPU expands every scatter into a while
+# loop of its own (the Taylor interpreter writes one coefficient row per series per
+# order: ~80 scatters in a small integrator, each a loop to compile). These versions
+# keep an unbatched index a slice: the batching rule moves the row axis one place to
+# the right (the batch axis goes first) and calls the same function for that axis, so
+# nested ``vmap`` s stay slices too. A batched index falls back to JAX's own rule.
+
+
+@functools.cache
+def _row_update(axis: int):
+    @custom_batching.custom_vmap
+    def update(S, v, i):
+        start = [jnp.zeros((), jnp.int32)] * S.ndim
+        start[axis] = jnp.asarray(i, jnp.int32)
+        return lax.dynamic_update_slice(S, jnp.expand_dims(v, axis), start)
+
+    @update.def_vmap
+    def rule(axis_size, in_batched, S, v, i):
+        S_b, v_b, i_b = in_batched
+        if i_b:
+            plain = jax.vmap(lambda S, v, i: lax.dynamic_update_index_in_dim(S, v, i, axis))
+            return plain(_batch(S, S_b, axis_size), _batch(v, v_b, axis_size), i), True
+        return _row_update(axis + 1)(_batch(S, S_b, axis_size), _batch(v, v_b, axis_size), i), True
+
+    return update
+
+
+@functools.cache
+def _row_read(axis: int):
+    @custom_batching.custom_vmap
+    def read(S, i):
+        return lax.dynamic_index_in_dim(S, jnp.asarray(i, jnp.int32), axis, keepdims=False)
+
+    @read.def_vmap
+    def rule(axis_size, in_batched, S, i):
+        S_b, i_b = in_batched
+        if i_b:
+            plain = jax.vmap(lambda S, i: lax.dynamic_index_in_dim(S, i, axis, keepdims=False))
+            return plain(_batch(S, S_b, axis_size), i), True
+        if not S_b:
+            return read(S, i), False
+        return _row_read(axis + 1)(S, i), True
+
+    return read
+
+
+def _batch(a, batched: bool, size: int):
+    return a if batched else jnp.broadcast_to(a, (size,) + jnp.shape(a))
+
+
+def update_row(S, v, i):
+    """``S`` with row ``i`` (leading axis) replaced by ``v``; a slice update under ``vmap``."""
+    return _row_update(0)(S, jnp.broadcast_to(v, S.shape[1:]).astype(S.dtype), i)
+
+
+def read_row(S, i):
+    """Row ``i`` (leading axis) of ``S``; a slice under ``vmap``."""
+    return _row_read(0)(S, i)

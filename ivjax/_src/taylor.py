@@ -58,7 +58,7 @@ from . import interval as ivm
 from . import rules
 from .interval import Interval, as_interval, interval_sum
 from .lift import BoolInterval, IntInterval, dot_general_intervals, eval_eqn
-from .loops import batched_like
+from .loops import batched_like, read_row, update_row
 
 __all__ = [
     "taylor_coefficients",
@@ -270,9 +270,7 @@ def _map(fn, *xs):
 
 
 def _coef_iv(S: Interval, i) -> Interval:
-    return Interval._raw(
-        lax.dynamic_index_in_dim(S.lo, i, 0, keepdims=False), lax.dynamic_index_in_dim(S.hi, i, 0, keepdims=False)
-    )
+    return Interval._raw(read_row(S.lo, i), read_row(S.hi, i))
 
 
 def _coef(S, i):
@@ -282,9 +280,7 @@ def _coef(S, i):
 
 def _set_iv(S: Interval, i, v: Interval) -> Interval:
     v = ivm._broadcast(v, Interval._raw(S.lo[0], S.hi[0]))[0]
-    return Interval._raw(
-        lax.dynamic_update_index_in_dim(S.lo, v.lo, i, 0), lax.dynamic_update_index_in_dim(S.hi, v.hi, i, 0)
-    )
+    return Interval._raw(update_row(S.lo, v.lo, i), update_row(S.hi, v.hi, i))
 
 
 def _set(S, i, v):
