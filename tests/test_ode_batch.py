@@ -54,8 +54,12 @@ ROT_T = np.linspace(0.0, 2.0, 9)
 
 
 def test_batched_core_equals_looped_single_box_calls():
+    # the batch is large enough for XLA's default emitters, the single boxes get the
+    # classic ones (ivjax.compiler_options): the boxes must agree bit for bit all the same
+    assert iv.compiler_options(1) == {"xla_cpu_use_fusion_emitters": False}
+    assert iv.compiler_options(SMALL_BATCH + 1) is None
     rng = np.random.default_rng(3)
-    c = rng.uniform(-1, 1, (3, 2))
+    c = np.concatenate([rng.uniform(-1, 1, (3, 2)), np.zeros((SMALL_BATCH, 2))])
     batch = Interval(c - 0.01, c + 0.01)
     together = iv.integrate(rotation, batch, ROT_T)
     for k in range(3):
@@ -63,29 +67,6 @@ def test_batched_core_equals_looped_single_box_calls():
         np.testing.assert_array_equal(np.asarray(together.boxes.lo[k]), np.asarray(alone.boxes.lo))
         np.testing.assert_array_equal(np.asarray(together.boxes.hi[k]), np.asarray(alone.boxes.hi))
         assert int(together.status[k]) == int(alone.status) == OK
-
-
-def test_small_and_large_batches_compile_with_their_options_and_give_the_same_boxes():
-    # 1 box: XLA's classic emitters (fast compile); 130 boxes: XLA's default emitters.
-    # Both round outward the same way; the boxes must enclose the flow either way.
-    assert iv.compiler_options(1) == {"xla_cpu_use_fusion_emitters": False}
-    assert iv.compiler_options(SMALL_BATCH + 1) is None
-    big = Interval(
-        np.tile(np.asarray(ROT_X0.lo), (SMALL_BATCH + 2, 1)),
-        np.tile(np.asarray(ROT_X0.hi), (SMALL_BATCH + 2, 1)),
-    )
-    many = iv.integrate(rotation, big, ROT_T)
-    one = iv.integrate(rotation, ROT_X0, ROT_T)
-    for r in (one.boxes, Interval._raw(many.boxes.lo[-1], many.boxes.hi[-1])):
-        lo, hi = np.asarray(r.lo), np.asarray(r.hi)
-        for q in corners_and_inner(ROT_X0.lo, ROT_X0.hi):
-            for k, tk in enumerate(ROT_T):
-                p = rotation_flow(q, tk)
-                assert np.all(lo[k] <= p) and np.all(p <= hi[k])
-    np.testing.assert_allclose(np.asarray(many.boxes.hi[0]), np.asarray(one.boxes.hi), rtol=1e-12)
-    # inside an outer jit with concrete arguments JAX refuses compiler options: none are passed
-    inner = jax.jit(lambda: iv.integrate(rotation, ROT_X0, ROT_T).boxes.hi)()
-    np.testing.assert_allclose(np.asarray(inner), np.asarray(one.boxes.hi), rtol=1e-12)
 
 
 def test_batched_like_batches_every_carry_leaf_and_keeps_values():

@@ -623,7 +623,7 @@ def integrate(
                            jnp.linspace(0, 2 * jnp.pi, 41))
         res.boxes[-1]          # encloses the rotated box, width 0.2 (no wrapping)
 
-    The first call for a new ``f`` compiles the integrator (10–90 s, a notice is printed
+    The first call for a new ``f`` compiles the integrator (5–60 s, a notice is printed
     to stderr); later calls with the same ``f`` and options reuse it. Under ``jax.jit``
     nothing can be raised: read ``status``.
     """
@@ -684,7 +684,7 @@ def cached_build(builder, who: str, f, config: IntegratorConfig, *key):
         name = getattr(f, "__qualname__", type(f).__name__)
         print(
             f"{who}: compiling the validated integrator for {name} (order {config.order}, {config.method}); "
-            "first call only, this takes 10-90 s",
+            "first call only, this takes 5-60 s",
             file=sys.stderr,
             flush=True,
         )
