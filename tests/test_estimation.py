@@ -304,7 +304,7 @@ def test_a_second_call_with_the_same_model_does_not_recompile():
     truth, y = rotation_data()
     iv.estimate_state(rotation, ROT_X0, ROT_T, y, ROT_E, t0=0.0)
     misses = _filter_kernels.cache_info().misses
-    start, block = _filter_kernels(rotation, IntegratorConfig(), None, 2, "none", False, 8, 1, 64)
+    start, block = _filter_kernels(rotation, IntegratorConfig(), None, 2, "none", False, 8, 1, True)
     sizes = (start._cache_size(), block._cache_size())
     again = iv.estimate_state(rotation, ROT_X0, ROT_T, y, ROT_E * 1.5, t0=0.0, causal=False)  # new errors, backward
     assert _filter_kernels.cache_info().misses == misses

@@ -12,6 +12,7 @@ DEFAULT_DIRECTORY = os.path.join("~", ".cache", "ivjax", "xla")
 #: Boxes per device up to which :func:`compiler_options` asks for XLA CPU's classic
 #: (non-MLIR) fusion emitters.
 SMALL_BATCH = 128
+CLASSIC_EMITTERS = {"xla_cpu_use_fusion_emitters": False}
 
 
 def compiler_options(batch_per_device: int) -> dict | None:
@@ -28,7 +29,7 @@ def compiler_options(batch_per_device: int) -> dict | None:
     above. Pass the result as ``jax.jit(..., compiler_options=...)``. The options change
     how XLA generates code, not the arithmetic: every kernel rounds outward the same way.
     """
-    return {"xla_cpu_use_fusion_emitters": False} if batch_per_device <= SMALL_BATCH else None
+    return CLASSIC_EMITTERS if batch_per_device <= SMALL_BATCH else None
 
 
 def at_top_level() -> bool:

@@ -72,7 +72,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from .cache import compiler_options
+from .cache import CLASSIC_EMITTERS, SMALL_BATCH
 from .interval import (
     Interval,
     add_fast,
@@ -206,7 +206,7 @@ def _measurement_inclusion(g: Callable | None, n: int, uncertain_p: bool, point_
 
 @functools.lru_cache(maxsize=16)
 def _filter_kernels(
-    f, config: IntegratorConfig, g, n: int, p_kind: str, has_u: bool, depth: int, n_devices: int = 1, batch: int = 64
+    f, config: IntegratorConfig, g, n: int, p_kind: str, has_u: bool, depth: int, n_devices: int = 1, small_batch=True
 ):
     """``(start, block)``: the compiled batched filter for one model and configuration.
 
@@ -222,8 +222,9 @@ def _filter_kernels(
 
     With ``n_devices > 1`` both run under ``shard_map`` over the first ``n_devices`` local
     devices: each device filters its slice of the chunk, with no communication (boxes
-    are independent), so the results are those of one device. ``batch`` (boxes per
-    device) picks the XLA options (:func:`ivjax.compiler_options`).
+    are independent), so the results are those of one device. ``small_batch`` (at most
+    ``SMALL_BATCH`` boxes per device) picks the fast-compiling XLA options
+    (:func:`ivjax.compiler_options`), as for :func:`ivjax.integrate`.
     """
     uncertain_p, point_p = p_kind == "interval", p_kind == "point"
     rhs = _normalised_rhs(f, n, uncertain_p)
@@ -287,7 +288,7 @@ def _filter_kernels(
         B, R = PartitionSpec("b"), PartitionSpec()
         start = jax.shard_map(start, mesh=mesh, in_specs=(B, B, R, R, R, R), out_specs=B, check_vma=False)
         block = jax.shard_map(block, mesh=mesh, in_specs=(B, R, R, R, R, B, R, R, R, R), out_specs=B, check_vma=False)
-    options = compiler_options(batch)
+    options = CLASSIC_EMITTERS if small_batch else None
     return jax.jit(start, compiler_options=options), jax.jit(block, compiler_options=options)
 
 
@@ -778,7 +779,7 @@ def estimate_state(
             prob.u is not None,
             int(contractor_depth),
             nd,
-            chunk_size // nd,
+            chunk_size // nd <= SMALL_BATCH,
         ),
         prob,
         consts,
@@ -934,7 +935,7 @@ def estimate_parameters(
             prob.u is not None,
             int(contractor_depth),
             nd,
-            chunk_size // nd,
+            chunk_size // nd <= SMALL_BATCH,
         ),
         prob,
         (),

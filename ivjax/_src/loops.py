@@ -50,42 +50,34 @@ def batched_like(tree, ref):
 # nested ``vmap`` s stay slices too. A batched index falls back to JAX's own rule.
 
 
-@functools.cache
-def _row_update(axis: int):
-    @custom_batching.custom_vmap
-    def update(S, v, i):
-        start = [jnp.zeros((), jnp.int32)] * S.ndim
-        start[axis] = jnp.asarray(i, jnp.int32)
-        return lax.dynamic_update_slice(S, jnp.expand_dims(v, axis), start)
+def _write(S, v, i, axis):
+    start = [jnp.zeros((), jnp.int32)] * S.ndim
+    start[axis] = jnp.asarray(i, jnp.int32)
+    return lax.dynamic_update_slice(S, jnp.expand_dims(v, axis), start)
 
-    @update.def_vmap
-    def rule(axis_size, in_batched, S, v, i):
-        S_b, v_b, i_b = in_batched
-        if i_b:
-            plain = jax.vmap(lambda S, v, i: lax.dynamic_update_index_in_dim(S, v, i, axis))
-            return plain(_batch(S, S_b, axis_size), _batch(v, v_b, axis_size), i), True
-        return _row_update(axis + 1)(_batch(S, S_b, axis_size), _batch(v, v_b, axis_size), i), True
 
-    return update
+def _read(S, i, axis):
+    return lax.dynamic_index_in_dim(S, jnp.asarray(i, jnp.int32), axis, keepdims=False)
 
 
 @functools.cache
-def _row_read(axis: int):
+def _row_op(op, axis: int):
+    """``op(S, *values, i, axis)`` (``_write`` or ``_read``) as a ``custom_vmap`` whose rule
+    puts the batch axis first and calls the same op for row axis ``axis + 1``."""
+
     @custom_batching.custom_vmap
-    def read(S, i):
-        return lax.dynamic_index_in_dim(S, jnp.asarray(i, jnp.int32), axis, keepdims=False)
+    def fn(S, *rest):
+        return op(S, *rest, axis)
 
-    @read.def_vmap
-    def rule(axis_size, in_batched, S, i):
-        S_b, i_b = in_batched
-        if i_b:
-            plain = jax.vmap(lambda S, i: lax.dynamic_index_in_dim(S, i, axis, keepdims=False))
-            return plain(_batch(S, S_b, axis_size), i), True
-        if not S_b:
-            return read(S, i), False
-        return _row_read(axis + 1)(S, i), True
+    @fn.def_vmap
+    def rule(axis_size, in_batched, S, *rest):
+        *vals, i = rest
+        args = [_batch(a, b, axis_size) for a, b in zip((S, *vals), in_batched)]
+        if in_batched[-1]:  # a batched index: JAX's own rule
+            return jax.vmap(lambda *a: op(*a, axis))(*args, i), True
+        return _row_op(op, axis + 1)(*args, i), True
 
-    return read
+    return fn
 
 
 def _batch(a, batched: bool, size: int):
@@ -94,9 +86,9 @@ def _batch(a, batched: bool, size: int):
 
 def update_row(S, v, i):
     """``S`` with row ``i`` (leading axis) replaced by ``v``; a slice update under ``vmap``."""
-    return _row_update(0)(S, jnp.broadcast_to(v, S.shape[1:]).astype(S.dtype), i)
+    return _row_op(_write, 0)(S, jnp.broadcast_to(v, S.shape[1:]).astype(S.dtype), i)
 
 
 def read_row(S, i):
     """Row ``i`` (leading axis) of ``S``; a slice under ``vmap``."""
-    return _row_read(0)(S, i)
+    return _row_op(_read, 0)(S, i)

@@ -62,7 +62,7 @@ from jax import lax
 
 from . import elementary as el
 from . import interval as ivm
-from .cache import SMALL_BATCH, at_top_level, compiler_options
+from .cache import CLASSIC_EMITTERS, SMALL_BATCH, at_top_level
 from .interval import Interval, as_interval, check_box_bounds, entire, hull, mid, subset
 from .lift import lift
 from .linalg import matmul, matvec, verified_inverse
@@ -565,7 +565,7 @@ def _compiled_core(f, config: IntegratorConfig, has_p: bool, uncertain_p: bool, 
     def run(x0, t, p, u):
         return integrate_boxes(f, x0, t, p=p if has_p else None, u=u if has_u else None, config=config)
 
-    return jax.jit(run, compiler_options=compiler_options(1 if small_batch else SMALL_BATCH + 1))
+    return jax.jit(run, compiler_options=CLASSIC_EMITTERS if small_batch else None)
 
 
 def integrate(
