@@ -66,7 +66,7 @@ from .cache import CLASSIC_EMITTERS, SMALL_BATCH, at_top_level
 from .interval import Interval, as_interval, check_box_bounds, entire, hull, mid, subset
 from .lift import lift
 from .linalg import matmul, matvec, verified_inverse
-from .loops import batched_like
+from .loops import batched_like, read_row
 from .taylor import taylor_coefficients
 
 __all__ = [
@@ -224,11 +224,19 @@ def high_order_enclosure(
 
 
 def _poly_in_h(coeffs: Interval, h, upto: int) -> Interval:
-    """``Σ_{i<=upto} h^i c_i`` by Horner in interval arithmetic (rows of ``coeffs``)."""
-    acc = coeffs[upto]
-    for i in range(upto - 1, -1, -1):
-        acc = ivm.add_fast(coeffs[i], ivm.mul_fast(h, acc))
-    return acc
+    """``Σ_{i<=upto} h^i c_i`` by Horner in interval arithmetic (rows of ``coeffs``).
+
+    A loop, not unrolled: one copy of the multiply-add in the program instead of
+    ``upto`` (the Jacobian's is an ``n × n`` interval product per order)."""
+    h = h if isinstance(h, Interval) else as_interval(h)
+
+    def body(j, acc):
+        i = upto - 1 - j
+        c = Interval._raw(read_row(coeffs.lo, i), read_row(coeffs.hi, i))
+        return ivm.add_fast(c, ivm.mul_fast(h, acc))
+
+    acc0 = Interval._raw(coeffs.lo[upto], coeffs.hi[upto])
+    return lax.fori_loop(0, upto, body, batched_like(acc0, coeffs.lo))
 
 
 def _coefficients_pair(f, a: Interval, b: Interval, order: int, args):
@@ -247,10 +255,7 @@ def taylor_step_parts(f: Callable, x: Interval, enc: Interval, h, order: int, ar
     rem = ivm.mul_fast(el.pown(as_interval(h), order), re[order])
     v = ivm.add_fast(_poly_in_h(pt, h, order - 1), rem)
     _, J = taylor_coefficients(f, x, order - 1, *args, jacobians=True)
-    acc = J[order - 1]
-    for i in range(order - 2, -1, -1):
-        acc = ivm.add_fast(J[i], ivm.mul_fast(h, acc))
-    return v, acc, xh, rem
+    return v, _poly_in_h(J, h, order - 1), xh, rem
 
 
 def box_step(f, x: Interval, enc: Interval, h, order: int, args):
