@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 import ivjax as iv
-from ivjax._src.estimation import _Filter, _filter_kernels, _ParameterTest, _problem
+from ivjax._src.estimation import FilterSpec, _Filter, _filter_kernels, _ParameterTest, _problem
 from ivjax.models import compartment as cm
 from ivjax.models import flight as fl
 from ivjax.ode import IntegratorConfig
@@ -104,7 +104,7 @@ def stack_comparison(eps):
     prob = _problem(None, x0, d["t"], d["y"], d["e"], p0, None, 0.0, "b")
     single = _ParameterTest(
         _Filter(
-            _filter_kernels(cm.rhs, IntegratorConfig(), None, 2, "interval", False, 8, 1),
+            _filter_kernels(cm.rhs, IntegratorConfig(), FilterSpec(None, 2, "interval", False)),
             prob,
             (),
             1,

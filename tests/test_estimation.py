@@ -12,7 +12,16 @@ import numpy as np
 import pytest
 
 import ivjax as iv
-from ivjax._src.estimation import ENCLOSURE_FAILED, INCONSISTENT, OK, _Filter, _filter_kernels, _ParameterTest, _problem
+from ivjax._src.estimation import (
+    ENCLOSURE_FAILED,
+    INCONSISTENT,
+    OK,
+    FilterSpec,
+    _Filter,
+    _filter_kernels,
+    _ParameterTest,
+    _problem,
+)
 from ivjax.models import compartment as cm
 from ivjax.models import flight as fl
 from ivjax.ode import IntegratorConfig
@@ -198,7 +207,7 @@ def test_parameter_estimation_encloses_the_truth_and_inner_boxes_explain_the_dat
 def test_batched_and_one_box_at_a_time_tests_classify_alike(compartment_estimate):
     prob = _problem(None, CM_X0, CM["t"], CM["y"], CM["e"], CM_P0, None, 0.0, "test")
     flt = _Filter(
-        _filter_kernels(cm.rhs, IntegratorConfig(), None, 2, "interval", False, 8, 1),
+        _filter_kernels(cm.rhs, IntegratorConfig(), FilterSpec(None, 2, "interval", False)),
         prob,
         (),
         64,
@@ -304,7 +313,7 @@ def test_a_second_call_with_the_same_model_does_not_recompile():
     truth, y = rotation_data()
     iv.estimate_state(rotation, ROT_X0, ROT_T, y, ROT_E, t0=0.0)
     misses = _filter_kernels.cache_info().misses
-    start, block = _filter_kernels(rotation, IntegratorConfig(), None, 2, "none", False, 8, 1, True)
+    start, block = _filter_kernels(rotation, IntegratorConfig(), FilterSpec(None, 2, "none", False))
     sizes = (start._cache_size(), block._cache_size())
     again = iv.estimate_state(rotation, ROT_X0, ROT_T, y, ROT_E * 1.5, t0=0.0, causal=False)  # new errors, backward
     assert _filter_kernels.cache_info().misses == misses

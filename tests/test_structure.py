@@ -49,6 +49,17 @@ def test_no_sys_modules_lookups_or_name_checks_in_the_library():
         assert '__name__ == "Literal"' not in text and "__name__ != " not in text, path
 
 
+def test_every_kernel_loop_goes_through_the_batched_loop_wrappers():
+    # a loop whose carry starts unbatched makes vmap re-batch its body (and every loop
+    # nested in it) until a fixpoint: the integrator's trace time doubled (loops.py)
+    for path in SRC.glob("*.py"):
+        if path.stem == "loops":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Attribute) and node.attr in ("while_loop", "scan", "fori_loop"):
+                raise AssertionError(f"{path.name}:{node.lineno} calls {node.attr}; use loops.batched_{node.attr}")
+
+
 def test_public_modules_and_functions_share_their_names():
     # in a fresh interpreter: `import ivjax.lift as L` must give the module, with `register`
     code = "import ivjax.lift as L, types; print(isinstance(L, types.ModuleType), callable(L.register))"

@@ -70,7 +70,6 @@ from dataclasses import dataclass, field
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
 from .cache import CLASSIC_EMITTERS, SMALL_BATCH
 from .interval import (
@@ -88,6 +87,7 @@ from .interval import (
 from .interval import where as iv_where
 from .lift import lift
 from .linalg import matvec, verified_inverse
+from .loops import batched_scan
 from .ode import (
     ENCLOSURE_FAILED,
     OK,
@@ -204,10 +204,34 @@ def _measurement_inclusion(g: Callable | None, n: int, uncertain_p: bool, point_
 # --- the batched filter kernel ------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class FilterSpec:
+    """What a compiled filter depends on besides ``f`` and the integrator configuration
+    (with them, the compile-cache key).
+
+    Attributes:
+        g: the observation function, or ``None`` (the first ``m`` states are measured).
+        n: number of states.
+        p_kind: ``"none"``, ``"point"`` (parameters passed to ``f`` and ``g``) or
+            ``"interval"`` (uncertain parameters, carried as extra states).
+        has_u: whether there are piecewise-constant inputs.
+        depth: bisection depth of the small SIVIA correction for a general ``g``.
+        n_devices: local devices sharing each chunk (``shard_map`` when ``> 1``).
+        small_batch: at most ``SMALL_BATCH`` boxes per device: the fast-compiling XLA
+            options (:func:`ivjax.compiler_options`), as for :func:`ivjax.integrate`.
+    """
+
+    g: Callable | None
+    n: int
+    p_kind: str
+    has_u: bool
+    depth: int = 8
+    n_devices: int = 1
+    small_batch: bool = True
+
+
 @functools.lru_cache(maxsize=16)
-def _filter_kernels(
-    f, config: IntegratorConfig, g, n: int, p_kind: str, has_u: bool, depth: int, n_devices: int = 1, small_batch=True
-):
+def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
     """``(start, block)``: the compiled batched filter for one model and configuration.
 
     Both estimators run in it (so a state estimation and a parameter estimation of the
@@ -220,12 +244,12 @@ def _filter_kernels(
     test's flags ``rejected`` (an empty correction) and ``not_inner`` (some
     ``G(prediction) ⊄ Y_j``, or a failed prediction).
 
-    With ``n_devices > 1`` both run under ``shard_map`` over the first ``n_devices`` local
+    With ``spec.n_devices > 1`` both run under ``shard_map`` over the first local
     devices: each device filters its slice of the chunk, with no communication (boxes
-    are independent), so the results are those of one device. ``small_batch`` (at most
-    ``SMALL_BATCH`` boxes per device) picks the fast-compiling XLA options
-    (:func:`ivjax.compiler_options`), as for :func:`ivjax.integrate`.
+    are independent), so the results are those of one device.
     """
+    g, n, p_kind, has_u, depth = spec.g, spec.n, spec.p_kind, spec.has_u, spec.depth
+    n_devices, small_batch = spec.n_devices, spec.small_batch
     uncertain_p, point_p = p_kind == "interval", p_kind == "point"
     rhs = _normalised_rhs(f, n, uncertain_p)
     F = lift(rhs, tight=False)
@@ -276,7 +300,7 @@ def _filter_kernels(
                 cbox = iv_where(consistent2, cbox, empty(cbox.shape))
                 return (new_state, stat2, ft2, steps2, consistent2), (pbox, cbox, code, not_inner & consistent)
 
-            c, (pred, corr, codes, not_inner) = lax.scan(body, c, jnp.arange(s.shape[0] - 1))
+            c, (pred, corr, codes, not_inner) = batched_scan(body, c, jnp.arange(s.shape[0] - 1), like=c[0][1].lo)
             return c, pred, corr, codes, ~c[4], jnp.any(not_inner)
 
         return jax.vmap(one)(carry, prior)
@@ -290,6 +314,16 @@ def _filter_kernels(
         block = jax.shard_map(block, mesh=mesh, in_specs=(B, R, R, R, R, B, R, R, R, R), out_specs=B, check_vma=False)
     options = CLASSIC_EMITTERS if small_batch else None
     return jax.jit(start, compiler_options=options), jax.jit(block, compiler_options=options)
+
+
+def _build_filter(who, f, g, config, prob, consts, contractor_depth, devices, chunk_size, block) -> _Filter:
+    """The filter of one estimation: its compiled kernels (cached on ``f``, ``config``
+    and :class:`FilterSpec`) over the problem's data."""
+    nd = _devices(devices, chunk_size, who)
+    spec = FilterSpec(
+        g, prob.n, prob.p_kind, prob.u is not None, int(contractor_depth), nd, chunk_size // nd <= SMALL_BATCH
+    )
+    return _Filter(cached_build(_filter_kernels, who, f, config, spec), prob, consts, chunk_size, block)
 
 
 class _Filter:
@@ -766,26 +800,7 @@ def estimate_state(
     if p_kind == "interval":
         zlo, zhi = np.concatenate([zlo, np.asarray(p.lo)]), np.concatenate([zhi, np.asarray(p.hi)])
     consts = (np.asarray(p),) if p_kind == "point" else ()
-    nd = _devices(devices, chunk_size, who)
-    flt = _Filter(
-        cached_build(
-            _filter_kernels,
-            who,
-            f,
-            config,
-            g,
-            n,
-            p_kind,
-            prob.u is not None,
-            int(contractor_depth),
-            nd,
-            chunk_size // nd <= SMALL_BATCH,
-        ),
-        prob,
-        consts,
-        chunk_size,
-        block,
-    )
+    flt = _build_filter(who, f, g, config, prob, consts, contractor_depth, devices, chunk_size, block)
     tic = time.perf_counter()
     _, _, (plo, phi, clo, chi, codes) = flt.run(zlo[None], zhi[None], contract=contract_set, keep_boxes=True)
     first_pass = time.perf_counter() - tic
@@ -922,26 +937,7 @@ def estimate_parameters(
     prob = _problem(g, x0, t, y, e, p0, u, t0, who)
     x0, n = prob.x0, prob.n
     _check_model_shapes(f, g, n, p0, "interval", prob.u, prob.m, who)
-    nd = _devices(devices, chunk_size, who)
-    flt = _Filter(
-        cached_build(
-            _filter_kernels,
-            who,
-            f,
-            config,
-            g,
-            n,
-            "interval",
-            prob.u is not None,
-            int(contractor_depth),
-            nd,
-            chunk_size // nd <= SMALL_BATCH,
-        ),
-        prob,
-        (),
-        chunk_size,
-        block,
-    )
+    flt = _build_filter(who, f, g, config, prob, (), contractor_depth, devices, chunk_size, block)
     test = _ParameterTest(flt, x0, n, bisect_x0)
     search = p0 if not bisect_x0 else Interval._raw(jnp.concatenate([x0.lo, p0.lo]), jnp.concatenate([x0.hi, p0.hi]))
     res = frontier_sivia(

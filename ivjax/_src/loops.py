@@ -9,6 +9,11 @@ depth: the validated integrator (outputs ⊃ step control ⊃ a priori test and 
 orders) spent 8.5 of its 10.6 s of profiled tracing in these passes. A carry whose
 entries all depend on a batched value reaches the fixpoint at once, and the final
 pass of a ``while_loop`` then has the same key as the first (JAX caches it).
+
+Every loop of the kernels goes through :func:`batched_while_loop`,
+:func:`batched_scan` or :func:`batched_fori_loop`, which apply :func:`batched_like`
+to the carry: a new loop cannot forget it (``tests/test_structure.py`` checks that no
+other module calls ``lax``'s loops).
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ import jax
 import jax.numpy as jnp
 from jax import custom_batching, lax
 
-__all__ = ["batched_like", "update_row", "read_row"]
+__all__ = ["batched_like", "batched_while_loop", "batched_scan", "batched_fori_loop", "update_row", "read_row"]
 
 
 def batched_like(tree, ref):
@@ -37,6 +42,21 @@ def batched_like(tree, ref):
         return lax.select(jnp.broadcast_to(same, a.shape), a, a)
 
     return jax.tree_util.tree_map(tie, tree)
+
+
+def batched_while_loop(cond, body, init, *, like):
+    """``lax.while_loop(cond, body, init)`` with the carry batched like ``like``."""
+    return lax.while_loop(cond, body, batched_like(init, like))
+
+
+def batched_scan(body, init, xs, *, like):
+    """``lax.scan(body, init, xs)`` with the carry batched like ``like``."""
+    return lax.scan(body, batched_like(init, like), xs)
+
+
+def batched_fori_loop(lower: int, upper: int, body, init, *, like):
+    """``lax.fori_loop(lower, upper, body, init)`` with the carry batched like ``like``."""
+    return lax.fori_loop(lower, upper, body, batched_like(init, like))
 
 
 # --- row reads and writes that stay slices under vmap --------------------------------------

@@ -58,7 +58,6 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
 from . import elementary as el
 from . import interval as ivm
@@ -66,7 +65,7 @@ from .cache import CLASSIC_EMITTERS, SMALL_BATCH, at_top_level
 from .interval import Interval, as_interval, check_box_bounds, entire, hull, mid, subset
 from .lift import lift
 from .linalg import matmul, matvec, verified_inverse
-from .loops import batched_like, read_row
+from .loops import batched_fori_loop, batched_scan, batched_while_loop, read_row
 from .taylor import taylor_coefficients
 
 __all__ = [
@@ -197,8 +196,8 @@ def a_priori_enclosure(
         return k + 1, hull(img, cand), ok, img
 
     # stop at the first proved enclosure (under vmap: once every box has one)
-    init = batched_like((0, first, jnp.array(False), first), x.lo)
-    _, _, found, enc = lax.while_loop(lambda c: (c[0] < iterations) & ~c[2], body, init)
+    init = (0, first, jnp.array(False), first)
+    _, _, found, enc = batched_while_loop(lambda c: (c[0] < iterations) & ~c[2], body, init, like=x.lo)
     return enc, found
 
 
@@ -236,7 +235,7 @@ def _poly_in_h(coeffs: Interval, h, upto: int) -> Interval:
         return ivm.add_fast(c, ivm.mul_fast(h, acc))
 
     acc0 = Interval._raw(coeffs.lo[upto], coeffs.hi[upto])
-    return lax.fori_loop(0, upto, body, batched_like(acc0, coeffs.lo))
+    return batched_fori_loop(0, upto, body, acc0, like=coeffs.lo)
 
 
 def _coefficients_pair(f, a: Interval, b: Interval, order: int, args):
@@ -455,8 +454,8 @@ def _output_interval(rhs, F, cfg: IntegratorConfig, carry, t0, dt, args):
         )
 
     empty_tube = Interval._raw(jnp.full((n,), jnp.inf), jnp.full((n,), -jnp.inf))
-    c0 = batched_like((state, dt, dt, status, jnp.array(0), empty_tube, fail_t), state[1].lo)
-    st, remaining, _, stat, nsub, tube, ft = lax.while_loop(cond, body, c0)
+    c0 = (state, dt, dt, status, jnp.array(0), empty_tube, fail_t)
+    st, remaining, _, stat, nsub, tube, ft = batched_while_loop(cond, body, c0, like=state[1].lo)
     unfinished = (remaining > 0) & (stat == OK)
     ft = jnp.where(unfinished, t0 + (dt - remaining), ft)
     stat = jnp.where(unfinished, ENCLOSURE_FAILED, stat)
@@ -479,8 +478,8 @@ def _integrate_one(rhs, cfg: IntegratorConfig, x0: Interval, s, sgn, consts, u):
         args = (sgn,) + tuple(consts) + ((u[j],) if u is not None else ())
         return _output_interval(rhs, F, cfg, carry, s[j], dts[j], args)
 
-    carry0 = batched_like((_initial_state(x0, cfg.method), status0, jnp.array(jnp.nan), jnp.array(0)), x0.lo)
-    (_, status, fail_t, steps), (boxes, tubes) = lax.scan(body, carry0, jnp.arange(dts.shape[0]))
+    carry0 = (_initial_state(x0, cfg.method), status0, jnp.array(jnp.nan), jnp.array(0))
+    (_, status, fail_t, steps), (boxes, tubes) = batched_scan(body, carry0, jnp.arange(dts.shape[0]), like=x0.lo)
     first = ivm.where(valid, x0, entire(x0.shape))
     boxes = Interval._raw(jnp.concatenate([first.lo[None], boxes.lo]), jnp.concatenate([first.hi[None], boxes.hi]))
     tubes = ivm.where(valid, tubes, entire(tubes.shape))

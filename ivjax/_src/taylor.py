@@ -58,7 +58,7 @@ from . import interval as ivm
 from . import rules
 from .interval import Interval, as_interval, interval_sum
 from .lift import BoolInterval, IntInterval, dot_general_intervals, eval_eqn
-from .loops import batched_like, read_row, update_row
+from .loops import batched_fori_loop, read_row, update_row
 
 __all__ = [
     "taylor_coefficients",
@@ -739,7 +739,7 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians
         cur["x"] = _set(cur["x"], i + 1, _div_index(_coef(cur[out_key], i), (i + 1).astype(jnp.float64)))
         return cur
 
-    series = lax.fori_loop(0, order, body, batched_like(series, x.lo))
+    series = batched_fori_loop(0, order, body, series, like=x.lo)
     xs = series["x"]
     return (xs.v, xs.d) if jacobians else xs
 
