@@ -10,7 +10,7 @@ import pytest
 import ivjax as iv
 from ivjax import Interval
 from ivjax.interval import interval_sum
-from ivjax.linalg import matmul, matvec, verified_inverse
+from ivjax.linalg import approximate_inverse, householder_q, matmul, matvec, verified_inverse
 
 
 def encloses_exact(enc: Interval, exact):
@@ -85,6 +85,8 @@ def _exact_inverse(A):
     n = A.shape[0]
     M = np.concatenate([A, np.eye(n, dtype=int).astype(object) * Fraction(1)], axis=1)
     for c in range(n):
+        p = next(r for r in range(c, n) if M[r, c] != 0)  # exact arithmetic: any nonzero pivot
+        M[[c, p]] = M[[p, c]]
         M[c] = M[c] / M[c, c]
         for r in range(n):
             if r != c:
@@ -112,3 +114,64 @@ def test_interval_sum_encloses_the_exact_sum_whatever_the_order():
     # an empty element makes the sum empty
     e = Interval._raw(jnp.array([0.0, jnp.inf]), jnp.array([1.0, -jnp.inf]))
     assert bool(iv.is_empty(interval_sum(e, (0,))))
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 8])
+@pytest.mark.parametrize("cond", [1.0, 1e8, 1e14])
+def test_householder_q_is_orthogonal_and_triangularises_whatever_the_conditioning(n, cond):
+    rng = np.random.default_rng(n)
+    U, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    V, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    M = U @ np.diag(np.logspace(0, np.log10(cond), n)) @ V.T
+    Q = np.asarray(householder_q(jnp.asarray(M)))
+    assert np.abs(Q.T @ Q - np.eye(n)).max() <= 8 * n * 2.0**-52
+    R = Q.T @ M  # upper triangular up to rounding, relative to the matrix
+    assert np.abs(np.tril(R, -1)).max() <= 8 * n * 2.0**-52 * np.abs(M).max()
+    # its transpose is verified as the inverse to within a few ulps
+    enc = verified_inverse(jnp.asarray(Q), jnp.asarray(Q.T))
+    assert np.all(np.isfinite(np.asarray(enc.lo))) and np.all(np.asarray(enc.hi - enc.lo) < 64 * n * 2.0**-52)
+    encloses_exact(enc, _exact_inverse(fractions(Q)))
+
+
+def test_householder_q_of_zero_and_of_a_permutation():
+    np.testing.assert_array_equal(np.asarray(householder_q(jnp.zeros((3, 3)))), np.eye(3))
+    P = np.array([[0.0, 1.0], [1.0, 0.0]])
+    Q = np.asarray(householder_q(jnp.asarray(P)))
+    np.testing.assert_array_equal(np.abs(Q), P)
+
+
+def test_approximate_inverse_pivots_and_a_wrong_approximation_still_gives_a_true_enclosure():
+    # a zero leading entry needs the row swap
+    A = np.array([[0.0, 2.0, 1.0], [1.0, 1.0, 0.0], [3.0, 0.0, 1.0]])
+    R = np.asarray(approximate_inverse(jnp.asarray(A)))
+    assert np.abs(R @ A - np.eye(3)).max() < 1e-15
+    assert not np.all(np.isfinite(np.asarray(approximate_inverse(jnp.array([[1.0, 2.0], [2.0, 4.0]])))))
+    # the proof is about what it is given: a poor approximation gives a wider, still
+    # true, enclosure; a useless one the whole line
+    exact = _exact_inverse(fractions(A))
+    rough = verified_inverse(jnp.asarray(A), jnp.asarray(R * (1 + 1e-6)))
+    encloses_exact(rough, exact)
+    assert np.all(np.asarray(rough.hi - rough.lo) > 1e-8)
+    useless = verified_inverse(jnp.asarray(A), jnp.zeros((3, 3)))
+    assert np.all(np.asarray(useless.lo) == -np.inf) and np.all(np.asarray(useless.hi) == np.inf)
+
+
+def test_the_lohner_kernels_call_no_lapack_kernel():
+    # jaxlib's batched LAPACK kernels wait for their parts inside XLA's thread pool: two
+    # devices each running one deadlocked the pool (linalg module notes)
+    def f(x):
+        return jnp.stack([x[1], -jnp.sin(x[0])])
+
+    boxes = Interval(np.zeros((4, 2)), np.full((4, 2), 1e-3))
+    for method in ("hybrid", "doubleton"):
+        cfg = iv.IntegratorConfig(method=method, order=3)
+        text = (
+            jax.jit(
+                lambda lo, hi, cfg=cfg: (
+                    iv.integrate_boxes(f, Interval._raw(lo, hi), jnp.linspace(0, 0.1, 3), config=cfg).boxes
+                )
+            )
+            .lower(boxes.lo, boxes.hi)
+            .as_text()
+        )
+        assert "custom_call" not in text, f"{method}: a library kernel in the integrator"

@@ -8,6 +8,18 @@ arithmetic, if ``‖E‖∞ <= β < 1`` then ``A^{-1} = (I - E)^{-1} R`` and
 ``‖A^{-1} - R‖∞ <= β ‖R‖∞ / (1 - β)``, so ``R ± δ`` (every entry) encloses
 ``A^{-1}``. When the test fails (``β >= 1``: ``A`` numerically singular) the
 result is the whole line, which keeps every later enclosure valid.
+
+The floating-point factorisations the Lohner step needs (the orthogonal factor of a
+QR decomposition, an approximate inverse) are written here in ``jax.numpy``
+(:func:`householder_q`, :func:`approximate_inverse`) rather than taken from
+``jnp.linalg``: neither needs to be exact (the inverse is verified afterwards, and
+any nonsingular ``Q`` is a valid coordinate system), and LAPACK's batched kernels in
+jaxlib split a large batch over XLA's intra-op thread pool and wait for the parts
+from inside that pool. With two host devices, each device's QR then blocked one of
+the two pool threads, waiting for work that no free thread could run: the
+validated integrator hung at 2048 boxes per device (native stacks:
+``jax::ParallelBatchMap`` in ``lapack_dgeqrf_ffi`` on both pool threads). Written
+as elementwise array code they also vectorise across the batch.
 """
 
 from __future__ import annotations
@@ -16,9 +28,10 @@ import jax.numpy as jnp
 
 from . import interval as ivm
 from .interval import Interval, as_interval, interval_sum
+from .loops import batched_fori_loop, read_row
 from .rounding import INF, up
 
-__all__ = ["matmul", "matvec", "verified_inverse"]
+__all__ = ["matmul", "matvec", "verified_inverse", "householder_q", "approximate_inverse"]
 
 
 def matmul(A, B) -> Interval:
@@ -40,10 +53,71 @@ def _norm_inf_upper(M: Interval) -> jnp.ndarray:
     return jnp.max(rows)
 
 
-def verified_inverse(A: jnp.ndarray) -> Interval:
-    """Rigorous enclosure of ``A^{-1}`` for a point matrix ``A`` ``(n, n)``."""
+def householder_q(M: jnp.ndarray) -> jnp.ndarray:
+    """The orthogonal factor ``Q`` of ``M = Q R`` (``(n, n)``, floating point).
+
+    Householder reflections ``H_k = I - 2 v v^T / (v^T v)``, ``v = x - α e_k`` with
+    ``x`` the part of column ``k`` on and below the diagonal and
+    ``α = -sign(x_k) ‖x‖`` (no cancellation in ``x_k - α``); ``Q = H_0 ⋯ H_{n-2}``
+    is orthogonal to rounding error whatever the conditioning of ``M``. A zero
+    column gives ``H_k = I``. One loop over the columns (one copy of the body in the
+    compiled program, whatever ``n``).
+    """
+    n = M.shape[0]
+    rows = jnp.arange(n)
+
+    def body(k, RQ):
+        R, Q = RQ
+        x = jnp.where(rows >= k, read_row(R.T, k), 0.0)
+        norm = jnp.sqrt(jnp.sum(x * x))
+        alpha = jnp.where(jnp.sum(jnp.where(rows == k, x, 0.0)) >= 0, -norm, norm)
+        v = x - jnp.where(rows == k, alpha, 0.0)
+        vv = jnp.sum(v * v)
+        w = v * jnp.where(vv > 0, 2.0 / jnp.where(vv > 0, vv, 1.0), 0.0)  # H = I - w v^T
+        # products as elementwise sums, not dots: no library kernel inside the batch
+        R = R - w[:, None] * jnp.sum(v[:, None] * R, axis=0)[None, :]
+        Q = Q - jnp.sum(Q * v[None, :], axis=1)[:, None] * w[None, :]
+        return R, Q
+
+    return batched_fori_loop(0, n - 1, body, (M, jnp.eye(n, dtype=M.dtype)), like=M)[1]
+
+
+def approximate_inverse(A: jnp.ndarray) -> jnp.ndarray:
+    """``≈ A^{-1}`` for ``A`` ``(n, n)`` by Gauss–Jordan elimination with partial pivoting.
+
+    Floating point (:func:`verified_inverse` proves how close it is). Rows are swapped
+    by one-hot selections, not by indexing with the pivot, so that under ``vmap`` it
+    stays elementwise code. A singular ``A`` gives non-finite entries. One loop over
+    the columns.
+    """
     n = A.shape[0]
-    R = jnp.linalg.inv(A)
+    rows = jnp.arange(n)
+
+    def body(k, M):
+        col = read_row(M.T, k)
+        p = jnp.argmax(jnp.where(rows >= k, jnp.abs(col), -1.0))
+        at_p, at_k = (rows == p)[:, None], (rows == k)[:, None]
+        row_p = jnp.sum(jnp.where(at_p, M, 0.0), axis=0)
+        pivot_row = row_p / jnp.sum(jnp.where(rows == p, col, 0.0))
+        # swap rows k and p; row k's multiplier then sits at row p
+        M = jnp.where(at_p, read_row(M, k)[None, :], M)
+        factor = jnp.where(rows == p, jnp.sum(jnp.where(rows == k, col, 0.0)), col)
+        M = M - factor[:, None] * pivot_row[None, :]
+        return jnp.where(at_k, pivot_row[None, :], M)
+
+    M0 = jnp.concatenate([A, jnp.eye(n, dtype=A.dtype)], axis=1)
+    return batched_fori_loop(0, n, body, M0, like=A)[:, n:]
+
+
+def verified_inverse(A: jnp.ndarray, approx: jnp.ndarray | None = None) -> Interval:
+    """Rigorous enclosure of ``A^{-1}`` for a point matrix ``A`` ``(n, n)``.
+
+    ``approx`` is an approximate inverse to verify (e.g. ``Q^T`` for an orthogonal
+    ``Q``); by default :func:`approximate_inverse`. Only its quality matters, not its
+    correctness: the enclosure is proved around whatever is given.
+    """
+    n = A.shape[0]
+    R = approximate_inverse(A) if approx is None else approx
     # an exactly singular A gives inf/NaN entries: no proof, the whole line (not an error,
     # so that the caller's kernel keeps running; the test below fails for it)
     finite = jnp.all(jnp.isfinite(R))

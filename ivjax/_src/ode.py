@@ -64,7 +64,7 @@ from . import interval as ivm
 from .cache import CLASSIC_EMITTERS, SMALL_BATCH, at_top_level
 from .interval import Interval, as_interval, check_box_bounds, entire, hull, mid, subset
 from .lift import lift
-from .linalg import matmul, matvec, verified_inverse
+from .linalg import householder_q, matmul, matvec, verified_inverse
 from .loops import batched_fori_loop, batched_scan, batched_while_loop, read_row
 from .taylor import taylor_coefficients
 
@@ -275,8 +275,7 @@ def _sorted_qr(M: jnp.ndarray, r_width: jnp.ndarray) -> jnp.ndarray:
     """Q of ``M`` with columns taken longest first, the length of column ``i``
     being that of the parallelepiped's edge ``M[:, i] w([r_i])`` (Lohner's pivoting)."""
     order = jnp.argsort(-jnp.linalg.norm(M * r_width[None, :], axis=0))
-    Q, _ = jnp.linalg.qr(M[:, order])
-    return Q
+    return householder_q(M[:, order])
 
 
 WRAPPINGS = {"qr": ("qr",), "parallelepiped": ("parallelepiped",), "hybrid": ("qr", "parallelepiped")}
@@ -286,8 +285,11 @@ def _rewrap(SA: Interval, r: Interval, vk: Interval, kind: str):
     """New Lohner set ``(x̂, A, [r])`` enclosing ``[vk] + ([S]A)[r]``."""
     xh_new = mid(vk)
     A_mid = mid(SA)
-    A_new = A_mid if kind == "parallelepiped" else _sorted_qr(A_mid, r.hi - r.lo)
-    B = verified_inverse(A_new)
+    if kind == "parallelepiped":
+        A_new, B = A_mid, verified_inverse(A_mid)
+    else:  # an orthogonal A: its transpose is the approximate inverse to verify
+        A_new = _sorted_qr(A_mid, r.hi - r.lo)
+        B = verified_inverse(A_new, A_new.T)
     r_new = ivm.add_fast(matvec(matmul(B, SA), r), matvec(B, ivm.sub_fast(vk, xh_new)))
     return xh_new, A_new, r_new
 
