@@ -1,18 +1,10 @@
 """ivjax: guaranteed (interval) state and parameter estimation on JAX."""
 
-import os as _os
-
-# Process-wide settings, made once at import (documented in README, "Global state"):
-# - float64 everywhere: intervals are pairs of float64 arrays;
-# - XLA CPU's concurrency-optimised scheduler off: with it, large batched Lohner kernels
-#   (order 8, 4096 boxes, method="hybrid") were measured to deadlock (all threads idle,
-#   never returning). XLA reads XLA_FLAGS when its CPU backend starts, so this only takes
-#   effect if ivjax is imported before the first JAX computation; a user setting wins.
-if "xla_cpu_enable_concurrency_optimized_scheduler" not in _os.environ.get("XLA_FLAGS", ""):
-    _os.environ["XLA_FLAGS"] = (
-        _os.environ.get("XLA_FLAGS", "") + " --xla_cpu_enable_concurrency_optimized_scheduler=false"
-    ).strip()
-
+# Process-wide setting, made once at import (documented in README, "Global state"):
+# float64 everywhere, intervals being pairs of float64 arrays. (XLA flags are left alone:
+# the deadlock that once needed XLA CPU's concurrency-optimised scheduler off came from
+# LAPACK kernels waiting inside XLA's thread pool, and the kernels no longer call any;
+# see ivjax/_src/linalg.py.)
 import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
