@@ -133,8 +133,12 @@ def test_householder_q_is_orthogonal_and_triangularises_whatever_the_conditionin
     encloses_exact(enc, _exact_inverse(fractions(Q)))
 
 
-def test_householder_q_of_zero_and_of_a_permutation():
+def test_householder_q_of_zero_of_a_permutation_and_of_huge_or_tiny_columns():
     np.testing.assert_array_equal(np.asarray(householder_q(jnp.zeros((3, 3)))), np.eye(3))
+    M = np.array([[1.0, 2.0, 0.5], [3.0, -1.0, 2.0], [0.5, 4.0, 1.0]])
+    Q1 = np.asarray(householder_q(jnp.asarray(M)))
+    for scale in (2.0**1000, 2.0**-1000):  # squares would overflow / flush to zero
+        np.testing.assert_array_equal(np.asarray(householder_q(jnp.asarray(M * scale))), Q1)
     P = np.array([[0.0, 1.0], [1.0, 0.0]])
     Q = np.asarray(householder_q(jnp.asarray(P)))
     np.testing.assert_array_equal(np.abs(Q), P)

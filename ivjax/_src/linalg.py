@@ -69,6 +69,9 @@ def householder_q(M: jnp.ndarray) -> jnp.ndarray:
     def body(k, RQ):
         R, Q = RQ
         x = jnp.where(rows >= k, read_row(R.T, k), 0.0)
+        # H only depends on the direction of v: scale the column by a power of two (exact)
+        # so that its squares neither overflow nor flush to zero
+        x = jnp.ldexp(x, -jnp.frexp(jnp.max(jnp.abs(x)))[1])
         norm = jnp.sqrt(jnp.sum(x * x))
         alpha = jnp.where(jnp.sum(jnp.where(rows == k, x, 0.0)) >= 0, -norm, norm)
         v = x - jnp.where(rows == k, alpha, 0.0)
