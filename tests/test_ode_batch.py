@@ -376,3 +376,39 @@ def test_overflowing_taylor_coefficients_never_give_a_false_ok():
         assert mpmath.mpf(float(res.boxes.lo[-1, 0])) <= exact <= mpmath.mpf(float(res.boxes.hi[-1, 0]))
     else:
         assert np.isneginf(float(res.boxes.lo[-1, 0])) and np.isposinf(float(res.boxes.hi[-1, 0]))
+
+
+_TWO_DEVICES_LARGE = """
+import os, sys
+os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+import jax, jax.numpy as jnp, numpy as np
+import ivjax as iv
+
+def f(x, p):
+    return jnp.stack([x[1], -jnp.sin(x[0]) - p[0] * x[1], x[3], -x[2] + 0.1 * x[0]])
+
+mesh = jax.sharding.Mesh(np.array(jax.devices()), ("b",))
+spec = jax.sharding.PartitionSpec("b")
+c = np.random.default_rng(0).uniform(-0.5, 0.5, (4096, 4))
+p = iv.Interval(np.array([0.09]), np.array([0.11]))
+cfg = iv.IntegratorConfig(method="hybrid", order=4)
+
+def local(lo, hi):
+    return iv.integrate_boxes(f, iv.Interval._raw(lo, hi), jnp.linspace(0, 0.1, 3), p=p, config=cfg).status
+
+run = jax.jit(jax.shard_map(local, mesh=mesh, in_specs=(spec, spec), out_specs=spec, check_vma=False))
+status = np.asarray(run(jnp.asarray(c - 1e-3), jnp.asarray(c + 1e-3)))
+print("OK" if np.all(status == 0) else "FAILED")
+"""
+
+
+@pytest.mark.slow  # a minute: the regression run of the hang (the default run checks for no custom_call instead)
+def test_two_host_devices_with_2048_boxes_each_finish():
+    # jaxlib's batched LAPACK QR waited for its parts inside XLA's 2-thread pool, one call
+    # per device: the run hung here until the Lohner algebra moved to jax.numpy
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _TWO_DEVICES_LARGE], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "OK"
