@@ -24,7 +24,15 @@ import jax
 import jax.numpy as jnp
 from jax import custom_batching, lax
 
-__all__ = ["batched_like", "batched_while_loop", "batched_scan", "batched_fori_loop", "update_row", "read_row"]
+__all__ = [
+    "batched_like",
+    "batched_while_loop",
+    "batched_scan",
+    "batched_fori_loop",
+    "update_row",
+    "read_row",
+    "read_window",
+]
 
 
 def batched_like(tree, ref):
@@ -80,6 +88,16 @@ def _read(S, i, axis):
     return lax.dynamic_index_in_dim(S, jnp.asarray(i, jnp.int32), axis, keepdims=False)
 
 
+def _window(size: int):
+    """``S[i : i + size]`` along ``axis`` as a row op (``size`` static)."""
+    return _windows.setdefault(
+        size, lambda S, i, axis: lax.dynamic_slice_in_dim(S, jnp.asarray(i, jnp.int32), size, axis)
+    )
+
+
+_windows: dict = {}
+
+
 @functools.cache
 def _row_op(op, axis: int):
     """``op(S, *values, i, axis)`` (``_write`` or ``_read``) as a ``custom_vmap`` whose rule
@@ -112,3 +130,8 @@ def update_row(S, v, i):
 def read_row(S, i):
     """Row ``i`` (leading axis) of ``S``; a slice under ``vmap``."""
     return _row_op(_read, 0)(S, i)
+
+
+def read_window(S, i, size: int):
+    """Rows ``i .. i + size - 1`` (leading axis) of ``S``; a slice under ``vmap``."""
+    return _row_op(_window(size), 0)(S, i)

@@ -58,7 +58,7 @@ from . import interval as ivm
 from . import rules
 from .interval import Interval, as_interval, interval_sum
 from .lift import BoolInterval, IntInterval, dot_general_intervals, eval_eqn
-from .loops import batched_fori_loop, read_row, update_row
+from .loops import batched_fori_loop, read_row, read_window, update_row
 
 __all__ = [
     "taylor_coefficients",
@@ -313,24 +313,34 @@ def _sum0(x):
 
 
 def _conv(A, B, i, jmin: int, jmax_back: int, weight: str | None = None):
-    """``Σ_{j=jmin}^{i-jmax_back} w_j A_j B_{i-j}`` (w_j = j if weight == 'j'), masked to a fixed length."""
+    """``Σ_{j=jmin}^{i-jmax_back} w_j A_j B_{i-j}`` (w_j = j if weight == 'j'), at a fixed length.
+
+    ``B_{i-j}`` for ``j = 0..K`` is one slice of ``B`` reversed and padded with ``K``
+    zeros (``B_0..B_{jmax_back-1}`` zeroed first), so the terms with ``j > i - jmax_back``
+    read exact zeros: no index arithmetic, no gather, no mask that depends on ``i``."""
     K1 = _val(A).shape[0]
     nd = max(_val(A).ndim, _val(B).ndim)
     A, B = _align_series(A, nd), _align_series(B, nd)  # numpy broadcasting of the coefficient shapes
     j = jnp.arange(K1)
-    idx = jnp.clip(i - j, 0, K1 - 1)
-    Br = _map(lambda b: Interval._raw(jnp.take(b.lo, idx, axis=0), jnp.take(b.hi, idx, axis=0)), B)
-    mask = ((j >= jmin) & (j <= i - jmax_back)).reshape((-1,) + (1,) * (nd - 1))
 
-    def masked(x: Interval) -> Interval:  # exact zeros outside the sum's range
-        m = _align_mask(mask, x)
-        return Interval._raw(jnp.where(m, x.lo, 0.0), jnp.where(m, x.hi, 0.0))
+    def static_mask(keep):
+        m = keep.reshape((-1,) + (1,) * (nd - 1))
+        return lambda x: Interval._raw(jnp.where(_align_mask(m, x), x.lo, 0.0), jnp.where(_align_mask(m, x), x.hi, 0.0))
 
-    # mask (and weight) the factor without tangents where there is one: fewer elements,
-    # and a zero factor zeroes the value and the tangents of the product alike
-    if isinstance(Br, Dual) and not isinstance(A, Dual):
+    def reversed_window(x):
+        rev = jnp.flip(x, axis=0)
+        return read_window(jnp.concatenate([rev, jnp.zeros_like(rev[1:])], axis=0), K1 - 1 - i, K1)
+
+    if jmax_back:
+        B = _map(static_mask(j >= jmax_back), B)
+    Br = _map(lambda b: Interval._raw(reversed_window(b.lo), reversed_window(b.hi)), B)
+    # the j-dependent factors (lower limit, weight) go on the factor without tangents
+    # where there is one: fewer elements, and a zero factor zeroes value and tangents alike
+    swap = isinstance(Br, Dual) and not isinstance(A, Dual)
+    if swap:
         A, Br = Br, A
-    Br = _map(masked, Br)
+    if jmin:
+        Br = _map(static_mask(j >= jmin), Br)
     if weight == "j":
         Br = _mul(Br, j.astype(jnp.float64).reshape((-1,) + (1,) * (nd - 1)))
     return _sum0(_mul(A, Br))
