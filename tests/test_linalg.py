@@ -179,3 +179,20 @@ def test_the_lohner_kernels_call_no_lapack_kernel():
             .as_text()
         )
         assert "custom_call" not in text, f"{method}: a library kernel in the integrator"
+
+
+def test_the_floating_factorisations_and_the_proof_under_jit_with_traced_matrices():
+    # the checks are array code, not host checks: under jit a singular or non-finite
+    # traced matrix still gives the whole line, and a traced approximation is verified
+    A = jnp.array([[0.0, 2.0, 1.0], [1.0, 1.0, 0.0], [3.0, 0.0, 1.0]])
+    Q = jax.jit(householder_q)(A)
+    np.testing.assert_array_equal(np.asarray(Q), np.asarray(householder_q(A)))
+    enc = jax.jit(verified_inverse)(Q, Q.T)
+    encloses_exact(enc, _exact_inverse(fractions(Q)))
+    np.testing.assert_array_equal(np.asarray(jax.jit(approximate_inverse)(A)), np.asarray(approximate_inverse(A)))
+    for bad in (jnp.array([[1.0, 2.0], [2.0, 4.0]]), jnp.array([[jnp.inf, 0.0], [0.0, 1.0]])):
+        enc = jax.jit(verified_inverse)(bad)
+        assert np.all(np.asarray(enc.lo) == -np.inf) and np.all(np.asarray(enc.hi) == np.inf)
+    # n = 1 and a batch under vmap (what the integrator runs)
+    one = jax.jit(jax.vmap(verified_inverse))(jnp.array([[[4.0]], [[-0.5]]]))
+    encloses_exact(one, np.array([[[Fraction(1, 4)]], [[Fraction(-2)]]], dtype=object))

@@ -98,6 +98,7 @@ from .ode import (
     _output_interval,
     cached_build,
     check_rhs_shape,
+    set_inverse,
 )
 from .rounding import sanitize_hi, sanitize_lo
 from .sivia import INNER, REJECTED, UNDETERMINED, SiviaResult, frontier_sivia
@@ -153,8 +154,7 @@ def _contract_set(method: str, state, box: Interval):
     if method == "doubleton":
         xh, C, r0, Bm, r = reps
         d = sub_fast(box, xh)
-        # B comes from a QR wrapping: orthogonal, its transpose is the inverse to verify
-        r = _meet(r, matvec(verified_inverse(Bm, Bm.T), sub_fast(d, matvec(C, r0))))
+        r = _meet(r, matvec(set_inverse(Bm, "qr"), sub_fast(d, matvec(C, r0))))  # B: QR-wrapped
         r0 = _meet(r0, matvec(verified_inverse(C), sub_fast(d, matvec(Bm, r))))
         hull_set = add_fast(add_fast(xh, matvec(C, r0)), matvec(Bm, r))
         box = _meet(box, hull_set)
@@ -162,7 +162,7 @@ def _contract_set(method: str, state, box: Interval):
     elif method in WRAPPINGS:
         new, pieces = [], []
         for (xh, A, r), kind in zip(reps, WRAPPINGS[method]):
-            r = _meet(r, matvec(verified_inverse(A, A.T if kind == "qr" else None), sub_fast(box, xh)))
+            r = _meet(r, matvec(set_inverse(A, kind), sub_fast(box, xh)))
             box = _meet(box, add_fast(xh, matvec(A, r)))
             new.append((xh, A, r))
             pieces.append(r)

@@ -88,32 +88,27 @@ def _read(S, i, axis):
     return lax.dynamic_index_in_dim(S, jnp.asarray(i, jnp.int32), axis, keepdims=False)
 
 
-def _window(size: int):
-    """``S[i : i + size]`` along ``axis`` as a row op (``size`` static)."""
-    return _windows.setdefault(
-        size, lambda S, i, axis: lax.dynamic_slice_in_dim(S, jnp.asarray(i, jnp.int32), size, axis)
-    )
-
-
-_windows: dict = {}
+def _slice(S, i, axis, size):
+    return lax.dynamic_slice_in_dim(S, jnp.asarray(i, jnp.int32), size, axis)
 
 
 @functools.cache
-def _row_op(op, axis: int):
-    """``op(S, *values, i, axis)`` (``_write`` or ``_read``) as a ``custom_vmap`` whose rule
-    puts the batch axis first and calls the same op for row axis ``axis + 1``."""
+def _row_op(op, axis: int, *static):
+    """``op(S, *values, i, axis, *static)`` (``_write``, ``_read`` or ``_slice``) as a
+    ``custom_vmap`` whose rule puts the batch axis first and calls the same op for row
+    axis ``axis + 1``."""
 
     @custom_batching.custom_vmap
     def fn(S, *rest):
-        return op(S, *rest, axis)
+        return op(S, *rest, axis, *static)
 
     @fn.def_vmap
     def rule(axis_size, in_batched, S, *rest):
         *vals, i = rest
         args = [_batch(a, b, axis_size) for a, b in zip((S, *vals), in_batched)]
         if in_batched[-1]:  # a batched index: JAX's own rule
-            return jax.vmap(lambda *a: op(*a, axis))(*args, i), True
-        return _row_op(op, axis + 1)(*args, i), True
+            return jax.vmap(lambda *a: op(*a, axis, *static))(*args, i), True
+        return _row_op(op, axis + 1, *static)(*args, i), True
 
     return fn
 
@@ -134,4 +129,4 @@ def read_row(S, i):
 
 def read_window(S, i, size: int):
     """Rows ``i .. i + size - 1`` (leading axis) of ``S``; a slice under ``vmap``."""
-    return _row_op(_window(size), 0)(S, i)
+    return _row_op(_slice, 0, size)(S, i)

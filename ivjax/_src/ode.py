@@ -281,15 +281,18 @@ def _sorted_qr(M: jnp.ndarray, r_width: jnp.ndarray) -> jnp.ndarray:
 WRAPPINGS = {"qr": ("qr",), "parallelepiped": ("parallelepiped",), "hybrid": ("qr", "parallelepiped")}
 
 
+def set_inverse(A: jnp.ndarray, kind: str) -> Interval:
+    """Proved enclosure of ``A^{-1}`` for the matrix of a set wrapped by ``kind``: a QR
+    wrapping's ``A`` is orthogonal, and its transpose is the approximation to verify."""
+    return verified_inverse(A, A.T if kind == "qr" else None)
+
+
 def _rewrap(SA: Interval, r: Interval, vk: Interval, kind: str):
     """New Lohner set ``(x̂, A, [r])`` enclosing ``[vk] + ([S]A)[r]``."""
     xh_new = mid(vk)
     A_mid = mid(SA)
-    if kind == "parallelepiped":
-        A_new, B = A_mid, verified_inverse(A_mid)
-    else:  # an orthogonal A: its transpose is the approximate inverse to verify
-        A_new = _sorted_qr(A_mid, r.hi - r.lo)
-        B = verified_inverse(A_new, A_new.T)
+    A_new = A_mid if kind == "parallelepiped" else _sorted_qr(A_mid, r.hi - r.lo)
+    B = set_inverse(A_new, kind)
     r_new = ivm.add_fast(matvec(matmul(B, SA), r), matvec(B, ivm.sub_fast(vk, xh_new)))
     return xh_new, A_new, r_new
 
