@@ -29,9 +29,17 @@ import jax.numpy as jnp
 from . import interval as ivm
 from .interval import Interval, as_interval, interval_sum
 from .loops import batched_fori_loop, read_row
-from .rounding import INF, up
+from .rounding import INF, down_finite, up, up_finite
 
-__all__ = ["matmul", "matvec", "verified_inverse", "householder_q", "approximate_inverse"]
+__all__ = [
+    "matmul",
+    "matvec",
+    "matmul_bulk",
+    "matvec_bulk",
+    "verified_inverse",
+    "householder_q",
+    "approximate_inverse",
+]
 
 
 def matmul(A, B) -> Interval:
@@ -45,6 +53,41 @@ def matvec(A, x) -> Interval:
     """Enclosure of ``A @ x`` for an ``(m, n)`` matrix and an ``(n,)`` vector."""
     A, x = as_interval(A), as_interval(x)
     return interval_sum(ivm.mul_fast(A, Interval._raw(x.lo[None, :], x.hi[None, :])), (1,))
+
+
+# --- bulk products, for the Lohner step's finite operands -----------------------------
+#
+# A point matrix of the Lohner algebra (``A``, ``Q``, ``C = mid([S] C)``) is exact: a
+# product with it needs two floating products per element, not four, and a product of two
+# points one. These use the bulk kernels of ``ivjax.interval`` (no IEEE 1788 special
+# cases): a non-finite operand gives a non-finite or NaN result, which the integrator's
+# step rejects (it proves nothing from a box that is not finite).
+
+
+def _product_bulk(a, b) -> Interval:
+    """Elementwise ``a * b`` of finite operands, each an :class:`Interval` or a point array."""
+    if isinstance(a, Interval) and isinstance(b, Interval):
+        return ivm.mul_bulk(a, b)
+    if isinstance(a, Interval) or isinstance(b, Interval):
+        x, c = (a, b) if isinstance(a, Interval) else (b, a)
+        return ivm.scale_bulk(x, c)
+    p = a * b
+    return Interval._raw(down_finite(p), up_finite(p))
+
+
+def _expand(a, index) -> Interval | jnp.ndarray:
+    return Interval._raw(a.lo[index], a.hi[index]) if isinstance(a, Interval) else a[index]
+
+
+def matmul_bulk(A, B) -> Interval:
+    """``A @ B`` like :func:`matmul` for finite operands; a point operand (array) is exact
+    and costs half the products."""
+    return interval_sum(_product_bulk(_expand(A, (slice(None), slice(None), None)), _expand(B, (None,))), (1,))
+
+
+def matvec_bulk(A, x) -> Interval:
+    """``A @ x`` like :func:`matvec` for finite operands (point operands as in :func:`matmul_bulk`)."""
+    return interval_sum(_product_bulk(A, _expand(x, (None, slice(None)))), (1,))
 
 
 def _norm_inf_upper(M: Interval) -> jnp.ndarray:
@@ -123,10 +166,10 @@ def verified_inverse(A: jnp.ndarray, approx: jnp.ndarray | None = None) -> Inter
     R = approximate_inverse(A) if approx is None else approx
     # an exactly singular A gives inf/NaN entries: no proof, the whole line (not an error,
     # so that the caller's kernel keeps running; the test below fails for it)
-    finite = jnp.all(jnp.isfinite(R))
-    R = jnp.where(finite, R, 0.0)
+    finite = jnp.all(jnp.isfinite(R)) & jnp.all(jnp.isfinite(A))
+    R, A = jnp.where(finite, R, 0.0), jnp.where(finite, A, 0.0)
     Ri = Interval._raw(R, R)
-    E = ivm.sub(jnp.eye(n), matmul(Ri, A))
+    E = ivm.sub(jnp.eye(n), matmul_bulk(R, A))  # finite point operands: one product each
     beta = _norm_inf_upper(E)
     rn = _norm_inf_upper(Ri)
     ok = finite & (beta < 1.0)

@@ -64,9 +64,9 @@ from . import interval as ivm
 from .cache import CLASSIC_EMITTERS, SMALL_BATCH, at_top_level
 from .interval import Interval, as_interval, check_box_bounds, entire, hull, mid, subset
 from .lift import lift
-from .linalg import householder_q, matmul, matvec, verified_inverse
+from .linalg import householder_q, matmul_bulk, matvec_bulk, verified_inverse
 from .loops import batched_fori_loop, batched_scan, batched_while_loop, read_row
-from .taylor import taylor_coefficients
+from .taylor import ConstantStates, taylor_coefficients
 
 __all__ = [
     "integrate",
@@ -268,7 +268,7 @@ def box_step(f, x: Interval, enc: Interval, h, order: int, args):
 def mean_value_step(f, x: Interval, enc: Interval, h, order: int, args):
     """Direct method (Alg. III.2): ``[v] + [S]([x_j] - x̂)``. Returns ``(box, remainder)``."""
     v, S, xh, rem = taylor_step_parts(f, x, enc, h, order, args)
-    return ivm.add_fast(v, matvec(S, ivm.sub_fast(x, xh))), rem
+    return ivm.add_fast(v, matvec_bulk(S, ivm.sub_fast(x, xh))), rem
 
 
 def _sorted_qr(M: jnp.ndarray, r_width: jnp.ndarray) -> jnp.ndarray:
@@ -293,8 +293,12 @@ def _rewrap(SA: Interval, r: Interval, vk: Interval, kind: str):
     A_mid = mid(SA)
     A_new = A_mid if kind == "parallelepiped" else _sorted_qr(A_mid, r.hi - r.lo)
     B = set_inverse(A_new, kind)
-    r_new = ivm.add_fast(matvec(matmul(B, SA), r), matvec(B, ivm.sub_fast(vk, xh_new)))
+    r_new = ivm.add_fast(matvec_bulk(matmul_bulk(B, SA), r), matvec_bulk(B, ivm.sub_fast(vk, xh_new)))
     return xh_new, A_new, r_new
+
+
+def _nan_to_whole(x: Interval) -> Interval:
+    return Interval._raw(jnp.where(jnp.isnan(x.lo), -jnp.inf, x.lo), jnp.where(jnp.isnan(x.hi), jnp.inf, x.hi))
 
 
 def lohner_step(f, state, enc: Interval, h, order: int, args, wrapping: str = "qr"):
@@ -312,9 +316,11 @@ def lohner_step(f, state, enc: Interval, h, order: int, args, wrapping: str = "q
     v, S, c, rem = taylor_step_parts(f, x, enc, h, order, args)
     new_reps, box = [], None
     for (xh, A, r), kind in zip(reps, WRAPPINGS[wrapping]):
-        vk = ivm.add_fast(v, matvec(S, ivm.sub_fast(xh, c)))
-        SA = matmul(S, A)
-        x_new = ivm.add_fast(vk, matvec(SA, r))
+        vk = ivm.add_fast(v, matvec_bulk(S, ivm.sub_fast(xh, c)))
+        SA = matmul_bulk(S, A)
+        # a set whose inverse was not proved has a non-finite [r] (NaN from the bulk
+        # products): it bounds nothing, and the other set of a hybrid still does
+        x_new = _nan_to_whole(ivm.add_fast(vk, matvec_bulk(SA, r)))
         new_reps.append(_rewrap(SA, r, vk, kind))
         box = x_new if box is None else ivm.intersect(box, x_new)
     return (tuple(new_reps), box), rem
@@ -331,11 +337,13 @@ def doubleton_step(f, state, enc: Interval, h, order: int, args):
     """
     (xh, C, r0, Bm, r), x = state
     v, S, c, rem = taylor_step_parts(f, x, enc, h, order, args)
-    SC = matmul(S, C)
+    SC = matmul_bulk(S, C)
     C_new = mid(SC)
-    q = ivm.add_fast(ivm.add_fast(v, matvec(S, ivm.sub_fast(xh, c))), matvec(ivm.sub_fast(SC, C_new), r0))
-    SB = matmul(S, Bm)
-    box = ivm.add_fast(ivm.add_fast(q, matvec(C_new, r0)), matvec(SB, r))
+    q = ivm.add_fast(
+        ivm.add_fast(v, matvec_bulk(S, ivm.sub_fast(xh, c))), matvec_bulk(ivm.sub_bulk(SC, as_interval(C_new)), r0)
+    )
+    SB = matmul_bulk(S, Bm)
+    box = ivm.add_fast(ivm.add_fast(q, matvec_bulk(C_new, r0)), matvec_bulk(SB, r))
     xh_new, B_new, r_new = _rewrap(SB, r, q, "qr")
     return ((xh_new, C_new, r0, B_new, r_new), box), rem
 
@@ -493,18 +501,17 @@ def _integrate_one(rhs, cfg: IntegratorConfig, x0: Interval, s, sgn, consts, u):
 
 def _normalised_rhs(f: Callable, n: int, uncertain_p: bool) -> Callable:
     """``rhs(z, sgn, *consts) = sgn · f(...)``: ``z = (x, p)`` with ``p' = 0`` for
-    uncertain parameters (Remark III.2); ``consts`` are the point parameters and the
-    current input row, passed through to ``f``."""
-    if uncertain_p:
+    uncertain parameters (Remark III.2, a :class:`~ivjax.taylor.ConstantStates`);
+    ``consts`` are the point parameters and the current input row, passed through to ``f``."""
+    if uncertain_p:  # the structure lets the Taylor interpreter skip the parameters' series
 
-        def base(z, *rest):
-            x, q = z[:n], z[n:]
-            return jnp.concatenate([f(x, q, *rest), jnp.zeros_like(q)])
-    else:
-        base = f
+        def signed(x, q, sgn, *rest):
+            return sgn * f(x, q, *rest)
+
+        return ConstantStates(signed, n)
 
     def rhs(z, sgn, *rest):
-        return sgn * base(z, *rest)
+        return sgn * f(z, *rest)
 
     return rhs
 

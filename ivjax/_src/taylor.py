@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
@@ -64,6 +65,7 @@ __all__ = [
     "taylor_coefficients",
     "variational_system",
     "extend_parameters",
+    "ConstantStates",
     "extend_time",
     "TaylorError",
     "ode_taylor_kernel",
@@ -349,29 +351,31 @@ def _conv(A, B, i, jmin: int, jmax_back: int, weight: str | None = None):
 class _Program:
     """A flattened jaxpr with constant folding, ready for series evaluation."""
 
-    def __init__(self, fn: Callable, n_state: int, const_args):
+    def __init__(self, fn: Callable, n_state: int, const_args, n_const: int = 0):
+        spec = lambda n: jax.ShapeDtypeStruct((n,), jnp.float64)  # noqa: E731
+        states = [spec(n_state)] + ([spec(n_const)] if n_const else [])
         closed = jax.make_jaxpr(fn)(
-            jax.ShapeDtypeStruct((n_state,), jnp.float64),
+            *states,
             *[jax.ShapeDtypeStruct(jnp.shape(a.lo if isinstance(a, Interval) else a), jnp.float64) for a in const_args],
         )
         counter = itertools.count()
         self.ops = []
         self.consts = {}
-        in_keys = ["x"] + [f"p{k}" for k in range(len(const_args))]
+        in_keys = ["x"] + (["q"] if n_const else []) + [f"p{k}" for k in range(len(const_args))]
         self.out_keys = _flatten(closed.jaxpr, closed.consts, in_keys, self.ops, counter, self.consts)
         self.const_args = const_args
+        self.state_sizes = {"x": n_state, "q": n_const}
         # which keys depend on the state, in program order: a dict, not a set, so that the
         # traced program (and the persistent compilation cache's key) is the same in every
-        # process (a set of strings iterates in an order that changes with PYTHONHASHSEED)
-        dep = {"x": None}
-        for _eqn, ins, outs in self.ops:
-            if any(k in dep for k in ins):
-                dep.update(dict.fromkeys(outs))
-        self.dep = dep
-        self.partners = _partner_pairs(self.ops, dep)
+        # process (a set of strings iterates in an order that changes with PYTHONHASHSEED).
+        # ``tc``: keys that depend on the constant states ``q`` only, whose series are
+        # ``(c, 0, 0, ...)``: their coefficient 0 is computed once, before the order loop
+        self.dep = _dependents(self.ops, "x", {})
+        self.tc = _dependents(self.ops, "q", self.dep) if n_const else {}
+        self.partners = {**_partner_pairs(self.ops, self.dep), **_partner_pairs(self.ops, self.tc)}
         for eqn, ins, _outs in self.ops:
             name = eqn.primitive.name
-            if any(k in dep for k in ins) and not _has_series_rule(name):
+            if any(k in self.dep or k in self.tc for k in ins) and not _has_series_rule(name):
                 raise TaylorError(
                     f"ivjax.taylor: no series rule for primitive '{name}' on the state (equation: {eqn}); "
                     "Taylor coefficients need smooth operations"
@@ -383,11 +387,20 @@ class _Program:
         for k, a in enumerate(self.const_args):
             vals[f"p{k}"] = a
         for eqn, ins, outs in self.ops:
-            if all(k not in self.dep for k in ins):
+            if all(k not in self.dep and k not in self.tc for k in ins):
                 res = eval_eqn(eqn, [vals[k] for k in ins])
                 for o, r in zip(outs, res):
                     vals[o] = r
         return vals
+
+
+def _dependents(ops, root: str, exclude) -> dict:
+    """Keys computed from ``root`` (itself included) and not from any key of ``exclude``."""
+    dep = {root: None}
+    for _eqn, ins, outs in ops:
+        if any(k in dep for k in ins) and not any(k in exclude for k in ins):
+            dep.update(dict.fromkeys(outs))
+    return dep
 
 
 def _partner_pairs(ops, dep) -> dict:
@@ -407,9 +420,12 @@ def _partner_pairs(ops, dep) -> dict:
     return pairs
 
 
-def _const_at(c, i) -> Interval:
+def _const_at(c, i):
     """Series coefficient ``i`` of a constant: ``c`` at ``i = 0``, else 0 (the series
-    algebra broadcasts it against the other operand)."""
+    algebra broadcasts it against the other operand); a time-constant :class:`Dual`'s
+    tangents likewise."""
+    if isinstance(c, Dual):
+        return Dual(_const_at(c.v, i), _const_at(c.d, i))
     c = as_interval(c)
     z = jnp.zeros(c.shape)
     return Interval._raw(jnp.where(i == 0, c.lo, z), jnp.where(i == 0, c.hi, z))
@@ -452,6 +468,11 @@ def _mul_series(ctx, eqn, ins, outs, i):
     return [_conv(ctx.series[a], ctx.series[b], i, 0, 0)]
 
 
+def _const_operand(c):
+    """A constant as an operand of the series algebra: a time-constant :class:`Dual` as it is."""
+    return c if isinstance(c, Dual) else as_interval(c)
+
+
 def _dot_one(eqn, x: Interval, y: Interval) -> Interval:
     return dot_general_intervals(eqn, _iv(x), _iv(y), mul=ivm.mul_bulk)
 
@@ -476,8 +497,8 @@ def _dot(eqn, a, b, batched: bool):
 def _dot_series(ctx, eqn, ins, outs, i):
     a, b = ins
     if ctx.is_const(a) or ctx.is_const(b):
-        av = as_interval(ctx.val(a)) if ctx.is_const(a) else _coef(ctx.series[a], i)
-        bv = as_interval(ctx.val(b)) if ctx.is_const(b) else _coef(ctx.series[b], i)
+        av = _const_operand(ctx.val(a)) if ctx.is_const(a) else _coef(ctx.series[a], i)
+        bv = _const_operand(ctx.val(b)) if ctx.is_const(b) else _coef(ctx.series[b], i)
         return [_dot(eqn, av, bv, False)]
     A, B = ctx.series[a], ctx.series[b]
     K1 = _val(A).shape[0]
@@ -504,7 +525,7 @@ def _div_series(ctx, eqn, ins, outs, i):
     Q = ctx.series[q]
     num = _coef_or_const(ctx, a, i)
     if ctx.is_const(b):
-        return [_div(num, as_interval(ctx.val(b)))]
+        return [_div(num, _const_operand(ctx.val(b)))]
     B = ctx.series[b]
     acc = _conv(Q, B, i, 0, 1)  # Σ_{j<i} q_j b_{i-j}
     return [_div(_sub(num, acc), _coef(B, 0))]
@@ -654,15 +675,16 @@ def _pow_series(ctx, eqn, ins, outs, i):
 
 
 class _Ctx:
-    def __init__(self, prog, series, consts, hidden_keys):
+    def __init__(self, prog, series, consts, hidden_keys, keys):
         self.prog = prog
         self.series = series
         self.consts = consts
         self.hidden_keys = hidden_keys
         self.hidden_updates = {}
+        self.keys = keys  # the keys that have series here
 
     def is_const(self, k):
-        return k not in self.prog.dep
+        return k not in self.keys
 
     def val(self, k):
         return self.consts[k]
@@ -671,14 +693,21 @@ class _Ctx:
         return self.hidden_keys[(id(eqn), tag)]
 
 
-def _hidden_specs(prog):
-    """``{(id(eqn), tag): shape}``: the hidden series the series rules of ``prog`` declare."""
+def _hidden_specs(prog, keys):
+    """``{(id(eqn), tag): shape}``: the hidden series the series rules of the equations on
+    ``keys`` declare."""
     specs = {}
-    for eqn, ins, _outs in prog.ops:
+    for eqn, _ins, outs in prog.ops:
         hidden = rules.entry(eqn.primitive.name).hidden
-        if hidden is not None and any(k in prog.dep for k in ins) and id(eqn) not in prog.partners:
+        if hidden is not None and _runs_on(outs, keys) and id(eqn) not in prog.partners:
             specs.update({(id(eqn), tag): shape for tag, shape in hidden(eqn).items()})
     return specs
+
+
+def _runs_on(outs, keys) -> bool:
+    """Whether an equation computes keys of ``keys`` (those on the state, or on the constant
+    states only)."""
+    return outs[0] in keys
 
 
 def _linear_eqn(eqn, coefs):
@@ -710,12 +739,33 @@ def _linear_eqn(eqn, coefs):
     return [Dual(v, d) for v, d in zip(res, tans)]
 
 
+@dataclass(frozen=True)
+class ConstantStates:
+    """A right-hand side whose states after the first ``n_states`` are constant in time.
+
+    ``ConstantStates(f, n)(z, *params) = (f(z[:n], z[n:], *params), 0)``: uncertain
+    parameters carried as states with ``p' = 0`` (Remark III.2). Called, it is that
+    right-hand side on ``z``; :func:`taylor_coefficients` also uses the structure: the
+    series of anything computed from the parameters alone is ``(c, 0, 0, ...)``, so it is
+    evaluated once (with its tangents) instead of at every order, and a product with it
+    is one term per order instead of a Cauchy sum.
+    """
+
+    f: Callable
+    n_states: int
+
+    def __call__(self, z, *params):
+        n = self.n_states
+        return jnp.concatenate([self.f(z[:n], z[n:], *params), jnp.zeros_like(z[n:])])
+
+
 def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians: bool = False):
     """Enclosures of the normalised Taylor coefficients ``x[0..order]`` of ``x' = f(x, *params)``.
 
     Args:
         f: right-hand side ``f(x, *params) -> dx/dt`` written with ``jax.numpy``
-            (autonomous; see :func:`extend_time` otherwise).
+            (autonomous; see :func:`extend_time` otherwise), or a
+            :class:`ConstantStates` (uncertain parameters as constant states).
         x: box of states at the expansion time, :class:`Interval` ``(n,)``
             (a degenerate box gives the coefficients at a point).
         order: ``k``; coefficients ``0..k`` are returned.
@@ -732,36 +782,55 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians
     """
     x = as_interval(x)
     n = x.shape[-1]
-    prog = _Program(f, n, params)
+    m = n - f.n_states if isinstance(f, ConstantStates) else 0
+    prog = _Program(f.f if m else f, n - m, params, n_const=m)
     out_key = prog.out_keys[0]
-    if out_key not in prog.dep:
+    if out_key not in prog.dep and out_key not in prog.tc:
         raise TaylorError("ivjax.taylor: f does not depend on the state")
     consts = prog.fold_constants()
-    specs = _hidden_specs(prog)
-    hidden_keys = {spec: f"h{idx}" for idx, spec in enumerate(specs)}
-    series = _zero_series(prog, specs, hidden_keys, order + 1, n, jacobians)
     eye = jnp.eye(n)
-    series["x"] = _set(series["x"], 0, Dual(x, Interval._raw(eye, eye)) if jacobians else x)
+    xs = Interval._raw(x.lo[: n - m], x.hi[: n - m])
+    if jacobians:
+        xs = Dual(xs, Interval._raw(eye[: n - m], eye[: n - m]))
+    if m:  # the constant states' keys: coefficient 0 once, at a static order 0
+        q = Interval._raw(x.lo[n - m :], x.hi[n - m :])
+        q = Dual(q, Interval._raw(eye[n - m :], eye[n - m :])) if jacobians else q
+        tc_specs = _hidden_specs(prog, prog.tc)
+        tc_hidden = {spec: f"g{idx}" for idx, spec in enumerate(tc_specs)}
+        tc_series = _zero_series(prog, prog.tc, tc_specs, tc_hidden, 1, n, jacobians)
+        tc_series["q"] = _set(tc_series["q"], 0, q)
+        tc_series = _series_order(prog, consts, tc_hidden, tc_series, 0, prog.tc)
+        consts.update({k: _coef(tc_series[k], 0) for k in prog.tc})
+    specs = _hidden_specs(prog, prog.dep)
+    hidden_keys = {spec: f"h{idx}" for idx, spec in enumerate(specs)}
+    series = _zero_series(prog, prog.dep, specs, hidden_keys, order + 1, n, jacobians)
+    series["x"] = _set(series["x"], 0, xs)
 
     def body(i, series):
-        cur = _series_order(prog, consts, hidden_keys, dict(series), i)
+        cur = _series_order(prog, consts, hidden_keys, dict(series), i, prog.dep)
         # x[i+1] = f[i] / (i + 1)
-        cur["x"] = _set(cur["x"], i + 1, _div_index(_coef(cur[out_key], i), (i + 1).astype(jnp.float64)))
+        f_i = _coef_or_const(_Ctx(prog, cur, consts, hidden_keys, prog.dep), out_key, i)
+        cur["x"] = _set(cur["x"], i + 1, _div_index(f_i, (i + 1).astype(jnp.float64)))
         return cur
 
     series = batched_fori_loop(0, order, body, series, like=x.lo)
     xs = series["x"]
+    if m:  # the constant states' series: (q, 0, ...), tangents (e_q, 0, ...)
+        qs = _zero_series(prog, {"q": None}, {}, {}, order + 1, n, jacobians)["q"]
+        join = lambda a, b: Interval._raw(jnp.concatenate([a.lo, b.lo], 1), jnp.concatenate([a.hi, b.hi], 1))  # noqa: E731
+        xs = _map(join, xs, _set(qs, 0, q))
     return (xs.v, xs.d) if jacobians else xs
 
 
-def _zero_series(prog, specs, hidden_keys, K1: int, n: int, jacobians: bool) -> dict:
-    """Zero series (``K1`` coefficients; with ``n`` tangents if ``jacobians``) for the state,
-    every state-dependent key of ``prog`` and every hidden series."""
-    shapes = {"x": (n,)}
+def _zero_series(prog, keys, specs, hidden_keys, K1: int, n: int, jacobians: bool) -> dict:
+    """Zero series (``K1`` coefficients; with ``n`` tangents if ``jacobians``) for ``keys``
+    (``"x"``, ``"q"`` and keys of ``prog``) and the hidden series ``hidden_keys``."""
+    shapes = {}
     for eqn, _ins, outs in prog.ops:
         for o, ov in zip(outs, eqn.outvars):
             shapes[o] = ov.aval.shape
     shapes.update({key: specs[spec] for spec, key in hidden_keys.items()})
+    shapes.update({k: (prog.state_sizes[k],) for k in ("x", "q") if k in keys})
 
     def zeros(shape):
         z = jnp.zeros((K1,) + tuple(shape))
@@ -771,15 +840,15 @@ def _zero_series(prog, specs, hidden_keys, K1: int, n: int, jacobians: bool) -> 
         zt = jnp.zeros((K1,) + tuple(shape) + (n,))
         return Dual(s, Interval._raw(zt, zt))
 
-    return {k: zeros(shapes[k]) for k in list(prog.dep) + list(hidden_keys.values())}
+    return {k: zeros(shapes[k]) for k in list(keys) + list(hidden_keys.values())}
 
 
-def _series_order(prog, consts, hidden_keys, cur: dict, i) -> dict:
-    """Coefficient ``i`` of every state-dependent key (and hidden series), in program order,
-    from the coefficients ``< i`` (and ``x[i]``) already in ``cur``."""
-    ctx = _Ctx(prog, cur, consts, hidden_keys)
+def _series_order(prog, consts, hidden_keys, cur: dict, i, keys) -> dict:
+    """Coefficient ``i`` of every key of ``keys`` (and hidden series), in program order,
+    from the coefficients ``< i`` (and the state's ``i``) already in ``cur``."""
+    ctx = _Ctx(prog, cur, consts, hidden_keys, keys)
     for eqn, ins, outs in prog.ops:
-        if not any(k in prog.dep for k in ins):
+        if not _runs_on(outs, keys):
             continue
         series_rule = rules.entry(eqn.primitive.name).series
         if series_rule is not None:
@@ -796,7 +865,7 @@ def _series_order(prog, consts, hidden_keys, cur: dict, i) -> dict:
 
 def _is_float_key(consts, k):
     v = consts[k]
-    if isinstance(v, (Interval,)):
+    if isinstance(v, (Interval, Dual)):
         return True
     if isinstance(v, (BoolInterval, IntInterval)):
         return False
@@ -842,14 +911,10 @@ def ode_taylor_kernel(f: Callable, x: Interval, order: int, *params):
 def extend_parameters(f: Callable, n_state: int) -> Callable:
     """Uncertain parameters as extra states with ``p' = 0`` (Remark III.2).
 
-    ``f(x, p)`` becomes ``g(z) = (f(z[:n], z[n:]), 0)`` with ``z = (x, p)``.
+    ``f(x, p)`` becomes ``g(z) = (f(z[:n], z[n:]), 0)`` with ``z = (x, p)``, a
+    :class:`ConstantStates`, whose structure the Taylor interpreter uses.
     """
-
-    def g(z, *rest):
-        x, p = z[:n_state], z[n_state:]
-        return jnp.concatenate([f(x, p, *rest), jnp.zeros_like(p)])
-
-    return g
+    return ConstantStates(f, n_state)
 
 
 def extend_time(f: Callable) -> Callable:

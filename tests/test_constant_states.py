@@ -1,0 +1,129 @@
+"""Uncertain parameters as constant states (``ConstantStates``): the Taylor interpreter
+evaluates what depends on the parameters alone once, with its tangents, instead of as
+series. Its coefficients and Jacobians must enclose the point references at every
+sample of the box (Lie derivatives by ``jvp``, and their ``jacfwd``) and be no wider than those of the same
+right-hand side without the structure."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ivjax import Interval
+from ivjax.taylor import ConstantStates, TaylorError, extend_parameters, taylor_coefficients
+
+ORDER = 4
+
+
+def every_rule(x, p):
+    """Parameters through every series rule that has a constant-operand path."""
+    return jnp.stack(
+        [
+            x[1] * p[0] + jnp.sin(p[1]) - jnp.atan(p[0]) * x[0],
+            -jnp.sin(x[0]) * jnp.exp(p[0] * p[1]) - x[1] / (2.0 + p[0]) + jnp.sqrt(p[1]) * jnp.tanh(p[0]),
+            p[1] ** 2 - x[0] * x[1] + jnp.dot(p, x[:2]) + jnp.log(2.0 + p[0]) * jnp.cos(x[2]),
+        ]
+    )
+
+
+def lie_coefficients(f, z, order):
+    """Point reference for any differentiable ``f`` (``jet`` has no rule for ``atan``):
+    ``x[k] = (L_f^{k-1} f)(z) / k!`` with the Lie derivative ``L_f g = g' f`` by ``jvp``."""
+    derivs, g = [], f
+    for _ in range(order):
+        derivs.append(g)
+        g = (lambda h: lambda w: jax.jvp(h, (w,), (f(w),))[1])(g)
+    fact = np.cumprod(np.arange(1, order + 1, dtype=float))
+    return jnp.stack([d(z) / fact[k] for k, d in enumerate(derivs)])
+
+
+def references(f, zs, order):
+    """``lie_coefficients`` and their Jacobians at the rows of ``zs``, compiled once."""
+    coef = lambda w: lie_coefficients(f, w, order)  # noqa: E731
+    both = jax.jit(jax.vmap(lambda w: (coef(w), jax.jacfwd(coef)(w))))
+    return [np.asarray(a) for a in both(jnp.asarray(zs))]
+
+
+def jit_coefficients(f, box, jacobians):
+    run = jax.jit(lambda lo, hi: taylor_coefficients(f, Interval._raw(lo, hi), ORDER, jacobians=jacobians))
+    return run(box.lo, box.hi)
+
+
+def flat(f, n):
+    """The same right-hand side as one function of ``z`` (no structure for the interpreter)."""
+    return lambda z: jnp.concatenate([f(z[:n], z[n:]), jnp.zeros_like(z[n:])])
+
+
+BOX = Interval(np.array([0.3, -0.2, 0.1, 0.5, 0.25]), np.array([0.31, -0.19, 0.11, 0.52, 0.26]))
+
+
+def samples(box, k, seed=0):
+    lo, hi = np.asarray(box.lo), np.asarray(box.hi)
+    return np.random.default_rng(seed).uniform(lo, hi, (k, lo.size))
+
+
+def assert_encloses(enc: Interval, ref, rel=1e-12):
+    tol = rel * (1 + np.abs(ref))  # the references' own float rounding
+    assert np.all(np.asarray(enc.lo) <= ref + tol) and np.all(ref - tol <= np.asarray(enc.hi))
+
+
+def test_coefficients_and_jacobians_enclose_jet_and_are_no_wider_than_without_the_structure():
+    g = ConstantStates(every_rule, 3)
+    c, J = jit_coefficients(g, BOX, jacobians=True)
+    c_flat, J_flat = jit_coefficients(flat(every_rule, 3), BOX, jacobians=True)
+    plain = jit_coefficients(g, BOX, jacobians=False)
+    for ref, jref in zip(*references(g, samples(BOX, 6), ORDER)):
+        assert_encloses(Interval(np.asarray(c.lo)[1:], np.asarray(c.hi)[1:]), ref)
+        assert_encloses(Interval(np.asarray(plain.lo)[1:], np.asarray(plain.hi)[1:]), ref)
+        assert_encloses(Interval(np.asarray(J.lo)[1:], np.asarray(J.hi)[1:]), jref)
+    # the parameters' own rows: exactly (p, 0, ...) with tangents (e_p, 0, ...)
+    assert np.array_equal(np.asarray(c.lo)[0], np.asarray(BOX.lo))
+    assert np.all(np.asarray(c.lo)[1:, 3:] == 0) and np.all(np.asarray(c.hi)[1:, 3:] == 0)
+    assert np.array_equal(np.asarray(J.lo)[0, 3:], np.eye(5)[3:]) and np.all(np.asarray(J.hi)[1:, 3:] == 0)
+    assert np.array_equal(np.asarray(J.hi)[0, 3:], np.eye(5)[3:]) and np.all(np.asarray(J.lo)[1:, 3:] == 0)
+    # no wider than the series of the unstructured right-hand side (a product with a
+    # constant is one term instead of a Cauchy sum whose other terms are zeros)
+    for a, b in ((c, c_flat), (plain, c_flat), (J, J_flat)):
+        wa, wb = np.asarray(a.hi - a.lo), np.asarray(b.hi - b.lo)
+        assert np.all(wa <= wb * (1 + 1e-9) + 1e-300)
+
+
+def test_one_state_one_parameter_under_jit_with_a_traced_box():
+    g = ConstantStates(lambda x, p: -p * x + jnp.exp(p), 1)
+
+    @jax.jit
+    def coefficients(lo, hi):
+        return taylor_coefficients(g, Interval._raw(lo, hi), ORDER, jacobians=True)
+
+    lo, hi = jnp.array([0.5, -0.3]), jnp.array([0.6, -0.25])
+    c, J = coefficients(lo, hi)
+    c_eager, J_eager = taylor_coefficients(g, Interval(np.asarray(lo), np.asarray(hi)), ORDER, jacobians=True)
+    assert np.array_equal(np.asarray(c.lo), np.asarray(c_eager.lo))
+    assert np.array_equal(np.asarray(J.hi), np.asarray(J_eager.hi))
+    for ref, jref in zip(*references(g, samples(Interval(np.asarray(lo), np.asarray(hi)), 6, seed=1), ORDER)):
+        assert_encloses(Interval(np.asarray(c.lo)[1:], np.asarray(c.hi)[1:]), ref)
+        assert_encloses(Interval(np.asarray(J.lo)[1:], np.asarray(J.hi)[1:]), jref)
+
+
+def test_a_right_hand_side_of_the_parameters_alone():
+    """``x' = p²``: the output is itself a constant series, ``x(t) = x0 + p² t``."""
+    g = ConstantStates(lambda x, p: p**2, 1)
+    c, J = taylor_coefficients(g, Interval(np.array([1.0, 3.0]), np.array([1.0, 3.0])), 4, jacobians=True)
+    assert np.asarray(c.lo)[0, 0] == 1.0 == np.asarray(c.hi)[0, 0]
+    assert np.asarray(c.lo)[1, 0] <= 9.0 <= np.asarray(c.hi)[1, 0] < 9.0 + 1e-13
+    assert np.all(np.abs(np.asarray(c.lo)[2:]) < 1e-300) and np.all(np.abs(np.asarray(c.hi)[2:]) < 1e-300)
+    assert np.asarray(J.lo)[1, 0, 1] <= 6.0 <= np.asarray(J.hi)[1, 0, 1]  # d(p²)/dp
+    assert np.all(np.abs(np.asarray(J.lo)[2:]) < 1e-300) and np.all(np.abs(np.asarray(J.hi)[2:]) < 1e-300)
+
+
+def test_extend_parameters_is_the_structured_right_hand_side():
+    g = extend_parameters(every_rule, 3)
+    assert isinstance(g, ConstantStates)
+    z = jnp.asarray(samples(BOX, 1)[0])
+    assert np.array_equal(np.asarray(g(z)), np.asarray(flat(every_rule, 3)(z)))
+
+
+def test_a_non_smooth_primitive_on_the_parameters_is_named():
+    with pytest.raises(TaylorError, match="'abs'"):
+        box = Interval(np.array([1.0, 0.5]), np.array([1.1, 0.6]))
+        taylor_coefficients(ConstantStates(lambda x, p: -jnp.abs(p) * x, 1), box, 3)
