@@ -9,8 +9,8 @@ import pytest
 
 import ivjax as iv
 from ivjax import Interval
-from ivjax.interval import interval_sum
-from ivjax.linalg import approximate_inverse, householder_q, matmul, matvec, verified_inverse
+from ivjax.interval import interval_sum, interval_sum_bulk
+from ivjax.linalg import approximate_inverse, householder_q, matmul, matmul_bulk, matvec, matvec_bulk, verified_inverse
 
 
 def encloses_exact(enc: Interval, exact):
@@ -56,6 +56,61 @@ def test_matmul_and_matvec_of_intervals_enclose_every_corner_product():
     M = matmul(A, Interval(x.lo[:, None], x.hi[:, None]))
     np.testing.assert_array_equal(np.asarray(M.lo)[:, 0], np.asarray(y.lo))
     np.testing.assert_array_equal(np.asarray(M.hi)[:, 0], np.asarray(y.hi))
+
+
+def test_bulk_products_of_points_and_intervals_enclose_the_exact_products_and_equal_the_general_ones():
+    """The Lohner step's products: a point operand is exact (two products per element, one
+    for two points); each kind encloses the exact rational result of every corner and is
+    within a few ulps of the general ``matmul`` / ``matvec``."""
+    rng = np.random.default_rng(5)
+    P = rng.normal(size=(4, 4)) * 10.0 ** rng.integers(-5, 5, (4, 4))
+    Q = rng.normal(size=(4, 4))
+    mid, rad = rng.normal(size=(4, 4)), np.abs(rng.normal(size=(4, 4))) * 1e-3
+    X = Interval(mid - rad, mid + rad)
+    x = Interval(mid[:, 0] - rad[:, 0], mid[:, 0] + rad[:, 0])
+    for a, b in ((P, Q), (P, X), (X, Q), (X, X)):
+        got, general = matmul_bulk(a, b), matmul(a, b)
+        al, ah = (np.asarray(a.lo), np.asarray(a.hi)) if isinstance(a, Interval) else (a, a)
+        bl, bh = (np.asarray(b.lo), np.asarray(b.hi)) if isinstance(b, Interval) else (b, b)
+        for i, j in np.ndindex(4, 4):
+            terms = [
+                [Fraction(float(u)) * Fraction(float(v)) for u in (al[i, k], ah[i, k]) for v in (bl[k, j], bh[k, j])]
+                for k in range(4)
+            ]
+            lo, hi = sum(min(t) for t in terms), sum(max(t) for t in terms)
+            assert Fraction(float(got.lo[i, j])) <= lo and hi <= Fraction(float(got.hi[i, j]))
+        scale = np.abs(np.asarray(general.lo)) + np.abs(np.asarray(general.hi))
+        assert np.all(np.abs(np.asarray(got.lo) - np.asarray(general.lo)) <= 1e-14 * scale)
+        assert np.all(np.abs(np.asarray(got.hi) - np.asarray(general.hi)) <= 1e-14 * scale)
+    for a in (P, X):
+        y = matvec_bulk(a, x)
+        Y = matmul_bulk(a, Interval(x.lo[:, None], x.hi[:, None]))
+        np.testing.assert_array_equal(np.asarray(y.lo), np.asarray(Y.lo)[:, 0])
+        np.testing.assert_array_equal(np.asarray(y.hi), np.asarray(Y.hi)[:, 0])
+
+
+def test_bulk_sum_encloses_the_exact_sum_and_is_as_tight_as_the_general_one_to_its_error_bound():
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        # magnitudes from subnormal to huge, both signs, cancellation
+        x = rng.uniform(-1, 1, 300) * 10.0 ** rng.integers(-310, 300, 300)
+        x = np.concatenate([x, [1e300, -1e300, 5e-324, 0.1]])
+        w = np.abs(x) * 2.0**-30
+        lo, hi = x - w, x + w
+        exact_lo, exact_hi = sum(Fraction(float(v)) for v in lo), sum(Fraction(float(v)) for v in hi)
+        s, g = interval_sum_bulk(Interval(lo, hi), (0,)), interval_sum(Interval(lo, hi), (0,))
+        assert Fraction(float(s.lo)) <= exact_lo and exact_hi <= Fraction(float(s.hi))
+        # its one magnitude sum bounds both ends: at most the larger of the two error bounds
+        err = 2 * 310 * 2.0**-53 * float(np.sum(np.maximum(np.abs(lo), np.abs(hi)))) + 1e-300
+        assert float(g.lo) - err <= float(s.lo) <= float(g.lo) and float(g.hi) <= float(s.hi) <= float(g.hi) + err
+    # one term, and a batch axis under jit
+    one = interval_sum_bulk(Interval(np.array([[0.5]]), np.array([[0.75]])), (1,))
+    assert float(one.lo[0]) == 0.5 and float(one.hi[0]) == 0.75
+    X = jnp.asarray(rng.normal(size=(3, 7)))
+    r = jax.jit(lambda a: interval_sum_bulk(Interval._raw(a, a), (1,)))(X)
+    for i in range(3):
+        exact = sum(Fraction(float(v)) for v in np.asarray(X[i]))
+        assert Fraction(float(r.lo[i])) <= exact <= Fraction(float(r.hi[i]))
 
 
 @pytest.mark.parametrize(

@@ -82,6 +82,7 @@ __all__ = [
     "minimum",
     "maximum",
     "interval_sum",
+    "interval_sum_bulk",
 ]
 
 
@@ -885,6 +886,22 @@ def interval_sum(x: Interval, axes) -> Interval:
     hi = up(shi + dhi)
     empty = jnp.any(x.lo > x.hi, axis=axes)
     return Interval._raw(jnp.where(empty, INF, lo), jnp.where(empty, -INF, hi))
+
+
+def interval_sum_bulk(x: Interval, axes) -> Interval:
+    """:func:`interval_sum` for finite, non-empty operands (the bulk kernels' contract):
+    one magnitude sum ``Σ max(|lo_i|, |hi_i|)`` bounds the rounding error of both ends
+    (it is at least ``Σ|lo_i|`` and ``Σ|hi_i|``), and there are no empties to look for:
+    three reductions instead of five."""
+    axes = tuple(a % len(x.shape) for a in axes)
+    n = int(np.prod([x.shape[a] for a in axes]))
+    if n <= 1:
+        return interval_sum(x, axes)
+    slo = jnp.sum(x.lo, axis=axes)
+    shi = jnp.sum(x.hi, axis=axes)
+    mag = jnp.sum(jnp.maximum(jnp.abs(x.lo), jnp.abs(x.hi)), axis=axes)
+    d = up(mag * _sum_error_factor(n) + (n - 1) * TINY)
+    return Interval._raw(down(slo - d), up(shi + d))
 
 
 # --- arithmetic rules -------------------------------------------------------------

@@ -27,7 +27,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from . import interval as ivm
-from .interval import Interval, as_interval, interval_sum
+from .interval import Interval, as_interval, interval_sum, interval_sum_bulk
 from .loops import batched_fori_loop, read_row
 from .rounding import INF, down_finite, up, up_finite
 
@@ -82,12 +82,12 @@ def _expand(a, index) -> Interval | jnp.ndarray:
 def matmul_bulk(A, B) -> Interval:
     """``A @ B`` like :func:`matmul` for finite operands; a point operand (array) is exact
     and costs half the products."""
-    return interval_sum(_product_bulk(_expand(A, (slice(None), slice(None), None)), _expand(B, (None,))), (1,))
+    return interval_sum_bulk(_product_bulk(_expand(A, (slice(None), slice(None), None)), _expand(B, (None,))), (1,))
 
 
 def matvec_bulk(A, x) -> Interval:
     """``A @ x`` like :func:`matvec` for finite operands (point operands as in :func:`matmul_bulk`)."""
-    return interval_sum(_product_bulk(A, _expand(x, (None, slice(None)))), (1,))
+    return interval_sum_bulk(_product_bulk(A, _expand(x, (None, slice(None)))), (1,))
 
 
 def _norm_inf_upper(M: Interval) -> jnp.ndarray:

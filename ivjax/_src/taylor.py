@@ -57,7 +57,7 @@ from jax.extend.core import Literal
 from . import elementary as el
 from . import interval as ivm
 from . import rules
-from .interval import Interval, as_interval, interval_sum
+from .interval import Interval, as_interval, interval_sum_bulk
 from .lift import BoolInterval, IntInterval, dot_general_intervals, eval_eqn
 from .loops import batched_fori_loop, read_row, read_window, update_row
 
@@ -311,7 +311,7 @@ def _align_series(S, nd: int):
 
 
 def _sum0(x):
-    return _map(lambda a: interval_sum(a, (0,)), x)
+    return _map(lambda a: interval_sum_bulk(a, (0,)), x)
 
 
 def _conv(A, B, i, jmin: int, jmax_back: int, weight: str | None = None):
