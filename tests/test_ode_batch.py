@@ -236,6 +236,27 @@ def test_van_der_pol_final_widths_within_ten_percent_of_the_true_hull():
 # --- rigour regressions ----------------------------------------------------------------------
 
 
+def test_hybrid_keeps_its_qr_set_when_the_parallelepiped_set_bounds_nothing():
+    """A parallelepiped set whose inverse was not proved carries a non-finite ``[r]`` (NaN
+    from the bulk products): the hybrid step must bound the box by its QR set alone, not
+    give NaN."""
+    from ivjax._src.ode import _initial_state, a_priori_enclosure, lohner_step
+    from ivjax.lift import lift
+
+    x = Interval(np.array([1.4, 2.4]) - 5e-4, np.array([1.4, 2.4]) + 5e-4)
+    F = lift(van_der_pol, tight=False)
+    enc, ok = a_priori_enclosure(F, x, 0.05)
+    assert bool(ok)
+    (qr_rep,), _ = _initial_state(x, "qr")
+    nan = jnp.full(2, jnp.nan)
+    broken = (qr_rep[0], jnp.zeros((2, 2)), Interval._raw(nan, nan))
+    (_, box_qr), _ = lohner_step(van_der_pol, ((qr_rep,), x), enc, 0.05, 8, (), "qr")
+    (reps, box), _ = lohner_step(van_der_pol, ((qr_rep, broken), x), enc, 0.05, 8, (), "hybrid")
+    np.testing.assert_array_equal(np.asarray(box.lo), np.asarray(box_qr.lo))
+    np.testing.assert_array_equal(np.asarray(box.hi), np.asarray(box_qr.hi))
+    assert np.all(np.isfinite(np.asarray(box.lo))) and np.all(np.isfinite(np.asarray(box.hi)))
+
+
 def test_exp_near_overflow_encloses_the_true_value():
     mpmath.mp.dps = 40
     xs = np.concatenate([[709.4598891085554, 709.0897, 709.7827], np.linspace(709.0, 709.78, 400)])
