@@ -236,6 +236,29 @@ def test_van_der_pol_final_widths_within_ten_percent_of_the_true_hull():
 # --- rigour regressions ----------------------------------------------------------------------
 
 
+def test_the_a_priori_test_traces_its_operator_once_and_proves_what_it_did():
+    """The operator (the model's inclusion function, or the whole Taylor series for the
+    high-order test) is a large part of an integrator's program: it must appear once.
+    The enclosure must still be the first inflated candidate that proves itself."""
+    from ivjax._src.ode import a_priori_enclosure
+    from ivjax.lift import lift
+
+    calls = []
+    F = lift(van_der_pol, tight=False)
+
+    def counted(b):
+        calls.append(1)
+        return F(b)
+
+    x = Interval(np.array([1.4, 2.4]) - 5e-4, np.array([1.4, 2.4]) + 5e-4)
+    enc, ok = jax.jit(lambda lo, hi: a_priori_enclosure(counted, Interval._raw(lo, hi), 0.05))(x.lo, x.hi)
+    assert len(calls) == 1 and bool(ok)
+    # the proof: [x] + [0, h] F([x~]) ⊆ [x~], checked here in plain interval arithmetic
+    img = x + Interval(np.zeros(2), np.full(2, 0.05)) * F(enc)
+    assert np.all(np.asarray(enc.lo) <= np.asarray(img.lo)) and np.all(np.asarray(img.hi) <= np.asarray(enc.hi))
+    assert np.all(np.asarray(enc.lo) <= np.asarray(x.lo)) and np.all(np.asarray(x.hi) <= np.asarray(enc.hi))
+
+
 def test_hybrid_keeps_its_qr_set_when_the_parallelepiped_set_bounds_nothing():
     """A parallelepiped set whose inverse was not proved carries a non-finite ``[r]`` (NaN
     from the bulk products): the hybrid step must bound the box by its QR set alone, not

@@ -181,7 +181,6 @@ def a_priori_enclosure(
     """
     t = _zero_to(h)
     apply = F if operator else (lambda b: ivm.add_fast(x, ivm.mul_fast(t, F(b))))
-    first = apply(x)
 
     def inflate(b):
         w = b.hi - b.lo
@@ -190,14 +189,17 @@ def a_priori_enclosure(
 
     def body(carry):
         k, cand, _, _ = carry
-        trial = inflate(cand)
+        # round 0 applies the operator to [x] itself (the first candidate, which contains
+        # [x]: its hull with [x] is itself) and proves nothing: one copy of the operator
+        # in the program instead of two, which is most of the test's compile time
+        trial = ivm.where(k == 0, cand, inflate(cand))
         img = apply(trial)
-        ok = jnp.all(subset(img, trial)) & jnp.all(jnp.isfinite(img.lo) & jnp.isfinite(img.hi))
+        ok = (k > 0) & jnp.all(subset(img, trial)) & jnp.all(jnp.isfinite(img.lo) & jnp.isfinite(img.hi))
         return k + 1, hull(img, cand), ok, img
 
     # stop at the first proved enclosure (under vmap: once every box has one)
-    init = (0, first, jnp.array(False), first)
-    _, _, found, enc = batched_while_loop(lambda c: (c[0] < iterations) & ~c[2], body, init, like=x.lo)
+    init = (0, x, jnp.array(False), x)
+    _, _, found, enc = batched_while_loop(lambda c: (c[0] <= iterations) & ~c[2], body, init, like=x.lo)
     return enc, found
 
 
