@@ -22,6 +22,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import custom_batching, lax
 
 __all__ = [
@@ -79,17 +80,18 @@ def batched_fori_loop(lower: int, upper: int, body, init, *, like):
 
 
 def _write(S, v, i, axis):
-    start = [jnp.zeros((), jnp.int32)] * S.ndim
-    start[axis] = jnp.asarray(i, jnp.int32)
-    return lax.dynamic_update_slice(S, jnp.expand_dims(v, axis), start)
+    # literal zeros for the other axes: no equation each (the index is the only traced one)
+    start = [np.int32(0)] * S.ndim
+    start[axis] = i
+    return lax.dynamic_update_slice(S, lax.expand_dims(v, (axis,)), start)
 
 
 def _read(S, i, axis):
-    return lax.dynamic_index_in_dim(S, jnp.asarray(i, jnp.int32), axis, keepdims=False)
+    return lax.dynamic_index_in_dim(S, i, axis, keepdims=False)
 
 
 def _slice(S, i, axis, size):
-    return lax.dynamic_slice_in_dim(S, jnp.asarray(i, jnp.int32), size, axis)
+    return lax.dynamic_slice_in_dim(S, i, size, axis)
 
 
 @functools.cache
@@ -117,16 +119,22 @@ def _batch(a, batched: bool, size: int):
     return a if batched else jnp.broadcast_to(a, (size,) + jnp.shape(a))
 
 
+def _index(i):
+    """The row index as one int32 scalar (a Python int as a literal)."""
+    return np.int32(i) if isinstance(i, int) else jnp.asarray(i, jnp.int32)
+
+
 def update_row(S, v, i):
     """``S`` with row ``i`` (leading axis) replaced by ``v``; a slice update under ``vmap``."""
-    return _row_op(_write, 0)(S, jnp.broadcast_to(v, S.shape[1:]).astype(S.dtype), i)
+    v = v if jnp.shape(v) == S.shape[1:] else jnp.broadcast_to(v, S.shape[1:])
+    return _row_op(_write, 0)(S, v if jnp.result_type(v) == S.dtype else v.astype(S.dtype), _index(i))
 
 
 def read_row(S, i):
     """Row ``i`` (leading axis) of ``S``; a slice under ``vmap``."""
-    return _row_op(_read, 0)(S, i)
+    return _row_op(_read, 0)(S, _index(i))
 
 
 def read_window(S, i, size: int):
     """Rows ``i .. i + size - 1`` (leading axis) of ``S``; a slice under ``vmap``."""
-    return _row_op(_slice, 0, size)(S, i)
+    return _row_op(_slice, 0, size)(S, _index(i))
