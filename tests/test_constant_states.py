@@ -67,7 +67,7 @@ def assert_encloses(enc: Interval, ref, rel=1e-12):
     assert np.all(np.asarray(enc.lo) <= ref + tol) and np.all(ref - tol <= np.asarray(enc.hi))
 
 
-def test_coefficients_and_jacobians_enclose_jet_and_are_no_wider_than_without_the_structure():
+def test_coefficients_and_jacobians_enclose_the_point_series_and_are_no_wider_than_without_the_structure():
     g = ConstantStates(every_rule, 3)
     c, J = jit_coefficients(g, BOX, jacobians=True)
     c_flat, J_flat = jit_coefficients(flat(every_rule, 3), BOX, jacobians=True)

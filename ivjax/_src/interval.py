@@ -856,6 +856,12 @@ def _sum_error_factor(n: int) -> float:
     return fraction_up(g / (1 - g) * (1 + Fraction(1, 2**40)))
 
 
+def _sum_axes(x: Interval, axes) -> tuple[tuple[int, ...], int]:
+    """The summed axes (non-negative) and the number of terms per sum."""
+    axes = tuple(a % len(x.shape) for a in axes) if axes else ()
+    return axes, int(np.prod([x.shape[a] for a in axes])) if axes else 1
+
+
 def interval_sum(x: Interval, axes) -> Interval:
     """Rigorous ``sum`` of an interval array over ``axes``.
 
@@ -866,8 +872,7 @@ def interval_sum(x: Interval, axes) -> Interval:
     one by at most the factor ``1 - γ_{n-1}``; both are folded into one
     constant. Empty elements make the sum empty.
     """
-    axes = tuple(a % len(x.shape) for a in axes) if axes else ()
-    n = int(np.prod([x.shape[a] for a in axes])) if axes else 1
+    axes, n = _sum_axes(x, axes)
     if n == 0:
         z = jnp.zeros(tuple(s for i, s in enumerate(x.shape) if i not in axes))
         return Interval._raw(z, z)
@@ -893,8 +898,7 @@ def interval_sum_bulk(x: Interval, axes) -> Interval:
     one magnitude sum ``Σ max(|lo_i|, |hi_i|)`` bounds the rounding error of both ends
     (it is at least ``Σ|lo_i|`` and ``Σ|hi_i|``), and there are no empties to look for:
     three reductions instead of five."""
-    axes = tuple(a % len(x.shape) for a in axes)
-    n = int(np.prod([x.shape[a] for a in axes]))
+    axes, n = _sum_axes(x, axes)
     if n <= 1:
         return interval_sum(x, axes)
     slo = jnp.sum(x.lo, axis=axes)

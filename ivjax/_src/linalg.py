@@ -92,7 +92,7 @@ def matvec_bulk(A, x) -> Interval:
 
 def _norm_inf_upper(M: Interval) -> jnp.ndarray:
     mag = ivm.mig_mag_bounds(M.lo, M.hi)[1]
-    rows = interval_sum(Interval._raw(mag, mag), (1,)).hi
+    rows = interval_sum_bulk(Interval._raw(mag, mag), (1,)).hi  # magnitudes: never empty
     return jnp.max(rows)
 
 

@@ -66,7 +66,7 @@ from .interval import Interval, as_interval, check_box_bounds, entire, hull, mid
 from .lift import lift
 from .linalg import householder_q, matmul_bulk, matvec_bulk, verified_inverse
 from .loops import batched_fori_loop, batched_scan, batched_while_loop, read_row
-from .taylor import ConstantStates, taylor_coefficients
+from .taylor import extend_parameters, taylor_coefficients
 
 __all__ = [
     "integrate",
@@ -299,10 +299,6 @@ def _rewrap(SA: Interval, r: Interval, vk: Interval, kind: str):
     return xh_new, A_new, r_new
 
 
-def _nan_to_whole(x: Interval) -> Interval:
-    return Interval._raw(jnp.where(jnp.isnan(x.lo), -jnp.inf, x.lo), jnp.where(jnp.isnan(x.hi), jnp.inf, x.hi))
-
-
 def lohner_step(f, state, enc: Interval, h, order: int, args, wrapping: str = "qr"):
     """Extended mean-value step (Alg. III.3).
 
@@ -320,9 +316,10 @@ def lohner_step(f, state, enc: Interval, h, order: int, args, wrapping: str = "q
     for (xh, A, r), kind in zip(reps, WRAPPINGS[wrapping]):
         vk = ivm.add_fast(v, matvec_bulk(S, ivm.sub_fast(xh, c)))
         SA = matmul_bulk(S, A)
-        # a set whose inverse was not proved has a non-finite [r] (NaN from the bulk
-        # products): it bounds nothing, and the other set of a hybrid still does
-        x_new = _nan_to_whole(ivm.add_fast(vk, matvec_bulk(SA, r)))
+        # a set whose inverse was not proved has a non-finite [r]: it bounds nothing (the
+        # bulk products would give NaN), and the other set of a hybrid still does
+        bounded = jnp.all(jnp.isfinite(r.lo) & jnp.isfinite(r.hi))
+        x_new = ivm.where(bounded, ivm.add_fast(vk, matvec_bulk(SA, r)), entire(r.shape))
         new_reps.append(_rewrap(SA, r, vk, kind))
         box = x_new if box is None else ivm.intersect(box, x_new)
     return (tuple(new_reps), box), rem
@@ -510,7 +507,7 @@ def _normalised_rhs(f: Callable, n: int, uncertain_p: bool) -> Callable:
         def signed(x, q, sgn, *rest):
             return sgn * f(x, q, *rest)
 
-        return ConstantStates(signed, n)
+        return extend_parameters(signed, n)
 
     def rhs(z, sgn, *rest):
         return sgn * f(z, *rest)

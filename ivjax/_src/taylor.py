@@ -314,35 +314,43 @@ def _sum0(x):
     return _map(lambda a: interval_sum_bulk(a, (0,)), x)
 
 
+def _masked(keep, x: Interval) -> Interval:
+    """``x`` with exact zeros where the coefficient-axis mask ``keep`` is false."""
+    m = keep.reshape(keep.shape + (1,) * (x.ndim - keep.ndim))
+    return Interval._raw(jnp.where(m, x.lo, 0.0), jnp.where(m, x.hi, 0.0))
+
+
+def _reversed_window(B, i):
+    """``B_{i-j}`` for ``j = 0..K`` (zeros for ``j > i``): one slice of ``B`` reversed and
+    padded with ``K`` zeros, a row window that stays a slice under ``vmap`` (no gather)."""
+    K1 = _val(B).shape[0]
+
+    def window(x):
+        rev = jnp.flip(x, axis=0)
+        return read_window(jnp.concatenate([rev, jnp.zeros_like(rev[1:])], axis=0), K1 - 1 - i, K1)
+
+    return _map(lambda b: Interval._raw(window(b.lo), window(b.hi)), B)
+
+
 def _conv(A, B, i, jmin: int, jmax_back: int, weight: str | None = None):
     """``Σ_{j=jmin}^{i-jmax_back} w_j A_j B_{i-j}`` (w_j = j if weight == 'j'), at a fixed length.
 
-    ``B_{i-j}`` for ``j = 0..K`` is one slice of ``B`` reversed and padded with ``K``
-    zeros (``B_0..B_{jmax_back-1}`` zeroed first), so the terms with ``j > i - jmax_back``
-    read exact zeros: no index arithmetic, no gather, no mask that depends on ``i``."""
+    ``B_{i-j}`` is :func:`_reversed_window` (``B_0..B_{jmax_back-1}`` zeroed first), so
+    the terms with ``j > i - jmax_back`` read exact zeros: no index arithmetic, no gather,
+    no mask that depends on ``i``."""
     K1 = _val(A).shape[0]
     nd = max(_val(A).ndim, _val(B).ndim)
     A, B = _align_series(A, nd), _align_series(B, nd)  # numpy broadcasting of the coefficient shapes
     j = jnp.arange(K1)
-
-    def static_mask(keep):
-        m = keep.reshape((-1,) + (1,) * (nd - 1))
-        return lambda x: Interval._raw(jnp.where(_align_mask(m, x), x.lo, 0.0), jnp.where(_align_mask(m, x), x.hi, 0.0))
-
-    def reversed_window(x):
-        rev = jnp.flip(x, axis=0)
-        return read_window(jnp.concatenate([rev, jnp.zeros_like(rev[1:])], axis=0), K1 - 1 - i, K1)
-
     if jmax_back:
-        B = _map(static_mask(j >= jmax_back), B)
-    Br = _map(lambda b: Interval._raw(reversed_window(b.lo), reversed_window(b.hi)), B)
+        B = _map(lambda x: _masked(j >= jmax_back, x), B)
+    Br = _reversed_window(B, i)
     # the j-dependent factors (lower limit, weight) go on the factor without tangents
     # where there is one: fewer elements, and a zero factor zeroes value and tangents alike
-    swap = isinstance(Br, Dual) and not isinstance(A, Dual)
-    if swap:
+    if isinstance(Br, Dual) and not isinstance(A, Dual):
         A, Br = Br, A
     if jmin:
-        Br = _map(static_mask(j >= jmin), Br)
+        Br = _map(lambda x: _masked(j >= jmin, x), Br)
     if weight == "j":
         Br = _mul(Br, j.astype(jnp.float64).reshape((-1,) + (1,) * (nd - 1)))
     return _sum0(_mul(A, Br))
@@ -501,21 +509,10 @@ def _dot_series(ctx, eqn, ins, outs, i):
         bv = _const_operand(ctx.val(b)) if ctx.is_const(b) else _coef(ctx.series[b], i)
         return [_dot(eqn, av, bv, False)]
     A, B = ctx.series[a], ctx.series[b]
-    K1 = _val(A).shape[0]
-    j = jnp.arange(K1)
-    idx = jnp.clip(i - j, 0, K1 - 1)
-    Br = _map(lambda x: Interval._raw(jnp.take(x.lo, idx, axis=0), jnp.take(x.hi, idx, axis=0)), B)
-    terms = _dot(eqn, A, Br, True)
-    mask = (j <= i).reshape((-1,) + (1,) * (_val(terms).ndim - 1))
-    terms = _map(
-        lambda x: Interval._raw(jnp.where(_align_mask(mask, x), x.lo, 0.0), jnp.where(_align_mask(mask, x), x.hi, 0.0)),
-        terms,
-    )
-    return [_sum0(terms)]
-
-
-def _align_mask(mask, x):
-    return mask.reshape(mask.shape + (1,) * (x.ndim - mask.ndim))
+    terms = _dot(eqn, A, _reversed_window(B, i), True)
+    # the bulk products of the window's zero rows are not exact zeros: mask them
+    keep = jnp.arange(_val(A).shape[0]) <= i
+    return [_sum0(_map(lambda x: _masked(keep, x), terms))]
 
 
 @rules.defseries("div")
