@@ -123,7 +123,18 @@ def test_extend_parameters_is_the_structured_right_hand_side():
     assert np.array_equal(np.asarray(g(z)), np.asarray(flat(every_rule, 3)(z)))
 
 
-def test_a_non_smooth_primitive_on_the_parameters_is_named():
-    with pytest.raises(TaylorError, match="'abs'"):
+@pytest.mark.parametrize(
+    "rhs, name",
+    [
+        (lambda x, p: -jnp.abs(p) * x, "abs"),
+        (lambda x, p: jnp.where(p > 0.55, 1.0, 0.0) * x, "gt"),
+        (lambda x, p: jnp.floor(p) * x, "floor"),
+        (lambda x, p: jnp.sign(p - 0.55) * x, "sign"),
+    ],
+)
+def test_a_non_smooth_primitive_on_the_parameters_is_refused_by_name(rhs, name):
+    """A jump or kink in the parameters has no series (nor tangent) valid over the box:
+    the interpreter must refuse it, not treat it as a constant."""
+    with pytest.raises(TaylorError, match=f"'{name}'"):
         box = Interval(np.array([1.0, 0.5]), np.array([1.1, 0.6]))
-        taylor_coefficients(ConstantStates(lambda x, p: -jnp.abs(p) * x, 1), box, 3)
+        taylor_coefficients(ConstantStates(rhs, 1), box, 3)
