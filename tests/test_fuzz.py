@@ -52,7 +52,7 @@ def test_binary_containment(op):
 
 # the kernels without exactness proofs that the integrator and the estimators run on
 FAST = {"add": "add_fast", "sub": "sub_fast", "mul": "mul_fast", "div": "div_fast"}
-BULK = {"add": "add_bulk", "sub": "sub_bulk", "mul": "mul_bulk"}
+BULK = {"add": "add_bulk", "sub": "sub_bulk", "mul": "mul_bulk", "div": "div_bulk"}
 
 
 @pytest.mark.parametrize("op", sorted(FAST))
@@ -66,6 +66,19 @@ def test_bulk_kernels_containment_on_finite_operands(op):
     rep = fuzz.check_binary(op, N // 2, seed=17, impl=getattr(ivm, BULK[op]), finite_operands=True)
     assert rep.points > N // 4  # most results are finite and were checked
     assert not rep.failures, f"{rep}; first: {rep.failures[:3]}"
+
+
+def test_bulk_division_is_the_whole_line_where_the_denominator_contains_zero():
+    """The quotient is unbounded there: the four end-point quotients are finite (or NaN)
+    but bound nothing, so the kernel must not return them. An infinite end of a
+    denominator that excludes 0 gives the limit ``x / inf = 0``, a valid bound."""
+    x = ivm.Interval(np.array([1.0, -2.0, 1.0, 0.0, 1.0, 1.0]), np.array([2.0, 3.0, 2.0, 0.0, 2.0, 2.0]))
+    y = ivm.Interval(np.array([-1.0, 0.0, -1e-300, -1.0, 1.0, -np.inf]), np.array([1.0, 1.0, 0.0, 1.0, np.inf, -1.0]))
+    q = ivm.div_bulk(x, y)
+    lo, hi = np.asarray(q.lo), np.asarray(q.hi)
+    assert np.all(lo[:4] == -np.inf) and np.all(hi[:4] == np.inf)
+    assert lo[4] <= 0.0 and hi[4] >= 2.0 and np.isfinite(hi[4])  # [1, 2] / [1, inf] = [0, 2]
+    assert lo[5] <= -2.0 and hi[5] >= 0.0 and np.isfinite(lo[5])  # [1, 2] / [-inf, -1] = [-2, 0]
 
 
 def test_bulk_scale_and_division_by_a_positive_point_contain_the_exact_results():

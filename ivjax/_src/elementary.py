@@ -449,7 +449,11 @@ def _trig_reduce(x, tight: bool = True):
 
         minus = _sub
     r = minus(minus((xc, xc), times_k(_HP1)), times_k(_HP2))
-    t3 = _mul((k, k), (jnp.full_like(k, _HP3[0]), jnp.full_like(k, _HP3[1])))
+    if tight:
+        t3 = _mul((k, k), (jnp.full_like(k, _HP3[0]), jnp.full_like(k, _HP3[1])))
+    else:  # k is an exact point and both ends of [c3] are finite: two products
+        a, b = k * _HP3[0], k * _HP3[1]
+        t3 = down(jnp.minimum(a, b)), up(jnp.maximum(a, b))
     return k, minus(r, t3)
 
 

@@ -79,19 +79,23 @@ def batched_fori_loop(lower: int, upper: int, body, init, *, like):
 # nested ``vmap`` s stay slices too. A batched index falls back to JAX's own rule.
 
 
+# The row indices are in range by construction (``0 <= i <= rows - size``): JAX's wrapping
+# of negative indices would add a comparison and a select per index to the program.
+
+
 def _write(S, v, i, axis):
     # literal zeros for the other axes: no equation each (the index is the only traced one)
     start = [np.int32(0)] * S.ndim
     start[axis] = i
-    return lax.dynamic_update_slice(S, lax.expand_dims(v, (axis,)), start)
+    return lax.dynamic_update_slice(S, lax.expand_dims(v, (axis,)), start, allow_negative_indices=False)
 
 
 def _read(S, i, axis):
-    return lax.dynamic_index_in_dim(S, i, axis, keepdims=False)
+    return lax.squeeze(_slice(S, i, axis, 1), (axis,))
 
 
 def _slice(S, i, axis, size):
-    return lax.dynamic_slice_in_dim(S, i, size, axis)
+    return lax.dynamic_slice_in_dim(S, i, size, axis, allow_negative_indices=False)
 
 
 @functools.cache

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 from fractions import Fraction
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
@@ -60,23 +61,40 @@ _MANT_MASK = (1 << 52) - 1
 _HIDDEN = 1 << 52
 
 
+def _f64(r) -> bool:
+    """Whether ``r`` is a float64 JAX array (or tracer): then the rounding helpers bind
+    ``lax`` primitives directly. ``jnp``'s functions give the same equations but each
+    goes through a ``jit`` of its own while tracing: the helpers run on every bound of
+    every kernel, and that Python work was a fifth of an integrator's trace time."""
+    return isinstance(r, jax.Array) and r.dtype == jnp.float64
+
+
+def _widening(r):
+    """``|r| * EPS + TINY``, the widening of facts 1-2 above."""
+    return lax.add(lax.mul(lax.abs(r), EPS), TINY)
+
+
 def down(r):
     """A double ``<= pred(r)``: rigorous lower bound of a round-to-nearest result."""
-    return jnp.where(r == INF, MAX, r - (jnp.abs(r) * EPS + TINY))
+    if not _f64(r):
+        return jnp.where(r == INF, MAX, r - (jnp.abs(r) * EPS + TINY))
+    return lax.select(lax.eq(r, INF), lax.full_like(r, MAX), lax.sub(r, _widening(r)))
 
 
 def up(r):
     """A double ``>= succ(r)``: rigorous upper bound of a round-to-nearest result."""
-    return jnp.where(r == -INF, -MAX, r + (jnp.abs(r) * EPS + TINY))
+    if not _f64(r):
+        return jnp.where(r == -INF, -MAX, r + (jnp.abs(r) * EPS + TINY))
+    return lax.select(lax.eq(r, -INF), lax.full_like(r, -MAX), lax.add(r, _widening(r)))
 
 
 def down_finite(r):
     """``down`` for values known finite (polynomial internals): no infinity test."""
-    return r - (jnp.abs(r) * EPS + TINY)
+    return lax.sub(r, _widening(r)) if _f64(r) else r - (jnp.abs(r) * EPS + TINY)
 
 
 def up_finite(r):
-    return r + (jnp.abs(r) * EPS + TINY)
+    return lax.add(r, _widening(r)) if _f64(r) else r + (jnp.abs(r) * EPS + TINY)
 
 
 def down_unless(r, exact):

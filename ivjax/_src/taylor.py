@@ -59,6 +59,7 @@ from . import interval as ivm
 from . import rules
 from .interval import Interval, as_interval, interval_sum_bulk
 from .lift import BoolInterval, IntInterval, dot_general_intervals, eval_eqn
+from .lift import _arithmetic as lift_arithmetic
 from .loops import batched_fori_loop, read_row, read_window, update_row
 
 __all__ = [
@@ -237,12 +238,12 @@ def _div_index(a, c):
 def _div(a, b):
     """Quotient rule: ``(u/w)' = (u' - (u/w) w') / w``."""
     b_dual = isinstance(b, Dual)
-    q = ivm.div_fast(_val(a), _val(b) if b_dual else _iv(b))
+    q = ivm.div_bulk(_iv(_val(a)), _val(b) if b_dual else _iv(b))
     if not b_dual:
-        return Dual(q, ivm.div_fast(a.d, _tan(_iv(b)))) if isinstance(a, Dual) else q
+        return Dual(q, ivm.div_bulk(a.d, _tan(_iv(b)))) if isinstance(a, Dual) else q
     wq = ivm.mul_bulk(_tan(q), b.d)
     num = ivm.sub_bulk(a.d, wq) if isinstance(a, Dual) else -wq
-    return Dual(q, ivm.div_fast(num, _tan(b.v)))
+    return Dual(q, ivm.div_bulk(num, _tan(b.v)))
 
 
 def _where(pred, a, b):
@@ -390,15 +391,20 @@ class _Program:
                 )
 
     def fold_constants(self):
-        """Values of all state-independent keys (points or intervals), computed once."""
+        """Values of all state-independent keys (points or intervals), computed once.
+
+        With ``lift``'s fast rules (results widened by an ulp instead of proved exact):
+        these fold the model's constants with its inputs inside every step's kernels,
+        where the exactness proofs were a tenth of the flight filter's program."""
         vals = dict(self.consts)
         for k, a in enumerate(self.const_args):
             vals[f"p{k}"] = a
-        for eqn, ins, outs in self.ops:
-            if all(k not in self.dep and k not in self.tc for k in ins):
-                res = eval_eqn(eqn, [vals[k] for k in ins])
-                for o, r in zip(outs, res):
-                    vals[o] = r
+        with lift_arithmetic(tight=False):
+            for eqn, ins, outs in self.ops:
+                if all(k not in self.dep and k not in self.tc for k in ins):
+                    res = eval_eqn(eqn, [vals[k] for k in ins])
+                    for o, r in zip(outs, res):
+                        vals[o] = r
         return vals
 
 
@@ -598,9 +604,25 @@ def _sincos_series(ctx, eqn, ins, outs, i):
     return [s_i if is_sin else c_i]
 
 
+# ``fn'(u_0)`` of the unary rules below, from ``v_0 = fn(u_0)`` and ``u_0``, in the bulk
+# kernels (a derivative unbounded over the box, 1/[u] with 0 in [u], is the whole line)
+
+
+def _log_factor(v0, u0):
+    return ivm.div_bulk(as_interval(1.0), u0)
+
+
+def _sqrt_factor(v0, u0):
+    return ivm.div_bulk(as_interval(1.0), ivm.scale_bulk(v0, 2.0))
+
+
+def _atan_factor(v0, u0):
+    return ivm.div_bulk(as_interval(1.0), ivm.add_bulk(as_interval(1.0), el.sqr(u0)))
+
+
 @rules.defseries("log")
 def _log_series(ctx, eqn, ins, outs, i):
-    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.log, lambda v0, u0: ivm.div_fast(1.0, u0))
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.log, _log_factor)
     ii = _index_over_i(i)
     acc = _div_index(_conv(V, U, i, 1, 1, "j"), ii)
     rec = _div(_sub(_coef(U, i), acc), u0)
@@ -609,7 +631,7 @@ def _log_series(ctx, eqn, ins, outs, i):
 
 @rules.defseries("sqrt")
 def _sqrt_series(ctx, eqn, ins, outs, i):
-    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.sqrt, lambda v0, u0: ivm.div_fast(1.0, ivm.mul_fast(2.0, v0)))
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.sqrt, _sqrt_factor)
     acc = _conv(V, V, i, 1, 1)
     rec = _div(_sub(_coef(U, i), acc), _mul(_coef(V, 0), 2.0))
     return [_where(i == 0, zero, rec)]
@@ -618,7 +640,12 @@ def _sqrt_series(ctx, eqn, ins, outs, i):
 @rules.defseries("atan", hidden=lambda eqn: {"atan_g": _shape_of(eqn)})
 def _atan_series(ctx, eqn, ins, outs, i):
     U, V, u0, zero = _unary_parts(
-        ctx, ins, outs, i, el.atan, lambda v0, u0: ivm.div_fast(1.0, ivm.add_fast(1.0, el.sqr(u0)))
+        ctx,
+        ins,
+        outs,
+        i,
+        el.atan,
+        _atan_factor,
     )
     g = ctx.hidden_key(eqn, "atan_g")  # g = 1 + u^2, coefficient i computed first
     g_i = _add(_const_at(1.0, i), _conv(U, U, i, 0, 0))
