@@ -42,6 +42,14 @@ def _parameter_case(name, f, x0, p0, data, e, eps, **kw):
     r2 = iv.estimate_parameters(f, x0, p0, data["t"], data["y"], e, eps, t0=data["t0"], **kw)
     warm = time.perf_counter() - tic
     assert r2.paving.n_inner == r.paving.n_inner and r2.paving.n_boundary == r.paving.n_boundary
+    # the same search without filling the first levels' padded chunks (lookahead=False)
+    tic = time.perf_counter()
+    r3 = iv.estimate_parameters(f, x0, p0, data["t"], data["y"], e, eps, t0=data["t0"], lookahead=False, **kw)
+    plain = time.perf_counter() - tic
+    same = all(
+        np.array_equal(getattr(r3.paving, k), getattr(r2.paving, k))
+        for k in ("inner_lo", "inner_hi", "boundary_lo", "boundary_hi")
+    )
     vol0 = float(np.prod(np.asarray(p0.hi - p0.lo)[np.asarray(p0.hi - p0.lo) > 0]))
     steps = r2.paving.meta["box_steps"]
     kern = r2.paving.meta["kernel_seconds"]
@@ -51,6 +59,10 @@ def _parameter_case(name, f, x0, p0, data, e, eps, **kw):
         "boxes": r.boxes_evaluated,
         "first_call_s": wall,
         "warm_call_s": warm,
+        "warm_call_without_lookahead_s": plain,
+        "lookahead_speedup": plain / warm,
+        "lookahead_same_paving": bool(same),
+        "classified_ahead": r2.paving.meta["lookahead"],
         "compile_s_estimate": wall - warm,
         "kernel_s": kern,
         "host_s": warm - kern,
@@ -64,7 +76,7 @@ def _parameter_case(name, f, x0, p0, data, e, eps, **kw):
     print(
         f"{name:28s} eps {eps:<6g} boxes {out['boxes']:6d}  first {wall:7.1f} s  warm {warm:6.1f} s  "
         f"kernel {kern:6.1f} s  host {warm - kern:5.2f} s  {out['box_steps_per_s'] or 0:8.0f} box-steps/s  "
-        f"keeps {100 * out['kept_fraction']:5.1f} %",
+        f"keeps {100 * out['kept_fraction']:5.1f} %  (warm without lookahead {plain:6.1f} s, same paving: {same})",
         flush=True,
     )
     return out

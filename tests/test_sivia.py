@@ -200,3 +200,40 @@ def test_paving_contains_equals_brute_force_on_overlapping_boxes_of_mixed_sizes(
         brute = np.any(np.all((lo[None] <= pts[:, None]) & (pts[:, None] <= hi[None]), -1), 1)
         for budget in (10, 1000, 1 << 22):
             np.testing.assert_array_equal(_hits(lo, hi, pts, budget=budget), brute)
+
+
+def _ring_classifier(calls):
+    """A host classifier of boxes against the ring 1 <= |x| <= 2 (exact in numpy: corner
+    distances bound |x| on a box), counting its calls and the boxes per call."""
+
+    def classify(lo, hi):
+        calls.append(lo.shape[0])
+        near = np.sqrt(np.sum(np.maximum(0.0, np.maximum(lo, -hi)) ** 2, axis=1))
+        far = np.sqrt(np.sum(np.maximum(np.abs(lo), np.abs(hi)) ** 2, axis=1))
+        out = (far < 1.0) | (near > 2.0)
+        inside = (near > 1.0) & (far < 2.0)
+        return np.where(out, iv.sivia.REJECTED, np.where(inside, INNER, UNDETERMINED)).astype(np.int8)
+
+    return classify
+
+
+def test_lookahead_gives_the_same_paving_in_fewer_calls_that_fill_the_batch():
+    X0 = Interval(np.array([-3.0, -3.0]), np.array([3.0, 3.0]))
+    plain_calls, ahead_calls = [], []
+    from ivjax._src.sivia import frontier_sivia
+
+    plain = frontier_sivia(_ring_classifier(plain_calls), X0, 0.05, keep_rejected=True)
+    ahead = frontier_sivia(_ring_classifier(ahead_calls), X0, 0.05, keep_rejected=True, lookahead=64)
+    for k in ("inner_lo", "inner_hi", "boundary_lo", "boundary_hi", "rejected_lo", "rejected_hi"):
+        np.testing.assert_array_equal(getattr(plain.paving, k), getattr(ahead.paving, k))
+    assert ahead.boxes_evaluated == plain.boxes_evaluated
+    strip = lambda levels: [{k: v for k, v in lv.items() if k != "seconds"} for lv in levels]  # noqa: E731
+    assert strip(ahead.levels) == strip(plain.levels)
+    # the first levels (1, 2, 4, ... boxes) come from one filled call
+    assert plain_calls[:4] == [1, 2, 4, 8] and ahead_calls[0] == 64
+    assert len(ahead_calls) < len(plain_calls)
+    # a call is filled to whole batches while there are descendants wider than eps to add
+    assert sum(c % 64 == 0 for c in ahead_calls) >= len(ahead_calls) - 2
+    meta = ahead.paving.meta["lookahead"]
+    assert 0 < meta["reused"] <= meta["classified_ahead"]
+    assert sum(ahead_calls) == ahead.boxes_evaluated - meta["reused"] + meta["classified_ahead"]

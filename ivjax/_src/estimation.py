@@ -893,6 +893,7 @@ def estimate_parameters(
     checkpoint: str | None = None,
     checkpoint_every: float = 30.0,
     devices: int | None = None,
+    lookahead: bool = True,
     order: int = 8,
     method: str = "doubleton",
     **integrator_options,
@@ -913,6 +914,10 @@ def estimate_parameters(
         chunk_size: boxes per kernel call (one compiled shape); block: measurement
             intervals integrated between two compactions of the batch.
         devices: local devices sharing each chunk (default one; see :func:`estimate_state`).
+        lookahead: fill each kernel call's chunk with descendants of the level's boxes
+            (their codes are reused by the levels that reach them): the same paving in
+            fewer calls while the frontier is smaller than a chunk
+            (:func:`ivjax.sivia.frontier_sivia`).
         max_boxes, progress, keep_rejected: as in :func:`ivjax.sivia_test`.
         on_level, checkpoint, checkpoint_every: a callback per level and a resumable
             checkpoint file (:func:`ivjax.sivia.frontier_sivia`).
@@ -952,6 +957,7 @@ def estimate_parameters(
         on_level=on_level,
         checkpoint=checkpoint,
         checkpoint_every=checkpoint_every,
+        lookahead=flt.chunk if lookahead else None,
     )
     res.paving.meta.update(box_steps=flt.box_steps, kernel_seconds=flt.seconds)
     if bisect_x0:

@@ -345,6 +345,69 @@ def _valid_codes(codes, size, label, depth, evaluated, max_boxes):
     return codes
 
 
+class _Lookahead:
+    """Classifier calls that fill every batch: a kernel compiled for ``capacity`` boxes
+    costs the same for one box as for ``capacity`` (the rest are padding), and the first
+    levels of a search have 1, 2, 4, ... boxes. So each call is filled, up to the next
+    multiple of ``capacity``, with descendants of the level's boxes (breadth first, by
+    the same bisection the frontier will use if they are undetermined), and their codes
+    are kept for the levels that reach them.
+
+    The classifier is a function of the box (as the checkpoints already assume), and the
+    children are bit-identical to those the frontier builds later, so the paving is the
+    one found without lookahead, box for box; only fewer calls run. A descendant of a box
+    that is not bisected after all is forgotten when the search is past its depth."""
+
+    def __init__(self, classify: Callable, capacity: int, eps: float):
+        self.classify, self.capacity, self.eps = classify, int(capacity), float(eps)
+        self.known: dict = {}  # (depth, lo bytes, hi bytes) -> code
+        self.speculated = 0  # descendants classified ahead
+        self.reused = 0  # of which a level needed
+
+    def __call__(self, depth: int, flo: np.ndarray, fhi: np.ndarray) -> np.ndarray:
+        keys = [(depth, a.tobytes(), b.tobytes()) for a, b in zip(flo, fhi)]
+        # entries above this depth can no longer be reached (a level may come in pieces:
+        # this depth's are kept for its other pieces)
+        self.known = {k: v for k, v in self.known.items() if k[0] >= depth}
+        codes = np.zeros(len(keys), np.int8)
+        miss = []
+        for i, key in enumerate(keys):
+            code = self.known.pop(key, None)
+            if code is None:
+                miss.append(i)
+            else:
+                codes[i] = code
+        self.reused += len(keys) - len(miss)
+        if miss:
+            miss = np.asarray(miss)
+            ahead = self._descendants(depth, flo[miss], fhi[miss], (-miss.size) % self.capacity)
+            blo = np.concatenate([flo[miss]] + [a[1] for a in ahead])
+            bhi = np.concatenate([fhi[miss]] + [a[2] for a in ahead])
+            got = _checked_codes(self.classify(blo, bhi), blo.shape[0])
+            codes[miss] = got[: miss.size]
+            pos = miss.size
+            for d, lo, hi in ahead:
+                for a, b, c in zip(lo, hi, got[pos : pos + lo.shape[0]]):
+                    self.known[(d, a.tobytes(), b.tobytes())] = c
+                pos += lo.shape[0]
+                self.speculated += lo.shape[0]
+        return codes
+
+    def _descendants(self, depth, lo, hi, count):
+        """Up to ``count`` descendants of the boxes, generation by generation:
+        ``[(depth, lo, hi), ...]``. Only boxes wider than ``eps`` have children."""
+        out = []
+        while count > 0:
+            wide = np.max(hi - lo, axis=1) > self.eps
+            if not wide.any():
+                break
+            lo, hi = bisect_boxes(lo[wide], hi[wide])
+            depth += 1
+            out.append((depth, lo[:count], hi[:count]))
+            count -= out[-1][1].shape[0]
+        return out
+
+
 def frontier_sivia(
     classify: Callable,
     X0: Interval,
@@ -358,6 +421,7 @@ def frontier_sivia(
     on_level: Callable | None = None,
     checkpoint: str | None = None,
     checkpoint_every: float = 30.0,
+    lookahead: int | None = None,
 ) -> SiviaResult:
     """The breadth-first frontier engine behind :func:`sivia_test` and
     :func:`ivjax.estimate_parameters`.
@@ -372,7 +436,13 @@ def frontier_sivia(
       found so far, the statistics) is saved at most every ``checkpoint_every`` seconds
       (and at the end of each level when it is 0); when the file exists at the start,
       the run resumes from it. The stack is saved in order and the classifier is a
-      function of the boxes, so a resumed run ends with the same paving, box for box.
+      function of the boxes, so a resumed run ends with the same paving, box for box;
+    - ``lookahead``: the classifier's batch size, when a call costs the same for fewer
+      boxes (a compiled kernel padding its input): each call is filled with descendants
+      of the level's boxes whose codes later levels reuse (:class:`_Lookahead`; the
+      same paving, in fewer calls). ``result.levels`` then count the boxes each level
+      filed, as without it, and ``paving.meta["lookahead"]`` how many were classified
+      ahead and how many of those a level used.
     """
     _check_eps(eps, label)
     lo0, hi0 = _validate_prior(X0)
@@ -381,6 +451,7 @@ def frontier_sivia(
     if checkpoint is not None and os.path.exists(checkpoint):
         state.load(checkpoint)
     saved = time.perf_counter()
+    ahead = _Lookahead(classify, lookahead, eps) if lookahead else None
     while state.stack:
         if checkpoint is not None and time.perf_counter() - saved >= checkpoint_every:
             state.save(checkpoint)
@@ -392,7 +463,8 @@ def frontier_sivia(
             continue
         tl = time.perf_counter()
         state.evaluated += flo.shape[0]
-        codes = _valid_codes(classify(flo, fhi), flo.shape[0], label, depth, state.evaluated, max_boxes)
+        raw = ahead(depth, flo, fhi) if ahead is not None else classify(flo, fhi)
+        codes = _valid_codes(raw, flo.shape[0], label, depth, state.evaluated, max_boxes)
         ins, small, rej, split = state.record(depth, flo, fhi, codes)
         dt = time.perf_counter() - tl
         state.levels[depth]["seconds"] += dt
@@ -407,6 +479,8 @@ def frontier_sivia(
                 flush=True,
             )
     pav = state.paving()
+    if ahead is not None:
+        pav.meta["lookahead"] = {"classified_ahead": ahead.speculated, "reused": ahead.reused}
     vol0 = float(np.prod(hi0 - lo0))
     total = pav.inner_volume + pav.boundary_volume + state.rejected_volume
     verr = abs(total - vol0) / vol0 if vol0 > 0 else 0.0
