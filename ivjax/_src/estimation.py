@@ -927,7 +927,9 @@ def estimate_parameters(
         :class:`ivjax.SiviaResult`: inner boxes are proved consistent (every parameter
         in them explains every measurement from every start in ``x0``); rejected ones
         are proved inconsistent; the rest is the boundary. ``paving.meta`` holds
-        ``box_steps`` and ``kernel_seconds``.
+        ``box_steps`` (boxes times intervals the kernel integrated, boxes classified
+        ahead included), ``kernel_seconds`` and, with ``lookahead``, ``lookahead``
+        (``classified_ahead``, and how many of those the search ``reused``).
 
     Each box is predicted *and corrected* at every measurement time (the filter of
     :func:`estimate_state`): a correction never changes a box that passes the inner
