@@ -9,6 +9,8 @@ import os
 from fractions import Fraction
 
 import fuzz  # tests/ is on sys.path under pytest
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -125,3 +127,24 @@ def test_pow_containment():
 def test_tightness(fname):
     worst = fuzz.tightness_ulps(fname, 400, seed=15)
     assert worst <= TIGHTNESS_ULPS[fname], f"{fname}: {worst:.2f} ulps"
+
+
+@pytest.mark.parametrize("name", ["mul_bulk", "add_bulk", "sub_bulk", "div_bulk", "scale_bulk"])
+def test_bulk_kernels_bind_the_same_arithmetic_on_jax_arrays_as_on_numpy_ones(name):
+    """On float64 JAX arrays of one rank the bulk kernels bind ``lax`` directly (size-1
+    axes broadcast by hand); on numpy arrays they take the ``jnp`` code. Both must give
+    the same bounds, broadcasting included, under ``jit`` too."""
+    rng = np.random.default_rng(21)
+    a = rng.uniform(-3, 3, (4, 1, 5))
+    b = rng.uniform(0.5, 3, (4, 3, 1)) * rng.choice([-1.0, 1.0], (4, 3, 1))
+    x = ivm.Interval(np.minimum(a, a + 0.1), a + 0.1)
+    y = ivm.Interval(b, b + 0.05)
+    fn = getattr(ivm, name)
+    other = b if name == "scale_bulk" else y
+    ref = fn(x, other)
+    jx = ivm.Interval._raw(jnp.asarray(x.lo), jnp.asarray(x.hi))
+    jy = jnp.asarray(b) if name == "scale_bulk" else ivm.Interval._raw(jnp.asarray(y.lo), jnp.asarray(y.hi))
+    for got in (fn(jx, jy), jax.jit(fn)(jx, jy)):
+        assert got.shape == ref.shape == (4, 3, 5)
+        np.testing.assert_array_equal(np.asarray(got.lo), np.asarray(ref.lo))
+        np.testing.assert_array_equal(np.asarray(got.hi), np.asarray(ref.hi))
