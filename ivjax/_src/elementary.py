@@ -438,23 +438,19 @@ def _trig_reduce(x, tight: bool = True):
     if tight:  # exact steps proved exact
 
         def times_k(c):
-            return mul_bounds(k, k, jnp.full_like(k, c), jnp.full_like(k, c))
+            return mul_bounds(k, k, jnp.full_like(k, c[0]), jnp.full_like(k, c[1]))
 
         def minus(r, t):
             return add_bounds(r[0], r[1], -t[1], -t[0])
     else:  # every step widened instead (see ``sincos``)
 
-        def times_k(c):
-            return down(k * c), up(k * c)
+        def times_k(c):  # k is an exact point, [c] finite: two products
+            a, b = k * c[0], k * c[1]
+            return down(jnp.minimum(a, b)), up(jnp.maximum(a, b))
 
         minus = _sub
-    r = minus(minus((xc, xc), times_k(_HP1)), times_k(_HP2))
-    if tight:
-        t3 = _mul((k, k), (jnp.full_like(k, _HP3[0]), jnp.full_like(k, _HP3[1])))
-    else:  # k is an exact point and both ends of [c3] are finite: two products
-        a, b = k * _HP3[0], k * _HP3[1]
-        t3 = down(jnp.minimum(a, b)), up(jnp.maximum(a, b))
-    return k, minus(r, t3)
+    r = minus(minus((xc, xc), times_k((_HP1, _HP1))), times_k((_HP2, _HP2)))
+    return k, minus(r, times_k(_HP3))
 
 
 def _sincos_reduced(k, r, shift):

@@ -39,7 +39,7 @@ from jax import lax
 from .rounding import (
     INF,
     TINY,
-    _f64,
+    as_f64,
     down,
     down_finite,
     down_unless,
@@ -552,60 +552,42 @@ def div_fast(x, y) -> Interval:
 # Intervals (or a point array ``c`` where named); shapes broadcast as in numpy.
 
 
-def _lax_operands(*xs):
-    """The float64 arrays ``xs`` broadcast to one shape with ``lax`` (``None`` if one is not
-    a float64 JAX array, or the ranks differ): the bulk kernels then bind ``lax``
-    primitives directly, the same equations as ``jnp``'s without a ``jit`` per call while
-    tracing (see :func:`ivjax._src.rounding._f64`)."""
-    if not all(_f64(x) for x in xs) or len({x.ndim for x in xs}) != 1:
-        return None
-    shape = tuple(max(d) for d in zip(*(x.shape for x in xs)))
-    if any(a not in (1, b) for x in xs for a, b in zip(x.shape, shape)):
-        return None
+def _operands(*xs):
+    """``xs`` as float64 JAX arrays of one shape (numpy broadcasting), for the ``lax``
+    bodies of the bulk kernels (see :func:`ivjax._src.rounding.as_f64`). Operands of one
+    rank, the kernels' usual case, are broadcast by ``broadcast_in_dim`` (size-1 axes)."""
+    xs = [as_f64(x) for x in xs]
+    shape = tuple(max(d) for d in zip(*(x.shape for x in xs))) if len({x.ndim for x in xs}) == 1 else None
+    if shape is None or any(a not in (1, b) for x in xs for a, b in zip(x.shape, shape)):
+        return jnp.broadcast_arrays(*xs)  # other ranks (a scalar constant), or an error
     return [x if x.shape == shape else lax.broadcast_in_dim(x, shape, tuple(range(len(shape)))) for x in xs]
 
 
 def mul_bulk(x: Interval, y: Interval) -> Interval:
     """``[x] * [y]`` for finite operands (see the note above)."""
-    ops = _lax_operands(x.lo, x.hi, y.lo, y.hi)
-    if ops is None:
-        p1, p2, p3, p4 = x.lo * y.lo, x.lo * y.hi, x.hi * y.lo, x.hi * y.hi
-        lo = jnp.minimum(jnp.minimum(p1, p2), jnp.minimum(p3, p4))
-        hi = jnp.maximum(jnp.maximum(p1, p2), jnp.maximum(p3, p4))
-    else:
-        xl, xh, yl, yh = ops
-        p1, p2, p3, p4 = lax.mul(xl, yl), lax.mul(xl, yh), lax.mul(xh, yl), lax.mul(xh, yh)
-        lo = lax.min(lax.min(p1, p2), lax.min(p3, p4))
-        hi = lax.max(lax.max(p1, p2), lax.max(p3, p4))
+    xl, xh, yl, yh = _operands(x.lo, x.hi, y.lo, y.hi)
+    p1, p2, p3, p4 = lax.mul(xl, yl), lax.mul(xl, yh), lax.mul(xh, yl), lax.mul(xh, yh)
+    lo = lax.min(lax.min(p1, p2), lax.min(p3, p4))
+    hi = lax.max(lax.max(p1, p2), lax.max(p3, p4))
     return Interval._raw(down_finite(lo), up_finite(hi))
 
 
 def scale_bulk(x: Interval, c) -> Interval:
     """``c * [x]`` for a point array ``c`` (exact operand) and a finite ``[x]``: two products."""
-    ops = _lax_operands(jnp.asarray(c, jnp.float64) if isinstance(c, np.ndarray) else c, x.lo, x.hi)
-    if ops is None:
-        a, b = c * x.lo, c * x.hi
-        return Interval._raw(down_finite(jnp.minimum(a, b)), up_finite(jnp.maximum(a, b)))
-    cc, xl, xh = ops
-    a, b = lax.mul(cc, xl), lax.mul(cc, xh)
+    c, xl, xh = _operands(c, x.lo, x.hi)
+    a, b = lax.mul(c, xl), lax.mul(c, xh)
     return Interval._raw(down_finite(lax.min(a, b)), up_finite(lax.max(a, b)))
 
 
 def add_bulk(x: Interval, y: Interval) -> Interval:
     """``[x] + [y]`` for finite operands."""
-    ops = _lax_operands(x.lo, x.hi, y.lo, y.hi)
-    if ops is None:
-        return Interval._raw(down_finite(x.lo + y.lo), up_finite(x.hi + y.hi))
-    xl, xh, yl, yh = ops
+    xl, xh, yl, yh = _operands(x.lo, x.hi, y.lo, y.hi)
     return Interval._raw(down_finite(lax.add(xl, yl)), up_finite(lax.add(xh, yh)))
 
 
 def sub_bulk(x: Interval, y: Interval) -> Interval:
     """``[x] - [y]`` for finite operands."""
-    ops = _lax_operands(x.lo, x.hi, y.lo, y.hi)
-    if ops is None:
-        return Interval._raw(down_finite(x.lo - y.hi), up_finite(x.hi - y.lo))
-    xl, xh, yl, yh = ops
+    xl, xh, yl, yh = _operands(x.lo, x.hi, y.lo, y.hi)
     return Interval._raw(down_finite(lax.sub(xl, yh)), up_finite(lax.sub(xh, yl)))
 
 
@@ -614,16 +596,15 @@ def div_bulk(x: Interval, y: Interval) -> Interval:
     line where ``[y]`` contains 0 (the quotient is unbounded there). A non-finite or NaN
     bound is the caller's to reject, as for the other bulk kernels; an infinite end of
     ``[y]`` (not containing 0) gives the right limit ``x / inf = 0``."""
-    ops = _lax_operands(x.lo, x.hi, y.lo, y.hi)
-    if ops is None:
-        x, y = _broadcast(as_interval(x), as_interval(y))
-        ops = x.lo, x.hi, y.lo, y.hi
-    xl, xh, yl, yh = ops
-    q1, q2, q3, q4 = xl / yl, xl / yh, xh / yl, xh / yh
-    lo = jnp.minimum(jnp.minimum(q1, q2), jnp.minimum(q3, q4))
-    hi = jnp.maximum(jnp.maximum(q1, q2), jnp.maximum(q3, q4))
-    zero_in = (yl <= 0) & (yh >= 0)
-    return Interval._raw(jnp.where(zero_in, -INF, down_finite(lo)), jnp.where(zero_in, INF, up_finite(hi)))
+    xl, xh, yl, yh = _operands(x.lo, x.hi, y.lo, y.hi)
+    q1, q2, q3, q4 = lax.div(xl, yl), lax.div(xl, yh), lax.div(xh, yl), lax.div(xh, yh)
+    lo = lax.min(lax.min(q1, q2), lax.min(q3, q4))
+    hi = lax.max(lax.max(q1, q2), lax.max(q3, q4))
+    zero_in = lax.bitwise_and(lax.le(yl, 0.0), lax.ge(yh, 0.0))
+    return Interval._raw(
+        lax.select(zero_in, lax.full_like(lo, -INF), down_finite(lo)),
+        lax.select(zero_in, lax.full_like(hi, INF), up_finite(hi)),
+    )
 
 
 def div_by_positive_bulk(x: Interval, c) -> Interval:
@@ -953,13 +934,9 @@ def interval_sum_bulk(x: Interval, axes) -> Interval:
     axes, n = _sum_axes(x, axes)
     if n <= 1:
         return interval_sum(x, axes)
-    if _lax_operands(x.lo, x.hi) is None:
-        slo = jnp.sum(x.lo, axis=axes)
-        shi = jnp.sum(x.hi, axis=axes)
-        mag = jnp.sum(jnp.maximum(jnp.abs(x.lo), jnp.abs(x.hi)), axis=axes)
-    else:
-        slo, shi = lax.reduce_sum(x.lo, axes), lax.reduce_sum(x.hi, axes)
-        mag = lax.reduce_sum(lax.max(lax.abs(x.lo), lax.abs(x.hi)), axes)
+    lo, hi = _operands(x.lo, x.hi)
+    slo, shi = lax.reduce_sum(lo, axes), lax.reduce_sum(hi, axes)
+    mag = lax.reduce_sum(lax.max(lax.abs(lo), lax.abs(hi)), axes)
     d = up(mag * _sum_error_factor(n) + (n - 1) * TINY)
     return Interval._raw(down(slo - d), up(shi + d))
 

@@ -295,7 +295,8 @@ _TIGHT: contextvars.ContextVar[bool] = contextvars.ContextVar("ivjax_lift_tight"
 
 
 @contextlib.contextmanager
-def _arithmetic(tight: bool):
+def arithmetic(tight: bool):
+    """Evaluate lifted rules in ``tight`` (proved exact) or fast (widened) arithmetic."""
     token = _TIGHT.set(tight)
     try:
         yield
@@ -370,7 +371,7 @@ def lift(f: Callable, *, tight: bool = True) -> Callable:
                 cache[key] = (closed, out_tree)
                 if len(cache) > _TRACE_CACHE_SIZE:  # bounded: one entry per static-argument value
                     cache.pop(next(iter(cache)))
-        with _arithmetic(tight):
+        with arithmetic(tight):
             outs = _eval_closed(closed, *dyn_vals)
         outs = [_finish_output(o, v.aval) for o, v in zip(outs, closed.jaxpr.outvars)]
         return jax.tree_util.tree_unflatten(out_tree, outs)

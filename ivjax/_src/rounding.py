@@ -61,12 +61,17 @@ _MANT_MASK = (1 << 52) - 1
 _HIDDEN = 1 << 52
 
 
-def _f64(r) -> bool:
-    """Whether ``r`` is a float64 JAX array (or tracer): then the rounding helpers bind
-    ``lax`` primitives directly. ``jnp``'s functions give the same equations but each
-    goes through a ``jit`` of its own while tracing: the helpers run on every bound of
-    every kernel, and that Python work was a fifth of an integrator's trace time."""
+def is_f64(r) -> bool:
+    """Whether ``r`` is a float64 JAX array (or tracer)."""
     return isinstance(r, jax.Array) and r.dtype == jnp.float64
+
+
+def as_f64(r):
+    """``r`` as a float64 JAX array. The rounding helpers and the bulk kernels bind
+    ``lax`` primitives on it directly: ``jnp``'s functions give the same equations but
+    each goes through a ``jit`` of its own while tracing, and these helpers run on every
+    bound of every kernel (that Python work was a fifth of an integrator's trace time)."""
+    return r if is_f64(r) else jnp.asarray(r, jnp.float64)
 
 
 def _widening(r):
@@ -76,25 +81,25 @@ def _widening(r):
 
 def down(r):
     """A double ``<= pred(r)``: rigorous lower bound of a round-to-nearest result."""
-    if not _f64(r):
-        return jnp.where(r == INF, MAX, r - (jnp.abs(r) * EPS + TINY))
+    r = as_f64(r)
     return lax.select(lax.eq(r, INF), lax.full_like(r, MAX), lax.sub(r, _widening(r)))
 
 
 def up(r):
     """A double ``>= succ(r)``: rigorous upper bound of a round-to-nearest result."""
-    if not _f64(r):
-        return jnp.where(r == -INF, -MAX, r + (jnp.abs(r) * EPS + TINY))
+    r = as_f64(r)
     return lax.select(lax.eq(r, -INF), lax.full_like(r, -MAX), lax.add(r, _widening(r)))
 
 
 def down_finite(r):
     """``down`` for values known finite (polynomial internals): no infinity test."""
-    return lax.sub(r, _widening(r)) if _f64(r) else r - (jnp.abs(r) * EPS + TINY)
+    r = as_f64(r)
+    return lax.sub(r, _widening(r))
 
 
 def up_finite(r):
-    return lax.add(r, _widening(r)) if _f64(r) else r + (jnp.abs(r) * EPS + TINY)
+    r = as_f64(r)
+    return lax.add(r, _widening(r))
 
 
 def down_unless(r, exact):

@@ -360,35 +360,31 @@ class _Lookahead:
 
     def __init__(self, classify: Callable, capacity: int, eps: float):
         self.classify, self.capacity, self.eps = classify, int(capacity), float(eps)
-        self.known: dict = {}  # (depth, lo bytes, hi bytes) -> code
+        self.known: dict[int, dict] = {}  # depth -> {(lo bytes, hi bytes): code}
         self.speculated = 0  # descendants classified ahead
         self.reused = 0  # of which a level needed
 
     def __call__(self, depth: int, flo: np.ndarray, fhi: np.ndarray) -> np.ndarray:
-        keys = [(depth, a.tobytes(), b.tobytes()) for a, b in zip(flo, fhi)]
-        # entries above this depth can no longer be reached (a level may come in pieces:
-        # this depth's are kept for its other pieces)
-        self.known = {k: v for k, v in self.known.items() if k[0] >= depth}
-        codes = np.zeros(len(keys), np.int8)
-        miss = []
-        for i, key in enumerate(keys):
-            code = self.known.pop(key, None)
-            if code is None:
-                miss.append(i)
-            else:
-                codes[i] = code
-        self.reused += len(keys) - len(miss)
-        if miss:
-            miss = np.asarray(miss)
+        # shallower depths can no longer be reached (a level may come in pieces: this
+        # depth's codes are kept for its other pieces)
+        for d in [d for d in self.known if d < depth]:
+            del self.known[d]
+        here = self.known.get(depth, {})
+        found = [here.pop((a.tobytes(), b.tobytes()), None) for a, b in zip(flo, fhi)]
+        miss = np.array([i for i, c in enumerate(found) if c is None], dtype=np.int64)
+        codes = np.array([0 if c is None else c for c in found], np.int8)
+        self.reused += len(found) - miss.size
+        if miss.size:
             ahead = self._descendants(depth, flo[miss], fhi[miss], (-miss.size) % self.capacity)
-            blo = np.concatenate([flo[miss]] + [a[1] for a in ahead])
-            bhi = np.concatenate([fhi[miss]] + [a[2] for a in ahead])
+            blo = np.concatenate([flo[miss]] + [lo for _, lo, _ in ahead])
+            bhi = np.concatenate([fhi[miss]] + [hi for _, _, hi in ahead])
             got = _checked_codes(self.classify(blo, bhi), blo.shape[0])
             codes[miss] = got[: miss.size]
             pos = miss.size
             for d, lo, hi in ahead:
+                store = self.known.setdefault(d, {})
                 for a, b, c in zip(lo, hi, got[pos : pos + lo.shape[0]]):
-                    self.known[(d, a.tobytes(), b.tobytes())] = c
+                    store[(a.tobytes(), b.tobytes())] = c
                 pos += lo.shape[0]
                 self.speculated += lo.shape[0]
         return codes

@@ -58,8 +58,7 @@ from . import elementary as el
 from . import interval as ivm
 from . import rules
 from .interval import Interval, as_interval, interval_sum_bulk
-from .lift import BoolInterval, IntInterval, dot_general_intervals, eval_eqn
-from .lift import _arithmetic as lift_arithmetic
+from .lift import BoolInterval, IntInterval, arithmetic, dot_general_intervals, eval_eqn
 from .loops import batched_fori_loop, read_row, read_window, update_row
 
 __all__ = [
@@ -395,11 +394,11 @@ class _Program:
 
         With ``lift``'s fast rules (results widened by an ulp instead of proved exact):
         these fold the model's constants with its inputs inside every step's kernels,
-        where the exactness proofs were a tenth of the flight filter's program."""
+        where the exactness proofs were about 7 % of the flight filter's equations."""
         vals = dict(self.consts)
         for k, a in enumerate(self.const_args):
             vals[f"p{k}"] = a
-        with lift_arithmetic(tight=False):
+        with arithmetic(tight=False):
             for eqn, ins, outs in self.ops:
                 if all(k not in self.dep and k not in self.tc for k in ins):
                     res = eval_eqn(eqn, [vals[k] for k in ins])
@@ -639,14 +638,7 @@ def _sqrt_series(ctx, eqn, ins, outs, i):
 
 @rules.defseries("atan", hidden=lambda eqn: {"atan_g": _shape_of(eqn)})
 def _atan_series(ctx, eqn, ins, outs, i):
-    U, V, u0, zero = _unary_parts(
-        ctx,
-        ins,
-        outs,
-        i,
-        el.atan,
-        _atan_factor,
-    )
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.atan, _atan_factor)
     g = ctx.hidden_key(eqn, "atan_g")  # g = 1 + u^2, coefficient i computed first
     g_i = _add(_const_at(1.0, i), _conv(U, U, i, 0, 0))
     G = _set(ctx.series[g], i, g_i)
