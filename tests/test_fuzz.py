@@ -81,6 +81,12 @@ def test_bulk_division_is_the_whole_line_where_the_denominator_contains_zero():
     assert np.all(lo[:4] == -np.inf) and np.all(hi[:4] == np.inf)
     assert lo[4] <= 0.0 and hi[4] >= 2.0 and np.isfinite(hi[4])  # [1, 2] / [1, inf] = [0, 2]
     assert lo[5] <= -2.0 and hi[5] >= 0.0 and np.isfinite(lo[5])  # [1, 2] / [-inf, -1] = [-2, 0]
+    # overflow: quotients beyond the largest double give a non-finite bound (rejected by
+    # the caller), never a finite box that misses the true 1e600
+    big = ivm.div_bulk(
+        ivm.Interval(np.array([1e300]), np.array([2e300])), ivm.Interval(np.array([1e-300]), np.array([2e-300]))
+    )
+    assert not (np.isfinite(np.asarray(big.lo)[0]) and np.isfinite(np.asarray(big.hi)[0]))
 
 
 def test_bulk_scale_and_division_by_a_positive_point_contain_the_exact_results():

@@ -133,6 +133,39 @@ def test_config_is_validated_once_and_hashable():
 _traced_rotation = jax.jit(lambda tt: iv.integrate(rotation, ROT_X0, tt))
 
 
+def reciprocal_fall(x):
+    """``x' = -1/x``: ``x(t) = sqrt(x0² - 2t)`` reaches the pole of the right-hand side at
+    ``t = x0²/2`` (one state, a series quotient whose denominator then contains 0)."""
+    return -1.0 / x
+
+
+@jax.jit
+def _traced_reciprocal(lo, hi):
+    t = jnp.linspace(0.0, 0.2, 21)
+    return iv.integrate_boxes(reciprocal_fall, Interval._raw(lo, hi), t)
+
+
+def test_a_quotient_reaching_its_pole_fails_at_the_pole_and_encloses_the_flow_before_it():
+    """The series quotient (bulk division) over a box whose denominator nears 0: every box
+    up to the failure must hold the exact flow, the failure must come no later than the
+    first pole (x0 = 0.5: t = 0.125), and the boxes after it are the whole line."""
+    lo, hi = jnp.array([[0.5], [0.9]]), jnp.array([[0.51], [0.91]])
+    res = _traced_reciprocal(lo, hi)
+    status, fail = np.asarray(res.status), np.asarray(res.fail_time)
+    assert status[0] == iv.ode.ENCLOSURE_FAILED and 0.05 < fail[0] <= 0.125
+    assert status[1] == OK  # x0 >= 0.9: the pole is at t >= 0.405, beyond the grid
+    t = np.linspace(0.0, 0.2, 21)
+    blo, bhi = np.asarray(res.boxes.lo), np.asarray(res.boxes.hi)
+    for b in range(2):
+        for x0 in (float(lo[b, 0]), float(hi[b, 0])):
+            for k, tk in enumerate(t):
+                if np.isfinite(blo[b, k, 0]):
+                    exact = mpmath.sqrt(mpmath.mpf(x0) ** 2 - 2 * mpmath.mpf(tk))
+                    assert blo[b, k, 0] <= exact <= bhi[b, k, 0], (b, tk, blo[b, k], bhi[b, k])
+    after = t > fail[0]
+    assert np.all(np.isneginf(blo[0, after])) and np.all(np.isposinf(bhi[0, after]))
+
+
 def test_backward_under_jit_contains_the_flow():
     back_t = np.linspace(2.0, 0.0, 4)
     res = _traced_rotation(jnp.asarray(back_t))
