@@ -457,7 +457,7 @@ def _coef_or_const(ctx, k, i):
     """Coefficient ``i`` of key ``k``: its series'; a float constant's (``c`` at order 0,
     else 0); an integer or boolean constant (index, predicate) as it is."""
     if not ctx.is_const(k):
-        return _coef(ctx.series[k], i)
+        return ctx.coef(k, i)
     return _const_at(ctx.val(k), i) if _is_float_key(ctx.consts, k) else ctx.val(k)
 
 
@@ -469,7 +469,7 @@ def _add_series(ctx, eqn, ins, outs, i):
 
 @rules.defseries("neg")
 def _neg_series(ctx, eqn, ins, outs, i):
-    return [_neg(_coef(ctx.series[ins[0]], i))]
+    return [_neg(ctx.coef(ins[0], i))]
 
 
 @rules.defseries("mul")
@@ -477,7 +477,7 @@ def _mul_series(ctx, eqn, ins, outs, i):
     a, b = ins
     if ctx.is_const(a) or ctx.is_const(b):
         c, s = (a, b) if ctx.is_const(a) else (b, a)
-        return [_mul(_coef(ctx.series[s], i), ctx.val(c))]
+        return [_mul(ctx.coef(s, i), ctx.val(c))]
     return [_conv(ctx.series[a], ctx.series[b], i, 0, 0)]
 
 
@@ -510,8 +510,8 @@ def _dot(eqn, a, b, batched: bool):
 def _dot_series(ctx, eqn, ins, outs, i):
     a, b = ins
     if ctx.is_const(a) or ctx.is_const(b):
-        av = _const_operand(ctx.val(a)) if ctx.is_const(a) else _coef(ctx.series[a], i)
-        bv = _const_operand(ctx.val(b)) if ctx.is_const(b) else _coef(ctx.series[b], i)
+        av = _const_operand(ctx.val(a)) if ctx.is_const(a) else ctx.coef(a, i)
+        bv = _const_operand(ctx.val(b)) if ctx.is_const(b) else ctx.coef(b, i)
         return [_dot(eqn, av, bv, False)]
     A, B = ctx.series[a], ctx.series[b]
     terms = _dot(eqn, A, _reversed_window(B, i), True)
@@ -577,7 +577,7 @@ def _sincos_series(ctx, eqn, ins, outs, i):
     (u,), (v,) = ins, outs
     pair = ctx.prog.partners.get(id(eqn))
     if pair is not None and not pair[1]:  # its partner, earlier, computed this coefficient
-        return [_coef(ctx.series[v], i)]
+        return [ctx.coef(v, i)]
     other = pair[0] if pair is not None else ctx.hidden_key(eqn, "sincos")
     is_sin = eqn.primitive.name == "sin"
     U = ctx.series[u]
@@ -624,7 +624,7 @@ def _log_series(ctx, eqn, ins, outs, i):
     U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.log, _log_factor)
     ii = _index_over_i(i)
     acc = _div_index(_conv(V, U, i, 1, 1, "j"), ii)
-    rec = _div(_sub(_coef(U, i), acc), u0)
+    rec = _div(_sub(ctx.coef(ins[0], i), acc), u0)
     return [_where(i == 0, zero, rec)]
 
 
@@ -632,7 +632,7 @@ def _log_series(ctx, eqn, ins, outs, i):
 def _sqrt_series(ctx, eqn, ins, outs, i):
     U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.sqrt, _sqrt_factor)
     acc = _conv(V, V, i, 1, 1)
-    rec = _div(_sub(_coef(U, i), acc), _mul(_coef(V, 0), 2.0))
+    rec = _div(_sub(ctx.coef(ins[0], i), acc), _mul(_coef(V, 0), 2.0))
     return [_where(i == 0, zero, rec)]
 
 
@@ -644,7 +644,7 @@ def _atan_series(ctx, eqn, ins, outs, i):
     G = _set(ctx.series[g], i, g_i)
     ctx.hidden_updates[g] = g_i
     ii = _index_over_i(i)
-    num = _sub(_mul(_coef(U, i), ii), _conv(V, G, i, 1, 1, "j"))
+    num = _sub(_mul(ctx.coef(ins[0], i), ii), _conv(V, G, i, 1, 1, "j"))
     rec = _div(num, _mul(_coef(G, 0), ii))
     return [_where(i == 0, zero, rec)]
 
@@ -697,10 +697,18 @@ class _Ctx:
         self.consts = consts
         self.hidden_keys = hidden_keys
         self.hidden_updates = {}
-        self.keys = keys  # the keys that have series here
+        self.keys = keys  # the keys that depend on the state
+        self.fresh = {}  # coefficient i of the keys computed so far in this order
 
     def is_const(self, k):
         return k not in self.keys
+
+    def coef(self, k, i):
+        """Coefficient ``i`` of the state-dependent key ``k``: as computed in this order
+        (keys without a series keep only that), else read from its series."""
+        if k in self.fresh:
+            return self.fresh[k]
+        return _coef(self.series[k], i)
 
     def val(self, k):
         return self.consts[k]
@@ -815,17 +823,18 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians
         tc_hidden = {spec: f"g{idx}" for idx, spec in enumerate(tc_specs)}
         tc_series = _zero_series(prog, prog.tc, tc_specs, tc_hidden, 1, n, jacobians)
         tc_series["q"] = _set(tc_series["q"], 0, q)
-        tc_series = _series_order(prog, consts, tc_hidden, tc_series, 0, prog.tc)
+        tc_series = _series_order(prog, consts, tc_hidden, tc_series, 0, prog.tc).series
         consts.update({k: _coef(tc_series[k], 0) for k in prog.tc})
     specs = _hidden_specs(prog, prog.dep)
     hidden_keys = {spec: f"h{idx}" for idx, spec in enumerate(specs)}
-    series = _zero_series(prog, prog.dep, specs, hidden_keys, order + 1, n, jacobians)
+    series = _zero_series(prog, _series_keys(prog, prog.dep), specs, hidden_keys, order + 1, n, jacobians)
     series["x"] = _set(series["x"], 0, xs)
 
     def body(i, series):
-        cur = _series_order(prog, consts, hidden_keys, dict(series), i, prog.dep)
+        ctx = _series_order(prog, consts, hidden_keys, dict(series), i, prog.dep)
         # x[i+1] = f[i] / (i + 1)
-        f_i = _coef_or_const(_Ctx(prog, cur, consts, hidden_keys, prog.dep), out_key, i)
+        f_i = _coef_or_const(ctx, out_key, i)
+        cur = ctx.series
         cur["x"] = _set(cur["x"], i + 1, _div_index(f_i, (i + 1).astype(jnp.float64)))
         return cur
 
@@ -871,12 +880,49 @@ def _series_order(prog, consts, hidden_keys, cur: dict, i, keys) -> dict:
             res = series_rule(ctx, eqn, ins, outs, i)
         else:  # linear / structural: lift's rule on the coefficients
             res = _linear_eqn(eqn, [_coef_or_const(ctx, k, i) for k in ins])
-        for o, r in zip(outs, res):
-            cur[o] = _set(cur[o], i, r if isinstance(r, Dual) else _to_interval(r))
+        for o, r, ov in zip(outs, res, eqn.outvars):
+            r = _to_row(r if isinstance(r, Dual) else _to_interval(r), ov.aval.shape)
+            ctx.fresh[o] = r
+            if o in cur:
+                cur[o] = _set(cur[o], i, r)
         for hk, hv in ctx.hidden_updates.items():
+            ctx.fresh[hk] = hv
             cur[hk] = _set(cur[hk], i, hv)
         ctx.hidden_updates = {}
-    return cur
+    return ctx
+
+
+def _to_row(r, shape):
+    """A coefficient broadcast to its key's shape (tangents, if any, likewise)."""
+    if tuple(r.shape) == tuple(shape):
+        return r
+    if isinstance(r, Dual):
+        n = r.d.shape[-1]
+        return Dual(_to_row(r.v, shape), _to_row(r.d, tuple(shape) + (n,)))
+    return Interval._raw(jnp.broadcast_to(r.lo, shape), jnp.broadcast_to(r.hi, shape))
+
+
+# rules that read only coefficient i of their operands (the linear ones likewise)
+_COEFFICIENT_WISE = frozenset({"add", "add_any", "sub", "neg"})
+
+
+def _series_keys(prog, keys) -> dict:
+    """The keys of ``keys`` whose whole series some rule reads (Cauchy sums, order-0
+    coefficients), in program order, and the state ``x``. The others keep only their
+    current coefficient: a series per key was a full-array row update per key and order
+    in the loop carry, and XLA copied the carried arrays that other updates read."""
+    out = {"x": None} if "x" in keys else {}
+    for eqn, ins, outs in prog.ops:
+        if not _runs_on(outs, keys):
+            continue
+        name = eqn.primitive.name
+        if rules.entry(name).series is None or name in _COEFFICIENT_WISE:
+            continue
+        if name in ("mul", "dot_general") and any(k not in keys for k in ins):
+            continue  # a product with a constant: one term per order
+        out.update(dict.fromkeys(k for k in ins if k in keys))
+        out.update(dict.fromkeys(outs))
+    return out
 
 
 def _is_float_key(consts, k):
