@@ -580,8 +580,8 @@ def _sincos_series(ctx, eqn, ins, outs, i):
         return [ctx.coef(v, i)]
     other = pair[0] if pair is not None else ctx.hidden_key(eqn, "sincos")
     is_sin = eqn.primitive.name == "sin"
+    s_key, c_key = (v, other) if is_sin else (other, v)
     U = ctx.series[u]
-    S, C = (ctx.series[v], ctx.series[other]) if is_sin else (ctx.series[other], ctx.series[v])
     u0 = _coef(U, 0)
 
     def at_zero():
@@ -597,10 +597,11 @@ def _sincos_series(ctx, eqn, ins, outs, i):
 
     z0 = lax.cond(i == 0, at_zero, elsewhere)
     ii = _index_over_i(i)
-    s_i = _where(i == 0, z0[0], _div_index(_conv(U, C, i, 1, 0, "j"), ii))
-    c_i = _where(i == 0, z0[1], _neg(_div_index(_conv(U, S, i, 1, 0, "j"), ii)))
-    ctx.hidden_updates[other] = c_i if is_sin else s_i
-    return [s_i if is_sin else c_i]
+    # c_i reads s_{<i} from the series s_i has been written to, so that every read of a
+    # carried series comes before its row update in the data flow (else XLA copies it)
+    ctx.write(s_key, i, _where(i == 0, z0[0], _div_index(_conv(U, ctx.series[c_key], i, 1, 0, "j"), ii)))
+    ctx.write(c_key, i, _where(i == 0, z0[1], _neg(_div_index(_conv(U, ctx.series[s_key], i, 1, 0, "j"), ii))))
+    return [ctx.coef(v, i)]
 
 
 # ``fn'(u_0)`` of the unary rules below, from ``v_0 = fn(u_0)`` and ``u_0``, in the bulk
@@ -640,9 +641,8 @@ def _sqrt_series(ctx, eqn, ins, outs, i):
 def _atan_series(ctx, eqn, ins, outs, i):
     U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.atan, _atan_factor)
     g = ctx.hidden_key(eqn, "atan_g")  # g = 1 + u^2, coefficient i computed first
-    g_i = _add(_const_at(1.0, i), _conv(U, U, i, 0, 0))
-    G = _set(ctx.series[g], i, g_i)
-    ctx.hidden_updates[g] = g_i
+    ctx.write(g, i, _add(_const_at(1.0, i), _conv(U, U, i, 0, 0)))
+    G = ctx.series[g]
     ii = _index_over_i(i)
     num = _sub(_mul(ctx.coef(ins[0], i), ii), _conv(V, G, i, 1, 1, "j"))
     rec = _div(num, _mul(_coef(G, 0), ii))
@@ -655,10 +655,11 @@ def _tanh_series(ctx, eqn, ins, outs, i):
     g = ctx.hidden_key(eqn, "tanh_g")  # g = 1 - v^2, coefficients < i available
     G = ctx.series[g]
     ii = _index_over_i(i)
-    v_i = _where(i == 0, zero, _div_index(_conv(U, G, i, 1, 0, "j"), ii))
-    V2 = _set(V, i, v_i)
-    ctx.hidden_updates[g] = _sub(_const_at(1.0, i), _conv(V2, V2, i, 0, 0))
-    return [v_i]
+    (v,) = outs
+    ctx.write(v, i, _where(i == 0, zero, _div_index(_conv(U, G, i, 1, 0, "j"), ii)))
+    V2 = ctx.series[v]
+    ctx.write(g, i, _sub(_const_at(1.0, i), _conv(V2, V2, i, 0, 0)))
+    return [ctx.coef(v, i)]
 
 
 def _power_hidden(eqn):
@@ -679,11 +680,10 @@ def _pow_series(ctx, eqn, ins, outs, i):
     prev = U
     for e in range(2, m + 1):
         key = ctx.hidden_key(eqn, f"pow{e}")
-        c = _conv(prev, U, i, 0, 0)
-        ctx.hidden_updates[key] = c
-        prev = _set(ctx.series[key], i, c)
+        ctx.write(key, i, _conv(prev, U, i, 0, 0))
+        prev = ctx.series[key]
     if n > 0:
-        return [_coef(prev, i)]
+        return [ctx.coef(key, i)]
     (q,) = outs
     num = _const_at(1.0, i)
     acc = _conv(ctx.series[q], prev, i, 0, 1)
@@ -696,7 +696,6 @@ class _Ctx:
         self.series = series
         self.consts = consts
         self.hidden_keys = hidden_keys
-        self.hidden_updates = {}
         self.keys = keys  # the keys that depend on the state
         self.fresh = {}  # coefficient i of the keys computed so far in this order
 
@@ -709,6 +708,16 @@ class _Ctx:
         if k in self.fresh:
             return self.fresh[k]
         return _coef(self.series[k], i)
+
+    def write(self, k, i, value, shape=None):
+        """Record coefficient ``i`` of ``k`` (and write it to ``k``'s series, if it has one)."""
+        r = value if isinstance(value, Dual) else _to_interval(value)
+        if shape is None:
+            shape = _val(self.series[k]).shape[1:] if k in self.series else r.shape
+        r = _to_row(r, shape)
+        self.fresh[k] = r
+        if k in self.series:
+            self.series[k] = _set(self.series[k], i, r)
 
     def val(self, k):
         return self.consts[k]
@@ -830,15 +839,19 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians
     series = _zero_series(prog, _series_keys(prog, prog.dep), specs, hidden_keys, order + 1, n, jacobians)
     series["x"] = _set(series["x"], 0, xs)
 
-    def body(i, series):
-        ctx = _series_order(prog, consts, hidden_keys, dict(series), i, prog.dep)
+    # x[i] rides in the carry beside the series: the state's reads then come from it, not
+    # from the series that the order's last row update writes (XLA fuses those reads into
+    # other updates, which it cannot order before that write, and copies the series)
+    def body(i, carry):
+        series, x_i = carry
+        ctx = _series_order(prog, consts, hidden_keys, dict(series), i, prog.dep, fresh={"x": x_i})
         # x[i+1] = f[i] / (i + 1)
-        f_i = _coef_or_const(ctx, out_key, i)
+        x_next = _like(_div_index(_coef_or_const(ctx, out_key, i), (i + 1).astype(jnp.float64)), x_i)
         cur = ctx.series
-        cur["x"] = _set(cur["x"], i + 1, _div_index(f_i, (i + 1).astype(jnp.float64)))
-        return cur
+        cur["x"] = _set(cur["x"], i + 1, x_next)
+        return cur, x_next
 
-    series = batched_fori_loop(0, order, body, series, like=x.lo)
+    series, _ = batched_fori_loop(0, order, body, (series, xs), like=x.lo)
     xs = series["x"]
     if m:  # the constant states' series: (q, 0, ...), tangents (e_q, 0, ...)
         qs = _zero_series(prog, {"q": None}, {}, {}, order + 1, n, jacobians)["q"]
@@ -868,10 +881,12 @@ def _zero_series(prog, keys, specs, hidden_keys, K1: int, n: int, jacobians: boo
     return {k: zeros(shapes[k]) for k in list(keys) + list(hidden_keys.values())}
 
 
-def _series_order(prog, consts, hidden_keys, cur: dict, i, keys) -> dict:
+def _series_order(prog, consts, hidden_keys, cur: dict, i, keys, fresh=None) -> _Ctx:
     """Coefficient ``i`` of every key of ``keys`` (and hidden series), in program order,
-    from the coefficients ``< i`` (and the state's ``i``) already in ``cur``."""
+    from the coefficients ``< i`` (and the state's ``i``) already in ``cur`` (or ``fresh``).
+    Returns the context: its ``series`` (``cur`` with the rows written) and ``fresh``."""
     ctx = _Ctx(prog, cur, consts, hidden_keys, keys)
+    ctx.fresh.update(fresh or {})
     for eqn, ins, outs in prog.ops:
         if not _runs_on(outs, keys):
             continue
@@ -881,15 +896,16 @@ def _series_order(prog, consts, hidden_keys, cur: dict, i, keys) -> dict:
         else:  # linear / structural: lift's rule on the coefficients
             res = _linear_eqn(eqn, [_coef_or_const(ctx, k, i) for k in ins])
         for o, r, ov in zip(outs, res, eqn.outvars):
-            r = _to_row(r if isinstance(r, Dual) else _to_interval(r), ov.aval.shape)
-            ctx.fresh[o] = r
-            if o in cur:
-                cur[o] = _set(cur[o], i, r)
-        for hk, hv in ctx.hidden_updates.items():
-            ctx.fresh[hk] = hv
-            cur[hk] = _set(cur[hk], i, hv)
-        ctx.hidden_updates = {}
+            if o not in ctx.fresh:  # not written by the rule itself
+                ctx.write(o, i, r, ov.aval.shape)
     return ctx
+
+
+def _like(r, ref):
+    """``r`` with the structure and shapes of ``ref`` (zero tangents if ``ref`` has them)."""
+    if isinstance(ref, Dual) and not isinstance(r, Dual):
+        r = Dual(_iv(r), _zero_tangent(_iv(r), ref.d.shape[-1]))
+    return jax.tree_util.tree_map(lambda a, b: jnp.broadcast_to(a, b.shape), r, ref)
 
 
 def _to_row(r, shape):
