@@ -10,7 +10,17 @@ import pytest
 import ivjax as iv
 from ivjax import Interval
 from ivjax.interval import interval_sum, interval_sum_bulk
-from ivjax.linalg import approximate_inverse, householder_q, matmul, matmul_bulk, matvec, matvec_bulk, verified_inverse
+from ivjax.linalg import (
+    approximate_inverse,
+    householder_q,
+    inverse_product,
+    matmul,
+    matmul_bulk,
+    matvec,
+    matvec_bulk,
+    verified_inverse,
+    verified_inverse_parts,
+)
 
 
 def encloses_exact(enc: Interval, exact):
@@ -147,6 +157,43 @@ def _exact_inverse(A):
             if r != c:
                 M[r] = M[r] - M[r, c] * M[c]
     return M[:, n:]
+
+
+def test_inverse_parts_bound_the_exact_inverse_and_their_products_enclose_every_product_of_the_set():
+    """``(R, δ)``: ``|A^{-1} - R| <= δ`` against the exact rational inverse, for an orthogonal
+    ``A`` verified around ``A^T`` (the Lohner QR set) and a general one; ``inverse_product``
+    encloses ``X Y`` for every ``X`` with ``|X - R| <= δ`` and ``Y`` in the interval
+    operand: corners of both sets (``X = R ± δ`` entrywise, ``Y`` at its bounds), compared
+    exactly. Under ``jit``, traced; a singular matrix gives ``δ = inf`` and a non-finite
+    product (the step then rejects the set)."""
+    rng = np.random.default_rng(11)
+    Q = np.asarray(householder_q(jnp.asarray(rng.normal(size=(3, 3)))))
+    for A, approx in ((Q, Q.T), (np.array([[4.0, 1.0, 0.5], [2.0, 3.0, 0.25], [0.1, 0.2, 5.0]]), None)):
+        R, delta = jax.jit(verified_inverse_parts)(jnp.asarray(A), None if approx is None else jnp.asarray(approx))
+        R, d = np.asarray(R), Fraction(float(delta))
+        exact = _exact_inverse(fractions(A))
+        assert all(abs(exact[idx] - Fraction(float(R[idx]))) <= d for idx in np.ndindex(R.shape))
+        assert float(delta) < 1e-14 * max(1.0, np.abs(R).max())  # tight: rounding level
+        Y = Interval(rng.uniform(-2, 1, (3, 2)), rng.uniform(1, 3, (3, 2)))
+        y = Interval(np.asarray(Y.lo[:, 0]), np.asarray(Y.hi[:, 0]))
+        P = jax.jit(inverse_product)(jnp.asarray(R), delta, Y)
+        p = jax.jit(inverse_product)(jnp.asarray(R), delta, y)
+        assert P.shape == (3, 2) and p.shape == (3,)
+        lo, hi = np.asarray(P.lo), np.asarray(P.hi)
+        for _ in range(40):
+            sx = rng.choice([-1, 0, 1], size=(3, 3))
+            X = fractions(R) + np.vectorize(lambda s: s * d, otypes=[object])(sx)
+            Yc = np.where(rng.random((3, 2)) < 0.5, np.asarray(Y.lo), np.asarray(Y.hi))
+            XY = X.dot(fractions(Yc))
+            for idx in np.ndindex(XY.shape):
+                assert Fraction(float(lo[idx])) <= XY[idx] <= Fraction(float(hi[idx])), idx
+            xy = X.dot(fractions(Yc[:, 0]))
+            for i in range(3):
+                assert Fraction(float(p.lo[i])) <= xy[i] <= Fraction(float(p.hi[i])), i
+    R, delta = verified_inverse_parts(jnp.array([[1.0, 2.0], [2.0, 4.0]]))
+    assert float(delta) == np.inf
+    P = inverse_product(R, delta, Interval(np.zeros((2, 2)) + 1.0, np.zeros((2, 2)) + 2.0))
+    assert not np.any(np.isfinite(np.asarray(P.lo))) and not np.any(np.isfinite(np.asarray(P.hi)))
 
 
 def test_verified_inverse_of_a_singular_matrix_is_the_whole_line():

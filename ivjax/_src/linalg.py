@@ -37,6 +37,8 @@ __all__ = [
     "matmul_bulk",
     "matvec_bulk",
     "verified_inverse",
+    "verified_inverse_parts",
+    "inverse_product",
     "householder_q",
     "approximate_inverse",
 ]
@@ -162,6 +164,20 @@ def verified_inverse(A: jnp.ndarray, approx: jnp.ndarray | None = None) -> Inter
     ``Q``); by default :func:`approximate_inverse`. Only its quality matters, not its
     correctness: the enclosure is proved around whatever is given.
     """
+    R, delta = verified_inverse_parts(A, approx)
+    n = A.shape[0]
+    enc = ivm.add(Interval._raw(R, R), Interval._raw(-delta * jnp.ones((n, n)), delta * jnp.ones((n, n))))
+    ok = jnp.isfinite(delta)
+    return Interval._raw(jnp.where(ok, enc.lo, -INF), jnp.where(ok, enc.hi, INF))
+
+
+def verified_inverse_parts(A: jnp.ndarray, approx: jnp.ndarray | None = None):
+    """``(R, δ)`` with ``|A^{-1} - R| <= δ`` entrywise (real arithmetic): the midpoint and
+    radius of :func:`verified_inverse`'s enclosure, ``δ = inf`` where nothing is proved.
+
+    A product with the inverse then costs a point product and one magnitude sum
+    (:func:`inverse_product`) instead of an interval product.
+    """
     n = A.shape[0]
     R = approximate_inverse(A) if approx is None else approx
     # an exactly singular A gives inf/NaN entries: no proof, the whole line (not an error,
@@ -174,5 +190,21 @@ def verified_inverse(A: jnp.ndarray, approx: jnp.ndarray | None = None) -> Inter
     rn = _norm_inf_upper(Ri)
     ok = finite & (beta < 1.0)
     delta = up(up(beta * rn) / jnp.where(ok, 1.0 - beta, 1.0) * (1.0 + 2.0**-50))
-    enc = ivm.add(Ri, Interval._raw(-delta * jnp.ones((n, n)), delta * jnp.ones((n, n))))
-    return Interval._raw(jnp.where(ok, enc.lo, -INF), jnp.where(ok, enc.hi, INF))
+    return R, jnp.where(ok, delta, INF)
+
+
+def inverse_product(R: jnp.ndarray, delta, M: Interval) -> Interval:
+    r"""An enclosure of ``{X Y : |X - R| <= δ, Y ∈ [M]}`` (``M`` a matrix or a vector), finite operands.
+
+    ``X Y = R Y + (X - R) Y`` and ``|((X - R) Y)_{ij}| <= δ Σ_k |Y_{kj}| <= δ Σ_k mag([M]_{kj})``:
+    the point product :func:`matmul_bulk` (two floating products per term) plus a
+    radius per column, rounded up. A non-finite ``δ`` gives a non-finite result.
+    """
+    vector = M.ndim == 1
+    M2 = Interval._raw(M.lo[:, None], M.hi[:, None]) if vector else M
+    RM = matmul_bulk(R, M2)
+    mag = ivm.mig_mag_bounds(M2.lo, M2.hi)[1]
+    col = interval_sum_bulk(Interval._raw(mag, mag), (0,)).hi  # upper bounds of Σ_k mag
+    e = up(delta * col)[None, :]
+    out = ivm.add_bulk(RM, Interval._raw(-e, e))
+    return Interval._raw(out.lo[:, 0], out.hi[:, 0]) if vector else out

@@ -64,7 +64,7 @@ from . import interval as ivm
 from .cache import CLASSIC_EMITTERS, SMALL_BATCH, at_top_level
 from .interval import Interval, as_interval, check_box_bounds, entire, hull, mid, subset
 from .lift import lift
-from .linalg import householder_q, matmul_bulk, matvec_bulk, verified_inverse
+from .linalg import householder_q, inverse_product, matmul_bulk, matvec_bulk, verified_inverse, verified_inverse_parts
 from .loops import batched_fori_loop, batched_scan, batched_while_loop, read_row
 from .taylor import extend_parameters, taylor_coefficients
 
@@ -294,8 +294,10 @@ def _rewrap(SA: Interval, r: Interval, vk: Interval, kind: str):
     xh_new = mid(vk)
     A_mid = mid(SA)
     A_new = A_mid if kind == "parallelepiped" else _sorted_qr(A_mid, r.hi - r.lo)
-    B = set_inverse(A_new, kind)
-    r_new = ivm.add_fast(matvec_bulk(matmul_bulk(B, SA), r), matvec_bulk(B, ivm.sub_fast(vk, xh_new)))
+    # B = R ± δ ⊇ A_new^{-1}: its products as point products plus a radius
+    R, delta = verified_inverse_parts(A_new, A_new.T if kind == "qr" else None)
+    BSA = inverse_product(R, delta, SA)
+    r_new = ivm.add_fast(matvec_bulk(BSA, r), inverse_product(R, delta, ivm.sub_fast(vk, xh_new)))
     return xh_new, A_new, r_new
 
 
