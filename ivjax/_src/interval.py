@@ -85,6 +85,7 @@ __all__ = [
     "maximum",
     "interval_sum",
     "interval_sum_bulk",
+    "magnitude_sum_upper",
 ]
 
 
@@ -939,6 +940,19 @@ def interval_sum_bulk(x: Interval, axes) -> Interval:
     mag = lax.reduce_sum(lax.max(lax.abs(lo), lax.abs(hi)), axes)
     d = up(mag * _sum_error_factor(n) + (n - 1) * TINY)
     return Interval._raw(down(slo - d), up(shi + d))
+
+
+def magnitude_sum_upper(m, axes):
+    """An upper bound of ``Σ m`` over ``axes`` for non-negative finite terms ``m`` (a
+    norm, a radius): one reduction, ``fl(Σ m) (1 + γ_{n-1}/(1 - γ_{n-1}))`` rounded up,
+    which is the upper end of :func:`interval_sum_bulk` on ``[m, m]``."""
+    (m,) = _operands(m)
+    axes = tuple(a % m.ndim for a in axes)
+    n = int(np.prod([m.shape[a] for a in axes]))
+    s = lax.reduce_sum(m, axes)
+    if n <= 1:
+        return s
+    return up(s + up(s * _sum_error_factor(n) + (n - 1) * TINY))
 
 
 # --- arithmetic rules -------------------------------------------------------------

@@ -27,7 +27,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from . import interval as ivm
-from .interval import Interval, as_interval, interval_sum, interval_sum_bulk
+from .interval import Interval, as_interval, interval_sum, interval_sum_bulk, magnitude_sum_upper
 from .loops import batched_fori_loop, read_row
 from .rounding import INF, down_finite, up, up_finite
 
@@ -93,9 +93,7 @@ def matvec_bulk(A, x) -> Interval:
 
 
 def _norm_inf_upper(M: Interval) -> jnp.ndarray:
-    mag = ivm.mig_mag_bounds(M.lo, M.hi)[1]
-    rows = interval_sum_bulk(Interval._raw(mag, mag), (1,)).hi  # magnitudes: never empty
-    return jnp.max(rows)
+    return jnp.max(magnitude_sum_upper(ivm.mig_mag_bounds(M.lo, M.hi)[1], (1,)))
 
 
 def householder_q(M: jnp.ndarray) -> jnp.ndarray:
@@ -203,8 +201,6 @@ def inverse_product(R: jnp.ndarray, delta, M: Interval) -> Interval:
     vector = M.ndim == 1
     M2 = Interval._raw(M.lo[:, None], M.hi[:, None]) if vector else M
     RM = matmul_bulk(R, M2)
-    mag = ivm.mig_mag_bounds(M2.lo, M2.hi)[1]
-    col = interval_sum_bulk(Interval._raw(mag, mag), (0,)).hi  # upper bounds of Σ_k mag
-    e = up(delta * col)[None, :]
+    e = up(delta * magnitude_sum_upper(ivm.mig_mag_bounds(M2.lo, M2.hi)[1], (0,)))[None, :]
     out = ivm.add_bulk(RM, Interval._raw(-e, e))
     return Interval._raw(out.lo[:, 0], out.hi[:, 0]) if vector else out
