@@ -229,12 +229,14 @@ def _poly_in_h(coeffs: Interval, h, upto: int) -> Interval:
 
     A loop, not unrolled: one copy of the multiply-add in the program instead of
     ``upto`` (the Jacobian's is an ``n × n`` interval product per order)."""
-    h = h if isinstance(h, Interval) else as_interval(h)
+
+    def times_h(acc):
+        return ivm.mul_bulk(h, acc) if isinstance(h, Interval) else ivm.scale_bulk(acc, h)
 
     def body(j, acc):
         i = upto - 1 - j
         c = Interval._raw(read_row(coeffs.lo, i), read_row(coeffs.hi, i))
-        return ivm.add_fast(c, ivm.mul_fast(h, acc))
+        return ivm.add_bulk(c, times_h(acc))
 
     acc0 = Interval._raw(coeffs.lo[upto], coeffs.hi[upto])
     return batched_fori_loop(0, upto, body, acc0, like=coeffs.lo)
