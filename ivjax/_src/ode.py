@@ -225,10 +225,13 @@ def high_order_enclosure(
 
 
 def _poly_in_h(coeffs: Interval, h, upto: int) -> Interval:
-    """``Σ_{i<=upto} h^i c_i`` by Horner in interval arithmetic (rows of ``coeffs``).
+    """``Σ_{i<=upto} h^i c_i`` by Horner in interval arithmetic (rows of ``coeffs``), for a
+    step ``h`` (a point: two products per term) or an interval of times ``[0, h]``.
 
     A loop, not unrolled: one copy of the multiply-add in the program instead of
-    ``upto`` (the Jacobian's is an ``n × n`` interval product per order)."""
+    ``upto`` (the Jacobian's is an ``n × n`` interval product per order). The bulk
+    kernels: a non-finite coefficient gives a non-finite result, which the step and the
+    a priori test reject."""
 
     def times_h(acc):
         return ivm.mul_bulk(h, acc) if isinstance(h, Interval) else ivm.scale_bulk(acc, h)
