@@ -300,3 +300,16 @@ def test_high_order_enclosure_allows_long_steps_and_contains_the_flow():
             tube = high.tube[k - 1] if k > 0 else None
             if tube is not None:
                 assert np.all(np.asarray(tube.lo) <= p) and np.all(p <= np.asarray(tube.hi))
+
+
+def test_a_series_rule_reading_a_series_its_table_entry_does_not_declare_is_a_clear_error(monkeypatch):
+    """Keys keep a whole series only where a rule's ``reads`` (the rule table) names them;
+    a rule that reads another one fails at trace time with a TaylorError that says so."""
+    from ivjax._src import rules
+
+    monkeypatch.setattr(rules.entry("div"), "series_reads", lambda ins, outs, is_const: ())
+    with pytest.raises(TaylorError, match="reads="):
+        taylor_coefficients(lambda x: 1.0 / x, point(1.0), 3)
+    monkeypatch.undo()
+    c = taylor_coefficients(lambda x: 1.0 / x, point(1.0), 3)  # x = sqrt(1 + 2t)
+    np.testing.assert_allclose(np.asarray(c.lo)[:, 0], [1.0, 1.0, -0.5, 0.5], rtol=1e-14)

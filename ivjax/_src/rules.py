@@ -25,7 +25,10 @@ fast=True)``           widened by one ulp): what ``lift(f, tight=False)`` uses.
                        the interval rule coefficient by coefficient.
 ``defseries(p)``       ``rule(ctx, eqn, ins, outs, i)``: coefficient ``i`` of the
                        output series; ``hidden(eqn) -> {tag: shape}`` declares the
-                       auxiliary series the rule keeps (``cos`` next to ``sin``).
+                       auxiliary series the rule keeps (``cos`` next to ``sin``);
+                       ``reads(ins, outs, is_const)`` names the operands and outputs
+                       whose whole series the rule reads (default: all), the others
+                       keeping only their current coefficient.
 ``defindexcheck(p)``   ``check(eqn, values, fail)``: refuse out-of-range indices that
                        are known before running (JAX would clamp them).
 ``defpartners(p, q,    ``p(u)`` and ``q(u)`` of one argument come from one joint
@@ -71,6 +74,7 @@ class PrimitiveEntry:
     linear: bool = False
     series: Callable | None = None
     hidden: Callable | None = None
+    series_reads: Callable | None = None
     index_check: Callable | None = None
     partner: tuple | None = None
 
@@ -124,11 +128,13 @@ def definterval(*names: str, fast: bool = False):
     return _rule_decorator("interval_fast" if fast else "interval", names)
 
 
-def defseries(*names: str, hidden: Callable | None = None):
+def defseries(*names: str, hidden: Callable | None = None, reads: Callable | None = None):
     """Decorator: ``rule(ctx, eqn, ins, outs, i)`` returns coefficient ``i`` of the output
     series of the primitives ``names`` (see :mod:`ivjax.taylor`); ``hidden(eqn)`` returns
-    ``{tag: shape}``, the auxiliary series the rule reads and writes through ``ctx``."""
-    return _rule_decorator("series", names, hidden=hidden)
+    ``{tag: shape}``, the auxiliary series the rule reads and writes through ``ctx``;
+    ``reads(ins, outs, is_const)`` returns the keys among ``ins`` and ``outs`` whose whole
+    series (other coefficients than ``i``) the rule reads, ``None`` for all of them."""
+    return _rule_decorator("series", names, hidden=hidden, series_reads=reads)
 
 
 def defindexcheck(*names: str):

@@ -461,18 +461,32 @@ def _coef_or_const(ctx, k, i):
     return _const_at(ctx.val(k), i) if _is_float_key(ctx.consts, k) else ctx.val(k)
 
 
-@rules.defseries("add", "add_any", "sub")
+def _reads_nothing(ins, outs, is_const):
+    return ()
+
+
+def _reads_operands_unless_constant(ins, outs, is_const):
+    """A product's Cauchy sum reads both series; a product with a constant, one term."""
+    return () if any(is_const(k) for k in ins) else ins
+
+
+def _reads_quotient(ins, outs, is_const):
+    """``q_i = (a_i - Σ_{j<i} q_j b_{i-j}) / b_0``: the quotient's and divisor's series."""
+    return () if is_const(ins[1]) else (outs[0], ins[1])
+
+
+@rules.defseries("add", "add_any", "sub", reads=_reads_nothing)
 def _add_series(ctx, eqn, ins, outs, i):
     a, b = (_coef_or_const(ctx, k, i) for k in ins)
     return [_sub(a, b) if eqn.primitive.name == "sub" else _add(a, b)]
 
 
-@rules.defseries("neg")
+@rules.defseries("neg", reads=_reads_nothing)
 def _neg_series(ctx, eqn, ins, outs, i):
     return [_neg(ctx.coef(ins[0], i))]
 
 
-@rules.defseries("mul")
+@rules.defseries("mul", reads=_reads_operands_unless_constant)
 def _mul_series(ctx, eqn, ins, outs, i):
     a, b = ins
     if ctx.is_const(a) or ctx.is_const(b):
@@ -506,7 +520,7 @@ def _dot(eqn, a, b, batched: bool):
     return Dual(v, d)
 
 
-@rules.defseries("dot_general")
+@rules.defseries("dot_general", reads=_reads_operands_unless_constant)
 def _dot_series(ctx, eqn, ins, outs, i):
     a, b = ins
     if ctx.is_const(a) or ctx.is_const(b):
@@ -520,15 +534,14 @@ def _dot_series(ctx, eqn, ins, outs, i):
     return [_sum0(_map(lambda x: _masked(keep, x), terms))]
 
 
-@rules.defseries("div")
+@rules.defseries("div", reads=_reads_quotient)
 def _div_series(ctx, eqn, ins, outs, i):
     a, b = ins
     (q,) = outs
-    Q = ctx.series[q]
     num = _coef_or_const(ctx, a, i)
     if ctx.is_const(b):
         return [_div(num, _const_operand(ctx.val(b)))]
-    B = ctx.series[b]
+    Q, B = ctx.series[q], ctx.series[b]
     acc = _conv(Q, B, i, 0, 1)  # Σ_{j<i} q_j b_{i-j}
     return [_div(_sub(num, acc), _coef(B, 0))]
 
@@ -690,10 +703,20 @@ def _pow_series(ctx, eqn, ins, outs, i):
     return [_div(_sub(num, acc), _coef(prev, 0))]
 
 
+class _SeriesStore(dict):
+    """The series of one order: a read of a key that keeps no series is a rule-table bug."""
+
+    def __missing__(self, k):
+        raise TaylorError(
+            f"ivjax.taylor: a series rule read the whole series of {k!r}, which keeps only its current "
+            "coefficient: the rule's reads= (rules.defseries) must name every operand whose series it reads"
+        )
+
+
 class _Ctx:
     def __init__(self, prog, series, consts, hidden_keys, keys):
         self.prog = prog
-        self.series = series
+        self.series = _SeriesStore(series)
         self.consts = consts
         self.hidden_keys = hidden_keys
         self.keys = keys  # the keys that depend on the state
@@ -844,10 +867,10 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians
     # other updates, which it cannot order before that write, and copies the series)
     def body(i, carry):
         series, x_i = carry
-        ctx = _series_order(prog, consts, hidden_keys, dict(series), i, prog.dep, fresh={"x": x_i})
+        ctx = _series_order(prog, consts, hidden_keys, series, i, prog.dep, fresh={"x": x_i})
         # x[i+1] = f[i] / (i + 1)
         x_next = _like(_div_index(_coef_or_const(ctx, out_key, i), (i + 1).astype(jnp.float64)), x_i)
-        cur = ctx.series
+        cur = dict(ctx.series)
         cur["x"] = _set(cur["x"], i + 1, x_next)
         return cur, x_next
 
@@ -884,7 +907,8 @@ def _zero_series(prog, keys, specs, hidden_keys, K1: int, n: int, jacobians: boo
 def _series_order(prog, consts, hidden_keys, cur: dict, i, keys, fresh=None) -> _Ctx:
     """Coefficient ``i`` of every key of ``keys`` (and hidden series), in program order,
     from the coefficients ``< i`` (and the state's ``i``) already in ``cur`` (or ``fresh``).
-    Returns the context: its ``series`` (``cur`` with the rows written) and ``fresh``."""
+    Returns the context: its ``series`` (a copy of ``cur`` with the rows written) and
+    ``fresh``."""
     ctx = _Ctx(prog, cur, consts, hidden_keys, keys)
     ctx.fresh.update(fresh or {})
     for eqn, ins, outs in prog.ops:
@@ -918,26 +942,19 @@ def _to_row(r, shape):
     return Interval._raw(jnp.broadcast_to(r.lo, shape), jnp.broadcast_to(r.hi, shape))
 
 
-# rules that read only coefficient i of their operands (the linear ones likewise)
-_COEFFICIENT_WISE = frozenset({"add", "add_any", "sub", "neg"})
-
-
 def _series_keys(prog, keys) -> dict:
-    """The keys of ``keys`` whose whole series some rule reads (Cauchy sums, order-0
-    coefficients), in program order, and the state ``x``. The others keep only their
-    current coefficient: a series per key was a full-array row update per key and order
-    in the loop carry, and XLA copied the carried arrays that other updates read."""
+    """The keys of ``keys`` whose whole series some rule reads (its ``reads`` in the rule
+    table; linear rules read only coefficient ``i``), in program order, and the state
+    ``x``. The others keep only their current coefficient: a series per key was a
+    full-array row update per key and order in the loop carry."""
     out = {"x": None} if "x" in keys else {}
+    is_const = lambda k: k not in keys  # noqa: E731
     for eqn, ins, outs in prog.ops:
-        if not _runs_on(outs, keys):
+        info = rules.entry(eqn.primitive.name)
+        if not _runs_on(outs, keys) or info.series is None:
             continue
-        name = eqn.primitive.name
-        if rules.entry(name).series is None or name in _COEFFICIENT_WISE:
-            continue
-        if name in ("mul", "dot_general") and any(k not in keys for k in ins):
-            continue  # a product with a constant: one term per order
-        out.update(dict.fromkeys(k for k in ins if k in keys))
-        out.update(dict.fromkeys(outs))
+        read = list(ins) + list(outs) if info.series_reads is None else info.series_reads(ins, outs, is_const)
+        out.update(dict.fromkeys(k for k in read if k in keys))
     return out
 
 
