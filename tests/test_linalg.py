@@ -190,6 +190,11 @@ def test_inverse_parts_bound_the_exact_inverse_and_their_products_enclose_every_
             xy = X.dot(fractions(Yc[:, 0]))
             for i in range(3):
                 assert Fraction(float(p.lo[i])) <= xy[i] <= Fraction(float(p.hi[i])), i
+    # n = 1: 1/3 is not a double, R ± δ still holds it
+    R, delta = verified_inverse_parts(jnp.array([[3.0]]))
+    assert abs(Fraction(1, 3) - Fraction(float(R[0, 0]))) <= Fraction(float(delta))
+    p = inverse_product(R, delta, Interval(np.array([3.0]), np.array([6.0])))
+    assert float(p.lo[0]) <= 1.0 and 2.0 <= float(p.hi[0]) and float(p.hi[0] - p.lo[0]) < 1.0 + 1e-14
     R, delta = verified_inverse_parts(jnp.array([[1.0, 2.0], [2.0, 4.0]]))
     assert float(delta) == np.inf
     P = inverse_product(R, delta, Interval(np.zeros((2, 2)) + 1.0, np.zeros((2, 2)) + 2.0))
