@@ -220,7 +220,7 @@ def test_proof_free_lift_contains_the_tight_one_and_every_sample():
     scale = np.maximum(np.abs(np.asarray(tight.lo)), np.abs(np.asarray(tight.hi)))
     assert np.all(np.asarray(fast.hi - fast.lo) - np.asarray(tight.hi - tight.lo) <= 64 * 2.0**-52 * scale)
     pts = np.random.default_rng(5).uniform(np.asarray(BOX.lo), np.asarray(BOX.hi), (100, 3))
-    contains_points(fast, np.array([model(jnp.asarray(q), P) for q in pts]))
+    contains_points(fast, np.asarray(jax.jit(jax.vmap(lambda q: model(q, P)))(jnp.asarray(pts))))
     # under jit with a traced box (the kernels' case), the same bounds as eagerly
     jitted = jax.jit(lambda lo, hi: iv.lift(model, tight=False)(Interval._raw(lo, hi), P))(BOX.lo, BOX.hi)
     same(jitted, fast)

@@ -301,13 +301,15 @@ def test_hybrid_keeps_its_qr_set_when_the_parallelepiped_set_bounds_nothing():
 
     x = Interval(np.array([1.4, 2.4]) - 5e-4, np.array([1.4, 2.4]) + 5e-4)
     F = lift(van_der_pol, tight=False)
-    enc, ok = a_priori_enclosure(F, x, 0.05)
+    enc, ok = jax.jit(lambda b: a_priori_enclosure(F, b, 0.05))(x)
     assert bool(ok)
     (qr_rep,), _ = _initial_state(x, "qr")
     nan = jnp.full(2, jnp.nan)
     broken = (qr_rep[0], jnp.zeros((2, 2)), Interval._raw(nan, nan))
-    (_, box_qr), _ = lohner_step(van_der_pol, ((qr_rep,), x), enc, 0.05, 8, (), "qr")
-    (reps, box), _ = lohner_step(van_der_pol, ((qr_rep, broken), x), enc, 0.05, 8, (), "hybrid")
+    # compiled, not run op by op: one program per wrapping instead of thousands of dispatches
+    step = jax.jit(lambda st, e, wrapping: lohner_step(van_der_pol, st, e, 0.05, 8, (), wrapping), static_argnums=2)
+    (_, box_qr), _ = step(((qr_rep,), x), enc, "qr")
+    (reps, box), _ = step(((qr_rep, broken), x), enc, "hybrid")
     np.testing.assert_array_equal(np.asarray(box.lo), np.asarray(box_qr.lo))
     np.testing.assert_array_equal(np.asarray(box.hi), np.asarray(box_qr.hi))
     assert np.all(np.isfinite(np.asarray(box.lo))) and np.all(np.isfinite(np.asarray(box.hi)))
@@ -393,8 +395,9 @@ def test_image_sp_checks_eps_and_form_and_intersects_for_both():
 
     c = np.random.default_rng(2).uniform(0.1, 0.9, (50, 2))
     boxes = Interval(c - 0.1, c + 0.1)
-    both = _batched_inclusion(pair, "both")(boxes)
-    expect = iv.intersect(_batched_inclusion(pair, "natural")(boxes), _batched_inclusion(pair, "centered")(boxes))
+    run = lambda form: jax.jit(_batched_inclusion(pair, form))(boxes)  # noqa: E731  (compiled: no op-by-op dispatch)
+    both = run("both")
+    expect = iv.intersect(run("natural"), run("centered"))
     np.testing.assert_array_equal(np.asarray(both.lo), np.asarray(expect.lo))
     np.testing.assert_array_equal(np.asarray(both.hi), np.asarray(expect.hi))
     pav = iv.image_sp(pair, X, 0.1, form="both").paving
