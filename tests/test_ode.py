@@ -109,16 +109,18 @@ def smooth_rhs(x):
 def test_series_contain_jet_at_degenerate_boxes_and_cover_boxes():
     x0 = jnp.array([0.7, -0.3])
     ref = np.asarray(jet_coefficients(smooth_rhs, x0, 6))
-    c = taylor_coefficients(smooth_rhs, Interval(np.asarray(x0), np.asarray(x0)), 6)
+    # one compiled program for the degenerate box and the box (same order and shapes)
+    coefficients = jax.jit(lambda lo, hi: taylor_coefficients(smooth_rhs, Interval._raw(lo, hi), 6))
+    c = coefficients(x0, x0)
     lo, hi = np.asarray(c.lo)[1:], np.asarray(c.hi)[1:]
     tol = 1e-14 * (1 + np.abs(ref))  # jet's float rounding, not ours
     assert np.all(lo <= ref + tol) and np.all(ref - tol <= hi)
     assert np.all(hi - lo < 1e-12 * (1 + np.abs(ref)))
     box = Interval(np.array([0.6, -0.4]), np.array([0.8, -0.2]))
-    cb = taylor_coefficients(smooth_rhs, box, 5)
+    cb = coefficients(box.lo, box.hi)
     rng = np.random.default_rng(0)
     for q in rng.uniform([0.6, -0.4], [0.8, -0.2], (5, 2)):
-        r = np.asarray(jet_coefficients(smooth_rhs, jnp.asarray(q), 5))
+        r = np.asarray(jet_coefficients(smooth_rhs, jnp.asarray(q), 6))
         assert np.all(np.asarray(cb.lo)[1:] <= r + 1e-12) and np.all(r - 1e-12 <= np.asarray(cb.hi)[1:])
 
 
