@@ -223,6 +223,10 @@ def test_interval_sum_encloses_the_exact_sum_whatever_the_order():
     assert bool(iv.is_empty(interval_sum(e, (0,))))
 
 
+# compiled once per size for the conditionings below (op by op, each call compiled its loops)
+_householder_q, _verified_inverse = jax.jit(householder_q), jax.jit(verified_inverse)
+
+
 @pytest.mark.parametrize("n", [1, 2, 5, 8])
 @pytest.mark.parametrize("cond", [1.0, 1e8, 1e14])
 def test_householder_q_is_orthogonal_and_triangularises_whatever_the_conditioning(n, cond):
@@ -230,12 +234,12 @@ def test_householder_q_is_orthogonal_and_triangularises_whatever_the_conditionin
     U, _ = np.linalg.qr(rng.normal(size=(n, n)))
     V, _ = np.linalg.qr(rng.normal(size=(n, n)))
     M = U @ np.diag(np.logspace(0, np.log10(cond), n)) @ V.T
-    Q = np.asarray(householder_q(jnp.asarray(M)))
+    Q = np.asarray(_householder_q(jnp.asarray(M)))
     assert np.abs(Q.T @ Q - np.eye(n)).max() <= 8 * n * 2.0**-52
     R = Q.T @ M  # upper triangular up to rounding, relative to the matrix
     assert np.abs(np.tril(R, -1)).max() <= 8 * n * 2.0**-52 * np.abs(M).max()
     # its transpose is verified as the inverse to within a few ulps
-    enc = verified_inverse(jnp.asarray(Q), jnp.asarray(Q.T))
+    enc = _verified_inverse(jnp.asarray(Q), jnp.asarray(Q.T))
     assert np.all(np.isfinite(np.asarray(enc.lo))) and np.all(np.asarray(enc.hi - enc.lo) < 64 * n * 2.0**-52)
     encloses_exact(enc, _exact_inverse(fractions(Q)))
 
