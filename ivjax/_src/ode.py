@@ -288,10 +288,20 @@ def _sorted_qr(M: jnp.ndarray, r_width: jnp.ndarray) -> jnp.ndarray:
 WRAPPINGS = {"qr": ("qr",), "parallelepiped": ("parallelepiped",), "hybrid": ("qr", "parallelepiped")}
 
 
+def _approximate_set_inverse(A: jnp.ndarray, kind: str):
+    """A QR wrapping's ``A`` is orthogonal: its transpose is the approximation to verify
+    (``None``: Gauss-Jordan's)."""
+    return A.T if kind == "qr" else None
+
+
 def set_inverse(A: jnp.ndarray, kind: str) -> Interval:
-    """Proved enclosure of ``A^{-1}`` for the matrix of a set wrapped by ``kind``: a QR
-    wrapping's ``A`` is orthogonal, and its transpose is the approximation to verify."""
-    return verified_inverse(A, A.T if kind == "qr" else None)
+    """Proved enclosure of ``A^{-1}`` for the matrix of a set wrapped by ``kind``."""
+    return verified_inverse(A, _approximate_set_inverse(A, kind))
+
+
+def set_inverse_parts(A: jnp.ndarray, kind: str):
+    """``(R, δ)``, ``|A^{-1} - R| <= δ``, for the matrix of a set wrapped by ``kind``."""
+    return verified_inverse_parts(A, _approximate_set_inverse(A, kind))
 
 
 def _rewrap(SA: Interval, r: Interval, vk: Interval, kind: str):
@@ -300,7 +310,7 @@ def _rewrap(SA: Interval, r: Interval, vk: Interval, kind: str):
     A_mid = mid(SA)
     A_new = A_mid if kind == "parallelepiped" else _sorted_qr(A_mid, r.hi - r.lo)
     # B = R ± δ ⊇ A_new^{-1}: its products as point products plus a radius
-    R, delta = verified_inverse_parts(A_new, A_new.T if kind == "qr" else None)
+    R, delta = set_inverse_parts(A_new, kind)
     BSA = inverse_product(R, delta, SA)
     r_new = ivm.add_fast(matvec_bulk(BSA, r), inverse_product(R, delta, ivm.sub_fast(vk, xh_new)))
     return xh_new, A_new, r_new
