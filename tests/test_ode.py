@@ -138,6 +138,30 @@ def test_non_smooth_primitive_is_named():
         taylor_coefficients(lambda x: jnp.abs(x), point(1.0), 3)
 
 
+def _jumps_where(x):
+    return jnp.where(x > 0.3, -x, x)
+
+
+def _jumps_floor(x):
+    return jnp.floor(x) - x
+
+
+def _jumps_sign(x):
+    return jnp.sign(x) * x
+
+
+@pytest.mark.parametrize("f, primitive", [(_jumps_where, "gt"), (_jumps_floor, "floor"), (_jumps_sign, "sign")])
+def test_discontinuous_right_hand_sides_are_refused_by_name_under_jit_and_by_integrate(f, primitive):
+    """No series rule for a jump: one state, a traced box under ``jit`` (where concrete
+    checks are skipped), and the integrator's first call, each a TaylorError that names
+    the primitive (the series interpreter keeps only some series now; the check on the
+    program still sees every equation)."""
+    with pytest.raises(TaylorError, match=f"'{primitive}'"):
+        jax.jit(lambda lo, hi: taylor_coefficients(f, Interval._raw(lo, hi), 3))(jnp.array([0.2]), jnp.array([0.4]))
+    with pytest.raises(TaylorError, match=f"'{primitive}'"):
+        iv.integrate(f, Interval(np.array([0.2]), np.array([0.4])), np.linspace(0.0, 1.0, 3))
+
+
 # --- containment of true trajectories -----------------------------------------------------------
 
 

@@ -937,9 +937,14 @@ def interval_sum_bulk(x: Interval, axes) -> Interval:
         return interval_sum(x, axes)
     lo, hi = _operands(x.lo, x.hi)
     slo, shi = lax.reduce_sum(lo, axes), lax.reduce_sum(hi, axes)
-    mag = lax.reduce_sum(lax.max(lax.abs(lo), lax.abs(hi)), axes)
-    d = up(mag * _sum_error_factor(n) + (n - 1) * TINY)
+    d = _sum_error_bound(lax.reduce_sum(lax.max(lax.abs(lo), lax.abs(hi)), axes), n)
     return Interval._raw(down(slo - d), up(shi + d))
+
+
+def _sum_error_bound(mag, n: int):
+    """A bound of the rounding error of a floating sum of ``n`` terms whose computed
+    magnitude sum is ``mag`` (:func:`_sum_error_factor`; ``TINY`` per addition)."""
+    return up(mag * _sum_error_factor(n) + (n - 1) * TINY)
 
 
 def magnitude_sum_upper(m, axes):
@@ -950,9 +955,7 @@ def magnitude_sum_upper(m, axes):
     axes = tuple(a % m.ndim for a in axes)
     n = int(np.prod([m.shape[a] for a in axes]))
     s = lax.reduce_sum(m, axes)
-    if n <= 1:
-        return s
-    return up(s + up(s * _sum_error_factor(n) + (n - 1) * TINY))
+    return s if n <= 1 else up(s + _sum_error_bound(s, n))
 
 
 # --- arithmetic rules -------------------------------------------------------------

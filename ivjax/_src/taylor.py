@@ -869,7 +869,8 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians
         series, x_i = carry
         ctx = _series_order(prog, consts, hidden_keys, series, i, prog.dep, fresh={"x": x_i})
         # x[i+1] = f[i] / (i + 1)
-        x_next = _like(_div_index(_coef_or_const(ctx, out_key, i), (i + 1).astype(jnp.float64)), x_i)
+        f_i = _div_index(_coef_or_const(ctx, out_key, i), (i + 1).astype(jnp.float64))
+        x_next = _to_row(f_i, x_i.shape, n if jacobians else None)
         cur = dict(ctx.series)
         cur["x"] = _set(cur["x"], i + 1, x_next)
         return cur, x_next
@@ -925,15 +926,12 @@ def _series_order(prog, consts, hidden_keys, cur: dict, i, keys, fresh=None) -> 
     return ctx
 
 
-def _like(r, ref):
-    """``r`` with the structure and shapes of ``ref`` (zero tangents if ``ref`` has them)."""
-    if isinstance(ref, Dual) and not isinstance(r, Dual):
-        r = Dual(_iv(r), _zero_tangent(_iv(r), ref.d.shape[-1]))
-    return jax.tree_util.tree_map(lambda a, b: jnp.broadcast_to(a, b.shape), r, ref)
-
-
-def _to_row(r, shape):
-    """A coefficient broadcast to its key's shape (tangents, if any, likewise)."""
+def _to_row(r, shape, tangents: int | None = None):
+    """A coefficient broadcast to its key's shape (tangents, if any, likewise); with
+    ``tangents``, a coefficient without them gets that many zero tangents (the carry's
+    structure, whatever the model's output depends on)."""
+    if tangents is not None and not isinstance(r, Dual):
+        r = Dual(_iv(r), _zero_tangent(_iv(r), tangents))
     if tuple(r.shape) == tuple(shape):
         return r
     if isinstance(r, Dual):
