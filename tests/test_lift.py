@@ -231,3 +231,40 @@ def test_proof_free_lift_contains_the_tight_one_and_every_sample():
     g = iv.lift(lambda x: jnp.floor(x) + jnp.abs(x) + jnp.where(x > 0.3, 1.0, 0.0), tight=False)
     r = g(Interval(-0.5, 0.5))
     assert float(r.lo) <= -1.0 and float(r.hi) >= 1.5
+
+
+def test_bulk_lift_contains_the_fast_one_and_turns_every_nan_into_an_infinite_bound():
+    bulk = iv.lift(model, bulk=True)(BOX, P)
+    fast = iv.lift(model, tight=False)(BOX, P)
+    assert np.all(np.asarray(bulk.lo) <= np.asarray(fast.lo)) and np.all(np.asarray(fast.hi) <= np.asarray(bulk.hi))
+    scale = np.maximum(np.abs(np.asarray(fast.lo)), np.abs(np.asarray(fast.hi)))
+    assert np.all(np.asarray(bulk.hi - bulk.lo) - np.asarray(fast.hi - fast.lo) <= 64 * 2.0**-52 * scale)
+    pts = np.random.default_rng(6).uniform(np.asarray(BOX.lo), np.asarray(BOX.hi), (100, 3))
+    contains_points(bulk, np.asarray(jax.jit(jax.vmap(lambda q: model(q, P)))(jnp.asarray(pts))))
+    jitted = jax.jit(lambda lo, hi: iv.lift(model, bulk=True)(Interval._raw(lo, hi), P))(BOX.lo, BOX.hi)
+    same(jitted, bulk)
+
+    def ends(f, lo, hi):
+        r = iv.lift(f, bulk=True)(Interval(np.asarray(lo, float), np.asarray(hi, float)))
+        lo_, hi_ = np.asarray(r.lo), np.asarray(r.hi)
+        assert not np.any(np.isnan(lo_)) and not np.any(np.isnan(hi_))
+        return lo_, hi_
+
+    # 0 * inf and inf / inf are NaN in floating point; the bounds become infinite instead
+    lo, hi = ends(lambda x: x[0] * x[1], [0.0, 0.0], [np.inf, 1.0])
+    assert lo <= 0.0 and hi == np.inf
+    lo, hi = ends(lambda x: x[0] / x[1], [1.0, 1.0], [np.inf, np.inf])
+    assert lo <= 0.0 and hi == np.inf
+    # an overflowed lower bound widened is inf - inf: without the guard the NaN made the
+    # predicate certainly false and the result the wrong branch (2, where the truth is 1)
+    lo, hi = ends(lambda x: jnp.where(x[0] * x[1] > 0.0, 1.0, 2.0), [1e308, 2.0], [1.5e308, 3.0])
+    assert lo <= 1.0 <= hi
+    # a divisor containing 0, an empty operand, one element (n = 1): the whole line
+    assert ends(lambda x: 1.0 / x, [-1.0], [2.0]) == (-np.inf, np.inf)
+    e = iv.lift(lambda x, y: x + y, bulk=True)(iv.interval.empty(()), Interval(1.0, 2.0))
+    assert float(e.lo) == -np.inf and float(e.hi) == np.inf
+    # finite operands: the exact result widened by an ulp or two, no more
+    lo, hi = ends(lambda x: 3.0 * x - x[::-1] / 4.0, [-1.0, 1.0], [2.0, 2.0])
+    exact_lo, exact_hi, ulps = np.array([-3.5, 2.5]), np.array([5.75, 6.25]), 4 * 2.0**-52 * 7
+    assert np.all(exact_lo - ulps <= lo) and np.all(lo <= exact_lo)
+    assert np.all(exact_hi <= hi) and np.all(hi <= exact_hi + ulps)

@@ -253,7 +253,7 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
     n_devices, small_batch = spec.n_devices, spec.small_batch
     uncertain_p, point_p = p_kind == "interval", p_kind == "point"
     rhs = _normalised_rhs(f, n, uncertain_p)
-    F = lift(rhs, tight=False)
+    F = lift(rhs, bulk=True)
     G = _measurement_inclusion(g, n, uncertain_p, point_p)
 
     def output(z: Interval, gconsts) -> Interval:

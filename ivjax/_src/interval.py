@@ -85,6 +85,7 @@ __all__ = [
     "maximum",
     "interval_sum",
     "interval_sum_bulk",
+    "nan_to_entire",
     "magnitude_sum_upper",
 ]
 
@@ -605,6 +606,21 @@ def div_bulk(x: Interval, y: Interval) -> Interval:
     return Interval._raw(
         lax.select(zero_in, lax.full_like(lo, -INF), down_finite(lo)),
         lax.select(zero_in, lax.full_like(hi, INF), up_finite(hi)),
+    )
+
+
+def nan_to_entire(r: Interval) -> Interval:
+    """``r`` with a NaN lower (upper) bound replaced by ``-inf`` (``+inf``).
+
+    Makes a bulk kernel's result an enclosure whatever its operands: on finite operands
+    the kernels are rigorous, and a bound that overflowed to ``±inf`` is still a bound,
+    except that widening it gives NaN (``inf - inf``); an infinite operand gives the
+    IEEE 1788 result except where a product is ``0 * inf`` or a quotient ``inf / inf``,
+    which are NaN and reach the bound (XLA's min/max propagate NaN). An empty operand
+    ``[inf, -inf]`` gives the whole line. What ``lift(f, bulk=True)`` uses."""
+    return Interval._raw(
+        lax.select(lax.ne(r.lo, r.lo), lax.full_like(r.lo, -INF), r.lo),
+        lax.select(lax.ne(r.hi, r.hi), lax.full_like(r.hi, INF), r.hi),
     )
 
 

@@ -244,7 +244,7 @@ def _eval_with_partner(eqn, key, invals, seen):
     if partner is None or not isinstance(invals[0], Interval):
         return eval_eqn(eqn, invals)
     other, joint, index = partner
-    both = joint(invals[0], _TIGHT.get())
+    both = joint(invals[0], _MODE.get() == "tight")
     seen.setdefault((other,) + key[1:], ([both[1 - index]], None))
     return [both[index]]
 
@@ -263,7 +263,12 @@ def eval_eqn(eqn, invals):
         )
     ):
         return _bind(eqn, invals)
-    rule = info.interval_fast if (info.interval_fast is not None and not _TIGHT.get()) else info.interval
+    mode = _MODE.get()
+    rule = (
+        (info.interval_bulk if mode == "bulk" else None)
+        or (info.interval_fast if mode != "tight" else None)
+        or info.interval
+    )
     if rule is None:
         raise LiftError(
             f"ivjax.lift: no interval rule for primitive '{name}' "
@@ -288,23 +293,26 @@ def _is_array_leaf(x) -> bool:
 _TRACE_CACHE_SIZE = 64  # traced jaxprs kept per lifted function (least recently used dropped)
 
 
-# Whether the evaluation in progress proves exact results exact (``lift(f)``) or widens
-# every result (``lift(f, tight=False)``). A context variable, set only while a lifted
-# function is evaluated, so the rules (and the sub-jaxprs they evaluate) need no argument.
-_TIGHT: contextvars.ContextVar[bool] = contextvars.ContextVar("ivjax_lift_tight", default=True)
+# The arithmetic of the evaluation in progress: "tight" proves exact results exact
+# (``lift(f)``), "fast" widens every result (``lift(f, tight=False)``), "bulk" uses the
+# finite-operand kernels (``lift(f, bulk=True)``). A context variable, set only while a
+# lifted function is evaluated, so the rules (and the sub-jaxprs they evaluate) need no
+# argument.
+_MODE: contextvars.ContextVar[str] = contextvars.ContextVar("ivjax_lift_arithmetic", default="tight")
 
 
 @contextlib.contextmanager
-def arithmetic(tight: bool):
-    """Evaluate lifted rules in ``tight`` (proved exact) or fast (widened) arithmetic."""
-    token = _TIGHT.set(tight)
+def arithmetic(tight: bool = True, bulk: bool = False):
+    """Evaluate lifted rules in tight (proved exact), fast (widened) or bulk
+    (finite-operand kernels, see :func:`lift`) arithmetic."""
+    token = _MODE.set("bulk" if bulk else "tight" if tight else "fast")
     try:
         yield
     finally:
-        _TIGHT.reset(token)
+        _MODE.reset(token)
 
 
-def lift(f: Callable, *, tight: bool = True) -> Callable:
+def lift(f: Callable, *, tight: bool = True, bulk: bool = False) -> Callable:
     """The natural interval extension of ``f``.
 
     Args:
@@ -318,6 +326,19 @@ def lift(f: Callable, *, tight: bool = True) -> Callable:
             throughput matter more than an ulp (the integrator's a priori enclosure and
             the estimators' corrections use it). Measured on the flight model (4096
             boxes, 2 cores): 3.1 ms per evaluation against 11.1 ms.
+        bulk: ``True``: ``+ - * /`` by the finite-operand kernels of
+            :mod:`ivjax.interval` (the extreme round-to-nearest results, widened by an
+            ulp: two or four floating operations a bound), and the whole line
+            ``[-inf, inf]`` wherever an operand bound is not finite or a bound would be
+            NaN (an overflow, a divisor containing 0). As rigorous as ``tight=False``,
+            never tighter, and an empty operand gives the whole line, not the empty set:
+            the smallest programs, for kernels that evaluate ``f`` on finite boxes and
+            reject a non-finite result anyway (the integrators' a priori enclosure test).
+            Measured on the flight model (4096 boxes, 2 cores): trace and compile 1.7 s
+            against 5.1 s with ``tight=False``, 1.3 ms per evaluation against 2.6-3.0 ms,
+            the same widths; the flight filter kernel, which evaluates it in every
+            step's a priori test, compiles in 8.9-10.0 s against 11.1-12.4 s. Implies
+            ``tight=False`` for the other primitives.
 
     Returns:
         ``F`` with the same signature, where any array argument may be an
@@ -371,7 +392,7 @@ def lift(f: Callable, *, tight: bool = True) -> Callable:
                 cache[key] = (closed, out_tree)
                 if len(cache) > _TRACE_CACHE_SIZE:  # bounded: one entry per static-argument value
                     cache.pop(next(iter(cache)))
-        with arithmetic(tight):
+        with arithmetic(tight, bulk):
             outs = _eval_closed(closed, *dyn_vals)
         outs = [_finish_output(o, v.aval) for o, v in zip(outs, closed.jaxpr.outvars)]
         return jax.tree_util.tree_unflatten(out_tree, outs)
@@ -636,6 +657,37 @@ _UNARY = {
     "logistic": lambda x: ivm.div(1.0, ivm.add(1.0, el.exp(-x))),
     "exp2": lambda x: el.exp(ivm.mul(x, _LN2)),
 }
+
+
+# Finite-operand kernels for lift(f, bulk=True), each made an enclosure whatever its
+# operands by ivm.nan_to_entire (a NaN bound, from 0 * inf, inf / inf, an empty operand
+# or the widening of an overflow, becomes infinite): no NaN reaches a comparison or a
+# select of the model. A point operand of a product is exact: two products, not four.
+def _bulk_product(x, y):
+    if _is_point(x) or _is_point(y):
+        v, c = (y, x) if _is_point(x) else (x, y)
+        return ivm.scale_bulk(_to_iv(v), c)
+    return ivm.mul_bulk(x, y)
+
+
+def _on_intervals(kernel):
+    return lambda a, b: kernel(_to_iv(a), _to_iv(b))
+
+
+def _nan_guarded(fn):
+    def rule(eqn, invals):
+        return [ivm.nan_to_entire(fn(*invals))]
+
+    return rule
+
+
+_BINARY_BULK = {
+    "add": _on_intervals(ivm.add_bulk),
+    "add_any": _on_intervals(ivm.add_bulk),
+    "sub": _on_intervals(ivm.sub_bulk),
+    "mul": _bulk_product,
+    "div": _on_intervals(ivm.div_bulk),
+}
 _UNARY_FAST = {"sin": lambda x: el.sincos(x, tight=False)[0], "cos": lambda x: el.sincos(x, tight=False)[1]}
 for _table, _wrap, _fast in (
     (_BINARY, _binary, False),
@@ -645,6 +697,8 @@ for _table, _wrap, _fast in (
 ):
     for _name, _fn in _table.items():
         rules.definterval(_name, fast=_fast)(_wrap(_fn))
+for _name, _fn in _BINARY_BULK.items():
+    rules.definterval(_name, bulk=True)(_nan_guarded(_fn))
 rules.defpartners("sin", "cos", el.sincos)
 
 

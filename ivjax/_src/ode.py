@@ -497,7 +497,7 @@ def _output_interval(rhs, F, cfg: IntegratorConfig, carry, t0, dt, args):
 
 def _integrate_one(rhs, cfg: IntegratorConfig, x0: Interval, s, sgn, consts, u):
     """One box over the increasing grid ``s``; ``rhs(z, sgn, *consts, u_j)``."""
-    F = lift(rhs, tight=False)  # evaluated in every step's a priori test: an ulp is nothing there
+    F = lift(rhs, bulk=True)  # evaluated in every step's a priori test, which rejects a non-finite image
     dts = jnp.diff(s)
     valid = jnp.all(jnp.isfinite(s)) & jnp.all(dts > 0)
     status0 = jnp.where(valid, OK, INVALID_TIME_GRID)

@@ -12,6 +12,8 @@ registration           meaning
                        extension of ``p`` (``lift``).
 ``definterval(p,       the same without proving exact results exact (every result
 fast=True)``           widened by one ulp): what ``lift(f, tight=False)`` uses.
+``definterval(p,       finite-operand kernels, the whole line where an operand or a
+bulk=True)``           bound is not finite: what ``lift(f, bulk=True)`` uses.
 ``defexact(p)``        ``p`` is exact on points of any dtype (structure, comparisons,
                        ``floor``...): on point inputs ``lift`` binds it as it is.
 ``defcall(p)``         ``p`` calls a sub-jaxpr (``pjit``, ``custom_jvp_call``...):
@@ -67,6 +69,7 @@ class PrimitiveEntry:
 
     interval: Callable | None = None
     interval_fast: Callable | None = None
+    interval_bulk: Callable | None = None
     exact_on_points: bool = False
     call: bool = False
     control: bool = False
@@ -118,14 +121,16 @@ def _rule_decorator(field: str, names, **extra):
     return deco
 
 
-def definterval(*names: str, fast: bool = False):
+def definterval(*names: str, fast: bool = False, bulk: bool = False):
     """Decorator: ``rule(eqn, invals) -> list of outvals`` is the interval rule of the
     primitives ``names``. ``invals`` are points (arrays), :class:`~ivjax.Interval`\\ s or
     the uncertain booleans/integers of :mod:`ivjax.lift`; the outputs must enclose the
     primitive's value at every point of the inputs, rounding included. ``fast=True``
     registers the variant that ``lift(f, tight=False)`` uses (as rigorous, possibly an
-    ulp wider, a smaller program); without one, that mode uses the tight rule."""
-    return _rule_decorator("interval_fast" if fast else "interval", names)
+    ulp wider, a smaller program); without one, that mode uses the tight rule.
+    ``bulk=True`` registers the variant of ``lift(f, bulk=True)`` (finite-operand
+    kernels, the whole line otherwise); without one, that mode uses the fast rule."""
+    return _rule_decorator("interval_bulk" if bulk else "interval_fast" if fast else "interval", names)
 
 
 def defseries(*names: str, hidden: Callable | None = None, reads: Callable | None = None):

@@ -392,13 +392,14 @@ class _Program:
     def fold_constants(self):
         """Values of all state-independent keys (points or intervals), computed once.
 
-        With ``lift``'s fast rules (results widened by an ulp instead of proved exact):
-        these fold the model's constants with its inputs inside every step's kernels,
-        where the exactness proofs were about 7 % of the flight filter's equations."""
+        With ``lift``'s bulk rules (results widened by an ulp instead of proved exact, a
+        NaN bound made infinite): these fold the model's constants with its inputs inside
+        every step's kernels, where the exactness proofs were about 7 % of the flight
+        filter's equations."""
         vals = dict(self.consts)
         for k, a in enumerate(self.const_args):
             vals[f"p{k}"] = a
-        with arithmetic(tight=False):
+        with arithmetic(bulk=True):
             for eqn, ins, outs in self.ops:
                 if all(k not in self.dep and k not in self.tc for k in ins):
                     res = eval_eqn(eqn, [vals[k] for k in ins])
