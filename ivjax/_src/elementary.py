@@ -81,6 +81,7 @@ from .interval import (  # the algebraic functions live in the interval layer, r
     pown,
     sqr,
 )
+from .loops import batched_fori_loop, read_row
 from .rounding import INF, MAX, down, down_finite, enclose_fraction, product_is_exact, up, up_finite
 
 __all__ = [
@@ -273,20 +274,31 @@ def _horner(coeffs, z, nonneg_z: bool, choose=None, alt=None):
     of the same length), element ``i`` uses ``alt`` where ``choose[i]``: one
     polynomial pass serves two functions (sin/cos, exp/expm1), and the
     per-step coefficient choice stays a scalar select that XLA fuses.
+
+    A loop over the coefficients, not unrolled: one copy of the multiply-add in the
+    compiled program instead of one per degree (a rigorous sine is four polynomials of
+    degree 10 in ``r^2``, and every compiled kernel of a model with ``sin`` has several).
     """
-    clo, chi = coeffs
+    tables = [jnp.asarray(np.asarray(t, np.float64)) for t in coeffs]
+    if choose is not None:
+        tables += [jnp.asarray(np.asarray(t, np.float64)) for t in alt]
 
     def coef(k):
+        lo, hi = read_row(tables[0], k), read_row(tables[1], k)
         if choose is None:
-            return clo[k], chi[k]
-        return jnp.where(choose, alt[0][k], clo[k]), jnp.where(choose, alt[1][k], chi[k])
+            return lo, hi
+        return jnp.where(choose, read_row(tables[2], k), lo), jnp.where(choose, read_row(tables[3], k), hi)
 
-    acc = coef(len(clo) - 1)
-    for k in range(len(clo) - 2, -1, -1):
+    n = len(coeffs[0])
+
+    def body(j, acc):
         prod = _mul_nonneg_finite(z, acc) if nonneg_z else _mul_finite(z, acc)
-        c = coef(k)
-        acc = down_finite(c[0] + prod[0]), up_finite(c[1] + prod[1])
-    return acc
+        c = coef(n - 2 - j)
+        return down_finite(c[0] + prod[0]), up_finite(c[1] + prod[1])
+
+    acc0 = coef(n - 1)
+    acc0 = tuple(jnp.broadcast_to(a, jnp.shape(z[0])) for a in acc0)
+    return batched_fori_loop(0, n - 1, body, acc0, like=z[0])
 
 
 def _mul_nonneg_finite(p, q):
