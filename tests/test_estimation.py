@@ -17,6 +17,7 @@ from ivjax._src.estimation import (
     INCONSISTENT,
     OK,
     FilterSpec,
+    _contract_set,
     _Filter,
     _filter_kernels,
     _ParameterTest,
@@ -104,6 +105,58 @@ def test_contracting_the_lohner_set_is_tighter_than_intersecting_the_box():
     ws, wb = widths(with_set.boxes), widths(box_only.boxes)
     assert np.all(ws <= wb * (1 + 1e-12) + 1e-15), "contracting the set gave a wider box"
     assert np.any(ws < 0.8 * wb), "contracting the set never helped"
+
+
+@pytest.mark.parametrize("method", ["doubleton", "qr", "parallelepiped", "hybrid"])
+@pytest.mark.parametrize("n", [1, 3])
+def test_set_contraction_keeps_every_preimage_of_the_box(method, n):
+    # a set x̂ + C [r0] + B [r] (or x̂ + A [r]) and points of it with known coordinates:
+    # contracting the set to a box around some of them keeps those coordinates in
+    # [r0] and [r]; a box with an unbounded (unmeasured) component or an empty box
+    # neither loses a point nor claims an empty set it has not proved
+    rng = np.random.default_rng(n)
+    xh = rng.uniform(-1, 1, n)
+    C = np.eye(n) + 0.3 * rng.uniform(-1, 1, (n, n))
+    Bm = np.linalg.qr(rng.normal(size=(n, n)))[0]
+    r0, r = iv.Interval(-np.full(n, 0.1), np.full(n, 0.1)), iv.Interval(-np.full(n, 0.05), np.full(n, 0.05))
+    if method == "doubleton":
+        state = ((xh, C, r0, Bm, r), iv.Interval(xh - 1.0, xh + 1.0))
+    else:
+        kinds = {"qr": (Bm,), "parallelepiped": (C,), "hybrid": (Bm, Bm)}[method]  # points in both sets
+        state = (
+            tuple((xh, A, iv.Interval(-np.full(n, 0.1), np.full(n, 0.1))) for A in kinds),
+            iv.Interval(xh - 1.0, xh + 1.0),
+        )
+    a = rng.uniform(-0.1, 0.1, (5, n))
+    b = rng.uniform(-0.05, 0.05, (5, n))
+    if method == "doubleton":
+        pts = xh + a @ C.T + b @ Bm.T
+    else:
+        A = {"qr": Bm, "parallelepiped": C, "hybrid": Bm}[method]
+        pts = xh + a @ A.T
+    box = iv.Interval(pts[:3].min(0) - 1e-9, pts[:3].max(0) + 1e-9)  # the first three points
+    run = jax.jit(lambda st, lo, hi: _contract_set(method, st, iv.Interval._raw(lo, hi)))
+    (reps, out), gone = run(state, box.lo, box.hi)
+    assert not bool(gone)
+    assert np.all(np.asarray(out.lo) <= pts[:3].min(0)) and np.all(pts[:3].max(0) <= np.asarray(out.hi))
+    if method == "doubleton":
+        new_r0, new_r = reps[2], reps[4]
+        for c, piece in ((a[:3], new_r0), (b[:3], new_r)):
+            assert np.all(np.asarray(piece.lo) <= c.min(0)) and np.all(c.max(0) <= np.asarray(piece.hi))
+        assert np.all(np.asarray(new_r0.hi - new_r0.lo) <= 0.2 + 1e-12)
+    else:
+        new_r = reps[0][2]
+        assert np.all(np.asarray(new_r.lo) <= a[:3].min(0)) and np.all(a[:3].max(0) <= np.asarray(new_r.hi))
+    # an unmeasured component: the whole line there, nothing lost, nothing emptied
+    open_lo, open_hi = np.asarray(box.lo).copy(), np.asarray(box.hi).copy()
+    open_lo[0], open_hi[0] = -np.inf, np.inf
+    (reps2, out2), gone2 = run(state, open_lo, open_hi)
+    assert not bool(gone2)
+    assert np.all(np.asarray(out2.lo) <= pts[:3].min(0)) and np.all(pts[:3].max(0) <= np.asarray(out2.hi))
+    assert not np.any(np.isnan(np.asarray(out2.lo))) and not np.any(np.isnan(np.asarray(out2.hi)))
+    # an empty box is gone, and says so
+    (_, out3), gone3 = run(state, np.full(n, np.inf), np.full(n, -np.inf))
+    assert bool(gone3) and np.all(np.asarray(out3.lo) > np.asarray(out3.hi))
 
 
 def test_inconsistent_data_are_reported_at_the_right_time():

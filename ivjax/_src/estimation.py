@@ -74,19 +74,19 @@ import numpy as np
 from .cache import CLASSIC_EMITTERS, SMALL_BATCH
 from .interval import (
     Interval,
-    add_fast,
+    add_bulk,
     bisect,
     check_box_bounds,
     disjoint,
     empty,
     intersect,
     is_empty,
-    sub_fast,
+    sub_bulk,
     subset,
 )
 from .interval import where as iv_where
 from .lift import lift
-from .linalg import matvec, verified_inverse
+from .linalg import inverse_product, matvec_bulk, verified_inverse_parts
 from .loops import batched_scan
 from .ode import (
     ENCLOSURE_FAILED,
@@ -98,7 +98,7 @@ from .ode import (
     _output_interval,
     cached_build,
     check_rhs_shape,
-    set_inverse,
+    set_inverse_parts,
 )
 from .rounding import sanitize_hi, sanitize_lo
 from .sivia import INNER, REJECTED, UNDETERMINED, SiviaResult, frontier_sivia
@@ -149,21 +149,28 @@ def _sivia_contract(G: Callable, box: Interval, Y: Interval, depth: int) -> Inte
 
 def _contract_set(method: str, state, box: Interval):
     """Contract the integrator's set (module doc) to the corrected box; returns the new
-    state and the box intersected with the contracted set."""
+    state and the box intersected with the contracted set.
+
+    In the bulk kernels, the verified inverses as ``R ± δ`` (:func:`inverse_product`):
+    every bound they give is a bound, an infinite one on the right side, or NaN (an
+    infinite or empty operand), and :func:`_meet` takes a NaN piece as no information."""
     reps = state[0]
     if method == "doubleton":
         xh, C, r0, Bm, r = reps
-        d = sub_fast(box, xh)
-        r = _meet(r, matvec(set_inverse(Bm, "qr"), sub_fast(d, matvec(C, r0))))  # B: QR-wrapped
-        r0 = _meet(r0, matvec(verified_inverse(C), sub_fast(d, matvec(Bm, r))))
-        hull_set = add_fast(add_fast(xh, matvec(C, r0)), matvec(Bm, r))
+        d = sub_bulk(box, Interval._raw(xh, xh))
+        RB, dB = set_inverse_parts(Bm, "qr")  # B: QR-wrapped
+        r = _meet(r, inverse_product(RB, dB, sub_bulk(d, matvec_bulk(C, r0))))
+        RC, dC = verified_inverse_parts(C)
+        r0 = _meet(r0, inverse_product(RC, dC, sub_bulk(d, matvec_bulk(Bm, r))))
+        hull_set = add_bulk(add_bulk(Interval._raw(xh, xh), matvec_bulk(C, r0)), matvec_bulk(Bm, r))
         box = _meet(box, hull_set)
         reps, pieces = (xh, C, r0, Bm, r), (r0, r)
     elif method in WRAPPINGS:
         new, pieces = [], []
         for (xh, A, r), kind in zip(reps, WRAPPINGS[method]):
-            r = _meet(r, matvec(set_inverse(A, kind), sub_fast(box, xh)))
-            box = _meet(box, add_fast(xh, matvec(A, r)))
+            R, delta = set_inverse_parts(A, kind)
+            r = _meet(r, inverse_product(R, delta, sub_bulk(box, Interval._raw(xh, xh))))
+            box = _meet(box, add_bulk(Interval._raw(xh, xh), matvec_bulk(A, r)))
             new.append((xh, A, r))
             pieces.append(r)
         reps = tuple(new)
