@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ivjax import Interval
+from ivjax import Interval, compiler_options
 from ivjax.taylor import ConstantStates, TaylorError, extend_parameters, taylor_coefficients
 
 ORDER = 4
@@ -45,7 +45,11 @@ def references(f, zs, order):
 
 
 def jit_coefficients(f, box, jacobians):
-    run = jax.jit(lambda lo, hi: taylor_coefficients(f, Interval._raw(lo, hi), ORDER, jacobians=jacobians))
+    # one box: compiled with the options of the library's own one-box kernels
+    run = jax.jit(
+        lambda lo, hi: taylor_coefficients(f, Interval._raw(lo, hi), ORDER, jacobians=jacobians),
+        compiler_options=compiler_options(1),
+    )
     return run(box.lo, box.hi)
 
 

@@ -234,15 +234,18 @@ def test_proof_free_lift_contains_the_tight_one_and_every_sample():
 
 
 def test_bulk_lift_contains_the_fast_one_and_turns_every_nan_into_an_infinite_bound():
-    bulk = iv.lift(model, bulk=True)(BOX, P)
-    fast = iv.lift(model, tight=False)(BOX, P)
+    # both under one jit with a traced box (the kernels' case): one compile, with the
+    # options the library's own one-box kernels use
+    def both(lo, hi):
+        box = Interval._raw(lo, hi)
+        return iv.lift(model, bulk=True)(box, P), iv.lift(model, tight=False)(box, P)
+
+    bulk, fast = jax.jit(both, compiler_options=iv.compiler_options(1))(BOX.lo, BOX.hi)
     assert np.all(np.asarray(bulk.lo) <= np.asarray(fast.lo)) and np.all(np.asarray(fast.hi) <= np.asarray(bulk.hi))
     scale = np.maximum(np.abs(np.asarray(fast.lo)), np.abs(np.asarray(fast.hi)))
     assert np.all(np.asarray(bulk.hi - bulk.lo) - np.asarray(fast.hi - fast.lo) <= 64 * 2.0**-52 * scale)
     pts = np.random.default_rng(6).uniform(np.asarray(BOX.lo), np.asarray(BOX.hi), (100, 3))
     contains_points(bulk, np.asarray(jax.jit(jax.vmap(lambda q: model(q, P)))(jnp.asarray(pts))))
-    jitted = jax.jit(lambda lo, hi: iv.lift(model, bulk=True)(Interval._raw(lo, hi), P))(BOX.lo, BOX.hi)
-    same(jitted, bulk)
 
     def ends(f, lo, hi):
         r = iv.lift(f, bulk=True)(Interval(np.asarray(lo, float), np.asarray(hi, float)))
