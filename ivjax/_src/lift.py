@@ -328,12 +328,14 @@ def lift(f: Callable, *, tight: bool = True, bulk: bool = False) -> Callable:
             boxes, 2 cores): 3.1 ms per evaluation against 11.1 ms.
         bulk: ``True``: ``+ - * /`` by the finite-operand kernels of
             :mod:`ivjax.interval` (the extreme round-to-nearest results, widened by an
-            ulp: two or four floating operations a bound), and the whole line
-            ``[-inf, inf]`` wherever an operand bound is not finite or a bound would be
-            NaN (an overflow, a divisor containing 0). As rigorous as ``tight=False``,
-            never tighter, and an empty operand gives the whole line, not the empty set:
-            the smallest programs, for kernels that evaluate ``f`` on finite boxes and
-            reject a non-finite result anyway (the integrators' a priori enclosure test).
+            ulp: two or four floating operations a bound), each bound that comes out NaN
+            made infinite on its side: an overflow whose widening is ``inf - inf``, a
+            product ``0 * inf`` or quotient ``inf / inf`` of an infinite operand (whose
+            other bounds are IEEE 1788's), an empty operand (the whole line, not the
+            empty set). A divisor containing 0 gives the whole line. As rigorous as
+            ``tight=False``, never tighter on finite boxes: the smallest programs, for
+            kernels that evaluate ``f`` on finite boxes and reject a non-finite result
+            anyway (the integrators' a priori enclosure test).
             Measured on the flight model (4096 boxes, 2 cores): trace and compile 1.7 s
             against 5.1 s with ``tight=False``, 1.3 ms per evaluation against 2.6-3.0 ms,
             the same widths; the flight filter kernel, which evaluates it in every

@@ -12,8 +12,8 @@ registration           meaning
                        extension of ``p`` (``lift``).
 ``definterval(p,       the same without proving exact results exact (every result
 fast=True)``           widened by one ulp): what ``lift(f, tight=False)`` uses.
-``definterval(p,       finite-operand kernels, the whole line where an operand or a
-bulk=True)``           bound is not finite: what ``lift(f, bulk=True)`` uses.
+``definterval(p,       finite-operand kernels, a NaN bound (from an infinite or empty
+bulk=True)``           operand) made infinite: what ``lift(f, bulk=True)`` uses.
 ``defexact(p)``        ``p`` is exact on points of any dtype (structure, comparisons,
                        ``floor``...): on point inputs ``lift`` binds it as it is.
 ``defcall(p)``         ``p`` calls a sub-jaxpr (``pjit``, ``custom_jvp_call``...):
@@ -129,7 +129,8 @@ def definterval(*names: str, fast: bool = False, bulk: bool = False):
     registers the variant that ``lift(f, tight=False)`` uses (as rigorous, possibly an
     ulp wider, a smaller program); without one, that mode uses the tight rule.
     ``bulk=True`` registers the variant of ``lift(f, bulk=True)`` (finite-operand
-    kernels, the whole line otherwise); without one, that mode uses the fast rule."""
+    kernels whose NaN bounds are made infinite: an enclosure for any operands); without
+    one, that mode uses the fast rule."""
     return _rule_decorator("interval_bulk" if bulk else "interval_fast" if fast else "interval", names)
 
 
