@@ -1,5 +1,7 @@
 """lift / centered: jaxpr interpretation with one interval rule per primitive."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -212,6 +214,19 @@ def test_sincos_is_sin_and_cos_bit_for_bit_on_hard_arguments():
     same(c, iv.cos(x))
 
 
+@functools.cache
+def fast_and_bulk_under_jit():
+    """``lift(model, tight=False)`` and ``lift(model, bulk=True)`` on ``BOX`` under one jit
+    with a traced box (the kernels' case), compiled once for the two tests that read them,
+    with the options of the library's own one-box kernels."""
+
+    def both(lo, hi):
+        box = Interval._raw(lo, hi)
+        return iv.lift(model, tight=False)(box, P), iv.lift(model, bulk=True)(box, P)
+
+    return jax.jit(both, compiler_options=iv.compiler_options(1))(BOX.lo, BOX.hi)
+
+
 def test_proof_free_lift_contains_the_tight_one_and_every_sample():
     fast = iv.lift(model, tight=False)(BOX, P)
     tight = iv.lift(model)(BOX, P)
@@ -222,8 +237,7 @@ def test_proof_free_lift_contains_the_tight_one_and_every_sample():
     pts = np.random.default_rng(5).uniform(np.asarray(BOX.lo), np.asarray(BOX.hi), (100, 3))
     contains_points(fast, np.asarray(jax.jit(jax.vmap(lambda q: model(q, P)))(jnp.asarray(pts))))
     # under jit with a traced box (the kernels' case), the same bounds as eagerly
-    jitted = jax.jit(lambda lo, hi: iv.lift(model, tight=False)(Interval._raw(lo, hi), P))(BOX.lo, BOX.hi)
-    same(jitted, fast)
+    same(fast_and_bulk_under_jit()[0], fast)
     # exact sums are widened (not proved exact): [1, 2] + [3, 4] strictly contains [4, 6]
     s = iv.lift(lambda a, b: a + b, tight=False)(Interval(1.0, 2.0), Interval(3.0, 4.0))
     assert float(s.lo) < 4.0 and float(s.hi) > 6.0
@@ -234,13 +248,7 @@ def test_proof_free_lift_contains_the_tight_one_and_every_sample():
 
 
 def test_bulk_lift_contains_the_fast_one_and_turns_every_nan_into_an_infinite_bound():
-    # both under one jit with a traced box (the kernels' case): one compile, with the
-    # options the library's own one-box kernels use
-    def both(lo, hi):
-        box = Interval._raw(lo, hi)
-        return iv.lift(model, bulk=True)(box, P), iv.lift(model, tight=False)(box, P)
-
-    bulk, fast = jax.jit(both, compiler_options=iv.compiler_options(1))(BOX.lo, BOX.hi)
+    fast, bulk = fast_and_bulk_under_jit()
     assert np.all(np.asarray(bulk.lo) <= np.asarray(fast.lo)) and np.all(np.asarray(fast.hi) <= np.asarray(bulk.hi))
     scale = np.maximum(np.abs(np.asarray(fast.lo)), np.abs(np.asarray(fast.hi)))
     assert np.all(np.asarray(bulk.hi - bulk.lo) - np.asarray(fast.hi - fast.lo) <= 64 * 2.0**-52 * scale)
