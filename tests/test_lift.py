@@ -270,6 +270,9 @@ def test_bulk_lift_contains_the_fast_one_and_turns_every_nan_into_an_infinite_bo
     # predicate certainly false and the result the wrong branch (2, where the truth is 1)
     lo, hi = ends(lambda x: jnp.where(x[0] * x[1] > 0.0, 1.0, 2.0), [1e308, 2.0], [1.5e308, 3.0])
     assert lo <= 1.0 <= hi
+    # uncertain integers (from comparisons) in a product, as the other arithmetics take them
+    lo, hi = ends(lambda x: ((x > 0.5).astype(jnp.int32) * (x > 0.2).astype(jnp.int32)) * x, [0.1], [0.6])
+    assert lo <= 0.0 and hi >= 0.6
     # a divisor containing 0, an empty operand, one element (n = 1): the whole line
     assert ends(lambda x: 1.0 / x, [-1.0], [2.0]) == (-np.inf, np.inf)
     e = iv.lift(lambda x, y: x + y, bulk=True)(iv.interval.empty(()), Interval(1.0, 2.0))

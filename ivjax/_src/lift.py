@@ -669,7 +669,7 @@ def _bulk_product(x, y):
     if _is_point(x) or _is_point(y):
         v, c = (y, x) if _is_point(x) else (x, y)
         return ivm.scale_bulk(_to_iv(v), c)
-    return ivm.mul_bulk(x, y)
+    return ivm.mul_bulk(_to_iv(x), _to_iv(y))
 
 
 def _on_intervals(kernel):
