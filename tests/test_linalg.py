@@ -9,7 +9,6 @@ import pytest
 
 import ivjax as iv
 from ivjax import Interval
-from ivjax._src.interval import magnitude_sum_terms_upper, sum_terms_bulk
 from ivjax.interval import interval_sum, interval_sum_bulk
 from ivjax.linalg import (
     approximate_inverse,
@@ -110,23 +109,12 @@ def test_bulk_sum_encloses_the_exact_sum_and_is_as_tight_as_the_general_one_to_i
         lo, hi = x - w, x + w
         exact_lo, exact_hi = sum(Fraction(float(v)) for v in lo), sum(Fraction(float(v)) for v in hi)
         s, g = interval_sum_bulk(Interval(lo, hi), (0,)), interval_sum(Interval(lo, hi), (0,))
-        # the same sum term by term (the small matrix products' form): the same bound
-        t = sum_terms_bulk([Interval(lo[i : i + 1], hi[i : i + 1]) for i in range(lo.size)])
-        m = magnitude_sum_terms_upper([np.abs(lo[i : i + 1]) for i in range(lo.size)])
-        exact_mag = sum(Fraction(float(abs(v))) for v in lo)
-        for r in (s, t):
-            assert Fraction(float(r.lo[..., 0] if r.lo.ndim else r.lo)) <= exact_lo
-            assert exact_hi <= Fraction(float(r.hi[..., 0] if r.hi.ndim else r.hi))
-        assert exact_mag <= Fraction(float(m[0]))
+        assert Fraction(float(s.lo)) <= exact_lo and exact_hi <= Fraction(float(s.hi))
         # its one magnitude sum bounds both ends: at most the larger of the two error bounds
         err = 2 * 310 * 2.0**-53 * float(np.sum(np.maximum(np.abs(lo), np.abs(hi)))) + 1e-300
         assert float(g.lo) - err <= float(s.lo) <= float(g.lo) and float(g.hi) <= float(s.hi) <= float(g.hi) + err
-        # (added in another order it may come out tighter or looser, by no more than that)
-        assert abs(float(t.lo[0]) - float(g.lo)) <= err and abs(float(t.hi[0]) - float(g.hi)) <= err
     # one term, and a batch axis under jit
     one = interval_sum_bulk(Interval(np.array([[0.5]]), np.array([[0.75]])), (1,))
-    assert float(one.lo[0]) == 0.5 and float(one.hi[0]) == 0.75
-    one = sum_terms_bulk([Interval(np.array([0.5]), np.array([0.75]))])
     assert float(one.lo[0]) == 0.5 and float(one.hi[0]) == 0.75
     X = jnp.asarray(rng.normal(size=(3, 7)))
     r = jax.jit(lambda a: interval_sum_bulk(Interval._raw(a, a), (1,)))(X)

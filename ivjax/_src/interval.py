@@ -86,8 +86,6 @@ __all__ = [
     "interval_sum",
     "interval_sum_bulk",
     "nan_to_entire",
-    "sum_terms_bulk",
-    "magnitude_sum_terms_upper",
     "magnitude_sum_upper",
 ]
 
@@ -957,34 +955,6 @@ def interval_sum_bulk(x: Interval, axes) -> Interval:
     slo, shi = lax.reduce_sum(lo, axes), lax.reduce_sum(hi, axes)
     d = _sum_error_bound(lax.reduce_sum(lax.max(lax.abs(lo), lax.abs(hi)), axes), n)
     return Interval._raw(down(slo - d), up(shi + d))
-
-
-def sum_terms_bulk(terms) -> Interval:
-    """:func:`interval_sum_bulk` of a list of same-shape finite intervals, added one term at
-    a time: the same bound (it holds for any order of the additions), in elementwise code
-    that XLA fuses into one loop. For the few terms of a small matrix product, where
-    XLA CPU's reductions over a short middle axis ran 5.6 times slower (a 5 x 5 point
-    product over 4096 boxes: 0.185 against 0.033 µs a box)."""
-    n = len(terms)
-    if n == 1:
-        return terms[0]
-    lo, hi = _operands(terms[0].lo, terms[0].hi)
-    mag = lax.max(lax.abs(lo), lax.abs(hi))
-    for t in terms[1:]:
-        tl, th = _operands(t.lo, t.hi)
-        lo, hi = lax.add(lo, tl), lax.add(hi, th)
-        mag = lax.add(mag, lax.max(lax.abs(tl), lax.abs(th)))
-    d = _sum_error_bound(mag, n)
-    return Interval._raw(down(lo - d), up(hi + d))
-
-
-def magnitude_sum_terms_upper(terms):
-    """:func:`magnitude_sum_upper` of a list of same-shape non-negative finite arrays, added
-    one at a time (see :func:`sum_terms_bulk`)."""
-    (s,) = _operands(terms[0])
-    for t in terms[1:]:
-        s = lax.add(s, _operands(t)[0])
-    return s if len(terms) <= 1 else up(s + _sum_error_bound(s, len(terms)))
 
 
 def _sum_error_bound(mag, n: int):

@@ -27,7 +27,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from . import interval as ivm
-from .interval import Interval, as_interval, interval_sum, magnitude_sum_terms_upper, sum_terms_bulk
+from .interval import Interval, as_interval, interval_sum, interval_sum_bulk, magnitude_sum_upper
 from .loops import batched_fori_loop, read_row
 from .rounding import INF, down_finite, up, up_finite
 
@@ -83,24 +83,17 @@ def _expand(a, index) -> Interval | jnp.ndarray:
 
 def matmul_bulk(A, B) -> Interval:
     """``A @ B`` like :func:`matmul` for finite operands; a point operand (array) is exact
-    and costs half the products. The ``k`` terms of each entry are added one at a time
-    (:func:`ivjax.interval.sum_terms_bulk`: fused elementwise code, not a reduction)."""
-    k = A.shape[1]
-    cols = [_expand(A, (slice(None), slice(j, j + 1))) for j in range(k)]
-    rows = [_expand(B, (slice(j, j + 1), slice(None))) for j in range(k)]
-    return sum_terms_bulk([_product_bulk(c, r) for c, r in zip(cols, rows)])
+    and costs half the products."""
+    return interval_sum_bulk(_product_bulk(_expand(A, (slice(None), slice(None), None)), _expand(B, (None,))), (1,))
 
 
 def matvec_bulk(A, x) -> Interval:
-    """``A @ x`` like :func:`matvec` for finite operands (point operands and sums as in
-    :func:`matmul_bulk`)."""
-    terms = [_product_bulk(_expand(A, (slice(None), j)), _expand(x, (slice(j, j + 1),))) for j in range(A.shape[1])]
-    return sum_terms_bulk(terms)
+    """``A @ x`` like :func:`matvec` for finite operands (point operands as in :func:`matmul_bulk`)."""
+    return interval_sum_bulk(_product_bulk(A, _expand(x, (None, slice(None)))), (1,))
 
 
 def _norm_inf_upper(M: Interval) -> jnp.ndarray:
-    mag = ivm.mig_mag_bounds(M.lo, M.hi)[1]
-    return jnp.max(magnitude_sum_terms_upper([mag[:, j] for j in range(mag.shape[1])]))
+    return jnp.max(magnitude_sum_upper(ivm.mig_mag_bounds(M.lo, M.hi)[1], (1,)))
 
 
 def householder_q(M: jnp.ndarray) -> jnp.ndarray:
@@ -208,7 +201,6 @@ def inverse_product(R: jnp.ndarray, delta, M: Interval) -> Interval:
     vector = M.ndim == 1
     M2 = Interval._raw(M.lo[:, None], M.hi[:, None]) if vector else M
     RM = matmul_bulk(R, M2)
-    mag = ivm.mig_mag_bounds(M2.lo, M2.hi)[1]
-    e = up(delta * magnitude_sum_terms_upper([mag[j] for j in range(mag.shape[0])]))[None, :]
+    e = up(delta * magnitude_sum_upper(ivm.mig_mag_bounds(M2.lo, M2.hi)[1], (0,)))[None, :]
     out = ivm.add_bulk(RM, Interval._raw(-e, e))
     return Interval._raw(out.lo[:, 0], out.hi[:, 0]) if vector else out
