@@ -29,6 +29,7 @@ BENCHMARKS = [
     ("ode", [], None, "ode.json", 2400, 0),  # compiles the flight kernel: not in --quick
     ("ode_batch", [], ["--quick", "--devices", "1"], None, 3600, 240),
     ("estimation", [], ["--quick"], "estimation.json", 2400, 120),
+    ("flight_kernel", ["--repeat", "3"], None, "flight_kernel.json", 600, 0),  # a compile: not in --quick
 ]
 
 
