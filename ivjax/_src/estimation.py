@@ -157,20 +157,22 @@ def _contract_set(method: str, state, box: Interval):
     reps = state[0]
     if method == "doubleton":
         xh, C, r0, Bm, r = reps
-        d = sub_bulk(box, Interval._raw(xh, xh))
+        centre = Interval._raw(xh, xh)
+        d = sub_bulk(box, centre)
         RB, dB = set_inverse_parts(Bm, "qr")  # B: QR-wrapped
         r = _meet(r, inverse_product(RB, dB, sub_bulk(d, matvec_bulk(C, r0))))
         RC, dC = verified_inverse_parts(C)
         r0 = _meet(r0, inverse_product(RC, dC, sub_bulk(d, matvec_bulk(Bm, r))))
-        hull_set = add_bulk(add_bulk(Interval._raw(xh, xh), matvec_bulk(C, r0)), matvec_bulk(Bm, r))
+        hull_set = add_bulk(add_bulk(centre, matvec_bulk(C, r0)), matvec_bulk(Bm, r))
         box = _meet(box, hull_set)
         reps, pieces = (xh, C, r0, Bm, r), (r0, r)
     elif method in WRAPPINGS:
         new, pieces = [], []
         for (xh, A, r), kind in zip(reps, WRAPPINGS[method]):
             R, delta = set_inverse_parts(A, kind)
-            r = _meet(r, inverse_product(R, delta, sub_bulk(box, Interval._raw(xh, xh))))
-            box = _meet(box, add_bulk(Interval._raw(xh, xh), matvec_bulk(A, r)))
+            centre = Interval._raw(xh, xh)
+            r = _meet(r, inverse_product(R, delta, sub_bulk(box, centre)))
+            box = _meet(box, add_bulk(centre, matvec_bulk(A, r)))
             new.append((xh, A, r))
             pieces.append(r)
         reps = tuple(new)

@@ -665,30 +665,24 @@ _UNARY = {
 # operands by ivm.nan_to_entire (a NaN bound, from 0 * inf, inf / inf, an empty operand
 # or the widening of an overflow, becomes infinite): no NaN reaches a comparison or a
 # select of the model. A point operand of a product is exact: two products, not four.
-def _bulk_product(x, y):
+def _bulk_product_rule(eqn, invals):
+    x, y = invals
     if _is_point(x) or _is_point(y):
         v, c = (y, x) if _is_point(x) else (x, y)
-        return ivm.scale_bulk(_to_iv(v), c)
-    return ivm.mul_bulk(_to_iv(x), _to_iv(y))
+        return [ivm.scale_bulk(_to_iv(v), c)]
+    return [ivm.mul_bulk(_to_iv(x), _to_iv(y))]
 
 
-def _on_intervals(kernel):
-    return lambda a, b: kernel(_to_iv(a), _to_iv(b))
-
-
-def _nan_guarded(fn):
-    def rule(eqn, invals):
-        return [ivm.nan_to_entire(fn(*invals))]
-
-    return rule
+def _nan_guarded(rule):
+    return lambda eqn, invals: [ivm.nan_to_entire(r) for r in rule(eqn, invals)]
 
 
 _BINARY_BULK = {
-    "add": _on_intervals(ivm.add_bulk),
-    "add_any": _on_intervals(ivm.add_bulk),
-    "sub": _on_intervals(ivm.sub_bulk),
-    "mul": _bulk_product,
-    "div": _on_intervals(ivm.div_bulk),
+    "add": _binary(ivm.add_bulk),
+    "add_any": _binary(ivm.add_bulk),
+    "sub": _binary(ivm.sub_bulk),
+    "mul": _bulk_product_rule,
+    "div": _binary(ivm.div_bulk),
 }
 _UNARY_FAST = {"sin": lambda x: el.sincos(x, tight=False)[0], "cos": lambda x: el.sincos(x, tight=False)[1]}
 for _table, _wrap, _fast in (
@@ -699,8 +693,8 @@ for _table, _wrap, _fast in (
 ):
     for _name, _fn in _table.items():
         rules.definterval(_name, fast=_fast)(_wrap(_fn))
-for _name, _fn in _BINARY_BULK.items():
-    rules.definterval(_name, bulk=True)(_nan_guarded(_fn))
+for _name, _rule in _BINARY_BULK.items():
+    rules.definterval(_name, bulk=True)(_nan_guarded(_rule))
 rules.defpartners("sin", "cos", el.sincos)
 
 

@@ -64,7 +64,7 @@ from . import interval as ivm
 from .cache import CLASSIC_EMITTERS, SMALL_BATCH, at_top_level
 from .interval import Interval, as_interval, check_box_bounds, entire, hull, mid, subset
 from .lift import lift
-from .linalg import householder_q, inverse_product, matmul_bulk, matvec_bulk, verified_inverse, verified_inverse_parts
+from .linalg import householder_q, inverse_product, matmul_bulk, matvec_bulk, verified_inverse_parts
 from .loops import batched_fori_loop, batched_scan, batched_while_loop, read_row
 from .taylor import extend_parameters, taylor_coefficients
 
@@ -288,20 +288,10 @@ def _sorted_qr(M: jnp.ndarray, r_width: jnp.ndarray) -> jnp.ndarray:
 WRAPPINGS = {"qr": ("qr",), "parallelepiped": ("parallelepiped",), "hybrid": ("qr", "parallelepiped")}
 
 
-def _approximate_set_inverse(A: jnp.ndarray, kind: str):
-    """A QR wrapping's ``A`` is orthogonal: its transpose is the approximation to verify
-    (``None``: Gauss-Jordan's)."""
-    return A.T if kind == "qr" else None
-
-
-def set_inverse(A: jnp.ndarray, kind: str) -> Interval:
-    """Proved enclosure of ``A^{-1}`` for the matrix of a set wrapped by ``kind``."""
-    return verified_inverse(A, _approximate_set_inverse(A, kind))
-
-
 def set_inverse_parts(A: jnp.ndarray, kind: str):
-    """``(R, δ)``, ``|A^{-1} - R| <= δ``, for the matrix of a set wrapped by ``kind``."""
-    return verified_inverse_parts(A, _approximate_set_inverse(A, kind))
+    """``(R, δ)``, ``|A^{-1} - R| <= δ``, for the matrix of a set wrapped by ``kind``: a QR
+    wrapping's ``A`` is orthogonal, and its transpose is the approximation to verify."""
+    return verified_inverse_parts(A, A.T if kind == "qr" else None)
 
 
 def _rewrap(SA: Interval, r: Interval, vk: Interval, kind: str):
