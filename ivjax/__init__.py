@@ -1,13 +1,19 @@
 """ivjax: guaranteed (interval) state and parameter estimation on JAX."""
 
-# Process-wide setting, made once at import (documented in README, "Global state"):
-# float64 everywhere, intervals being pairs of float64 arrays. (XLA flags are left alone:
-# the deadlock that once needed XLA CPU's concurrency-optimised scheduler off came from
+# Process-wide settings, made once at import (documented in README, "Global state"):
+# float64 everywhere, intervals being pairs of float64 arrays; and, when no JAX backend has
+# started yet, XLA CPU's YNNPACK fusions off (their max/min drop NaN, which the proofs
+# assume propagates: ivjax/_src/cache.py), so that eager operations and a user's own jit
+# around ivjax calls get XLA's semantics too. ivjax's kernels pass that option themselves.
+# (The deadlock that once needed XLA CPU's concurrency-optimised scheduler off came from
 # LAPACK kernels waiting inside XLA's thread pool, and the kernels no longer call any;
 # see ivjax/_src/linalg.py.)
 import jax as _jax
 
+from ._src.cache import set_semantics_flag_before_jax_starts as _set_semantics_flag
+
 _jax.config.update("jax_enable_x64", True)
+_set_semantics_flag()
 
 # the layer modules (ivjax.interval, ivjax.lift, ivjax.sivia are made callable below)
 from . import elementary, errors, estimation, interval, lift, linalg, models, ode, paving, rules, sivia, taylor

@@ -56,8 +56,7 @@ ROT_T = np.linspace(0.0, 2.0, 9)
 def test_batched_core_equals_looped_single_box_calls():
     # the batch is large enough for XLA's default emitters, the single boxes get the
     # classic ones (ivjax.compiler_options): the boxes must agree bit for bit all the same
-    assert iv.compiler_options(1) == {"xla_cpu_use_fusion_emitters": False}
-    assert iv.compiler_options(SMALL_BATCH + 1) is None
+    assert iv.compiler_options(1) == {**iv.compiler_options(SMALL_BATCH + 1), "xla_cpu_use_fusion_emitters": False}
     rng = np.random.default_rng(3)
     c = np.concatenate([rng.uniform(-1, 1, (3, 2)), np.zeros((SMALL_BATCH, 2))])
     batch = Interval(c - 0.01, c + 0.01)

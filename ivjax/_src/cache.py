@@ -1,11 +1,15 @@
 """Compiling kernels: an opt-in persistent cache (JAX's compilation cache), and the XLA
-options chosen per kernel by its batch size."""
+options of every kernel: the one XLA's NaN semantics need (:data:`SEMANTICS`), a speed one
+(:data:`VECTORS`), and the emitters chosen by batch size."""
 
 from __future__ import annotations
 
+import functools
 import os
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
 DEFAULT_DIRECTORY = os.path.join("~", ".cache", "ivjax", "xla")
 
@@ -14,9 +18,47 @@ DEFAULT_DIRECTORY = os.path.join("~", ".cache", "ivjax", "xla")
 SMALL_BATCH = 128
 CLASSIC_EMITTERS = {"xla_cpu_use_fusion_emitters": False}
 
+#: The XLA option every ivjax kernel needs for XLA's operation semantics to hold. From
+#: jaxlib 0.10, XLA CPU hands each reduction, with the elementwise operations around it,
+#: to the YNNPACK library, whose ``max`` and ``min`` drop a NaN operand instead of
+#: returning NaN as XLA's ``maximum``/``minimum``/``reduce_max`` are specified to (jaxlib
+#: 0.10.2 on this project's machine: ``jnp.max(a, axis=1)`` of a ``(4096, 8, 5)`` array
+#: with one NaN returns a number; ``(64, 8, 5)`` still returns NaN). ivjax's proofs assume
+#: the specified semantics: a bound that is NaN means "no bound" and must stay NaN (hence
+#: become the whole line) through every product and sum of the bulk kernels, of the
+#: Lohner and doubleton steps and of the verified inverse. Turning YNNPACK's fusions off
+#: restores them; it cost 1-4 % of the batch integrator's throughput (measured).
+SEMANTICS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 
-def compiler_options(batch_per_device: int) -> dict | None:
-    """XLA options for a validated kernel run on ``batch_per_device`` boxes per device.
+#: A speed option: AVX-512 vectors where the CPU has them (XLA's default prefers 256-bit
+#: ones). The batch integrator ran 8-12 % faster with it (4096 boxes, doubleton, order 8,
+#: 1 and 2 host devices, both settings in one process) and bit-identical boxes: the same
+#: correctly rounded operations on wider vectors.
+VECTORS = {"xla_cpu_prefer_vector_width": 512}
+
+
+@functools.cache
+def _known(name: str, value) -> bool:
+    """Whether this XLA accepts the compile option (older and newer ones may not know it:
+    JAX then refuses the whole ``compiler_options``)."""
+    try:
+        jax.jit(lambda x: x + 1.0).lower(np.float64(1.0)).compile({name: value})
+    except Exception:  # noqa: BLE001 - any refusal means "not known"
+        return False
+    return True
+
+
+def _available(options: dict) -> dict:
+    return {k: v for k, v in options.items() if _known(k, v)}
+
+
+def compiler_options(batch_per_device: int | None = None) -> dict | None:
+    """XLA options for a validated kernel run on ``batch_per_device`` boxes per device
+    (``None``: a large or unknown batch).
+
+    Always :data:`SEMANTICS` (XLA's NaN semantics for ``max``/``min``, which ivjax's
+    proofs assume) and :data:`VECTORS` (speed), where this XLA knows them; checked once per
+    process by :func:`check_xla_semantics`, which raises if NaN is still dropped.
 
     XLA CPU's MLIR fusion emitters (its default) generate faster loops over long batches
     but take much longer to compile a validated integrator, whose program is large and
@@ -26,10 +68,64 @@ def compiler_options(batch_per_device: int) -> dict | None:
     7.2 s and ran 64 boxes 27 % faster (9,460 against 7,420 box-steps/s), but ran 512
     boxes 14 % and 4096 boxes 22 % slower; the test suite took 354 s instead of 443 s.
     So: the classic emitters up to :data:`SMALL_BATCH` boxes per device, XLA's default
-    above. Pass the result as ``jax.jit(..., compiler_options=...)``. The options change
-    how XLA generates code, not the arithmetic: every kernel rounds outward the same way.
+    above. Pass the result as ``jax.jit(..., compiler_options=...)`` (a nested ``jit``
+    cannot carry options: the outermost one's apply). The options change how XLA generates
+    code, not the arithmetic: every kernel rounds outward the same way.
     """
-    return CLASSIC_EMITTERS if batch_per_device <= SMALL_BATCH else None
+    options = {**_available(SEMANTICS), **_available(VECTORS)}
+    if batch_per_device is not None and batch_per_device <= SMALL_BATCH:
+        options.update(_available(CLASSIC_EMITTERS))
+    check_xla_semantics(tuple(sorted(options.items())))
+    return options or None
+
+
+@functools.cache
+def check_xla_semantics(options: tuple = ()) -> None:
+    """Raise :class:`ivjax.IvjaxError` if kernels compiled with ``options`` drop NaN in a
+    ``max`` reduction at a batch size where XLA CPU's YNNPACK fusions did (jaxlib 0.10.2).
+
+    Once per process and option set: one small compile. The remedy is in the message."""
+    from .errors import IvjaxError
+
+    a = np.zeros((4096, 8, 5))
+    a[0, 3, 2] = a[4095, 7, 4] = np.nan
+    b = np.ones_like(a)
+    kernel = jax.jit(lambda a, b: (jnp.max(a, axis=1), jnp.sum(jnp.minimum(a, b), axis=1)))
+    m, s = kernel.lower(a, b).compile(dict(options) or None)(a, b)
+    kept = [bool(np.isnan(np.asarray(r)[i, j])) for r in (m, s) for i, j in ((0, 2), (4095, 4))]
+    if not all(kept):
+        raise IvjaxError(
+            "this XLA drops NaN operands of max/min reductions (XLA CPU's YNNPACK fusions), so "
+            "ivjax's enclosures cannot be guaranteed; upgrade or downgrade jaxlib, or turn the "
+            "fusions off with XLA_FLAGS=--xla_cpu_experimental_ynn_fusion_type= (set before "
+            "JAX starts) if this jaxlib knows that flag"
+        )
+
+
+def set_semantics_flag_before_jax_starts() -> bool:
+    """Put :data:`SEMANTICS` into ``XLA_FLAGS`` when no JAX backend has started yet, so
+    that every program of the process (eager operations, a user's own ``jit`` around ivjax
+    calls, whose options are the outermost ``jit``'s) has XLA's NaN semantics too.
+
+    Only for jaxlib versions known to accept the flag (0.9 to 0.11: an unknown flag in
+    ``XLA_FLAGS`` aborts the process), and never over a setting of the user's. Returns
+    whether it set the flag. ivjax's own kernels pass the option themselves
+    (:func:`compiler_options`), whatever this did."""
+    from jax._src import xla_bridge
+
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_experimental_ynn_fusion_type" in flags or xla_bridge.backends_are_initialized():
+        return False
+    try:
+        import jaxlib
+
+        version = tuple(int(v) for v in jaxlib.__version__.split(".")[:2])
+    except (ImportError, ValueError):
+        return False
+    if not (0, 9) <= version < (0, 12):
+        return False
+    os.environ["XLA_FLAGS"] = (flags + " --xla_cpu_experimental_ynn_fusion_type=").strip()
+    return True
 
 
 def at_top_level() -> bool:

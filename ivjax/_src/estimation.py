@@ -71,7 +71,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .cache import CLASSIC_EMITTERS, SMALL_BATCH
+from .cache import SMALL_BATCH, compiler_options
 from .interval import (
     Interval,
     add_bulk,
@@ -322,7 +322,7 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
         B, R = PartitionSpec("b"), PartitionSpec()
         start = jax.shard_map(start, mesh=mesh, in_specs=(B, B, R, R, R, R), out_specs=B, check_vma=False)
         block = jax.shard_map(block, mesh=mesh, in_specs=(B, R, R, R, R, B, R, R, R, R), out_specs=B, check_vma=False)
-    options = CLASSIC_EMITTERS if small_batch else None
+    options = compiler_options(1 if small_batch else None)
     return jax.jit(start, compiler_options=options), jax.jit(block, compiler_options=options)
 
 

@@ -61,7 +61,7 @@ import numpy as np
 
 from . import elementary as el
 from . import interval as ivm
-from .cache import CLASSIC_EMITTERS, SMALL_BATCH, at_top_level
+from .cache import SMALL_BATCH, at_top_level, compiler_options
 from .interval import Interval, as_interval, check_box_bounds, entire, hull, mid, subset
 from .lift import lift
 from .linalg import householder_q, inverse_product, matmul_bulk, matvec_bulk, verified_inverse_parts
@@ -579,15 +579,17 @@ def integrate_boxes(
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled_core(f, config: IntegratorConfig, has_p: bool, uncertain_p: bool, has_u: bool, small_batch: bool):
-    """One jitted core per ``(f, config, argument kinds, small_batch)``; bounded, so it keeps
-    at most 32 right-hand sides alive. ``small_batch`` (a small batch, called outside any
-    JAX transformation) picks the fast-compiling XLA options (:func:`ivjax.compiler_options`)."""
+def _compiled_core(f, config: IntegratorConfig, has_p: bool, uncertain_p: bool, has_u: bool, batch: str):
+    """One jitted core per ``(f, config, argument kinds, batch)``; bounded, so it keeps at
+    most 32 right-hand sides alive. ``batch``: ``"small"`` or ``"large"`` (called outside
+    any JAX transformation: :func:`ivjax.compiler_options` for that batch) or ``"nested"``
+    (under a transformation, which refuses options: the outermost ``jit``'s apply)."""
 
     def run(x0, t, p, u):
         return integrate_boxes(f, x0, t, p=p if has_p else None, u=u if has_u else None, config=config)
 
-    return jax.jit(run, compiler_options=CLASSIC_EMITTERS if small_batch else None)
+    options = None if batch == "nested" else compiler_options(1 if batch == "small" else None)
+    return jax.jit(run, compiler_options=options)
 
 
 def integrate(
@@ -682,7 +684,7 @@ def integrate(
         p is not None,
         isinstance(p, Interval),
         u is not None,
-        xb.shape[0] <= SMALL_BATCH and at_top_level(),  # options are refused under an outer jit
+        ("small" if xb.shape[0] <= SMALL_BATCH else "large") if at_top_level() else "nested",
     )
     res = run(xb, t, pp if p is not None else 0.0, uu if u is not None else 0.0)
     if single:

@@ -46,6 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .cache import compiler_options
 from .errors import SiviaLimitError
 from .files import atomic_write
 from .interval import Interval, check_box_bounds, disjoint, intersect, subset
@@ -162,7 +163,7 @@ class _ChunkRunner:
         # jit of the user's own function object: JAX reuses the compiled kernel when the
         # same test is run again (benchmarks, repeated estimation sweeps); an already
         # jitted test (``sivia``'s cached kernels) is used as it is.
-        self.kernel = test if hasattr(test, "lower") else jax.jit(test)
+        self.kernel = test if hasattr(test, "lower") else jax.jit(test, compiler_options=compiler_options())
 
     def _size_for(self, n: int) -> int:
         # chunk sizes 256 * 4^k: few distinct shapes, so few compilations
@@ -599,11 +600,10 @@ def _inclusion_kernel(f: Callable, form: str):
     repeated ``sivia`` calls with the same ``f`` do not recompile (bounded: 32 entries)."""
     F = _batched_inclusion(f, form)
 
-    @jax.jit
     def kernel(boxes: Interval, ylo, yhi):
         return inclusion_test(F, Interval._raw(ylo, yhi))(boxes)
 
-    return kernel
+    return jax.jit(kernel, compiler_options=compiler_options())
 
 
 def _grid_counts(lo: np.ndarray, hi: np.ndarray, eps: float) -> np.ndarray:
@@ -685,7 +685,7 @@ def image_sp(
     else:
         l0, h0 = _validate_prior(X)
         xlo, xhi = l0[None], h0[None]
-    F = jax.jit(_batched_inclusion(f, form))
+    F = jax.jit(_batched_inclusion(f, form), compiler_options=compiler_options())
     whole = F(Interval._raw(jnp.asarray(xlo), jnp.asarray(xhi)))  # [f] on each box of X contains its images
     glo, ghi = np.min(np.asarray(whole.lo), 0), np.max(np.asarray(whole.hi), 0)
     with np.errstate(over="ignore"):  # an overflowing width is what the test looks for
