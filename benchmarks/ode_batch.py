@@ -98,13 +98,15 @@ def run_case(method: str, order: int, nb: int, steps: int = 50) -> dict:
         return jax.lax.fori_loop(0, steps, lambda i, zz: float_step(zz, 1.0 / steps), z)
 
     z0 = jax.device_put(jnp.asarray(np.concatenate([c, np.full((nb, 1), 0.1)], 1)), shard)
-    frun = jax.jit(jax.vmap(float_run))
-    jax.block_until_ready(frun(z0))
+    # the float step gets XLA's default options and the validated kernel's: the faster counts
     fw = []
-    for _ in range(3):
-        a = time.perf_counter()
+    for options in (None, iv.compiler_options(nb // len(devices))):
+        frun = jax.jit(jax.vmap(float_run), compiler_options=options)
         jax.block_until_ready(frun(z0))
-        fw.append(time.perf_counter() - a)
+        for _ in range(3):
+            a = time.perf_counter()
+            jax.block_until_ready(frun(z0))
+            fw.append(time.perf_counter() - a)
     validated = nb * steps / min(warm)
     plain = nb * steps / min(fw)
     return {
