@@ -13,7 +13,7 @@ import subprocess
 import sys
 
 import ivjax as iv
-from ivjax._src.cache import CLASSIC_EMITTERS, SEMANTICS, SMALL_BATCH, VECTORS
+from ivjax._src.cache import CLASSIC_EMITTERS, SEMANTICS, SMALL_BATCH, VECTORS, _known
 
 _BACKEND_FIRST = r"""
 import json, numpy as np, jax, jax.numpy as jnp
@@ -68,10 +68,10 @@ def _run(code: str, xla_flags: str | None = None) -> dict:
 
 def test_compiler_options_always_carry_the_semantics_option():
     known = iv.compiler_options(SMALL_BATCH + 1) or {}
-    # on this project's jaxlib (0.10) both options are known; on another, only known ones
+    # every option this XLA accepts is there (on this project's jaxlib 0.10, both)
     for options in (SEMANTICS, VECTORS):
         for k, v in options.items():
-            assert known.get(k, v) == v
+            assert (known.get(k) == v) == _known(k, v)
     assert iv.compiler_options(1) == {**known, **CLASSIC_EMITTERS}
     assert iv.compiler_options(None) == iv.compiler_options(SMALL_BATCH + 1)
 

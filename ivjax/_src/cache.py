@@ -31,9 +31,9 @@ CLASSIC_EMITTERS = {"xla_cpu_use_fusion_emitters": False}
 SEMANTICS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 
 #: A speed option: AVX-512 vectors where the CPU has them (XLA's default prefers 256-bit
-#: ones). The batch integrator ran 8-12 % faster with it (4096 boxes, doubleton, order 8,
-#: 1 and 2 host devices, both settings in one process) and bit-identical boxes: the same
-#: correctly rounded operations on wider vectors.
+#: ones). The batch integrator ran 6-14 % faster with it (4096 boxes, doubleton, order 8,
+#: 1 and 2 host devices, both settings in one process) and gave bit-identical boxes: the
+#: same correctly rounded operations on wider vectors.
 VECTORS = {"xla_cpu_prefer_vector_width": 512}
 
 
@@ -70,7 +70,8 @@ def compiler_options(batch_per_device: int | None = None) -> dict | None:
     So: the classic emitters up to :data:`SMALL_BATCH` boxes per device, XLA's default
     above. Pass the result as ``jax.jit(..., compiler_options=...)`` (a nested ``jit``
     cannot carry options: the outermost one's apply). The options change how XLA generates
-    code, not the arithmetic: every kernel rounds outward the same way.
+    code, not the rounding: every kernel rounds outward the same way (without YNNPACK a
+    reduction may add its terms in another order, which the error bounds allow for).
     """
     options = {**_available(SEMANTICS), **_available(VECTORS)}
     if batch_per_device is not None and batch_per_device <= SMALL_BATCH:
@@ -111,16 +112,16 @@ def set_semantics_flag_before_jax_starts() -> bool:
     ``XLA_FLAGS`` aborts the process), and never over a setting of the user's. Returns
     whether it set the flag. ivjax's own kernels pass the option themselves
     (:func:`compiler_options`), whatever this did."""
-    from jax._src import xla_bridge
-
     flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_cpu_experimental_ynn_fusion_type" in flags or xla_bridge.backends_are_initialized():
-        return False
     try:
         import jaxlib
+        from jax._src import xla_bridge
 
+        started = xla_bridge.backends_are_initialized()
         version = tuple(int(v) for v in jaxlib.__version__.split(".")[:2])
-    except (ImportError, ValueError):
+    except (ImportError, AttributeError, ValueError):  # a JAX whose internals differ: leave it
+        return False
+    if "xla_cpu_experimental_ynn_fusion_type" in flags or started:
         return False
     if not (0, 9) <= version < (0, 12):
         return False
