@@ -30,6 +30,7 @@ BENCHMARKS = [
     ("ode_batch", [], ["--quick", "--devices", "1"], None, 3600, 240),
     ("estimation", [], ["--quick"], "estimation.json", 2400, 120),
     ("flight_kernel", ["--repeat", "3"], None, "flight_kernel.json", 600, 0),  # a compile: not in --quick
+    ("xla_options", [], ["--boxes", "512", "--steps", "5", "--repeats", "2"], "xla_options_1dev.json", 600, 120),
 ]
 
 

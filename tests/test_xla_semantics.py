@@ -13,7 +13,14 @@ import subprocess
 import sys
 
 import ivjax as iv
-from ivjax._src.cache import CLASSIC_EMITTERS, SEMANTICS, SMALL_BATCH, VECTORS, _known
+from ivjax._src.cache import (
+    CLASSIC_EMITTERS,
+    SEMANTICS,
+    SMALL_BATCH,
+    VECTORS,
+    _known,
+    set_semantics_flag_before_jax_starts,
+)
 
 _BACKEND_FIRST = r"""
 import json, numpy as np, jax, jax.numpy as jnp
@@ -93,6 +100,25 @@ def test_importing_ivjax_first_gives_every_program_of_the_process_the_semantics(
     r = _run(_IVJAX_FIRST, "--xla_force_host_platform_device_count=2")
     assert r["eager_max_keeps_nan"] and r["devices"] == 2
     assert r["flags"].split() == ["--xla_force_host_platform_device_count=2", "--xla_cpu_experimental_ynn_fusion_type="]
-    # a setting of the user's own is left as it is
-    r = _run(_IVJAX_FIRST, "--xla_cpu_experimental_ynn_fusion_type=")
-    assert r["flags"] == "--xla_cpu_experimental_ynn_fusion_type=" and r["eager_max_keeps_nan"]
+
+
+def test_the_flag_is_never_set_over_the_users_nor_for_an_unknown_jaxlib_nor_once_jax_runs(monkeypatch):
+    import jaxlib
+    from jax._src import xla_bridge
+
+    monkeypatch.setattr(xla_bridge, "backends_are_initialized", lambda: False)
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_experimental_ynn_fusion_type=")
+    assert not set_semantics_flag_before_jax_starts()  # a setting of the user's own
+    assert os.environ["XLA_FLAGS"] == "--xla_cpu_experimental_ynn_fusion_type="
+    monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/tmp/x")
+    for version in ("0.8.3", "0.12.0", "1.0.0"):  # outside the versions known to take it
+        monkeypatch.setattr(jaxlib, "__version__", version)
+        assert not set_semantics_flag_before_jax_starts()
+        assert os.environ["XLA_FLAGS"] == "--xla_dump_to=/tmp/x"
+    monkeypatch.setattr(jaxlib, "__version__", "0.10.2")
+    assert set_semantics_flag_before_jax_starts()
+    assert os.environ["XLA_FLAGS"] == "--xla_dump_to=/tmp/x --xla_cpu_experimental_ynn_fusion_type="
+    monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/tmp/x")
+    monkeypatch.setattr(xla_bridge, "backends_are_initialized", lambda: True)  # too late
+    assert not set_semantics_flag_before_jax_starts()
+    assert os.environ["XLA_FLAGS"] == "--xla_dump_to=/tmp/x"
