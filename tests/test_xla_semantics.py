@@ -65,7 +65,7 @@ print(json.dumps({"flags": os.environ.get("XLA_FLAGS", ""), "devices": len(iv._j
 
 
 def _run(code: str, xla_flags: str | None = None) -> dict:
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "IVJAX_KEEP_XLA_FLAGS")}
     if xla_flags is not None:
         env["XLA_FLAGS"] = xla_flags
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
@@ -106,6 +106,7 @@ def test_the_flag_is_never_set_over_the_users_nor_for_an_unknown_jaxlib_nor_once
     import jaxlib
     from jax._src import xla_bridge
 
+    monkeypatch.delenv("IVJAX_KEEP_XLA_FLAGS", raising=False)
     monkeypatch.setattr(xla_bridge, "backends_are_initialized", lambda: False)
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_experimental_ynn_fusion_type=")
     assert not set_semantics_flag_before_jax_starts()  # a setting of the user's own
@@ -116,6 +117,10 @@ def test_the_flag_is_never_set_over_the_users_nor_for_an_unknown_jaxlib_nor_once
         assert not set_semantics_flag_before_jax_starts()
         assert os.environ["XLA_FLAGS"] == "--xla_dump_to=/tmp/x"
     monkeypatch.setattr(jaxlib, "__version__", "0.10.2")
+    monkeypatch.setenv("IVJAX_KEEP_XLA_FLAGS", "1")  # the opt-out
+    assert not set_semantics_flag_before_jax_starts()
+    assert os.environ["XLA_FLAGS"] == "--xla_dump_to=/tmp/x"
+    monkeypatch.delenv("IVJAX_KEEP_XLA_FLAGS")
     assert set_semantics_flag_before_jax_starts()
     assert os.environ["XLA_FLAGS"] == "--xla_dump_to=/tmp/x --xla_cpu_experimental_ynn_fusion_type="
     monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/tmp/x")

@@ -109,9 +109,12 @@ def set_semantics_flag_before_jax_starts() -> bool:
     calls, whose options are the outermost ``jit``'s) has XLA's NaN semantics too.
 
     Only for jaxlib versions known to accept the flag (0.9 to 0.11: an unknown flag in
-    ``XLA_FLAGS`` aborts the process), and never over a setting of the user's. Returns
-    whether it set the flag. ivjax's own kernels pass the option themselves
-    (:func:`compiler_options`), whatever this did."""
+    ``XLA_FLAGS`` aborts the process), never over a setting of the user's, and not with
+    ``IVJAX_KEEP_XLA_FLAGS=1`` (child processes inherit ``XLA_FLAGS``: one running an XLA
+    that does not know the flag would abort). Returns whether it set the flag. ivjax's own
+    kernels pass the option themselves (:func:`compiler_options`), whatever this did."""
+    if os.environ.get("IVJAX_KEEP_XLA_FLAGS", "") not in ("", "0"):
+        return False
     flags = os.environ.get("XLA_FLAGS", "")
     try:
         import jaxlib
