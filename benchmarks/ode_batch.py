@@ -38,19 +38,20 @@ def pendulum(x, p):
     return jnp.stack([x[1], -jnp.sin(x[0]) - p[0] * x[1], x[3], -x[2] + 0.1 * x[0]])
 
 
-def run_case(method: str, order: int, nb: int, steps: int = 50) -> dict:
+def sharded_batch(method: str, order: int, nb: int, steps: int):
+    """The batch model's integrator over the host devices and its ``nb`` start boxes
+    (centres uniform in ``[-0.5, 0.5]^4``, half-width 1e-3, sharded): ``(run, boxes, c)``,
+    ``run(lo, hi) -> (lo, hi, status, steps)`` not yet jitted."""
     import jax
     import jax.numpy as jnp
     import numpy as np
-    from jax.experimental import jet
 
     import ivjax as iv
 
     t = jnp.linspace(0.0, 1.0, steps + 1)
     p = iv.Interval(np.array([0.09]), np.array([0.11]))
     cfg = iv.IntegratorConfig(method=method, order=order)
-    devices = jax.devices()
-    mesh = jax.sharding.Mesh(np.array(devices), ("b",))
+    mesh = jax.sharding.Mesh(np.array(jax.devices()), ("b",))
     shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("b", None))
     c = np.random.default_rng(0).uniform(-0.5, 0.5, (nb, 4))
     boxes = iv.Interval._raw(jax.device_put(jnp.asarray(c - 1e-3), shard), jax.device_put(jnp.asarray(c + 1e-3), shard))
@@ -62,10 +63,21 @@ def run_case(method: str, order: int, nb: int, steps: int = 50) -> dict:
     # shard_map: each device integrates its own slice of the batch, no communication
     # (plain jit sharding replicated the QR custom calls and did not scale)
     spec = jax.sharding.PartitionSpec("b")
-    fn = jax.jit(
-        jax.shard_map(local, mesh=mesh, in_specs=(spec, spec), out_specs=(spec,) * 4, check_vma=False),
-        compiler_options=iv.compiler_options(nb // len(devices)),  # what integrate and the estimators use
-    )
+    return jax.shard_map(local, mesh=mesh, in_specs=(spec, spec), out_specs=(spec,) * 4, check_vma=False), boxes, c
+
+
+def run_case(method: str, order: int, nb: int, steps: int = 50) -> dict:
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    from jax.experimental import jet
+
+    import ivjax as iv
+
+    devices = jax.devices()
+    run, boxes, c = sharded_batch(method, order, nb, steps)
+    # what integrate and the estimators use
+    fn = jax.jit(run, compiler_options=iv.compiler_options(nb // len(devices)))
     t0 = time.perf_counter()
     lowered = fn.lower(boxes.lo, boxes.hi)
     t1 = time.perf_counter()
@@ -97,7 +109,7 @@ def run_case(method: str, order: int, nb: int, steps: int = 50) -> dict:
     def float_run(z):
         return jax.lax.fori_loop(0, steps, lambda i, zz: float_step(zz, 1.0 / steps), z)
 
-    z0 = jax.device_put(jnp.asarray(np.concatenate([c, np.full((nb, 1), 0.1)], 1)), shard)
+    z0 = jax.device_put(jnp.asarray(np.concatenate([c, np.full((nb, 1), 0.1)], 1)), boxes.lo.sharding)
     # the float step gets XLA's default options and the validated kernel's: the faster counts
     fw = []
     for options in (None, iv.compiler_options(nb // len(devices))):

@@ -32,7 +32,6 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 def measure(boxes: int, steps: int, repeats: int) -> dict:
     import jax
-    import jax.numpy as jnp
     import numpy as np
 
     # the backend starts before ivjax is imported, so that ivjax does not put its option
@@ -42,22 +41,10 @@ def measure(boxes: int, steps: int, repeats: int) -> dict:
     from ivjax._src.cache import SEMANTICS, VECTORS, check_xla_semantics
 
     sys.path.insert(0, HERE)
-    from ode_batch import pendulum
+    from ode_batch import sharded_batch
 
-    t = jnp.linspace(0.0, 1.0, steps + 1)
-    p = iv.Interval(np.array([0.09]), np.array([0.11]))
-    cfg = iv.IntegratorConfig(method="doubleton", order=8)
-    mesh = jax.sharding.Mesh(np.array(jax.devices()), ("b",))
-    shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("b", None))
-    c = np.random.default_rng(0).uniform(-0.5, 0.5, (boxes, 4))
-    lo, hi = jax.device_put(jnp.asarray(c - 1e-3), shard), jax.device_put(jnp.asarray(c + 1e-3), shard)
-
-    def local(lo, hi):
-        r = iv.integrate_boxes(pendulum, iv.Interval._raw(lo, hi), t, p=p, config=cfg)
-        return r.boxes.lo, r.boxes.hi
-
-    spec = jax.sharding.PartitionSpec("b")
-    run = jax.shard_map(local, mesh=mesh, in_specs=(spec, spec), out_specs=(spec, spec), check_vma=False)
+    run, start, _ = sharded_batch("doubleton", 8, boxes, steps)
+    lo, hi = start.lo, start.hi
     lowered = jax.jit(run).lower(lo, hi)
     sets = {"xla_defaults": {}, "semantics": dict(SEMANTICS), "semantics_and_vectors": {**SEMANTICS, **VECTORS}}
     rows, compiled, previous = {}, {}, None

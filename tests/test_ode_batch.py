@@ -400,6 +400,13 @@ def test_image_sp_checks_eps_and_form_and_intersects_for_both():
     np.testing.assert_array_equal(np.asarray(both.lo), np.asarray(expect.lo))
     np.testing.assert_array_equal(np.asarray(both.hi), np.asarray(expect.hi))
     pav = iv.image_sp(pair, X, 0.1, form="both").paving
+    # a second call with the same f reuses the compiled enclosure
+    from ivjax._src.sivia import _image_kernel
+
+    compiled = _image_kernel(pair, "both")._cache_size()
+    again = iv.image_sp(pair, X, 0.1, form="both").paving
+    assert _image_kernel(pair, "both")._cache_size() == compiled
+    np.testing.assert_array_equal(again.boundary_lo, pav.boundary_lo)
     pts = np.random.default_rng(3).uniform(0, 1, (2000, 2))
     img = np.stack([pts[:, 0] + pts[:, 1], pts[:, 0] * pts[:, 1]], 1)
     lo_all = np.concatenate([pav.inner_lo, pav.boundary_lo])

@@ -12,6 +12,10 @@ import os
 import subprocess
 import sys
 
+import jax
+import jax.numpy as jnp
+import numpy as np
+
 import ivjax as iv
 from ivjax._src.cache import (
     CLASSIC_EMITTERS,
@@ -127,3 +131,47 @@ def test_the_flag_is_never_set_over_the_users_nor_for_an_unknown_jaxlib_nor_once
     monkeypatch.setattr(xla_bridge, "backends_are_initialized", lambda: True)  # too late
     assert not set_semantics_flag_before_jax_starts()
     assert os.environ["XLA_FLAGS"] == "--xla_dump_to=/tmp/x"
+
+
+def _kinked(x):
+    """One state (n = 1): a jump (``where``), kinks (``abs``), steps (``floor``, ``sign``), a
+    product that overflows for ``x > 0.5`` and a ``0 * x`` that is ``0 * inf`` on an
+    unbounded box, all through reductions (``sum``, ``max``) over an axis of length 3."""
+    terms = jnp.stack(
+        [jnp.where(x[0] > 0.5, x[0] * 1e308 * 4.0, jnp.abs(x[0] - 1.0)), jnp.floor(x[0]) * jnp.sign(x[0]), 0.0 * x[0]]
+    )
+    return jnp.stack([jnp.sum(terms), jnp.max(terms)])
+
+
+def _kinked_points(p):
+    with np.errstate(over="ignore", invalid="ignore"):
+        terms = np.stack([np.where(p > 0.5, p * 1e308 * 4.0, np.abs(p - 1.0)), np.floor(p) * np.sign(p), 0.0 * p])
+    return np.stack([terms.sum(0), terms.max(0)], -1)
+
+
+def test_large_batch_kernels_enclose_a_kinked_overflowing_one_state_function_under_jit():
+    # 4096 traced boxes in one kernel compiled with ivjax's options (the batch at which
+    # XLA's YNNPACK fusions dropped NaN; the NaN checks themselves are the tests above: this
+    # one checks the enclosures there); boxes straddle the jump, the kinks and the steps
+    rng = np.random.default_rng(7)
+    c = rng.uniform(-2.0, 2.0, 4096)
+    c[:8] = [0.5, 0.0, 1.0, -1.0, 0.49, 0.51, 2.0, -2.0]
+    w = rng.uniform(0.0, 0.05, 4096)
+    lo, hi = (c - w)[:, None], (c + w)[:, None]
+    lo[-1], hi[-1] = 0.0, np.inf  # an unbounded box: 0 * inf inside
+    for kw in ({}, {"bulk": True}):
+        F = iv.lift(_kinked, **kw)
+        run = jax.jit(
+            jax.vmap(lambda a, b: (lambda r: (r.lo, r.hi))(F(iv.Interval._raw(a, b)))),
+            compiler_options=iv.compiler_options(),
+        )
+        rlo, rhi = map(np.asarray, run(jnp.asarray(lo), jnp.asarray(hi)))
+        assert not np.isnan(rlo).any() and not np.isnan(rhi).any(), kw
+        assert np.all(rlo <= rhi), kw
+        # every box contains f at its ends and midpoint (the float value, whose rounding
+        # is far inside an ulp-widened enclosure: a tolerance of 1e-12 relative)
+        for p in (lo[:-1, 0], hi[:-1, 0], c[:-1]):
+            v = _kinked_points(p)
+            tol = 1e-12 * np.where(np.isfinite(v), np.abs(v), 0.0)
+            assert np.all(rlo[:-1] <= v + tol) and np.all(v - tol <= rhi[:-1]), kw
+        assert rlo[-1, 0] <= 0.0 and rhi[-1, 0] == np.inf, kw  # [0, inf]: the sum is unbounded above

@@ -124,11 +124,9 @@ def set_semantics_flag_before_jax_starts() -> bool:
         version = tuple(int(v) for v in jaxlib.__version__.split(".")[:2])
     except (ImportError, AttributeError, ValueError):  # a JAX whose internals differ: leave it
         return False
-    if "xla_cpu_experimental_ynn_fusion_type" in flags or started:
+    if any(name in flags for name in SEMANTICS) or started or not (0, 9) <= version < (0, 12):
         return False
-    if not (0, 9) <= version < (0, 12):
-        return False
-    os.environ["XLA_FLAGS"] = (flags + " --xla_cpu_experimental_ynn_fusion_type=").strip()
+    os.environ["XLA_FLAGS"] = " ".join([flags, *(f"--{k}={v}" for k, v in SEMANTICS.items())]).strip()
     return True
 
 

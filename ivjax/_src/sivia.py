@@ -606,6 +606,13 @@ def _inclusion_kernel(f: Callable, form: str):
     return jax.jit(kernel, compiler_options=compiler_options())
 
 
+@functools.lru_cache(maxsize=32)
+def _image_kernel(f: Callable, form: str):
+    """One compiled enclosure of ``f`` per ``(f, form)`` for :func:`image_sp`: a second
+    call with the same ``f`` does not recompile (bounded: 32 entries)."""
+    return jax.jit(_batched_inclusion(f, form), compiler_options=compiler_options())
+
+
 def _grid_counts(lo: np.ndarray, hi: np.ndarray, eps: float) -> np.ndarray:
     """Cells per side, ``2^k >= width / eps``: the finest level of the bisection paving."""
     w = hi - lo
@@ -685,7 +692,7 @@ def image_sp(
     else:
         l0, h0 = _validate_prior(X)
         xlo, xhi = l0[None], h0[None]
-    F = jax.jit(_batched_inclusion(f, form), compiler_options=compiler_options())
+    F = _image_kernel(f, form)
     whole = F(Interval._raw(jnp.asarray(xlo), jnp.asarray(xhi)))  # [f] on each box of X contains its images
     glo, ghi = np.min(np.asarray(whole.lo), 0), np.max(np.asarray(whole.hi), 0)
     with np.errstate(over="ignore"):  # an overflowing width is what the test looks for
