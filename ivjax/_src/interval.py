@@ -947,14 +947,25 @@ def interval_sum_bulk(x: Interval, axes) -> Interval:
     """:func:`interval_sum` for finite, non-empty operands (the bulk kernels' contract):
     one magnitude sum ``Σ max(|lo_i|, |hi_i|)`` bounds the rounding error of both ends
     (it is at least ``Σ|lo_i|`` and ``Σ|hi_i|``), and there are no empties to look for:
-    three reductions instead of five."""
+    three sums instead of five.
+
+    The three sums are one variadic reduction. As three reductions, XLA fuses the
+    operand's producers (the interval products of a Cauchy sum) into each of them and
+    computes them three times; the validated integrator ran 20-35 % faster with one
+    (4096 boxes, two devices, with the unrolled Taylor orders; measured in one process).
+    The error bound holds for any order of addition, whatever order XLA picks."""
     axes, n = _sum_axes(x, axes)
     if n <= 1:
         return interval_sum(x, axes)
     lo, hi = _operands(x.lo, x.hi)
-    slo, shi = lax.reduce_sum(lo, axes), lax.reduce_sum(hi, axes)
-    d = _sum_error_bound(lax.reduce_sum(lax.max(lax.abs(lo), lax.abs(hi)), axes), n)
+    zero = np.zeros((), lo.dtype)
+    slo, shi, mag = lax.reduce((lo, hi, lax.max(lax.abs(lo), lax.abs(hi))), (zero,) * 3, _add_triples, axes)
+    d = _sum_error_bound(mag, n)
     return Interval._raw(down(slo - d), up(shi + d))
+
+
+def _add_triples(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
 
 
 def _sum_error_bound(mag, n: int):

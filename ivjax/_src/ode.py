@@ -53,7 +53,7 @@ from __future__ import annotations
 import functools
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import jax
 import jax.numpy as jnp
@@ -117,6 +117,17 @@ class IntegratorConfig:
             at most ``accuracy_halvings`` times per output interval (``inf``: never).
         accuracy_halvings: the most halvings the step control may make (the
             shortest step it asks for is ``dt / 2**accuracy_halvings``).
+        unroll: unroll the Taylor interpreter's orders (each order's Cauchy sums
+            over the coefficients it reads: about half the arithmetic at order 8, a
+            program about ``order`` times larger). ``None`` (default): unrolled for
+            batches of more than 128 boxes per device (as for the XLA options of
+            :func:`ivjax.compiler_options`), where the
+            run time is worth a longer compile (batch model of
+            ``benchmarks/ode_batch.py``, 4096 boxes, order 8, two devices: 20-35 %
+            more box-steps/s, 15 s to compile instead of 5 s); the loop below that
+            (single boxes, the estimators' 64-box chunks), where the compile is most
+            of a call. The enclosures differ by the rounding of sums with fewer zero
+            terms (the unrolled ones are no wider).
     """
 
     order: int = 8
@@ -127,6 +138,7 @@ class IntegratorConfig:
     iterations: int = 8
     remainder_tol: float = 1e-3
     accuracy_halvings: int = 3
+    unroll: bool | None = None
 
     def __post_init__(self):
         def check(ok, msg):
@@ -156,6 +168,11 @@ class IntegratorConfig:
                 isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1,
                 f"{name} must be an integer >= 1, got {v!r}",
             )
+        check(
+            self.unroll is None or isinstance(self.unroll, (bool, np.bool_)),
+            f"unroll must be True, False or None (by batch size), got {self.unroll!r}",
+        )
+        object.__setattr__(self, "unroll", None if self.unroll is None else bool(self.unroll))
         object.__setattr__(self, "order", int(self.order))
         object.__setattr__(self, "min_step", float(self.min_step))
         object.__setattr__(self, "max_substeps", int(self.max_substeps))
@@ -204,22 +221,32 @@ def a_priori_enclosure(
 
 
 def high_order_enclosure(
-    f: Callable, x: Interval, h, order: int, args, *, iterations: int = 8, rel: float = 0.1, abs_: float = 1e-9
+    f: Callable,
+    x: Interval,
+    h,
+    order: int,
+    args,
+    *,
+    iterations: int = 8,
+    rel: float = 0.1,
+    abs_: float = 1e-9,
+    unroll: bool = False,
 ):
     """The high-order a priori test (DESIGN §5):
     ``[x_j] + Σ_{1<=i<k} [0,h]^i x[i]([x_j]) + [0,h]^k x[k]([x~]) ⊆ [x~]``.
 
     It proves an enclosure for much longer steps than the first-order test
     (the unknown enters only through the ``k``-th coefficient). Returns
-    ``(enclosure, ok)`` like :func:`a_priori_enclosure`.
+    ``(enclosure, ok)`` like :func:`a_priori_enclosure`. ``unroll``: as for
+    :func:`ivjax.taylor.taylor_coefficients`.
     """
     t = _zero_to(h)
-    c = taylor_coefficients(f, x, order - 1, *args)
+    c = taylor_coefficients(f, x, order - 1, *args, unroll=unroll)
     poly = _poly_in_h(c, t, order - 1)  # Σ_{i<k} [0,h]^i x[i]([x_j]), includes [x_j]
     tk = el.pown(t, order)
 
     def op(b):
-        return ivm.add_fast(poly, ivm.mul_fast(tk, taylor_coefficients(f, b, order, *args)[order]))
+        return ivm.add_fast(poly, ivm.mul_fast(tk, taylor_coefficients(f, b, order, *args, unroll=unroll)[order]))
 
     return a_priori_enclosure(op, x, h, iterations=iterations, rel=rel, abs_=abs_, operator=True)
 
@@ -245,36 +272,38 @@ def _poly_in_h(coeffs: Interval, h, upto: int) -> Interval:
     return batched_fori_loop(0, upto, body, acc0, like=coeffs.lo)
 
 
-def _coefficients_pair(f, a: Interval, b: Interval, order: int, args):
+def _coefficients_pair(f, a: Interval, b: Interval, order: int, args, unroll: bool = False):
     """Taylor coefficients ``0..order`` over two boxes in one (vmapped) interpreter run:
     one program instead of two, which matters for compile time."""
     both = Interval._raw(jnp.stack([a.lo, b.lo]), jnp.stack([a.hi, b.hi]))
-    c = jax.vmap(lambda z: taylor_coefficients(f, z, order, *args))(both)
+    c = jax.vmap(lambda z: taylor_coefficients(f, z, order, *args, unroll=unroll))(both)
     return c[0], c[1]
 
 
-def taylor_step_parts(f: Callable, x: Interval, enc: Interval, h, order: int, args, center=None):
+def taylor_step_parts(f: Callable, x: Interval, enc: Interval, h, order: int, args, center=None, unroll: bool = False):
     """``([v], [S], x̂, [rem])`` of one step (see module doc; ``[rem] = h^k x[k]([x~])``
-    is the Lagrange remainder); ``center`` (default ``mid([x])``) must lie in ``[x]``."""
+    is the Lagrange remainder); ``center`` (default ``mid([x])``) must lie in ``[x]``.
+    ``unroll`` (every step function): the Taylor interpreter's orders unrolled
+    (:func:`ivjax.taylor.taylor_coefficients`; :class:`IntegratorConfig` says when)."""
     xh = mid(x) if center is None else center
-    pt, re = _coefficients_pair(f, Interval._raw(xh, xh), enc, order, args)
+    pt, re = _coefficients_pair(f, Interval._raw(xh, xh), enc, order, args, unroll)
     rem = ivm.mul_fast(el.pown(as_interval(h), order), re[order])
     v = ivm.add_fast(_poly_in_h(pt, h, order - 1), rem)
-    _, J = taylor_coefficients(f, x, order - 1, *args, jacobians=True)
+    _, J = taylor_coefficients(f, x, order - 1, *args, jacobians=True, unroll=unroll)
     return v, _poly_in_h(J, h, order - 1), xh, rem
 
 
-def box_step(f, x: Interval, enc: Interval, h, order: int, args):
+def box_step(f, x: Interval, enc: Interval, h, order: int, args, unroll: bool = False):
     """Naive step on boxes: Taylor polynomial over ``[x_j]`` plus remainder (wraps).
     Returns ``(box, remainder)``."""
-    c, re = _coefficients_pair(f, x, enc, order, args)
+    c, re = _coefficients_pair(f, x, enc, order, args, unroll)
     rem = ivm.mul_fast(el.pown(as_interval(h), order), re[order])
     return ivm.add_fast(_poly_in_h(c, h, order - 1), rem), rem
 
 
-def mean_value_step(f, x: Interval, enc: Interval, h, order: int, args):
+def mean_value_step(f, x: Interval, enc: Interval, h, order: int, args, unroll: bool = False):
     """Direct method (Alg. III.2): ``[v] + [S]([x_j] - x̂)``. Returns ``(box, remainder)``."""
-    v, S, xh, rem = taylor_step_parts(f, x, enc, h, order, args)
+    v, S, xh, rem = taylor_step_parts(f, x, enc, h, order, args, unroll=unroll)
     return ivm.add_fast(v, matvec_bulk(S, ivm.sub_fast(x, xh))), rem
 
 
@@ -306,7 +335,7 @@ def _rewrap(SA: Interval, r: Interval, vk: Interval, kind: str):
     return xh_new, A_new, r_new
 
 
-def lohner_step(f, state, enc: Interval, h, order: int, args, wrapping: str = "qr"):
+def lohner_step(f, state, enc: Interval, h, order: int, args, wrapping: str = "qr", unroll: bool = False):
     """Extended mean-value step (Alg. III.3).
 
     ``state = (reps, [x])`` where ``reps`` is a tuple of Lohner sets
@@ -318,7 +347,7 @@ def lohner_step(f, state, enc: Interval, h, order: int, args, wrapping: str = "q
     Returns ``(new state, remainder)``.
     """
     reps, x = state
-    v, S, c, rem = taylor_step_parts(f, x, enc, h, order, args)
+    v, S, c, rem = taylor_step_parts(f, x, enc, h, order, args, unroll=unroll)
     new_reps, box = [], None
     for (xh, A, r), kind in zip(reps, WRAPPINGS[wrapping]):
         vk = ivm.add_fast(v, matvec_bulk(S, ivm.sub_fast(xh, c)))
@@ -332,7 +361,7 @@ def lohner_step(f, state, enc: Interval, h, order: int, args, wrapping: str = "q
     return (tuple(new_reps), box), rem
 
 
-def doubleton_step(f, state, enc: Interval, h, order: int, args):
+def doubleton_step(f, state, enc: Interval, h, order: int, args, unroll: bool = False):
     """One step of the doubleton set ``x̂ + C [r0] + B [r]`` (module doc, item 5).
 
     ``state = ((x̂, C, [r0], B, [r]), [x])``. With ``[v], [S]`` at ``c = mid([x])``:
@@ -342,7 +371,7 @@ def doubleton_step(f, state, enc: Interval, h, order: int, args):
     Returns ``(new state, remainder)``.
     """
     (xh, C, r0, Bm, r), x = state
-    v, S, c, rem = taylor_step_parts(f, x, enc, h, order, args)
+    v, S, c, rem = taylor_step_parts(f, x, enc, h, order, args, unroll=unroll)
     SC = matmul_bulk(S, C)
     C_new = mid(SC)
     q = ivm.add_fast(
@@ -419,18 +448,19 @@ def _advance(rhs, F, state, h, args, cfg: IntegratorConfig):
     where it is not, a shorter step gives a tighter enclosure (the remainder
     shrinks like ``h^k``, the rest like ``h``)."""
     x = state[1]
+    unroll = bool(cfg.unroll)  # None (not resolved for a batch: a direct caller) is the loop
     if cfg.enclosure == "taylor":
-        enc, ok = high_order_enclosure(rhs, x, h, cfg.order, args, iterations=cfg.iterations)
+        enc, ok = high_order_enclosure(rhs, x, h, cfg.order, args, iterations=cfg.iterations, unroll=unroll)
     else:
         enc, ok = a_priori_enclosure(lambda b: F(b, *args), x, h, iterations=cfg.iterations)
     if cfg.method in ("box", "mean_value"):
         step = box_step if cfg.method == "box" else mean_value_step
-        box, rem = step(rhs, x, enc, h, cfg.order, args)
+        box, rem = step(rhs, x, enc, h, cfg.order, args, unroll=unroll)
         new = (state[0], box)
     elif cfg.method == "doubleton":
-        new, rem = doubleton_step(rhs, state, enc, h, cfg.order, args)
+        new, rem = doubleton_step(rhs, state, enc, h, cfg.order, args, unroll=unroll)
     else:
-        new, rem = lohner_step(rhs, state, enc, h, cfg.order, args, wrapping=cfg.method)
+        new, rem = lohner_step(rhs, state, enc, h, cfg.order, args, wrapping=cfg.method, unroll=unroll)
     w_new = new[1].hi - new[1].lo
     accurate = jnp.all((rem.hi - rem.lo) <= cfg.remainder_tol * w_new)
     # the bulk kernels are rigorous for finite operands only: a non-finite bound anywhere
@@ -550,6 +580,7 @@ def integrate_boxes(
     """
     x0 = as_interval(x0)
     B, n = x0.shape
+    config = resolved_for_batch(config, B)
     t = jnp.asarray(t, jnp.float64)
     uncertain_p = isinstance(p, Interval)
     consts = ()
@@ -576,6 +607,14 @@ def integrate_boxes(
     if uncertain_p:  # report the states; the parameter components are constant
         boxes, tubes = boxes[..., :n], tubes[..., :n]
     return ODEResult(t, boxes, tubes, status, fail_t, steps)
+
+
+def resolved_for_batch(config: IntegratorConfig, boxes_per_device: int) -> IntegratorConfig:
+    """``config`` with ``unroll=None`` decided for a batch of ``boxes_per_device`` boxes
+    (static: under ``shard_map`` the batch a device sees)."""
+    if config.unroll is not None:
+        return config
+    return replace(config, unroll=boxes_per_device > SMALL_BATCH)
 
 
 @functools.lru_cache(maxsize=32)

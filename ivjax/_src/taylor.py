@@ -26,7 +26,11 @@ integer_pow            chained Cauchy products (``1/·`` for negative powers)
 
 The orders run in a ``lax.fori_loop`` (coefficient ``i`` is a traced
 index, sums are masked over a fixed length ``k+1``), so the compiled program
-has the size of ``f``'s jaxpr whatever ``k`` is. Sub-expressions that do not
+has the size of ``f``'s jaxpr whatever ``k`` is. With ``unroll=True`` they run
+in a Python loop instead, order ``i`` on series cut to the ``i + 2`` rows it reads
+and writes: the Cauchy sums then have ``i + 1`` terms instead of ``k + 1`` (about
+half the work at ``k = 8``) and static windows, in a program about ``k`` times
+larger (a slower compile; see :class:`ivjax.IntegratorConfig`'s ``unroll``). Sub-expressions that do not
 depend on the state (parameters, constants) are folded once, with
 :mod:`ivjax.lift`'s interval rules, before the loop.
 
@@ -51,6 +55,7 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 from jax.extend.core import Literal
 
@@ -563,6 +568,14 @@ def _order_zero(i, u0, value, tangent_factor):
         z = _zero_like(_val(u0))
         return z if not isinstance(u0, Dual) else Dual(z, _zero_like(u0.d))
 
+    return _at_order_zero(i, at_zero, elsewhere)
+
+
+def _at_order_zero(i, at_zero, elsewhere):
+    """``at_zero()`` at order 0, else ``elsewhere()``: a branch under the traced loop
+    index, the one branch itself for an unrolled (static) order."""
+    if isinstance(i, (int, np.integer)):
+        return at_zero() if i == 0 else elsewhere()
     return lax.cond(i == 0, at_zero, elsewhere)
 
 
@@ -609,7 +622,7 @@ def _sincos_series(ctx, eqn, ins, outs, i):
         z = z if not isinstance(u0, Dual) else Dual(z, _zero_like(u0.d))
         return z, z
 
-    z0 = lax.cond(i == 0, at_zero, elsewhere)
+    z0 = _at_order_zero(i, at_zero, elsewhere)
     ii = _index_over_i(i)
     # c_i reads s_{<i} from the series s_i has been written to, so that every read of a
     # carried series comes before its row update in the data flow (else XLA copies it)
@@ -816,7 +829,7 @@ class ConstantStates:
         return jnp.concatenate([self.f(z[:n], z[n:], *params), jnp.zeros_like(z[n:])])
 
 
-def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians: bool = False):
+def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians: bool = False, unroll: bool = False):
     """Enclosures of the normalised Taylor coefficients ``x[0..order]`` of ``x' = f(x, *params)``.
 
     Args:
@@ -829,6 +842,10 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians
         *params: parameters, arrays (exact) or :class:`Interval` s.
         jacobians: also return ``∂x[i]/∂x(0)`` over the box, propagated as
             ``n`` forward-mode tangents through the same series recurrences.
+        unroll: run the orders in a Python loop, each on the rows it needs
+            (module doc): about half the arithmetic at order 8 and a program about
+            ``order`` times larger. The same enclosures up to the rounding of sums
+            with fewer zero terms.
 
     Returns:
         :class:`Interval` of shape ``(order + 1, n)``: row ``i`` encloses
@@ -876,13 +893,30 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians
         cur["x"] = _set(cur["x"], i + 1, x_next)
         return cur, x_next
 
-    series, _ = batched_fori_loop(0, order, body, (series, xs), like=x.lo)
+    if unroll:
+        # order i reads rows 0..i and writes row i + 1; the rows after it are still zero
+        x_i = xs
+        for i in range(order):
+            series, x_i = body(np.int32(i), ({k: _resized(v, i + 2) for k, v in series.items()}, x_i))
+    else:
+        series, _ = batched_fori_loop(0, order, body, (series, xs), like=x.lo)
     xs = series["x"]
     if m:  # the constant states' series: (q, 0, ...), tangents (e_q, 0, ...)
         qs = _zero_series(prog, {"q": None}, {}, {}, order + 1, n, jacobians)["q"]
         join = lambda a, b: Interval._raw(jnp.concatenate([a.lo, b.lo], 1), jnp.concatenate([a.hi, b.hi], 1))  # noqa: E731
         xs = _map(join, xs, _set(qs, 0, q))
     return (xs.v, xs.d) if jacobians else xs
+
+
+def _resized(S, rows: int):
+    """The series ``S`` cut or padded with zero rows to ``rows`` coefficients."""
+
+    def fit(a):
+        if a.shape[0] >= rows:
+            return a[:rows]
+        return jnp.concatenate([a, jnp.zeros((rows - a.shape[0],) + a.shape[1:], a.dtype)])
+
+    return _map(lambda x: Interval._raw(fit(x.lo), fit(x.hi)), S)
 
 
 def _zero_series(prog, keys, specs, hidden_keys, K1: int, n: int, jacobians: bool) -> dict:
