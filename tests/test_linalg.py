@@ -110,9 +110,11 @@ def test_bulk_sum_encloses_the_exact_sum_and_is_as_tight_as_the_general_one_to_i
         exact_lo, exact_hi = sum(Fraction(float(v)) for v in lo), sum(Fraction(float(v)) for v in hi)
         s, g = interval_sum_bulk(Interval(lo, hi), (0,)), interval_sum(Interval(lo, hi), (0,))
         assert Fraction(float(s.lo)) <= exact_lo and exact_hi <= Fraction(float(s.hi))
-        # its one magnitude sum bounds both ends: at most the larger of the two error bounds
+        # its one magnitude sum bounds both ends: within the larger of the two error bounds
+        # of the general sum's ends (its one variadic reduction may add in another order,
+        # so an end can also come out a little inside the general one's)
         err = 2 * 310 * 2.0**-53 * float(np.sum(np.maximum(np.abs(lo), np.abs(hi)))) + 1e-300
-        assert float(g.lo) - err <= float(s.lo) <= float(g.lo) and float(g.hi) <= float(s.hi) <= float(g.hi) + err
+        assert abs(float(s.lo) - float(g.lo)) <= err and abs(float(s.hi) - float(g.hi)) <= err
     # one term, and a batch axis under jit
     one = interval_sum_bulk(Interval(np.array([[0.5]]), np.array([[0.75]])), (1,))
     assert float(one.lo[0]) == 0.5 and float(one.hi[0]) == 0.75
