@@ -951,8 +951,9 @@ def interval_sum_bulk(x: Interval, axes) -> Interval:
 
     The three sums are one variadic reduction. As three reductions, XLA fuses the
     operand's producers (the interval products of a Cauchy sum) into each of them and
-    computes them three times; the validated integrator ran 20-35 % faster with one
-    (4096 boxes, two devices, with the unrolled Taylor orders; measured in one process).
+    computes them three times. With the unrolled Taylor orders the validated integrator
+    ran 40 % faster with one (97,823 against 69,720 box-steps/s, batch model, 4096
+    boxes, two devices, one process); with the order loop, the same within noise.
     The error bound holds for any order of addition, whatever order XLA picks."""
     axes, n = _sum_axes(x, axes)
     if n <= 1:
