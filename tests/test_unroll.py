@@ -22,7 +22,7 @@ from ivjax._src.ode import resolved_for_batch
 from ivjax.ode import OK
 from ivjax.taylor import ConstantStates, taylor_coefficients
 
-ORDER = 5  # the unrolled program grows with the order; the logic does not
+ORDER = 4  # the unrolled program grows with the order; the logic does not
 
 
 def every_series_rule(x):
@@ -125,7 +125,7 @@ def test_unrolled_integrator_gives_the_looped_boxes_and_contains_the_flow():
     t = np.linspace(0.0, 1.0, 6)
     res = {}
     for unroll in (False, True):
-        cfg = iv.IntegratorConfig(order=4, unroll=unroll)
+        cfg = iv.IntegratorConfig(order=3, unroll=unroll)
         res[unroll] = jax.jit(
             lambda lo, hi, cfg=cfg: iv.integrate_boxes(van_der_pol, Interval._raw(lo, hi), t, config=cfg)
         )(x0.lo, x0.hi)
