@@ -943,25 +943,32 @@ def interval_sum(x: Interval, axes) -> Interval:
     return Interval._raw(jnp.where(empty, INF, lo), jnp.where(empty, -INF, hi))
 
 
-def interval_sum_bulk(x: Interval, axes) -> Interval:
+def interval_sum_bulk(x: Interval, axes, one_reduction: bool = False) -> Interval:
     """:func:`interval_sum` for finite, non-empty operands (the bulk kernels' contract):
     one magnitude sum ``Σ max(|lo_i|, |hi_i|)`` bounds the rounding error of both ends
     (it is at least ``Σ|lo_i|`` and ``Σ|hi_i|``), and there are no empties to look for:
     three sums instead of five.
 
-    The three sums are one variadic reduction. As three reductions, XLA fuses the
-    operand's producers (the interval products of a Cauchy sum) into each of them and
-    computes them three times. With the unrolled Taylor orders the validated integrator
-    ran 40 % faster with one (97,823 against 69,720 box-steps/s, batch model, 4096
-    boxes, two devices, one process); with the order loop, the same within noise.
+    ``one_reduction``: the three sums as one variadic reduction. As three, XLA fuses the
+    operand's producers (the interval products of a Cauchy sum) into each and computes
+    them three times. Which is faster depends on the program around them (both variants
+    compiled in one process and timed alternately): the unrolled integrator of 4096
+    boxes ran 40 % faster with one (97,823 against 69,720 box-steps/s, batch model, two
+    devices), the flight filter kernel (64 boxes, the order loop, XLA's classic emitters)
+    30-40 % slower (0.105-0.111 against 0.077-0.086 s a call). So the unrolled
+    integrator asks for one (``IntegratorConfig.unroll``), everything else keeps three.
     The error bound holds for any order of addition, whatever order XLA picks."""
     axes, n = _sum_axes(x, axes)
     if n <= 1:
         return interval_sum(x, axes)
     lo, hi = _operands(x.lo, x.hi)
-    zero = np.zeros((), lo.dtype)
-    slo, shi, mag = lax.reduce((lo, hi, lax.max(lax.abs(lo), lax.abs(hi))), (zero,) * 3, _add_triples, axes)
-    d = _sum_error_bound(mag, n)
+    mag = lax.max(lax.abs(lo), lax.abs(hi))
+    if one_reduction:
+        zero = np.zeros((), lo.dtype)
+        slo, shi, msum = lax.reduce((lo, hi, mag), (zero,) * 3, _add_triples, axes)
+    else:
+        slo, shi, msum = lax.reduce_sum(lo, axes), lax.reduce_sum(hi, axes), lax.reduce_sum(mag, axes)
+    d = _sum_error_bound(msum, n)
     return Interval._raw(down(slo - d), up(shi + d))
 
 

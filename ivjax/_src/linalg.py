@@ -81,15 +81,18 @@ def _expand(a, index) -> Interval | jnp.ndarray:
     return Interval._raw(a.lo[index], a.hi[index]) if isinstance(a, Interval) else a[index]
 
 
-def matmul_bulk(A, B) -> Interval:
+def matmul_bulk(A, B, one_reduction: bool = False) -> Interval:
     """``A @ B`` like :func:`matmul` for finite operands; a point operand (array) is exact
-    and costs half the products."""
-    return interval_sum_bulk(_product_bulk(_expand(A, (slice(None), slice(None), None)), _expand(B, (None,))), (1,))
+    and costs half the products. ``one_reduction``: as for
+    :func:`ivjax.interval.interval_sum_bulk` (what the unrolled integrator uses)."""
+    prod = _product_bulk(_expand(A, (slice(None), slice(None), None)), _expand(B, (None,)))
+    return interval_sum_bulk(prod, (1,), one_reduction)
 
 
-def matvec_bulk(A, x) -> Interval:
-    """``A @ x`` like :func:`matvec` for finite operands (point operands as in :func:`matmul_bulk`)."""
-    return interval_sum_bulk(_product_bulk(A, _expand(x, (None, slice(None)))), (1,))
+def matvec_bulk(A, x, one_reduction: bool = False) -> Interval:
+    """``A @ x`` like :func:`matvec` for finite operands (point operands and
+    ``one_reduction`` as in :func:`matmul_bulk`)."""
+    return interval_sum_bulk(_product_bulk(A, _expand(x, (None, slice(None)))), (1,), one_reduction)
 
 
 def _norm_inf_upper(M: Interval) -> jnp.ndarray:
@@ -169,7 +172,7 @@ def verified_inverse(A: jnp.ndarray, approx: jnp.ndarray | None = None) -> Inter
     return Interval._raw(jnp.where(ok, enc.lo, -INF), jnp.where(ok, enc.hi, INF))
 
 
-def verified_inverse_parts(A: jnp.ndarray, approx: jnp.ndarray | None = None):
+def verified_inverse_parts(A: jnp.ndarray, approx: jnp.ndarray | None = None, one_reduction: bool = False):
     """``(R, δ)`` with ``|A^{-1} - R| <= δ`` entrywise (real arithmetic): the midpoint and
     radius of :func:`verified_inverse`'s enclosure, ``δ = inf`` where nothing is proved.
 
@@ -183,7 +186,7 @@ def verified_inverse_parts(A: jnp.ndarray, approx: jnp.ndarray | None = None):
     finite = jnp.all(jnp.isfinite(R)) & jnp.all(jnp.isfinite(A))
     R, A = jnp.where(finite, R, 0.0), jnp.where(finite, A, 0.0)
     Ri = Interval._raw(R, R)
-    E = ivm.sub(jnp.eye(n), matmul_bulk(R, A))  # finite point operands: one product each
+    E = ivm.sub(jnp.eye(n), matmul_bulk(R, A, one_reduction))  # finite point operands: one product each
     beta = _norm_inf_upper(E)
     rn = _norm_inf_upper(Ri)
     ok = finite & (beta < 1.0)
@@ -191,7 +194,7 @@ def verified_inverse_parts(A: jnp.ndarray, approx: jnp.ndarray | None = None):
     return R, jnp.where(ok, delta, INF)
 
 
-def inverse_product(R: jnp.ndarray, delta, M: Interval) -> Interval:
+def inverse_product(R: jnp.ndarray, delta, M: Interval, one_reduction: bool = False) -> Interval:
     r"""An enclosure of ``{X Y : |X - R| <= δ, Y ∈ [M]}`` (``M`` a matrix or a vector), finite operands.
 
     ``X Y = R Y + (X - R) Y`` and ``|((X - R) Y)_{ij}| <= δ Σ_k |Y_{kj}| <= δ Σ_k mag([M]_{kj})``:
@@ -200,7 +203,7 @@ def inverse_product(R: jnp.ndarray, delta, M: Interval) -> Interval:
     """
     vector = M.ndim == 1
     M2 = Interval._raw(M.lo[:, None], M.hi[:, None]) if vector else M
-    RM = matmul_bulk(R, M2)
+    RM = matmul_bulk(R, M2, one_reduction)
     e = up(delta * magnitude_sum_upper(ivm.mig_mag_bounds(M2.lo, M2.hi)[1], (0,)))[None, :]
     out = ivm.add_bulk(RM, Interval._raw(-e, e))
     return Interval._raw(out.lo[:, 0], out.hi[:, 0]) if vector else out

@@ -304,7 +304,7 @@ def box_step(f, x: Interval, enc: Interval, h, order: int, args, unroll: bool = 
 def mean_value_step(f, x: Interval, enc: Interval, h, order: int, args, unroll: bool = False):
     """Direct method (Alg. III.2): ``[v] + [S]([x_j] - x̂)``. Returns ``(box, remainder)``."""
     v, S, xh, rem = taylor_step_parts(f, x, enc, h, order, args, unroll=unroll)
-    return ivm.add_fast(v, matvec_bulk(S, ivm.sub_fast(x, xh))), rem
+    return ivm.add_fast(v, matvec_bulk(S, ivm.sub_fast(x, xh), unroll)), rem
 
 
 def _sorted_qr(M: jnp.ndarray, r_width: jnp.ndarray) -> jnp.ndarray:
@@ -317,21 +317,22 @@ def _sorted_qr(M: jnp.ndarray, r_width: jnp.ndarray) -> jnp.ndarray:
 WRAPPINGS = {"qr": ("qr",), "parallelepiped": ("parallelepiped",), "hybrid": ("qr", "parallelepiped")}
 
 
-def set_inverse_parts(A: jnp.ndarray, kind: str):
+def set_inverse_parts(A: jnp.ndarray, kind: str, one_reduction: bool = False):
     """``(R, δ)``, ``|A^{-1} - R| <= δ``, for the matrix of a set wrapped by ``kind``: a QR
     wrapping's ``A`` is orthogonal, and its transpose is the approximation to verify."""
-    return verified_inverse_parts(A, A.T if kind == "qr" else None)
+    return verified_inverse_parts(A, A.T if kind == "qr" else None, one_reduction)
 
 
-def _rewrap(SA: Interval, r: Interval, vk: Interval, kind: str):
-    """New Lohner set ``(x̂, A, [r])`` enclosing ``[vk] + ([S]A)[r]``."""
+def _rewrap(SA: Interval, r: Interval, vk: Interval, kind: str, one: bool = False):
+    """New Lohner set ``(x̂, A, [r])`` enclosing ``[vk] + ([S]A)[r]`` (``one``: the
+    products' sums as one reduction each, as the unrolled integrator's)."""
     xh_new = mid(vk)
     A_mid = mid(SA)
     A_new = A_mid if kind == "parallelepiped" else _sorted_qr(A_mid, r.hi - r.lo)
     # B = R ± δ ⊇ A_new^{-1}: its products as point products plus a radius
-    R, delta = set_inverse_parts(A_new, kind)
-    BSA = inverse_product(R, delta, SA)
-    r_new = ivm.add_fast(matvec_bulk(BSA, r), inverse_product(R, delta, ivm.sub_fast(vk, xh_new)))
+    R, delta = set_inverse_parts(A_new, kind, one)
+    BSA = inverse_product(R, delta, SA, one)
+    r_new = ivm.add_fast(matvec_bulk(BSA, r, one), inverse_product(R, delta, ivm.sub_fast(vk, xh_new), one))
     return xh_new, A_new, r_new
 
 
@@ -350,13 +351,13 @@ def lohner_step(f, state, enc: Interval, h, order: int, args, wrapping: str = "q
     v, S, c, rem = taylor_step_parts(f, x, enc, h, order, args, unroll=unroll)
     new_reps, box = [], None
     for (xh, A, r), kind in zip(reps, WRAPPINGS[wrapping]):
-        vk = ivm.add_fast(v, matvec_bulk(S, ivm.sub_fast(xh, c)))
-        SA = matmul_bulk(S, A)
+        vk = ivm.add_fast(v, matvec_bulk(S, ivm.sub_fast(xh, c), unroll))
+        SA = matmul_bulk(S, A, unroll)
         # a set whose inverse was not proved has a non-finite [r]: it bounds nothing (the
         # bulk products would give NaN), and the other set of a hybrid still does
         bounded = jnp.all(jnp.isfinite(r.lo) & jnp.isfinite(r.hi))
-        x_new = ivm.where(bounded, ivm.add_fast(vk, matvec_bulk(SA, r)), entire(r.shape))
-        new_reps.append(_rewrap(SA, r, vk, kind))
+        x_new = ivm.where(bounded, ivm.add_fast(vk, matvec_bulk(SA, r, unroll)), entire(r.shape))
+        new_reps.append(_rewrap(SA, r, vk, kind, unroll))
         box = x_new if box is None else ivm.intersect(box, x_new)
     return (tuple(new_reps), box), rem
 
@@ -372,14 +373,15 @@ def doubleton_step(f, state, enc: Interval, h, order: int, args, unroll: bool = 
     """
     (xh, C, r0, Bm, r), x = state
     v, S, c, rem = taylor_step_parts(f, x, enc, h, order, args, unroll=unroll)
-    SC = matmul_bulk(S, C)
+    SC = matmul_bulk(S, C, unroll)
     C_new = mid(SC)
     q = ivm.add_fast(
-        ivm.add_fast(v, matvec_bulk(S, ivm.sub_fast(xh, c))), matvec_bulk(ivm.sub_bulk(SC, as_interval(C_new)), r0)
+        ivm.add_fast(v, matvec_bulk(S, ivm.sub_fast(xh, c), unroll)),
+        matvec_bulk(ivm.sub_bulk(SC, as_interval(C_new)), r0, unroll),
     )
-    SB = matmul_bulk(S, Bm)
-    box = ivm.add_fast(ivm.add_fast(q, matvec_bulk(C_new, r0)), matvec_bulk(SB, r))
-    xh_new, B_new, r_new = _rewrap(SB, r, q, "qr")
+    SB = matmul_bulk(S, Bm, unroll)
+    box = ivm.add_fast(ivm.add_fast(q, matvec_bulk(C_new, r0, unroll)), matvec_bulk(SB, r, unroll))
+    xh_new, B_new, r_new = _rewrap(SB, r, q, "qr", unroll)
     return ((xh_new, C_new, r0, B_new, r_new), box), rem
 
 

@@ -315,8 +315,8 @@ def _align_series(S, nd: int):
     return _align(S, nd)
 
 
-def _sum0(x):
-    return _map(lambda a: interval_sum_bulk(a, (0,)), x)
+def _sum0(x, one_reduction: bool = False):
+    return _map(lambda a: interval_sum_bulk(a, (0,), one_reduction), x)
 
 
 def _masked(keep, x: Interval) -> Interval:
@@ -358,7 +358,8 @@ def _conv(A, B, i, jmin: int, jmax_back: int, weight: str | None = None):
         Br = _map(lambda x: _masked(j >= jmin, x), Br)
     if weight == "j":
         Br = _mul(Br, j.astype(jnp.float64).reshape((-1,) + (1,) * (nd - 1)))
-    return _sum0(_mul(A, Br))
+    # a static order is an unrolled one, whose sums are faster as one reduction
+    return _sum0(_mul(A, Br), one_reduction=isinstance(i, (int, np.integer)))
 
 
 class _Program:
