@@ -119,13 +119,16 @@ def _mp_van_der_pol(q, t_end):
     return np.array([float(v) for v in sol(mpmath.mpf(t_end))])
 
 
-def test_unrolled_integrator_gives_the_looped_boxes_and_contains_the_flow():
+@pytest.mark.parametrize(
+    "method, enclosure", [("doubleton", "first_order"), ("box", "taylor")], ids=["doubleton", "high_order_test"]
+)
+def test_unrolled_integrator_gives_the_looped_boxes_and_contains_the_flow(method, enclosure):
     c = np.array([[1.4, 2.4], [0.5, -1.0]])
     x0 = Interval(c - 5e-4, c + 5e-4)
     t = np.linspace(0.0, 1.0, 6)
     res = {}
     for unroll in (False, True):
-        cfg = iv.IntegratorConfig(order=3, unroll=unroll)
+        cfg = iv.IntegratorConfig(order=3, method=method, enclosure=enclosure, unroll=unroll)
         res[unroll] = jax.jit(
             lambda lo, hi, cfg=cfg: iv.integrate_boxes(van_der_pol, Interval._raw(lo, hi), t, config=cfg)
         )(x0.lo, x0.hi)

@@ -65,7 +65,7 @@ from __future__ import annotations
 import functools
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import jax
 import jax.numpy as jnp
@@ -98,7 +98,6 @@ from .ode import (
     _output_interval,
     cached_build,
     check_rhs_shape,
-    resolved_for_batch,
     set_inverse_parts,
 )
 from .rounding import sanitize_hi, sanitize_lo
@@ -262,8 +261,8 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
     g, n, p_kind, has_u, depth = spec.g, spec.n, spec.p_kind, spec.has_u, spec.depth
     n_devices, small_batch = spec.n_devices, spec.small_batch
     uncertain_p, point_p = p_kind == "interval", p_kind == "point"
-    # the integrator's unroll=None decided for the chunk a device filters
-    config = resolved_for_batch(config, SMALL_BATCH if small_batch else SMALL_BATCH + 1)
+    if config.unroll is None:  # decided for the chunk a device filters, as integrate_boxes does
+        config = replace(config, unroll=not small_batch)
     rhs = _normalised_rhs(f, n, uncertain_p)
     F = lift(rhs, bulk=True)
     G = _measurement_inclusion(g, n, uncertain_p, point_p)

@@ -119,15 +119,16 @@ class IntegratorConfig:
             shortest step it asks for is ``dt / 2**accuracy_halvings``).
         unroll: unroll the Taylor interpreter's orders (each order's Cauchy sums
             over the coefficients it reads: about half the arithmetic at order 8, a
-            program about ``order`` times larger). ``None`` (default): unrolled for
-            batches of more than 128 boxes per device (as for the XLA options of
-            :func:`ivjax.compiler_options`), where the
-            run time is worth a longer compile (batch model of
-            ``benchmarks/ode_batch.py``, 4096 boxes, order 8, two devices: 20-35 %
-            more box-steps/s, 15 s to compile instead of 5 s); the loop below that
-            (single boxes, the estimators' 64-box chunks), where the compile is most
-            of a call. The enclosures differ by the rounding of sums with fewer zero
-            terms (the unrolled ones are no wider).
+            program about ``order`` times larger), with each bulk sum of the step as
+            one reduction (:func:`ivjax.interval.interval_sum_bulk`). ``None``
+            (default): unrolled for batches of more than 128 boxes per device (as for
+            the XLA options of :func:`ivjax.compiler_options`), where the run time is
+            worth a longer compile (batch model of ``benchmarks/ode_batch.py``, 4096
+            boxes, order 8, doubleton: 54k → 90k box-steps/s on one device, 79k →
+            96k-117k on two; trace and compile 12 s instead of 6.5 s); the loop at
+            and below it (single boxes, the estimators' 64-box chunks), where the
+            compile is most of a call. The enclosures differ by the rounding of sums
+            with fewer zero terms (the unrolled coefficients are no wider).
     """
 
     order: int = 8
@@ -323,13 +324,14 @@ def set_inverse_parts(A: jnp.ndarray, kind: str, one_reduction: bool = False):
     return verified_inverse_parts(A, A.T if kind == "qr" else None, one_reduction)
 
 
-def _rewrap(SA: Interval, r: Interval, vk: Interval, kind: str, one: bool = False):
-    """New Lohner set ``(x̂, A, [r])`` enclosing ``[vk] + ([S]A)[r]`` (``one``: the
-    products' sums as one reduction each, as the unrolled integrator's)."""
+def _rewrap(SA: Interval, r: Interval, vk: Interval, kind: str, one_reduction: bool = False):
+    """New Lohner set ``(x̂, A, [r])`` enclosing ``[vk] + ([S]A)[r]`` (``one_reduction``:
+    the products' sums as one reduction each, as the unrolled integrator's)."""
     xh_new = mid(vk)
     A_mid = mid(SA)
     A_new = A_mid if kind == "parallelepiped" else _sorted_qr(A_mid, r.hi - r.lo)
     # B = R ± δ ⊇ A_new^{-1}: its products as point products plus a radius
+    one = one_reduction
     R, delta = set_inverse_parts(A_new, kind, one)
     BSA = inverse_product(R, delta, SA, one)
     r_new = ivm.add_fast(matvec_bulk(BSA, r, one), inverse_product(R, delta, ivm.sub_fast(vk, xh_new), one))
