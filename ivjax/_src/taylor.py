@@ -346,6 +346,8 @@ def _conv(A, B, i, jmin: int, jmax_back: int, weight: str | None = None):
     K1 = _val(A).shape[0]
     nd = max(_val(A).ndim, _val(B).ndim)
     A, B = _align_series(A, nd), _align_series(B, nd)  # numpy broadcasting of the coefficient shapes
+    if isinstance(i, (int, np.integer)) and jmin <= int(i) - jmax_back:
+        return _conv_static(A, B, int(i), jmin, int(i) - jmax_back, weight, nd)
     j = jnp.arange(K1)
     if jmax_back:
         B = _map(lambda x: _masked(j >= jmax_back, x), B)
@@ -360,6 +362,19 @@ def _conv(A, B, i, jmin: int, jmax_back: int, weight: str | None = None):
         Br = _mul(Br, j.astype(jnp.float64).reshape((-1,) + (1,) * (nd - 1)))
     # a static order is an unrolled one, whose sums are faster as one reduction
     return _sum0(_mul(A, Br), one_reduction=isinstance(i, (int, np.integer)))
+
+
+def _conv_static(A, B, i: int, first: int, last: int, weight, nd: int):
+    """``_conv`` at a static order ``i`` (the unrolled orders): the terms
+    ``j = first..last`` only, ``A_j`` a slice and ``B_{i-j}`` a reversed slice."""
+    rows = lambda S, a, b: _map(lambda x: Interval._raw(x.lo[a:b], x.hi[a:b]), S)  # noqa: E731
+    Aw = rows(A, first, last + 1)
+    Bw = _map(lambda x: Interval._raw(jnp.flip(x.lo, 0), jnp.flip(x.hi, 0)), rows(B, i - last, i - first + 1))
+    if isinstance(Bw, Dual) and not isinstance(Aw, Dual):  # the weight on the factor without tangents
+        Aw, Bw = Bw, Aw
+    if weight == "j":
+        Bw = _mul(Bw, np.arange(first, last + 1, dtype=np.float64).reshape((-1,) + (1,) * (nd - 1)))
+    return _sum0(_mul(Aw, Bw), one_reduction=True)
 
 
 class _Program:
