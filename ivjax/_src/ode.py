@@ -124,8 +124,8 @@ class IntegratorConfig:
             (default): unrolled for batches of more than 128 boxes per device (as for
             the XLA options of :func:`ivjax.compiler_options`), where the run time is
             worth a longer compile (batch model of ``benchmarks/ode_batch.py``, 4096
-            boxes, order 8, doubleton: 54k → 90k box-steps/s on one device, 79k →
-            96k-117k on two; trace and compile 12 s instead of 6.5 s); the loop at
+            boxes, order 8, doubleton: 54k → 102k box-steps/s on one device, 79k →
+            122k on two; trace and compile 12 s instead of 6.5 s); the loop at
             and below it (single boxes, the estimators' 64-box chunks), where the
             compile is most of a call. The enclosures differ by the rounding of sums
             with fewer zero terms (the unrolled coefficients are no wider).

@@ -28,8 +28,9 @@ The orders run in a ``lax.fori_loop`` (coefficient ``i`` is a traced
 index, sums are masked over a fixed length ``k+1``), so the compiled program
 has the size of ``f``'s jaxpr whatever ``k`` is. With ``unroll=True`` they run
 in a Python loop instead, order ``i`` on series cut to the ``i + 2`` rows it reads
-and writes: the Cauchy sums then have ``i + 1`` terms instead of ``k + 1`` (about
-half the work at ``k = 8``) and static windows, in a program about ``k`` times
+and writes: each Cauchy sum then runs over exactly its terms (at most ``i + 1``
+instead of ``k + 1``: less than half the work at ``k = 8``) as static slices, in a
+program about ``k`` times
 larger (a slower compile; see :class:`ivjax.IntegratorConfig`'s ``unroll``). Sub-expressions that do not
 depend on the state (parameters, constants) are folded once, with
 :mod:`ivjax.lift`'s interval rules, before the loop.
