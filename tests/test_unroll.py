@@ -16,7 +16,7 @@ import pytest
 from helpers import jet_coefficients
 
 import ivjax as iv
-from ivjax import Interval
+from ivjax import Interval, compiler_options
 from ivjax._src.cache import SMALL_BATCH
 from ivjax._src.ode import resolved_for_batch
 from ivjax.ode import OK
@@ -50,8 +50,10 @@ def van_der_pol(x):
 
 @functools.cache
 def coefficients_kernel(f, jacobians: bool, unroll: bool):
+    # one box: compiled with the options of the library's own one-box kernels (faster to compile)
     return jax.jit(
-        lambda lo, hi: taylor_coefficients(f, Interval._raw(lo, hi), ORDER, jacobians=jacobians, unroll=unroll)
+        lambda lo, hi: taylor_coefficients(f, Interval._raw(lo, hi), ORDER, jacobians=jacobians, unroll=unroll),
+        compiler_options=compiler_options(1),
     )
 
 
@@ -130,7 +132,8 @@ def test_unrolled_integrator_gives_the_looped_boxes_and_contains_the_flow(method
     for unroll in (False, True):
         cfg = iv.IntegratorConfig(order=3, method=method, enclosure=enclosure, unroll=unroll)
         res[unroll] = jax.jit(
-            lambda lo, hi, cfg=cfg: iv.integrate_boxes(van_der_pol, Interval._raw(lo, hi), t, config=cfg)
+            lambda lo, hi, cfg=cfg: iv.integrate_boxes(van_der_pol, Interval._raw(lo, hi), t, config=cfg),
+            compiler_options=compiler_options(2),
         )(x0.lo, x0.hi)
         assert np.all(np.asarray(res[unroll].status) == OK)
     a, b = res[True].boxes, res[False].boxes
