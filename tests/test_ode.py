@@ -110,7 +110,10 @@ def test_series_contain_jet_at_degenerate_boxes_and_cover_boxes():
     x0 = jnp.array([0.7, -0.3])
     ref = np.asarray(jet_coefficients(smooth_rhs, x0, 6))
     # one compiled program for the degenerate box and the box (same order and shapes)
-    coefficients = jax.jit(lambda lo, hi: taylor_coefficients(smooth_rhs, Interval._raw(lo, hi), 6))
+    coefficients = jax.jit(
+        lambda lo, hi: taylor_coefficients(smooth_rhs, Interval._raw(lo, hi), 6),
+        compiler_options=iv.compiler_options(1),  # one box: the library's one-box options
+    )
     c = coefficients(x0, x0)
     lo, hi = np.asarray(c.lo)[1:], np.asarray(c.hi)[1:]
     tol = 1e-14 * (1 + np.abs(ref))  # jet's float rounding, not ours

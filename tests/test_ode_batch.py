@@ -306,7 +306,11 @@ def test_hybrid_keeps_its_qr_set_when_the_parallelepiped_set_bounds_nothing():
     nan = jnp.full(2, jnp.nan)
     broken = (qr_rep[0], jnp.zeros((2, 2)), Interval._raw(nan, nan))
     # compiled, not run op by op: one program per wrapping instead of thousands of dispatches
-    step = jax.jit(lambda st, e, wrapping: lohner_step(van_der_pol, st, e, 0.05, 8, (), wrapping), static_argnums=2)
+    step = jax.jit(
+        lambda st, e, wrapping: lohner_step(van_der_pol, st, e, 0.05, 8, (), wrapping),
+        static_argnums=2,
+        compiler_options=iv.compiler_options(1),  # one box: the library's one-box options
+    )
     (_, box_qr), _ = step(((qr_rep,), x), enc, "qr")
     (reps, box), _ = step(((qr_rep, broken), x), enc, "hybrid")
     np.testing.assert_array_equal(np.asarray(box.lo), np.asarray(box_qr.lo))
