@@ -145,3 +145,18 @@ def test_unrolled_integrator_gives_the_looped_boxes_and_contains_the_flow(method
         for q in (q0 - 5e-4, q0 + 5e-4, q0 + np.array([5e-4, -5e-4])):
             p = _mp_van_der_pol(q, 1.0)
             assert np.all(np.asarray(a.lo)[k, -1] <= p) and np.all(p <= np.asarray(a.hi)[k, -1])
+
+
+def square(x):
+    return x**2
+
+
+def test_unrolled_coefficients_past_overflow_are_no_bound_not_a_wrong_one():
+    # x' = x², x(0) = x0: x[k] = x0^(k+1), past the largest double from k = 3 at x0 = 1e100
+    box = Interval(np.array([1e100]), np.array([2e100]))
+    for (c,) in coefficients_both_ways(square, box, jacobians=False):
+        lo, hi = np.asarray(c.lo)[:, 0], np.asarray(c.hi)[:, 0]
+        for k in range(3):
+            exact_lo, exact_hi = 1e100 ** (k + 1), 2e100 ** (k + 1)  # within 1 ulp: widened by 1e-15
+            assert lo[k] <= exact_lo * (1 + 1e-15) and exact_hi * (1 - 1e-15) <= hi[k]
+        assert not np.any(np.isfinite(hi[3:]))  # no finite (hence wrong) upper bound
