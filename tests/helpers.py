@@ -1,6 +1,7 @@
 """Helpers shared by the test modules (``tests/`` is on ``sys.path`` under pytest)."""
 
 import jax.numpy as jnp
+import mpmath
 from jax.experimental import jet
 
 
@@ -12,3 +13,10 @@ def jet_coefficients(f, x0, order):
         _, ys = jet.jet(f, (x0,), (cs,), factorial_scaled=False)
         cs.append(ys[k - 1] / (k + 1))
     return jnp.stack(cs)
+
+
+def mp_solve(f_mp, x0, t_end):
+    """High-precision point reference: ``x(t_end)`` of ``x' = f_mp(x)`` from ``x0`` by
+    mpmath's Taylor ODE solver (``f_mp`` written with mpmath functions)."""
+    sol = mpmath.odefun(lambda t, y: f_mp(y), 0, [mpmath.mpf(float(v)) for v in x0])
+    return [float(v) for v in sol(mpmath.mpf(t_end))]

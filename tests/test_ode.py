@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import mpmath
 import numpy as np
 import pytest
-from helpers import jet_coefficients
+from helpers import jet_coefficients, mp_solve
 
 import ivjax as iv
 from ivjax import Interval
@@ -166,11 +166,6 @@ def test_discontinuous_right_hand_sides_are_refused_by_name_under_jit_and_by_int
 
 
 # --- containment of true trajectories -----------------------------------------------------------
-
-
-def mp_solve(f_mp, x0, t_end):
-    sol = mpmath.odefun(lambda t, y: f_mp(y), 0, [mpmath.mpf(float(v)) for v in x0])
-    return [float(v) for v in sol(mpmath.mpf(t_end))]
 
 
 def sample_corners(lo, hi, n_inner=3, seed=0):

@@ -10,10 +10,9 @@ import functools
 
 import jax
 import jax.numpy as jnp
-import mpmath
 import numpy as np
 import pytest
-from helpers import jet_coefficients
+from helpers import jet_coefficients, mp_solve
 
 import ivjax as iv
 from ivjax import Interval, compiler_options
@@ -116,11 +115,6 @@ def test_the_integrator_unrolls_above_the_small_batch_unless_told():
         iv.IntegratorConfig(unroll="yes")
 
 
-def _mp_van_der_pol(q, t_end):
-    sol = mpmath.odefun(lambda t, y: [y[1], (1 - y[0] ** 2) * y[1] - y[0]], 0, [mpmath.mpf(float(v)) for v in q])
-    return np.array([float(v) for v in sol(mpmath.mpf(t_end))])
-
-
 @pytest.mark.parametrize(
     "method, enclosure", [("doubleton", "first_order"), ("box", "taylor")], ids=["doubleton", "high_order_test"]
 )
@@ -143,7 +137,7 @@ def test_unrolled_integrator_gives_the_looped_boxes_and_contains_the_flow(method
     assert np.max(np.abs(np.asarray(a.hi - b.hi)) / w[..., :]) < 1e-6
     for k, q0 in enumerate(c):
         for q in (q0 - 5e-4, q0 + 5e-4, q0 + np.array([5e-4, -5e-4])):
-            p = _mp_van_der_pol(q, 1.0)
+            p = np.array(mp_solve(lambda y: [y[1], (1 - y[0] ** 2) * y[1] - y[0]], q, 1.0))
             assert np.all(np.asarray(a.lo)[k, -1] <= p) and np.all(p <= np.asarray(a.hi)[k, -1])
 
 

@@ -331,10 +331,10 @@ def _rewrap(SA: Interval, r: Interval, vk: Interval, kind: str, one_reduction: b
     A_mid = mid(SA)
     A_new = A_mid if kind == "parallelepiped" else _sorted_qr(A_mid, r.hi - r.lo)
     # B = R ± δ ⊇ A_new^{-1}: its products as point products plus a radius
-    one = one_reduction
-    R, delta = set_inverse_parts(A_new, kind, one)
-    BSA = inverse_product(R, delta, SA, one)
-    r_new = ivm.add_fast(matvec_bulk(BSA, r, one), inverse_product(R, delta, ivm.sub_fast(vk, xh_new), one))
+    R, delta = set_inverse_parts(A_new, kind, one_reduction)
+    BSA = inverse_product(R, delta, SA, one_reduction)
+    dr = inverse_product(R, delta, ivm.sub_fast(vk, xh_new), one_reduction)
+    r_new = ivm.add_fast(matvec_bulk(BSA, r, one_reduction), dr)
     return xh_new, A_new, r_new
 
 

@@ -27,11 +27,11 @@ integer_pow            chained Cauchy products (``1/·`` for negative powers)
 The orders run in a ``lax.fori_loop`` (coefficient ``i`` is a traced
 index, sums are masked over a fixed length ``k+1``), so the compiled program
 has the size of ``f``'s jaxpr whatever ``k`` is. With ``unroll=True`` they run
-in a Python loop instead, order ``i`` on series cut to the ``i + 2`` rows it reads
-and writes: each Cauchy sum then runs over exactly its terms (at most ``i + 1``
-instead of ``k + 1``: less than half the work at ``k = 8``) as static slices, in a
-program about ``k`` times
-larger (a slower compile; see :class:`ivjax.IntegratorConfig`'s ``unroll``). Sub-expressions that do not
+in a Python loop instead, order ``i`` reading only the ``i + 2`` rows it needs: each
+Cauchy sum then runs over exactly its terms (at most ``i + 1`` instead of ``k + 1``:
+less than half the work at ``k = 8``) as static slices, in a program about ``k``
+times larger (a slower compile; see :class:`ivjax.IntegratorConfig`'s ``unroll``).
+Sub-expressions that do not
 depend on the state (parameters, constants) are folded once, with
 :mod:`ivjax.lift`'s interval rules, before the loop.
 
@@ -316,6 +316,23 @@ def _align_series(S, nd: int):
     return _align(S, nd)
 
 
+def _static_order(i) -> int | None:
+    """The order as an ``int`` when it is static (the unrolled orders), else ``None``."""
+    return int(i) if isinstance(i, (int, np.integer)) else None
+
+
+def _rows(S, start: int, stop: int):
+    """Rows ``start:stop`` (coefficient axis) of a series or its :class:`Dual`."""
+    return _map(lambda x: Interval._raw(x.lo[start:stop], x.hi[start:stop]), S)
+
+
+def _unrolled_operands(i, *series):
+    """At a static order ``i``, each series cut to rows ``0..i+1``: what order ``i`` reads
+    (row ``i+1`` is still zero), so that an unrolled order's sums have its own length."""
+    k = _static_order(i)
+    return series if k is None else tuple(_rows(S, 0, k + 2) for S in series)
+
+
 def _sum0(x, one_reduction: bool = False):
     return _map(lambda a: interval_sum_bulk(a, (0,), one_reduction), x)
 
@@ -344,11 +361,13 @@ def _conv(A, B, i, jmin: int, jmax_back: int, weight: str | None = None):
     ``B_{i-j}`` is :func:`_reversed_window` (``B_0..B_{jmax_back-1}`` zeroed first), so
     the terms with ``j > i - jmax_back`` read exact zeros: no index arithmetic, no gather,
     no mask that depends on ``i``."""
+    A, B = _unrolled_operands(i, A, B)
     K1 = _val(A).shape[0]
     nd = max(_val(A).ndim, _val(B).ndim)
     A, B = _align_series(A, nd), _align_series(B, nd)  # numpy broadcasting of the coefficient shapes
-    if isinstance(i, (int, np.integer)) and jmin <= int(i) - jmax_back:
-        return _conv_static(A, B, int(i), jmin, int(i) - jmax_back, weight, nd)
+    k = _static_order(i)
+    if k is not None and jmin <= k - jmax_back:
+        return _conv_static(A, B, k, jmin, k - jmax_back, weight, nd)
     j = jnp.arange(K1)
     if jmax_back:
         B = _map(lambda x: _masked(j >= jmax_back, x), B)
@@ -362,15 +381,14 @@ def _conv(A, B, i, jmin: int, jmax_back: int, weight: str | None = None):
     if weight == "j":
         Br = _mul(Br, j.astype(jnp.float64).reshape((-1,) + (1,) * (nd - 1)))
     # a static order is an unrolled one, whose sums are faster as one reduction
-    return _sum0(_mul(A, Br), one_reduction=isinstance(i, (int, np.integer)))
+    return _sum0(_mul(A, Br), one_reduction=k is not None)
 
 
 def _conv_static(A, B, i: int, first: int, last: int, weight, nd: int):
     """``_conv`` at a static order ``i`` (the unrolled orders): the terms
     ``j = first..last`` only, ``A_j`` a slice and ``B_{i-j}`` a reversed slice."""
-    rows = lambda S, a, b: _map(lambda x: Interval._raw(x.lo[a:b], x.hi[a:b]), S)  # noqa: E731
-    Aw = rows(A, first, last + 1)
-    Bw = _map(lambda x: Interval._raw(jnp.flip(x.lo, 0), jnp.flip(x.hi, 0)), rows(B, i - last, i - first + 1))
+    Aw = _rows(A, first, last + 1)
+    Bw = _map(lambda x: Interval._raw(jnp.flip(x.lo, 0), jnp.flip(x.hi, 0)), _rows(B, i - last, i - first + 1))
     if isinstance(Bw, Dual) and not isinstance(Aw, Dual):  # the weight on the factor without tangents
         Aw, Bw = Bw, Aw
     if weight == "j":
@@ -550,7 +568,7 @@ def _dot_series(ctx, eqn, ins, outs, i):
         av = _const_operand(ctx.val(a)) if ctx.is_const(a) else ctx.coef(a, i)
         bv = _const_operand(ctx.val(b)) if ctx.is_const(b) else ctx.coef(b, i)
         return [_dot(eqn, av, bv, False)]
-    A, B = ctx.series[a], ctx.series[b]
+    A, B = _unrolled_operands(i, ctx.series[a], ctx.series[b])
     terms = _dot(eqn, A, _reversed_window(B, i), True)
     # the bulk products of the window's zero rows are not exact zeros: mask them
     keep = jnp.arange(_val(A).shape[0]) <= i
@@ -591,8 +609,9 @@ def _order_zero(i, u0, value, tangent_factor):
 def _at_order_zero(i, at_zero, elsewhere):
     """``at_zero()`` at order 0, else ``elsewhere()``: a branch under the traced loop
     index, the one branch itself for an unrolled (static) order."""
-    if isinstance(i, (int, np.integer)):
-        return at_zero() if i == 0 else elsewhere()
+    k = _static_order(i)
+    if k is not None:
+        return at_zero() if k == 0 else elsewhere()
     return lax.cond(i == 0, at_zero, elsewhere)
 
 
@@ -910,11 +929,10 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians
         cur["x"] = _set(cur["x"], i + 1, x_next)
         return cur, x_next
 
-    if unroll:
-        # order i reads rows 0..i and writes row i + 1; the rows after it are still zero
+    if unroll:  # static orders: the sums read only the rows they need (_unrolled_operands)
         x_i = xs
         for i in range(order):
-            series, x_i = body(np.int32(i), ({k: _resized(v, i + 2) for k, v in series.items()}, x_i))
+            series, x_i = body(np.int32(i), (series, x_i))
     else:
         series, _ = batched_fori_loop(0, order, body, (series, xs), like=x.lo)
     xs = series["x"]
@@ -923,17 +941,6 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians
         join = lambda a, b: Interval._raw(jnp.concatenate([a.lo, b.lo], 1), jnp.concatenate([a.hi, b.hi], 1))  # noqa: E731
         xs = _map(join, xs, _set(qs, 0, q))
     return (xs.v, xs.d) if jacobians else xs
-
-
-def _resized(S, rows: int):
-    """The series ``S`` cut or padded with zero rows to ``rows`` coefficients."""
-
-    def fit(a):
-        if a.shape[0] >= rows:
-            return a[:rows]
-        return jnp.concatenate([a, jnp.zeros((rows - a.shape[0],) + a.shape[1:], a.dtype)])
-
-    return _map(lambda x: Interval._raw(fit(x.lo), fit(x.hi)), S)
 
 
 def _zero_series(prog, keys, specs, hidden_keys, K1: int, n: int, jacobians: bool) -> dict:
