@@ -154,3 +154,33 @@ def test_unrolled_coefficients_past_overflow_are_no_bound_not_a_wrong_one():
             exact_lo, exact_hi = 1e100 ** (k + 1), 2e100 ** (k + 1)  # within 1 ulp: widened by 1e-15
             assert lo[k] <= exact_lo * (1 + 1e-15) and exact_hi * (1 - 1e-15) <= hi[k]
         assert not np.any(np.isfinite(hi[3:]))  # no finite (hence wrong) upper bound
+
+
+def _kink_abs(x):
+    return jnp.abs(x) - x
+
+
+def _jump_where(x):
+    return jnp.where(x > 0.3, -x, x)
+
+
+def _jump_floor(x):
+    return jnp.floor(x) - x
+
+
+def _jump_sign(x):
+    return jnp.sign(x) * x
+
+
+@pytest.mark.parametrize(
+    "f, primitive", [(_kink_abs, "abs"), (_jump_where, "gt"), (_jump_floor, "floor"), (_jump_sign, "sign")]
+)
+def test_unrolled_orders_refuse_kinks_and_jumps_by_name(f, primitive):
+    """The unrolled interpreter has the loop's rule table: a primitive without a series
+    rule (no derivative over the box) is an error naming it, under ``jit`` with a traced
+    box and in a batch large enough to unroll by default (n = 1)."""
+    with pytest.raises(iv.TaylorError, match=f"'{primitive}'"):
+        coefficients_kernel(f, False, True)(jnp.array([0.2]), jnp.array([0.4]))
+    boxes = Interval(np.full((SMALL_BATCH + 1, 1), 0.2), np.full((SMALL_BATCH + 1, 1), 0.4))
+    with pytest.raises(iv.TaylorError, match=f"'{primitive}'"):
+        iv.integrate_boxes(f, boxes, np.linspace(0.0, 1.0, 3))
