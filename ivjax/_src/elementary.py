@@ -82,7 +82,7 @@ from .interval import (  # the algebraic functions live in the interval layer, r
     sqr,
 )
 from .loops import batched_fori_loop, read_row
-from .rounding import INF, MAX, down, down_finite, enclose_fraction, product_is_exact, up, up_finite
+from .rounding import INF, MAX, down, down_finite, enclose_fraction, product_is_exact, select, up, up_finite
 
 __all__ = [
     "sqr",
@@ -238,12 +238,12 @@ def _sub(a, b):
 
 def _mul_nonneg(p, q):
     """``[p] * [q]`` for ``p.lo >= 0``: two products instead of four."""
-    pl = jnp.where(q[0] >= 0, p[0], p[1])
-    ph = jnp.where(q[1] >= 0, p[1], p[0])
+    pl = select(q[0] >= 0, p[0], p[1])
+    ph = select(q[1] >= 0, p[1], p[0])
     lo, hi = pl * q[0], ph * q[1]
     # a zero factor makes the product exactly zero (keeps sin(0) = 0, expm1(0) = 0)
-    lo = jnp.where((pl == 0) | (q[0] == 0), 0.0, down(lo))
-    hi = jnp.where((ph == 0) | (q[1] == 0), 0.0, up(hi))
+    lo = select((pl == 0) | (q[0] == 0), 0.0, down(lo))
+    hi = select((ph == 0) | (q[1] == 0), 0.0, up(hi))
     return lo, hi
 
 
@@ -287,7 +287,7 @@ def _horner(coeffs, z, nonneg_z: bool, choose=None, alt=None):
         lo, hi = read_row(tables[0], k), read_row(tables[1], k)
         if choose is None:
             return lo, hi
-        return jnp.where(choose, read_row(tables[2], k), lo), jnp.where(choose, read_row(tables[3], k), hi)
+        return select(choose, read_row(tables[2], k), lo), select(choose, read_row(tables[3], k), hi)
 
     n = len(coeffs[0])
 
@@ -303,8 +303,8 @@ def _horner(coeffs, z, nonneg_z: bool, choose=None, alt=None):
 
 def _mul_nonneg_finite(p, q):
     """``[p] * [q]``, ``p.lo >= 0``, finite operands (no zero/infinity special cases)."""
-    lo = jnp.where(q[0] >= 0, p[0], p[1]) * q[0]
-    hi = jnp.where(q[1] >= 0, p[1], p[0]) * q[1]
+    lo = select(q[0] >= 0, p[0], p[1]) * q[0]
+    hi = select(q[1] >= 0, p[1], p[0]) * q[1]
     return down_finite(lo), up_finite(hi)
 
 
@@ -346,16 +346,16 @@ def _exp_family_point(x, minus_one: bool):
     """
     xc = jnp.clip(x, -746.0, 710.0)
     series = (jnp.abs(xc) <= _EXPM1_MAX) if minus_one else jnp.zeros(xc.shape, bool)
-    n = jnp.where(series, 0.0, jnp.round(xc * _INV_LN2))
+    n = select(series, 0.0, jnp.round(xc * _INV_LN2))
     # n c1 and n c2 are exact (|n| <= 1077 < 2^22, 31-bit parts); the rest is rounded out.
     t = xc - n * _L2_1
     r = (down(t), up(t))
-    r = (jnp.where(n == 0, xc, r[0]), jnp.where(n == 0, xc, r[1]))
+    r = (select(n == 0, xc, r[0]), select(n == 0, xc, r[1]))
     c2 = n * _L2_2
     r = (down(r[0] - c2), up(r[1] - c2))
     c3 = (jnp.minimum(n * _L2_3[0], n * _L2_3[1]), jnp.maximum(n * _L2_3[0], n * _L2_3[1]))
     r = _sub(r, (down(c3[0]), up(c3[1])))
-    r = (jnp.where(n == 0, xc, r[0]), jnp.where(n == 0, xc, r[1]))
+    r = (select(n == 0, xc, r[0]), select(n == 0, xc, r[1]))
     if minus_one:
         p = _horner(_EXP_CP, r, nonneg_z=False, choose=series, alt=_EXPM1_CP)
     else:
@@ -372,14 +372,14 @@ def _exp_family_point(x, minus_one: bool):
         near = _mul_nonneg(p, r)
         e_lo = jnp.maximum(down(e_lo - 1.0), -1.0)
         e_hi = up(e_hi - 1.0)
-        lo = jnp.where(series, near[0], e_lo)
-        hi = jnp.where(series, near[1], e_hi)
+        lo = select(series, near[0], e_lo)
+        hi = select(series, near[1], e_hi)
         at_neg_inf = -1.0
     else:
         lo, hi = e_lo, e_hi
         at_neg_inf = 0.0
-    lo = jnp.where(x == -INF, at_neg_inf, jnp.where(x == INF, MAX, lo))
-    hi = jnp.where(x == -INF, at_neg_inf, jnp.where(x == INF, INF, hi))
+    lo = select(x == -INF, at_neg_inf, select(x == INF, MAX, lo))
+    hi = select(x == -INF, at_neg_inf, select(x == INF, INF, hi))
     return lo, hi
 
 
@@ -397,8 +397,8 @@ def _split_exponent(x):
     e = ((bits >> 52) & 0x7FF) - 1023
     m = lax.bitcast_convert_type((bits & ((1 << 52) - 1)) | (1023 << 52), jnp.float64)
     big = m > _SQRT2
-    m = jnp.where(big, m * 0.5, m)
-    e = jnp.where(big, e + 1, e).astype(jnp.float64)
+    m = select(big, m * 0.5, m)
+    e = select(big, e + 1, e).astype(jnp.float64)
     return m, e
 
 
@@ -412,7 +412,7 @@ def _log_series(s):
 
 def _log_point(x):
     """Enclosure of ``log(x)`` for doubles ``x > 0`` (``+inf`` -> ``[MAX, inf]``)."""
-    xs = jnp.where((x > 0) & (x < INF), x, 1.0)
+    xs = select((x > 0) & (x < INF), x, 1.0)
     m, e = _split_exponent(xs)
     num = m - 1.0  # exact: m ∈ [0.7, 1.42] (Sterbenz)
     one = jnp.ones_like(m)
@@ -427,13 +427,13 @@ def _log_point(x):
         _mul((e, e), (jnp.full_like(e, _L2_3[0]), jnp.full_like(e, _L2_3[1]))),
     )
     rest = _add(small, lm)
-    rest = (jnp.where(e == 0, lm[0], rest[0]), jnp.where(e == 0, lm[1], rest[1]))
+    rest = (select(e == 0, lm[0], rest[0]), select(e == 0, lm[1], rest[1]))
     lo, hi = add_bounds(ec1, ec1, rest[0], rest[1])
     exact_zero = x == 1.0
-    lo = jnp.where(exact_zero, 0.0, lo)
-    hi = jnp.where(exact_zero, 0.0, hi)
-    lo = jnp.where(x == INF, MAX, jnp.where(x == 0, -INF, lo))
-    hi = jnp.where(x == INF, INF, jnp.where(x == 0, -MAX, hi))
+    lo = select(exact_zero, 0.0, lo)
+    hi = select(exact_zero, 0.0, hi)
+    lo = select(x == INF, MAX, select(x == 0, -INF, lo))
+    hi = select(x == INF, INF, select(x == 0, -MAX, hi))
     return lo, hi
 
 
@@ -445,7 +445,7 @@ def _trig_reduce(x, tight: bool = True):
     unless :func:`add_bounds` / :func:`mul_bounds` prove it exact, so the
     enclosure stays valid (only wider) beyond.
     """
-    xc = jnp.where(jnp.abs(x) <= _TRIG_LIMIT, x, 0.0)
+    xc = select(jnp.abs(x) <= _TRIG_LIMIT, x, 0.0)
     k = jnp.round(xc * _TWO_OVER_PI)
     if tight:  # exact steps proved exact
 
@@ -472,10 +472,10 @@ def _sincos_reduced(k, r, shift):
     z = _sqr_thin(r)
     p = _horner(_COS_C, z, nonneg_z=True, choose=use_sin, alt=_SIN_C)
     s = _mul_nonneg(p, r)  # p ≈ 1 > 0
-    lo = jnp.where(use_sin, s[0], p[0])
-    hi = jnp.where(use_sin, s[1], p[1])
+    lo = select(use_sin, s[0], p[0])
+    hi = select(use_sin, s[1], p[1])
     negate = q >= 2
-    lo, hi = jnp.where(negate, -hi, lo), jnp.where(negate, -lo, hi)
+    lo, hi = select(negate, -hi, lo), select(negate, -lo, hi)
     return jnp.clip(lo, -1.0, 1.0), jnp.clip(hi, -1.0, 1.0)
 
 
@@ -513,11 +513,11 @@ def _sin_shifted(x: Interval, shift: int, reduced=None) -> Interval:
     # g(x) = sin(x + shift π/2) has its maxima at j π/2 with j + shift ≡ 1 (mod 4)
     has_max = _contains_residue(j_lo, j_hi, float((1 - shift) % 4))
     has_min = _contains_residue(j_lo, j_hi, float((3 - shift) % 4))
-    hi = jnp.where(has_max, 1.0, hi)
-    lo = jnp.where(has_min, -1.0, lo)
+    hi = select(has_max, 1.0, hi)
+    lo = select(has_min, -1.0, lo)
     too_big = ~((jnp.abs(x.lo) <= _TRIG_LIMIT) & (jnp.abs(x.hi) <= _TRIG_LIMIT))
-    lo = jnp.where(too_big, -1.0, lo)
-    hi = jnp.where(too_big, 1.0, hi)
+    lo = select(too_big, -1.0, lo)
+    hi = select(too_big, 1.0, hi)
     return _with_empty(Interval._raw(lo, hi), x)
 
 
@@ -530,34 +530,34 @@ def _atan_point(x):
     """
     ax = jnp.abs(x)
     big = ax > 1.0
-    y0 = jnp.where(big, 1.0 / jnp.where(big, ax, 1.0), ax)
-    y = (jnp.where(big, jnp.maximum(down(y0), 0.0), y0), jnp.where(big, up(y0), y0))
-    y = (jnp.where(ax == INF, 0.0, y[0]), jnp.where(ax == INF, 0.0, y[1]))
+    y0 = select(big, 1.0 / select(big, ax, 1.0), ax)
+    y = (select(big, jnp.maximum(down(y0), 0.0), y0), select(big, up(y0), y0))
+    y = (select(ax == INF, 0.0, y[0]), select(ax == INF, 0.0, y[1]))
     j = jnp.round(16.0 * y0)
-    j = jnp.where(ax == INF, 0.0, jnp.clip(j, 0.0, 16.0))
+    j = select(ax == INF, 0.0, jnp.clip(j, 0.0, 16.0))
     c = j * 0.0625
     num = add_bounds(y[0], y[1], -c, -c)
     yc = mul_bounds(y[0], y[1], c, c)
     den = add_bounds(yc[0], yc[1], jnp.ones_like(c), jnp.ones_like(c))
     u = _div(num, den)
-    u = (jnp.where(j == 0, y[0], u[0]), jnp.where(j == 0, y[1], u[1]))
+    u = (select(j == 0, y[0], u[0]), select(j == 0, y[1], u[1]))
     z = _sqr_thin(u)
     p = _horner(_ATAN_C, z, nonneg_z=True)
     a = _mul_nonneg(p, u)
     ji = j.astype(jnp.int32)
     t = (jnp.asarray(_ATAN_TABLE[0])[ji], jnp.asarray(_ATAN_TABLE[1])[ji])
-    a = (jnp.where(j == 0, a[0], down(t[0] + a[0])), jnp.where(j == 0, a[1], up(t[1] + a[1])))
+    a = (select(j == 0, a[0], down(t[0] + a[0])), select(j == 0, a[1], up(t[1] + a[1])))
     hp = (jnp.full_like(ax, HALF_PI[0]), jnp.full_like(ax, HALF_PI[1]))
     comp = _sub(hp, a)
-    lo = jnp.where(big, comp[0], a[0])
-    hi = jnp.where(big, comp[1], a[1])
+    lo = select(big, comp[0], a[0])
+    hi = select(big, comp[1], a[1])
     tiny = ax <= _ATAN_TINY
-    lo = jnp.where(tiny, jnp.maximum(down(ax), 0.0), lo)
-    hi = jnp.where(tiny, ax, hi)
+    lo = select(tiny, jnp.maximum(down(ax), 0.0), lo)
+    hi = select(tiny, ax, hi)
     lo = jnp.maximum(lo, 0.0)
     hi = jnp.minimum(hi, HALF_PI[1])
     neg = x < 0
-    return jnp.where(neg, -hi, lo), jnp.where(neg, -lo, hi)
+    return select(neg, -hi, lo), select(neg, -lo, hi)
 
 
 def _tanh_point(x):
@@ -570,10 +570,10 @@ def _tanh_point(x):
     near = _div(e, e2)
     far = _sub((jnp.ones_like(ax),) * 2, _div(two, e2))
     small = ax < 0.55
-    lo = jnp.clip(jnp.where(small, near[0], far[0]), 0.0, 1.0)
-    hi = jnp.clip(jnp.where(small, near[1], far[1]), 0.0, 1.0)
+    lo = jnp.clip(select(small, near[0], far[0]), 0.0, 1.0)
+    hi = jnp.clip(select(small, near[1], far[1]), 0.0, 1.0)
     neg = x < 0
-    return jnp.where(neg, -hi, lo), jnp.where(neg, -lo, hi)
+    return select(neg, -hi, lo), select(neg, -lo, hi)
 
 
 _SINH_CLAMP = 709.0  # expm1 below this does not overflow
@@ -587,9 +587,9 @@ def _sinh_point(x):
     one = (jnp.ones_like(a),) * 2
     s = _add(e, _div(e, _add(e, one)))
     lo = jnp.maximum(s[0] * 0.5, 0.0)  # halving is exact (no underflow: s >= |x| or 0)
-    hi = jnp.where(ax > _SINH_CLAMP, INF, s[1] * 0.5)
+    hi = select(ax > _SINH_CLAMP, INF, s[1] * 0.5)
     neg = x < 0
-    return jnp.where(neg, -hi, lo), jnp.where(neg, -lo, hi)
+    return select(neg, -hi, lo), select(neg, -lo, hi)
 
 
 def _cosh_point(ax):
@@ -599,7 +599,7 @@ def _cosh_point(ax):
     one = (jnp.ones_like(a),) * 2
     s = _add(e, _div(one, e))
     lo = jnp.maximum(s[0] * 0.5, 1.0)
-    hi = jnp.where(ax > _SINH_CLAMP, INF, s[1] * 0.5)
+    hi = select(ax > _SINH_CLAMP, INF, s[1] * 0.5)
     return lo, hi
 
 
@@ -608,12 +608,12 @@ def _asin_point(x):
     one_minus = (down(1.0 - x), up(1.0 - x))
     one_plus = (down(1.0 + x), up(1.0 + x))
     rt = _sqrt_pair(_mul(one_minus, one_plus))
-    inner = (jnp.where(jnp.abs(x) < 1, x, 0.0),) * 2
-    q = _div(inner, (jnp.where(jnp.abs(x) < 1, rt[0], 1.0), jnp.where(jnp.abs(x) < 1, rt[1], 1.0)))
+    inner = (select(jnp.abs(x) < 1, x, 0.0),) * 2
+    q = _div(inner, (select(jnp.abs(x) < 1, rt[0], 1.0), select(jnp.abs(x) < 1, rt[1], 1.0)))
     lo, hi = _atan_point(q[0])[0], _atan_point(q[1])[1]
     end = jnp.abs(x) == 1
-    lo = jnp.where(end, jnp.where(x > 0, HALF_PI[0], -HALF_PI[1]), lo)
-    hi = jnp.where(end, jnp.where(x > 0, HALF_PI[1], -HALF_PI[0]), hi)
+    lo = select(end, select(x > 0, HALF_PI[0], -HALF_PI[1]), lo)
+    hi = select(end, select(x > 0, HALF_PI[1], -HALF_PI[0]), hi)
     return lo, hi
 
 
@@ -622,13 +622,13 @@ def _acos_point(x):
     one_minus = (down(1.0 - x), up(1.0 - x))
     one_plus = (down(1.0 + x), up(1.0 + x))
     ok = x > -1
-    q = _div(one_minus, (jnp.where(ok, one_plus[0], 1.0), jnp.where(ok, one_plus[1], 1.0)))
+    q = _div(one_minus, (select(ok, one_plus[0], 1.0), select(ok, one_plus[1], 1.0)))
     rt = _sqrt_pair(q)
     lo, hi = 2.0 * _atan_point(rt[0])[0], 2.0 * _atan_point(rt[1])[1]
-    lo = jnp.where(ok, jnp.maximum(lo, 0.0), PI[0])
-    hi = jnp.where(ok, jnp.minimum(hi, PI[1]), PI[1])
-    lo = jnp.where(x == 1, 0.0, lo)
-    hi = jnp.where(x == 1, 0.0, hi)
+    lo = select(ok, jnp.maximum(lo, 0.0), PI[0])
+    hi = select(ok, jnp.minimum(hi, PI[1]), PI[1])
+    lo = select(x == 1, 0.0, lo)
+    hi = select(x == 1, 0.0, hi)
     return lo, hi
 
 
@@ -665,7 +665,7 @@ def log(x) -> Interval:
 
 def _empty_where(x: Interval, mask) -> Interval:
     """``x`` with the elements where ``mask`` holds replaced by the empty set."""
-    return Interval._raw(jnp.where(mask, INF, x.lo), jnp.where(mask, -INF, x.hi))
+    return Interval._raw(select(mask, INF, x.lo), select(mask, -INF, x.hi))
 
 
 def log1p(x) -> Interval:
@@ -676,18 +676,18 @@ def log1p(x) -> Interval:
 
     def point(v):
         small = (v >= -0.29) & (v <= 0.41)
-        vs = jnp.where(small, v, 0.0)
+        vs = select(small, v, 0.0)
         den = (down(2.0 + vs), up(2.0 + vs))
         s = _div((vs, vs), den)
         near = _log_series(s)
-        one_plus = jnp.where(small, 2.0, v)
+        one_plus = select(small, 2.0, v)
         lo1 = _log_point(jnp.maximum(down(1.0 + one_plus), 0.0))[0]
         hi1 = _log_point(up(1.0 + one_plus))[1]
-        lo = jnp.where(small, near[0], lo1)
-        hi = jnp.where(small, near[1], hi1)
-        lo = jnp.where(v == -1, -INF, lo)
-        lo = jnp.where(v == 0, 0.0, lo)
-        hi = jnp.where(v == 0, 0.0, hi)
+        lo = select(small, near[0], lo1)
+        hi = select(small, near[1], hi1)
+        lo = select(v == -1, -INF, lo)
+        lo = select(v == 0, 0.0, lo)
+        hi = select(v == 0, 0.0, hi)
         return lo, hi
 
     return _increasing(point, xd)
@@ -700,8 +700,8 @@ def sqrt(x) -> Interval:
     s_lo = jnp.sqrt(jnp.maximum(xd.lo, 0.0))
     s_hi = jnp.sqrt(jnp.maximum(xd.hi, 0.0))
     # IEEE sqrt is correctly rounded: one ulp out is a proof, unless s*s == a proves s exact
-    lo = jnp.where(_exact_root(s_lo, xd.lo), s_lo, jnp.maximum(down(s_lo), 0.0))
-    hi = jnp.where(_exact_root(s_hi, xd.hi), s_hi, up(s_hi))
+    lo = select(_exact_root(s_lo, xd.lo), s_lo, jnp.maximum(down(s_lo), 0.0))
+    hi = select(_exact_root(s_hi, xd.hi), s_hi, up(s_hi))
     return _with_empty(Interval._raw(lo, hi), xd)
 
 
@@ -746,8 +746,8 @@ def tan(x) -> Interval:
     pole = _contains_residue(j_lo, j_hi, 1.0) | _contains_residue(j_lo, j_hi, 3.0)
     too_big = ~((jnp.abs(x.lo) <= _TRIG_LIMIT) & (jnp.abs(x.hi) <= _TRIG_LIMIT))
     bad = pole | too_big
-    lo = jnp.where(bad, -INF, lo)
-    hi = jnp.where(bad, INF, hi)
+    lo = select(bad, -INF, lo)
+    hi = select(bad, INF, hi)
     return _with_empty(Interval._raw(lo, hi), x)
 
 
@@ -802,10 +802,10 @@ def pow(x, y) -> Interval:
     xd = _empty_where(_restrict(x, 0.0, INF), x.hi < 0)
     # log with log(0) = -inf, as the limit needed by pow
     (alo, _), (_, bhi) = _stacked(_log_point, xd)
-    lx = Interval._raw(alo, jnp.where(xd.hi == 0, -INF, bhi))
+    lx = Interval._raw(alo, select(xd.hi == 0, -INF, bhi))
     lx = _with_empty(lx, xd)
     z = mul(y, lx)
     out = exp(z)
     zero_only = (xd.hi == 0) & (y.lo <= 0)
-    out = Interval._raw(out.lo, jnp.where(zero_only & (y.lo < 0), INF, out.hi))
+    out = Interval._raw(out.lo, select(zero_only & (y.lo < 0), INF, out.hi))
     return _with_empty(out, xd, y)

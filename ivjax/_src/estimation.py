@@ -100,7 +100,7 @@ from .ode import (
     check_rhs_shape,
     set_inverse_parts,
 )
-from .rounding import sanitize_hi, sanitize_lo
+from .rounding import sanitize_hi, sanitize_lo, select
 from .sivia import INNER, REJECTED, UNDETERMINED, SiviaResult, frontier_sivia
 
 __all__ = ["estimate_state", "estimate_parameters", "StateEstimate", "INCONSISTENT", "STATUS_MESSAGES"]
@@ -122,7 +122,7 @@ def _meet(a: Interval, b: Interval) -> Interval:
     """``a ∩ b``, or ``a`` where ``b`` has a NaN bound (from arithmetic on an empty or
     unbounded set: then ``b`` carries no information)."""
     nan = jnp.isnan(b.lo) | jnp.isnan(b.hi)
-    return intersect(a, Interval._raw(jnp.where(nan, -jnp.inf, b.lo), jnp.where(nan, jnp.inf, b.hi)))
+    return intersect(a, Interval._raw(select(nan, -jnp.inf, b.lo), select(nan, jnp.inf, b.hi)))
 
 
 def _all_or_nothing(x: Interval) -> Interval:
@@ -141,8 +141,8 @@ def _sivia_contract(G: Callable, box: Interval, Y: Interval, depth: int) -> Inte
     img = jax.vmap(G)(Interval._raw(lo, hi))
     alive = ~jnp.any(disjoint(img, Interval._raw(Y.lo[None], Y.hi[None])), axis=-1)
     out = Interval._raw(
-        jnp.min(jnp.where(alive[:, None], lo, jnp.inf), axis=0),
-        jnp.max(jnp.where(alive[:, None], hi, -jnp.inf), axis=0),
+        jnp.min(select(alive[:, None], lo, jnp.inf), axis=0),
+        jnp.max(select(alive[:, None], hi, -jnp.inf), axis=0),
     )
     return _all_or_nothing(intersect(box, out))
 
@@ -280,7 +280,7 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
             not_inner = has_y & ~jnp.all(subset(output(z, gconsts), Interval._raw(ylo, yhi)))
             state = _initial_state(iv_where(ok, first, z), config.method)
             carry = (state, jnp.array(OK), jnp.array(jnp.nan), jnp.array(0), ok)
-            return carry, iv_where(ok, first, empty(first.shape)), jnp.where(ok, OK, INCONSISTENT), ~ok, not_inner
+            return carry, iv_where(ok, first, empty(first.shape)), select(ok, OK, INCONSISTENT), ~ok, not_inner
 
         return jax.vmap(one)(z0, prior)
 
@@ -292,7 +292,7 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
 
             def body(c, j):
                 state, stat, ft, steps, consistent = c
-                dt = jnp.where(consistent, s[j + 1] - s[j], 0.0)
+                dt = select(consistent, s[j + 1] - s[j], 0.0)
                 args = (sgn,) + tuple(consts) + ((u[j],) if has_u else ())
                 (st, stat2, ft2, steps2), (pbox, _) = _output_interval(
                     rhs, F, config, (state, stat, ft, steps), s[j], dt, args
@@ -302,12 +302,12 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
                 not_inner = has_y[j] & ~(proved & jnp.all(subset(output(pbox, gconsts), Y)))
                 cbox = _correct(G, depth, nz, pbox, pr[j], ylo[j], yhi[j], has_y[j], gconsts)
                 st_c, gone = _contract_set(config.method, (st[0], cbox), cbox)
-                st_c = jax.tree_util.tree_map(lambda a, b: jnp.where(contract, a, b), st_c, (st[0], cbox))
-                gone = jnp.where(contract, gone, False) | jnp.any(is_empty(cbox))
-                new_state = jax.tree_util.tree_map(lambda a, b: jnp.where(proved, a, b), st_c, st)
+                st_c = jax.tree_util.tree_map(lambda a, b: select(contract, a, b), st_c, (st[0], cbox))
+                gone = select(contract, gone, False) | jnp.any(is_empty(cbox))
+                new_state = jax.tree_util.tree_map(lambda a, b: select(proved, a, b), st_c, st)
                 cbox = iv_where(proved, st_c[1], cbox)
                 consistent2 = consistent & ~gone
-                code = jnp.where(~consistent2, INCONSISTENT, jnp.where(proved, OK, ENCLOSURE_FAILED))
+                code = select(~consistent2, INCONSISTENT, select(proved, OK, ENCLOSURE_FAILED))
                 pbox = iv_where(consistent, pbox, empty(pbox.shape))
                 cbox = iv_where(consistent2, cbox, empty(cbox.shape))
                 return (new_state, stat2, ft2, steps2, consistent2), (pbox, cbox, code, not_inner & consistent)

@@ -48,6 +48,7 @@ from .rounding import (
     product_is_exact,
     sanitize_hi,
     sanitize_lo,
+    select,
     sum_is_exact,
     up,
     up_finite,
@@ -163,8 +164,8 @@ class Interval:
             lo_j, hi_j = sanitize_lo(lo_j), sanitize_hi(hi_j)
             emptyenc = (lo_j == INF) & (hi_j == -INF)
             bad = (jnp.isnan(lo_j) | jnp.isnan(hi_j) | (lo_j > hi_j)) & ~emptyenc
-            self.lo = jnp.where(bad, -INF, lo_j)
-            self.hi = jnp.where(bad, INF, hi_j)
+            self.lo = select(bad, -INF, lo_j)
+            self.hi = select(bad, INF, hi_j)
 
     @classmethod
     def _raw(cls, lo, hi) -> Interval:
@@ -379,7 +380,7 @@ def _with_empty(result: Interval, *args: Interval) -> Interval:
     e = is_empty(args[0])
     for a in args[1:]:
         e = e | is_empty(a)
-    return Interval._raw(jnp.where(e, INF, result.lo), jnp.where(e, -INF, result.hi))
+    return Interval._raw(select(e, INF, result.lo), select(e, -INF, result.hi))
 
 
 # --- raw kernels on bounds (no empty handling) ------------------------------
@@ -393,7 +394,7 @@ def add_bounds(al, ah, bl, bh):
 
 def _zero_safe_product(a, b):
     # IEEE 1788: 0 * inf contributes 0 (the bound is a limit of real products).
-    return jnp.where((a == 0) | (b == 0), 0.0, a * b)
+    return select((a == 0) | (b == 0), 0.0, a * b)
 
 
 def mul_bounds(al, ah, bl, bh):
@@ -421,7 +422,7 @@ def _clamp_product_sign(lo, hi, al, ah, bl, bh):
     """Where no exact product can be negative (positive), the bound is clamped at 0."""
     can_be_neg = ((al < 0) & (bh > 0)) | ((ah > 0) & (bl < 0))
     can_be_pos = ((al < 0) & (bl < 0)) | ((ah > 0) & (bh > 0))
-    return jnp.where(can_be_neg, lo, jnp.maximum(lo, 0.0)), jnp.where(can_be_pos, hi, jnp.minimum(hi, 0.0))
+    return select(can_be_neg, lo, jnp.maximum(lo, 0.0)), select(can_be_pos, hi, jnp.minimum(hi, 0.0))
 
 
 def mul_bounds_fast(al, ah, bl, bh):
@@ -470,27 +471,23 @@ def div_bounds(al, ah, bl, bh, prove_exact=True):
     # Two quotients in all: the numerator/denominator of each bound by case.
     # 0 not in [b]: the classic sign table. 0 in [b] (one-sided): a ray, e.g.
     # x < 0, [b] = [0, b] -> [-inf, x.hi / b.hi]; x > 0, [b] = [0, b] -> [x.lo / b.hi, inf].
-    lo_num = jnp.where(zb, jnp.where(a_neg, ah, al), jnp.where(pos, al, ah))
-    lo_den = jnp.where(
-        zb, jnp.where(a_neg, bl, bh), jnp.where(pos, jnp.where(a_nonneg, bh, bl), jnp.where(a_nonpos, bl, bh))
-    )
-    hi_num = jnp.where(zb, jnp.where(a_neg, ah, al), jnp.where(pos, ah, al))
-    hi_den = jnp.where(
-        zb, jnp.where(a_neg, bh, bl), jnp.where(pos, jnp.where(a_nonpos, bh, bl), jnp.where(a_nonneg, bl, bh))
-    )
+    lo_num = select(zb, select(a_neg, ah, al), select(pos, al, ah))
+    lo_den = select(zb, select(a_neg, bl, bh), select(pos, select(a_nonneg, bh, bl), select(a_nonpos, bl, bh)))
+    hi_num = select(zb, select(a_neg, ah, al), select(pos, ah, al))
+    hi_den = select(zb, select(a_neg, bh, bl), select(pos, select(a_nonpos, bh, bl), select(a_nonneg, bl, bh)))
     lo = _div_down(lo_num, lo_den, prove_exact)
     hi = _div_up(hi_num, hi_den, prove_exact)
     # sign of the quotient is certain in these cases: keep it (x/inf -> 0 exactly)
     nonneg_q = (pos & a_nonneg) | (neg & a_nonpos)
     nonpos_q = (pos & a_nonpos) | (neg & a_nonneg)
-    lo = jnp.where(nonneg_q, jnp.maximum(lo, 0.0), lo)
-    hi = jnp.where(nonpos_q, jnp.minimum(hi, 0.0), hi)
+    lo = select(nonneg_q, jnp.maximum(lo, 0.0), lo)
+    hi = select(nonpos_q, jnp.minimum(hi, 0.0), hi)
     has_lo = (a_neg & b_hi0) | (a_pos & b_lo0)
     has_hi = (a_neg & b_lo0) | (a_pos & b_hi0)
-    lo = jnp.where(zb & ~has_lo, -INF, lo)
-    hi = jnp.where(zb & ~has_hi, INF, hi)
-    lo = jnp.where(b_zero, INF, lo)
-    hi = jnp.where(b_zero, -INF, hi)
+    lo = select(zb & ~has_lo, -INF, lo)
+    hi = select(zb & ~has_hi, INF, hi)
+    lo = select(b_zero, INF, lo)
+    hi = select(b_zero, -INF, hi)
     return lo, hi
 
 
@@ -657,7 +654,7 @@ def width(x) -> jax.Array:
     """``hi - lo`` rounded up (``nan`` for the empty set, as IEEE 1788)."""
     x = as_interval(x)
     w = x.hi - x.lo
-    return jnp.where(is_empty(x), jnp.nan, up_unless(w, sum_is_exact(x.hi, -x.lo, w)))
+    return select(is_empty(x), jnp.nan, up_unless(w, sum_is_exact(x.hi, -x.lo, w)))
 
 
 def mid(x) -> jax.Array:
@@ -667,10 +664,10 @@ def mid(x) -> jax.Array:
     """
     x = as_interval(x)
     m = 0.5 * x.lo + 0.5 * x.hi
-    m = jnp.where(x.lo == -INF, jnp.where(x.hi == INF, 0.0, -np.finfo(np.float64).max), m)
-    m = jnp.where((x.hi == INF) & (x.lo > -INF), np.finfo(np.float64).max, m)
+    m = select(x.lo == -INF, select(x.hi == INF, 0.0, -np.finfo(np.float64).max), m)
+    m = select((x.hi == INF) & (x.lo > -INF), np.finfo(np.float64).max, m)
     m = jnp.clip(m, x.lo, x.hi)
-    return jnp.where(is_empty(x), jnp.nan, m)
+    return select(is_empty(x), jnp.nan, m)
 
 
 def rad(x) -> jax.Array:
@@ -679,7 +676,7 @@ def rad(x) -> jax.Array:
     m = mid(x)
     a, b = m - x.lo, x.hi - m
     r = jnp.maximum(up_unless(a, sum_is_exact(m, -x.lo, a)), up_unless(b, sum_is_exact(x.hi, -m, b)))
-    return jnp.where(is_empty(x), jnp.nan, r)
+    return select(is_empty(x), jnp.nan, r)
 
 
 def check_box_bounds(name: str, lo, hi, *, who: str = "", bounded: bool = True, why: str = "") -> None:
@@ -705,21 +702,21 @@ def check_box_bounds(name: str, lo, hi, *, who: str = "", bounded: bool = True, 
 def mig_mag_bounds(lo, hi):
     """``(mig, mag)`` of the interval ``[lo, hi]`` (arrays; no empty-set handling): the
     smallest and largest ``|x|`` over it."""
-    m = jnp.where((lo <= 0) & (hi >= 0), 0.0, jnp.minimum(jnp.abs(lo), jnp.abs(hi)))
+    m = select((lo <= 0) & (hi >= 0), 0.0, jnp.minimum(jnp.abs(lo), jnp.abs(hi)))
     return m, jnp.maximum(jnp.abs(lo), jnp.abs(hi))
 
 
 def mag(x) -> jax.Array:
     """Magnitude ``max |x|`` over ``[x]``."""
     x = as_interval(x)
-    return jnp.where(is_empty(x), jnp.nan, mig_mag_bounds(x.lo, x.hi)[1])
+    return select(is_empty(x), jnp.nan, mig_mag_bounds(x.lo, x.hi)[1])
 
 
 def mig(x) -> jax.Array:
     """Mignitude ``min |x|`` over ``[x]`` (0 when ``[x]`` contains 0)."""
     x = as_interval(x)
     m = mig_mag_bounds(x.lo, x.hi)[0]
-    return jnp.where(is_empty(x), jnp.nan, m)
+    return select(is_empty(x), jnp.nan, m)
 
 
 def hull(x, *ys) -> Interval:
@@ -733,7 +730,7 @@ def hull(x, *ys) -> Interval:
 
 def _normalize_empty(lo, hi) -> Interval:
     e = lo > hi
-    return Interval._raw(jnp.where(e, INF, lo), jnp.where(e, -INF, hi))
+    return Interval._raw(select(e, INF, lo), select(e, -INF, hi))
 
 
 def intersect(x, *ys) -> Interval:
@@ -774,7 +771,7 @@ def contains(x, p) -> jax.Array:
 def where(cond, x, y) -> Interval:
     """Elementwise choice between two intervals by a point boolean mask."""
     x, y = _broadcast(as_interval(x), as_interval(y))
-    return Interval._raw(jnp.where(cond, x.lo, y.lo), jnp.where(cond, x.hi, y.hi))
+    return Interval._raw(select(cond, x.lo, y.lo), select(cond, x.hi, y.hi))
 
 
 def stack(xs, axis: int = 0) -> Interval:
@@ -819,8 +816,8 @@ def bisect(box, axis=None) -> tuple[Interval, Interval]:
         axis = jnp.argmax(w, axis=-1)
     onehot = jnp.arange(box.shape[-1]) == jnp.expand_dims(axis, -1)
     m = mid(box)
-    left = Interval._raw(box.lo, jnp.where(onehot, m, box.hi))
-    right = Interval._raw(jnp.where(onehot, m, box.lo), box.hi)
+    left = Interval._raw(box.lo, select(onehot, m, box.hi))
+    right = Interval._raw(select(onehot, m, box.lo), box.hi)
     return left, right
 
 
@@ -842,12 +839,12 @@ def _pow_pos(a, n: int, rounding):
                 result = base
             else:
                 p = result * base
-                result = jnp.where(product_is_exact(result, base, p), p, rounding(p))
+                result = select(product_is_exact(result, base, p), p, rounding(p))
                 result = jnp.maximum(result, 0.0)
         n >>= 1
         if n:
             p = base * base
-            base = jnp.maximum(jnp.where(product_is_exact(base, base, p), p, rounding(p)), 0.0)
+            base = jnp.maximum(select(product_is_exact(base, base, p), p, rounding(p)), 0.0)
     return result
 
 
@@ -871,10 +868,10 @@ def pown(x, n: int) -> Interval:
         lo = _pow_pos(m, n, down)
         hi = _pow_pos(M, n, up)
     else:
-        lo_abs = _pow_pos(jnp.abs(x.lo), n, lambda v: jnp.where(x.lo < 0, up(v), down(v)))
-        hi_abs = _pow_pos(jnp.abs(x.hi), n, lambda v: jnp.where(x.hi < 0, down(v), up(v)))
-        lo = jnp.where(x.lo < 0, -lo_abs, lo_abs)
-        hi = jnp.where(x.hi < 0, -hi_abs, hi_abs)
+        lo_abs = _pow_pos(jnp.abs(x.lo), n, lambda v: select(x.lo < 0, up(v), down(v)))
+        hi_abs = _pow_pos(jnp.abs(x.hi), n, lambda v: select(x.hi < 0, down(v), up(v)))
+        lo = select(x.lo < 0, -lo_abs, lo_abs)
+        hi = select(x.hi < 0, -hi_abs, hi_abs)
     return _with_empty(Interval._raw(lo, hi), x)
 
 
@@ -940,7 +937,7 @@ def interval_sum(x: Interval, axes) -> Interval:
     lo = down(slo - dlo)
     hi = up(shi + dhi)
     empty = jnp.any(x.lo > x.hi, axis=axes)
-    return Interval._raw(jnp.where(empty, INF, lo), jnp.where(empty, -INF, hi))
+    return Interval._raw(select(empty, INF, lo), select(empty, -INF, hi))
 
 
 def interval_sum_bulk(x: Interval, axes, one_reduction: bool = False) -> Interval:

@@ -42,7 +42,7 @@ from . import elementary as el
 from . import interval as ivm
 from . import rules
 from .interval import Interval, as_interval, interval_sum
-from .rounding import INF, TINY, down, up
+from .rounding import INF, TINY, down, select, up
 
 __all__ = ["lift", "centered", "register", "BoolInterval", "IntInterval", "LiftError"]
 
@@ -849,7 +849,7 @@ def _scatter_add_rule(eqn, invals):
     lo = down(slo - up(alo * fac + (cnt - 1.0) * TINY))
     hi = up(shi + up(ahi * fac + (cnt - 1.0) * TINY))
     exact = cnt <= 1.0
-    return [Interval._raw(jnp.where(exact, slo, lo), jnp.where(exact, shi, hi))]
+    return [Interval._raw(select(exact, slo, lo), select(exact, shi, hi))]
 
 
 @rules.definterval("convert_element_type")
@@ -956,8 +956,8 @@ def _select_by_range(lo_idx, hi_idx, cases):
     hi = jnp.full(shape, -INF)
     for j, c in enumerate(cases):
         take = (lo_idx <= j) & (j <= hi_idx)
-        lo = jnp.where(take, jnp.minimum(lo, c.lo), lo)
-        hi = jnp.where(take, jnp.maximum(hi, c.hi), hi)
+        lo = select(take, jnp.minimum(lo, c.lo), lo)
+        hi = select(take, jnp.maximum(hi, c.hi), hi)
     return Interval._raw(lo, hi)
 
 

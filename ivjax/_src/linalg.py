@@ -29,7 +29,7 @@ import jax.numpy as jnp
 from . import interval as ivm
 from .interval import Interval, as_interval, interval_sum, interval_sum_bulk, magnitude_sum_upper
 from .loops import batched_fori_loop, read_row
-from .rounding import INF, down_finite, up, up_finite
+from .rounding import INF, down_finite, select, up, up_finite
 
 __all__ = [
     "matmul",
@@ -114,15 +114,15 @@ def householder_q(M: jnp.ndarray) -> jnp.ndarray:
 
     def body(k, RQ):
         R, Q = RQ
-        x = jnp.where(rows >= k, read_row(R.T, k), 0.0)
+        x = select(rows >= k, read_row(R.T, k), 0.0)
         # H only depends on the direction of v: scale the column by a power of two (exact)
         # so that its squares neither overflow nor flush to zero
         x = jnp.ldexp(x, -jnp.frexp(jnp.max(jnp.abs(x)))[1])
         norm = jnp.sqrt(jnp.sum(x * x))
-        alpha = jnp.where(jnp.sum(jnp.where(rows == k, x, 0.0)) >= 0, -norm, norm)
-        v = x - jnp.where(rows == k, alpha, 0.0)
+        alpha = select(jnp.sum(select(rows == k, x, 0.0)) >= 0, -norm, norm)
+        v = x - select(rows == k, alpha, 0.0)
         vv = jnp.sum(v * v)
-        w = v * jnp.where(vv > 0, 2.0 / jnp.where(vv > 0, vv, 1.0), 0.0)  # H = I - w v^T
+        w = v * select(vv > 0, 2.0 / select(vv > 0, vv, 1.0), 0.0)  # H = I - w v^T
         # products as elementwise sums, not dots: no library kernel inside the batch
         R = R - w[:, None] * jnp.sum(v[:, None] * R, axis=0)[None, :]
         Q = Q - jnp.sum(Q * v[None, :], axis=1)[:, None] * w[None, :]
@@ -144,15 +144,15 @@ def approximate_inverse(A: jnp.ndarray) -> jnp.ndarray:
 
     def body(k, M):
         col = read_row(M.T, k)
-        p = jnp.argmax(jnp.where(rows >= k, jnp.abs(col), -1.0))
+        p = jnp.argmax(select(rows >= k, jnp.abs(col), -1.0))
         at_p, at_k = (rows == p)[:, None], (rows == k)[:, None]
-        row_p = jnp.sum(jnp.where(at_p, M, 0.0), axis=0)
-        pivot_row = row_p / jnp.sum(jnp.where(rows == p, col, 0.0))
+        row_p = jnp.sum(select(at_p, M, 0.0), axis=0)
+        pivot_row = row_p / jnp.sum(select(rows == p, col, 0.0))
         # swap rows k and p; row k's multiplier then sits at row p
-        M = jnp.where(at_p, read_row(M, k)[None, :], M)
-        factor = jnp.where(rows == p, jnp.sum(jnp.where(rows == k, col, 0.0)), col)
+        M = select(at_p, read_row(M, k)[None, :], M)
+        factor = select(rows == p, jnp.sum(select(rows == k, col, 0.0)), col)
         M = M - factor[:, None] * pivot_row[None, :]
-        return jnp.where(at_k, pivot_row[None, :], M)
+        return select(at_k, pivot_row[None, :], M)
 
     M0 = jnp.concatenate([A, jnp.eye(n, dtype=A.dtype)], axis=1)
     return batched_fori_loop(0, n, body, M0, like=A)[:, n:]
@@ -169,7 +169,7 @@ def verified_inverse(A: jnp.ndarray, approx: jnp.ndarray | None = None) -> Inter
     n = A.shape[0]
     enc = ivm.add(Interval._raw(R, R), Interval._raw(-delta * jnp.ones((n, n)), delta * jnp.ones((n, n))))
     ok = jnp.isfinite(delta)
-    return Interval._raw(jnp.where(ok, enc.lo, -INF), jnp.where(ok, enc.hi, INF))
+    return Interval._raw(select(ok, enc.lo, -INF), select(ok, enc.hi, INF))
 
 
 def verified_inverse_parts(A: jnp.ndarray, approx: jnp.ndarray | None = None, one_reduction: bool = False):
@@ -184,14 +184,14 @@ def verified_inverse_parts(A: jnp.ndarray, approx: jnp.ndarray | None = None, on
     # an exactly singular A gives inf/NaN entries: no proof, the whole line (not an error,
     # so that the caller's kernel keeps running; the test below fails for it)
     finite = jnp.all(jnp.isfinite(R)) & jnp.all(jnp.isfinite(A))
-    R, A = jnp.where(finite, R, 0.0), jnp.where(finite, A, 0.0)
+    R, A = select(finite, R, 0.0), select(finite, A, 0.0)
     Ri = Interval._raw(R, R)
     E = ivm.sub(jnp.eye(n), matmul_bulk(R, A, one_reduction))  # finite point operands: one product each
     beta = _norm_inf_upper(E)
     rn = _norm_inf_upper(Ri)
     ok = finite & (beta < 1.0)
-    delta = up(up(beta * rn) / jnp.where(ok, 1.0 - beta, 1.0) * (1.0 + 2.0**-50))
-    return R, jnp.where(ok, delta, INF)
+    delta = up(up(beta * rn) / select(ok, 1.0 - beta, 1.0) * (1.0 + 2.0**-50))
+    return R, select(ok, delta, INF)
 
 
 def inverse_product(R: jnp.ndarray, delta, M: Interval, one_reduction: bool = False) -> Interval:

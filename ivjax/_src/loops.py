@@ -23,7 +23,9 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import custom_batching, lax
+from jax import lax
+from jax.extend import core
+from jax.interpreters import batching, mlir
 
 __all__ = [
     "batched_like",
@@ -74,71 +76,91 @@ def batched_fori_loop(lower: int, upper: int, body, init, *, like):
 # gather, even when the index is not batched; XLA CPU expands every scatter into a while
 # loop of its own (the Taylor interpreter writes one coefficient row per series per
 # order: ~80 scatters in a small integrator, each a loop to compile). These versions
-# keep an unbatched index a slice: the batching rule moves the row axis one place to
-# the right (the batch axis goes first) and calls the same function for that axis, so
-# nested ``vmap`` s stay slices too. A batched index falls back to JAX's own rule.
+# keep an unbatched index a slice. Each is a primitive of ivjax's own (one rule table
+# entry per op, as jet registers its rules): its batching rule moves the batch axis first
+# and binds the same primitive for the row axis one place to the right, so nested
+# ``vmap`` s stay slices too; a batched index falls back to JAX's own rule. A primitive
+# binds in one step where a ``custom_vmap`` traced a jaxpr of its function at every call
+# (a tenth of the flight filter kernel's trace time, ~470 calls).
 
 
 # The row indices are in range by construction (``0 <= i <= rows - size``): JAX's wrapping
 # of negative indices would add a comparison and a select per index to the program.
 
 
-def _write(S, v, i, axis):
+def _write(S, v, i, *, axis):
     # literal zeros for the other axes: no equation each (the index is the only traced one)
     start = [np.int32(0)] * S.ndim
     start[axis] = i
     return lax.dynamic_update_slice(S, lax.expand_dims(v, (axis,)), start, allow_negative_indices=False)
 
 
-def _read(S, i, axis):
-    return lax.squeeze(_slice(S, i, axis, 1), (axis,))
+def _read(S, i, *, axis):
+    return lax.squeeze(_slice(S, i, axis=axis, size=1), (axis,))
 
 
-def _slice(S, i, axis, size):
+def _slice(S, i, *, axis, size):
     return lax.dynamic_slice_in_dim(S, i, size, axis, allow_negative_indices=False)
 
 
-@functools.cache
-def _row_op(op, axis: int, *static):
-    """``op(S, *values, i, axis, *static)`` (``_write``, ``_read`` or ``_slice``) as a
-    ``custom_vmap`` whose rule puts the batch axis first and calls the same op for row
-    axis ``axis + 1``."""
-
-    @custom_batching.custom_vmap
-    def fn(S, *rest):
-        return op(S, *rest, axis, *static)
-
-    @fn.def_vmap
-    def rule(axis_size, in_batched, S, *rest):
-        *vals, i = rest
-        args = [_batch(a, b, axis_size) for a, b in zip((S, *vals), in_batched)]
-        if in_batched[-1]:  # a batched index: JAX's own rule
-            return jax.vmap(lambda *a: op(*a, axis, *static))(*args, i), True
-        return _row_op(op, axis + 1, *static)(*args, i), True
-
-    return fn
+def _write_shape(S, v, i, *, axis):
+    return S
 
 
-def _batch(a, batched: bool, size: int):
-    return a if batched else jnp.broadcast_to(a, (size,) + jnp.shape(a))
+def _read_shape(S, i, *, axis):
+    return jax.core.ShapedArray(S.shape[:axis] + S.shape[axis + 1 :], S.dtype)
+
+
+def _slice_shape(S, i, *, axis, size):
+    return jax.core.ShapedArray(S.shape[:axis] + (size,) + S.shape[axis + 1 :], S.dtype)
+
+
+def _row_primitive(name: str, op, shape_rule):
+    """The primitive ``name`` computing ``op(S, *values, i, axis=..., **static)``."""
+    prim = core.Primitive(name)
+    prim.def_impl(op)
+    prim.def_abstract_eval(shape_rule)
+    mlir.register_lowering(prim, mlir.lower_fun(op, multiple_results=False))
+
+    def rule(args, dims, *, axis, **static):
+        *arrays, i = args
+        *array_dims, index_dim = dims
+        if index_dim is not None:  # a batched index: JAX's own rule
+            fn = functools.partial(op, axis=axis, **static)
+            return jax.vmap(fn, in_axes=(*array_dims, index_dim))(*arrays, i), 0
+        size = next(a.shape[d] for a, d in zip(arrays, array_dims) if d is not None)
+        arrays = [batching.bdim_at_front(a, d, size) for a, d in zip(arrays, array_dims)]
+        return prim.bind(*arrays, i, axis=axis + 1, **static), 0
+
+    batching.primitive_batchers[prim] = rule
+    return prim
+
+
+write_row_p = _row_primitive("ivjax_write_row", _write, _write_shape)
+read_row_p = _row_primitive("ivjax_read_row", _read, _read_shape)
+read_window_p = _row_primitive("ivjax_read_window", _slice, _slice_shape)
 
 
 def _index(i):
     """The row index as one int32 scalar (a Python int as a literal)."""
-    return np.int32(i) if isinstance(i, int) else jnp.asarray(i, jnp.int32)
+    if isinstance(i, (int, np.integer)):
+        return np.int32(i)
+    i = jnp.asarray(i)
+    return i if i.dtype == np.int32 else lax.convert_element_type(i, np.int32)
 
 
 def update_row(S, v, i):
     """``S`` with row ``i`` (leading axis) replaced by ``v``; a slice update under ``vmap``."""
     v = v if jnp.shape(v) == S.shape[1:] else jnp.broadcast_to(v, S.shape[1:])
-    return _row_op(_write, 0)(S, v if jnp.result_type(v) == S.dtype else v.astype(S.dtype), _index(i))
+    v = v if jnp.result_type(v) == S.dtype else v.astype(S.dtype)
+    return write_row_p.bind(S, jnp.asarray(v), _index(i), axis=0)
 
 
 def read_row(S, i):
     """Row ``i`` (leading axis) of ``S``; a slice under ``vmap``."""
-    return _row_op(_read, 0)(S, _index(i))
+    return read_row_p.bind(S, _index(i), axis=0)
 
 
 def read_window(S, i, size: int):
     """Rows ``i .. i + size - 1`` (leading axis) of ``S``; a slice under ``vmap``."""
-    return _row_op(_slice, 0, size)(S, _index(i))
+    return read_window_p.bind(S, _index(i), axis=0, size=int(size))

@@ -66,6 +66,7 @@ from .interval import Interval, as_interval, check_box_bounds, entire, hull, mid
 from .lift import lift
 from .linalg import householder_q, inverse_product, matmul_bulk, matvec_bulk, verified_inverse_parts
 from .loops import batched_fori_loop, batched_scan, batched_while_loop, read_row
+from .rounding import select
 from .taylor import extend_parameters, taylor_coefficients
 
 __all__ = [
@@ -488,30 +489,30 @@ def _output_interval(rhs, F, cfg: IntegratorConfig, carry, t0, dt, args):
         new, enc, proved, accurate = _advance(rhs, F, st, h, args, cfg)
         # an inaccurate step is retried shorter, at most accuracy_halvings times per interval
         ok = proved & (accurate | (h <= dt * 0.5**cfg.accuracy_halvings))
-        st2 = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, st)
+        st2 = jax.tree_util.tree_map(lambda a, b: select(ok, a, b), new, st)
         tube2 = Interval._raw(
-            jnp.where(ok, jnp.minimum(tube.lo, enc.lo), tube.lo), jnp.where(ok, jnp.maximum(tube.hi, enc.hi), tube.hi)
+            select(ok, jnp.minimum(tube.lo, enc.lo), tube.lo), select(ok, jnp.maximum(tube.hi, enc.hi), tube.hi)
         )
-        remaining2 = jnp.where(ok, jnp.where(h >= remaining, 0.0, remaining - h), remaining)
-        h_next = jnp.where(ok, h_try, h * 0.5)
+        remaining2 = select(ok, select(h >= remaining, 0.0, remaining - h), remaining)
+        h_next = select(ok, h_try, h * 0.5)
         failed = ~proved & (h * 0.5 < cfg.min_step)
         time_now = t0 + (dt - remaining)
         return (
             st2,
             remaining2,
             h_next,
-            jnp.where(failed, ENCLOSURE_FAILED, stat),
+            select(failed, ENCLOSURE_FAILED, stat),
             nsub + 1,
             tube2,
-            jnp.where(failed, time_now, ft),
+            select(failed, time_now, ft),
         )
 
     empty_tube = Interval._raw(jnp.full((n,), jnp.inf), jnp.full((n,), -jnp.inf))
     c0 = (state, dt, dt, status, jnp.array(0), empty_tube, fail_t)
     st, remaining, _, stat, nsub, tube, ft = batched_while_loop(cond, body, c0, like=state[1].lo)
     unfinished = (remaining > 0) & (stat == OK)
-    ft = jnp.where(unfinished, t0 + (dt - remaining), ft)
-    stat = jnp.where(unfinished, ENCLOSURE_FAILED, stat)
+    ft = select(unfinished, t0 + (dt - remaining), ft)
+    stat = select(unfinished, ENCLOSURE_FAILED, stat)
     bad = stat != OK
     whole = entire((n,))
     box = ivm.where(bad, whole, st[1])
@@ -524,8 +525,8 @@ def _integrate_one(rhs, cfg: IntegratorConfig, x0: Interval, s, sgn, consts, u):
     F = lift(rhs, bulk=True)  # evaluated in every step's a priori test, which rejects a non-finite image
     dts = jnp.diff(s)
     valid = jnp.all(jnp.isfinite(s)) & jnp.all(dts > 0)
-    status0 = jnp.where(valid, OK, INVALID_TIME_GRID)
-    dts = jnp.where(valid, dts, 0.0)  # an invalid grid does no work
+    status0 = select(valid, OK, INVALID_TIME_GRID)
+    dts = select(valid, dts, 0.0)  # an invalid grid does no work
 
     def body(carry, j):
         args = (sgn,) + tuple(consts) + ((u[j],) if u is not None else ())
@@ -600,7 +601,7 @@ def integrate_boxes(
             f"got shape {uu.shape}"
         )
     rhs = _normalised_rhs(f, n, uncertain_p)
-    sgn = jnp.where(t[-1] < t[0], -1.0, 1.0)
+    sgn = select(t[-1] < t[0], -1.0, 1.0)
     s = sgn * t
 
     def one(b):

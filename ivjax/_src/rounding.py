@@ -74,6 +74,29 @@ def as_f64(r):
     return r if is_f64(r) else jnp.asarray(r, jnp.float64)
 
 
+def select(cond, a, b):
+    """``select(cond, a, b)`` (broadcasting, dtype promotion) bound as ``lax`` equations.
+
+    ``jnp.where`` is a ``jit`` of its own: while tracing it adds a nested call (its own
+    jaxpr, batched and lowered apart) at every use, ~600 in the flight filter kernel.
+    With two Python scalars it is ``jnp.where`` (their weak type is kept)."""
+    if not isinstance(a, jax.Array) and not isinstance(b, jax.Array):
+        return jnp.where(cond, a, b)
+    dtype = jnp.result_type(a, b)
+    shape = np.broadcast_shapes(np.shape(cond), np.shape(a), np.shape(b))
+
+    def fit(x, dt):
+        if not isinstance(x, jax.Array):
+            x = np.asarray(x, dt)
+        elif x.dtype != dt:
+            x = lax.convert_element_type(x, dt)
+        if x.shape != shape:
+            x = lax.broadcast_in_dim(x, shape, tuple(range(len(shape) - x.ndim, len(shape))))
+        return x
+
+    return lax.select(fit(cond, np.bool_), fit(a, dtype), fit(b, dtype))
+
+
 def _widening(r):
     """``|r| * EPS + TINY``, the widening of facts 1-2 above."""
     return lax.add(lax.mul(lax.abs(r), EPS), TINY)
@@ -103,11 +126,11 @@ def up_finite(r):
 
 
 def down_unless(r, exact):
-    return jnp.where(exact, r, down(r))
+    return select(exact, r, down(r))
 
 
 def up_unless(r, exact):
-    return jnp.where(exact, r, up(r))
+    return select(exact, r, up(r))
 
 
 # --- bit-level helpers (integer ops: immune to FTZ/DAZ) -------------------
@@ -133,7 +156,7 @@ def _lsb_exponent(x):
     b = _bits(x)
     e = _biased_exponent(b)
     lsb = e - 1075 + _trailing_zeros(b)
-    return jnp.where(x == 0, 1 << 20, lsb)
+    return select(x == 0, 1 << 20, lsb)
 
 
 def _significant_bits(x):
@@ -155,7 +178,7 @@ def sum_is_exact(a, b, r):
     er = _biased_exponent(_bits(r))
     lsb = jnp.minimum(_lsb_exponent(a), _lsb_exponent(b))
     normal = jnp.isfinite(r) & (er >= 1)
-    return jnp.where(r == 0, a == -b, normal & (lsb >= er - 1075))
+    return select(r == 0, a == -b, normal & (lsb >= er - 1075))
 
 
 def product_is_exact(a, b, r):
@@ -178,7 +201,7 @@ def sanitize_lo(x):
         return np.where(sub, np.where(x > 0, 0.0, -TINY), x)
     b = _bits(x)
     sub = (_biased_exponent(b) == 0) & ((b & _MANT_MASK) != 0)
-    return jnp.where(sub, jnp.where(b < 0, -TINY, 0.0), x)
+    return select(sub, select(b < 0, -TINY, 0.0), x)
 
 
 def sanitize_hi(x):
@@ -189,7 +212,7 @@ def sanitize_hi(x):
         return np.where(sub, np.where(x > 0, TINY, 0.0), x)
     b = _bits(x)
     sub = (_biased_exponent(b) == 0) & ((b & _MANT_MASK) != 0)
-    return jnp.where(sub, jnp.where(b < 0, 0.0, TINY), x)
+    return select(sub, select(b < 0, 0.0, TINY), x)
 
 
 # --- exact rational constants, rounded outward once at import ------------

@@ -52,6 +52,7 @@ from .files import atomic_write
 from .interval import Interval, check_box_bounds, disjoint, intersect, subset
 from .lift import centered, lift
 from .paving import Paving, box_volumes
+from .rounding import select
 
 __all__ = [
     "sivia",
@@ -494,7 +495,7 @@ def inclusion_test(F: Callable, Y: Interval) -> Callable:
             raise ValueError(f"f's output has shape {img.shape[1:]} but Y has shape {Y.shape}")
         inside = jnp.all(subset(img, Y), axis=-1)
         out = jnp.any(disjoint(img, Y), axis=-1)
-        return jnp.where(out, REJECTED, jnp.where(inside, INNER, UNDETERMINED))
+        return select(out, REJECTED, select(inside, INNER, UNDETERMINED))
 
     return test
 

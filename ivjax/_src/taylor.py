@@ -66,6 +66,7 @@ from . import rules
 from .interval import Interval, as_interval, interval_sum_bulk
 from .lift import BoolInterval, IntInterval, arithmetic, dot_general_intervals, eval_eqn
 from .loops import batched_fori_loop, read_row, read_window, update_row
+from .rounding import select
 
 __all__ = [
     "taylor_coefficients",
@@ -340,7 +341,7 @@ def _sum0(x, one_reduction: bool = False):
 def _masked(keep, x: Interval) -> Interval:
     """``x`` with exact zeros where the coefficient-axis mask ``keep`` is false."""
     m = keep.reshape(keep.shape + (1,) * (x.ndim - keep.ndim))
-    return Interval._raw(jnp.where(m, x.lo, 0.0), jnp.where(m, x.hi, 0.0))
+    return Interval._raw(select(m, x.lo, 0.0), select(m, x.hi, 0.0))
 
 
 def _reversed_window(B, i):
@@ -482,7 +483,7 @@ def _const_at(c, i):
         return Dual(_const_at(c.v, i), _const_at(c.d, i))
     c = as_interval(c)
     z = jnp.zeros(c.shape)
-    return Interval._raw(jnp.where(i == 0, c.lo, z), jnp.where(i == 0, c.hi, z))
+    return Interval._raw(select(i == 0, c.lo, z), select(i == 0, c.hi, z))
 
 
 def _has_series_rule(name: str) -> bool:
