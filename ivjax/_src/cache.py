@@ -11,6 +11,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .loops import at_top_level  # noqa: F401  (where the kernels ask it)
+
 DEFAULT_DIRECTORY = os.path.join("~", ".cache", "ivjax", "xla")
 
 #: Boxes per device up to which :func:`compiler_options` asks for XLA CPU's classic
@@ -128,16 +130,6 @@ def set_semantics_flag_before_jax_starts() -> bool:
         return False
     os.environ["XLA_FLAGS"] = " ".join([flags, *(f"--{k}={v}" for k, v in SEMANTICS.items())]).strip()
     return True
-
-
-def at_top_level() -> bool:
-    """Whether no JAX transformation is tracing the caller: only then may a ``jax.jit``
-    carry ``compiler_options`` (JAX refuses them on a nested jit)."""
-    try:
-        from jax._src.core import trace_state_clean
-    except ImportError:  # pragma: no cover - a JAX without it: never pass options
-        return False
-    return bool(trace_state_clean())
 
 
 def enable_compilation_cache(directory: str | None = None, min_compile_seconds: float = 1.0) -> str:

@@ -298,7 +298,7 @@ def _horner(coeffs, z, nonneg_z: bool, choose=None, alt=None):
 
     acc0 = coef(n - 1)
     acc0 = tuple(jnp.broadcast_to(a, jnp.shape(z[0])) for a in acc0)
-    return batched_fori_loop(0, n - 1, body, acc0, like=z[0])
+    return batched_fori_loop(0, n - 1, body, acc0, like=z[0], small_body=True)
 
 
 def _mul_nonneg_finite(p, q):
