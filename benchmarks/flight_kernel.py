@@ -13,6 +13,10 @@ Usage::
 
     python benchmarks/flight_kernel.py            # one fresh measurement
     python benchmarks/flight_kernel.py --repeat 3  # three, in fresh processes
+    git worktree add /tmp/base HEAD~3
+    python benchmarks/flight_kernel.py --repeat 3 --baseline /tmp/base
+        # each measurement alternates with one of the ivjax in /tmp/base (same run, same
+        # machine state: compare the ratios, not the figures of different runs)
 
 Writes ``benchmarks/results/flight_kernel.json``.
 """
@@ -74,12 +78,14 @@ def measure() -> dict:
     except _Captured:
         pass
     args = captured["args"]
-    t0 = time.perf_counter()
+    # wall and CPU seconds of each phase: on a shared machine the wall time of the
+    # (single-threaded) trace moves by up to 2x between runs, its CPU time by ~10 %
+    t0, p0 = time.perf_counter(), time.process_time()
     traced = kernel.trace(*args)
-    t1 = time.perf_counter()
+    t1, p1 = time.perf_counter(), time.process_time()
     lowered = traced.lower()
-    t2 = time.perf_counter()
-    c0 = time.process_time()
+    t2, p2 = time.perf_counter(), time.process_time()
+    c0 = p2
     compiled = lowered.compile()
     t3, c1 = time.perf_counter(), time.process_time()
     jax.block_until_ready(compiled(*args))
@@ -90,7 +96,9 @@ def measure() -> dict:
         runs.append(time.perf_counter() - a)
     return {
         "trace_s": round(t1 - t0, 2),
+        "trace_cpu_s": round(p1 - p0, 2),
         "lower_s": round(t2 - t1, 2),
+        "lower_cpu_s": round(p2 - p1, 2),
         "compile_wall_s": round(t3 - t2, 2),
         "compile_cpu_s": round(c1 - c0, 2),
         "first_call_s": round(t3 - t0, 2),
@@ -103,6 +111,7 @@ def measure() -> dict:
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=1, help="fresh processes to measure in")
+    ap.add_argument("--baseline", help="a checkout of another ivjax version to alternate with")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -112,18 +121,24 @@ def main():
     from _common import write_json
 
     env = dict(os.environ, IVJAX_NO_CACHE="1")  # a fresh compile, not the persistent cache
+    versions = {"this": os.path.dirname(HERE)}
+    if args.baseline:
+        versions["baseline"] = os.path.abspath(args.baseline)
     rows = []
     for _ in range(args.repeat):
-        out = subprocess.run([sys.executable, __file__, "--child"], capture_output=True, text=True, env=env)
-        if out.returncode != 0:
-            raise SystemExit(out.stderr[-2000:])
-        row = json.loads(out.stdout.strip().splitlines()[-1])
-        rows.append(row)
-        print(
-            f"flight filter kernel: trace {row['trace_s']} s, lower {row['lower_s']} s, XLA compile "
-            f"{row['compile_wall_s']} s wall ({row['compile_cpu_s']} CPU s); trace to compiled "
-            f"{row['first_call_s']} s; {row['stablehlo_lines']} StableHLO lines; one call {row['run_s']} s"
-        )
+        for name, root in versions.items():
+            run_env = dict(env, PYTHONPATH=os.pathsep.join([root, env.get("PYTHONPATH", "")]).rstrip(os.pathsep))
+            out = subprocess.run([sys.executable, __file__, "--child"], capture_output=True, text=True, env=run_env)
+            if out.returncode != 0:
+                raise SystemExit(out.stderr[-2000:])
+            row = {"version": name, **json.loads(out.stdout.strip().splitlines()[-1])}
+            rows.append(row)
+            print(
+                f"{name}: flight filter kernel: trace {row['trace_s']} s ({row['trace_cpu_s']} CPU s), lower "
+                f"{row['lower_s']} s ({row['lower_cpu_s']} CPU s), XLA compile "
+                f"{row['compile_wall_s']} s wall ({row['compile_cpu_s']} CPU s); trace to compiled "
+                f"{row['first_call_s']} s; {row['stablehlo_lines']} StableHLO lines; one call {row['run_s']} s"
+            )
     print("wrote", write_json("flight_kernel", {"rows": rows}))
 
 
