@@ -58,7 +58,7 @@ def batched_like(tree, ref):
 def at_top_level() -> bool:
     """Whether no JAX transformation is tracing the caller (eager code): only then may a
     ``jax.jit`` carry ``compiler_options`` (JAX refuses them on a nested jit), and only
-    then do the loops below run in Python."""
+    then does a ``small_body`` loop (:func:`batched_fori_loop`) run in Python."""
     try:
         from jax._src.core import trace_state_clean
     except ImportError:  # pragma: no cover - a JAX without it: always the lax loops

@@ -75,7 +75,7 @@ def as_f64(r):
 
 
 def select(cond, a, b):
-    """``select(cond, a, b)`` (broadcasting, dtype promotion) bound as ``lax`` equations.
+    """``jnp.where(cond, a, b)`` (broadcasting, dtype promotion) bound as ``lax`` equations.
 
     ``jnp.where`` is a ``jit`` of its own: while tracing it adds a nested call (its own
     jaxpr, batched and lowered apart) at every use, ~600 in the flight filter kernel.
