@@ -297,3 +297,28 @@ def test_domain_restrictions():
     assert bool(iv.is_empty(iv.sqrt(Interval(-3.0, -1.0))))
     r = iv.pow(Interval(4.0, 9.0), Interval(0.5, 0.5))
     assert_encloses(r, 2, 3, max_ulps=8)
+
+
+def test_select_is_jnp_where_in_values_dtypes_and_shapes_eagerly_and_under_jit():
+    from ivjax._src.rounding import select
+
+    x = jnp.array([[1.0, -0.0, np.nan], [np.inf, -2.0, 3.0]])
+    k = jnp.array([1, 2, 3], jnp.int32)
+    c = jnp.array([True, False, True])
+    cases = [
+        (x > 0, x, 0.0),  # a Python scalar branch
+        (c, x, -jnp.inf),  # a broadcast condition
+        (x[0] == 0, -0.0, x),  # the sign of zero kept
+        (c, k, 7),  # an integer array with a weak Python int: int32
+        (c, k, np.int64(7)),  # a numpy integer promotes as in jnp.where
+        (c, 1.5, k),  # int and float: float64
+        (jnp.array(True), x, jnp.zeros(3)),  # a scalar condition
+        (k, x, 1.0),  # a non-boolean condition means "nonzero"
+        (c, True, c),  # booleans
+    ]
+    for cond, a, b in cases:
+        want = jnp.where(cond, a, b)
+        for got in (select(cond, a, b), jax.jit(select)(cond, a, b)):
+            assert got.dtype == want.dtype and got.shape == want.shape
+            np.testing.assert_array_equal(np.signbit(np.asarray(got)), np.signbit(np.asarray(want)))
+            np.testing.assert_array_equal(np.asarray(got), np.asarray(want))

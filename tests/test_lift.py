@@ -282,3 +282,20 @@ def test_bulk_lift_contains_the_fast_one_and_turns_every_nan_into_an_infinite_bo
     exact_lo, exact_hi, ulps = np.array([-3.5, 2.5]), np.array([5.75, 6.25]), 4 * 2.0**-52 * 7
     assert np.all(exact_lo - ulps <= lo) and np.all(lo <= exact_lo)
     assert np.all(exact_hi <= hi) and np.all(hi <= exact_hi + ulps)
+
+
+def test_a_second_eager_evaluation_compiles_nothing(caplog):
+    """Eager interval functions and lifted models run op by op: each operation compiles
+    once per shape, and the polynomial loops of exp/sin/... run in Python, not as a lax
+    loop whose new closure body JAX would compile again at every call."""
+    import logging
+
+    box = Interval(np.array([0.1, 0.2, 0.3]), np.array([0.3, 0.25, 0.4]))
+    f = iv.lift(model)
+    first = (iv.exp(box), iv.sin(box), f(box, P))
+    with caplog.at_level(logging.WARNING, logger="jax"), jax.log_compiles():
+        second = (iv.exp(box), iv.sin(box), f(box, P))
+    compiles = [r.getMessage() for r in caplog.records if "Compiling" in r.getMessage()]
+    assert not compiles, compiles[:3]
+    for a, b in zip(first, second):
+        same(a, b)
