@@ -65,13 +65,13 @@ from __future__ import annotations
 import functools
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .cache import SMALL_BATCH, compiler_options
+from .cache import compiler_options
 from .interval import (
     Interval,
     add_bulk,
@@ -98,6 +98,7 @@ from .ode import (
     _output_interval,
     cached_build,
     check_rhs_shape,
+    resolved_for_batch,
     set_inverse_parts,
 )
 from .rounding import sanitize_hi, sanitize_lo, select
@@ -227,8 +228,9 @@ class FilterSpec:
         has_u: whether there are piecewise-constant inputs.
         depth: bisection depth of the small SIVIA correction for a general ``g``.
         n_devices: local devices sharing each chunk (``shard_map`` when ``> 1``).
-        small_batch: at most ``SMALL_BATCH`` boxes per device: the fast-compiling XLA
-            options (:func:`ivjax.compiler_options`), as for :func:`ivjax.integrate`.
+        boxes_per_device: the chunk each device filters: it decides the XLA options
+            (:func:`ivjax.compiler_options`) and the integrator's ``unroll=None``
+            (:func:`ivjax.ode.resolved_for_batch`), as for :func:`ivjax.integrate_boxes`.
     """
 
     g: Callable | None
@@ -237,7 +239,7 @@ class FilterSpec:
     has_u: bool
     depth: int = 8
     n_devices: int = 1
-    small_batch: bool = True
+    boxes_per_device: int = 64
 
 
 @functools.lru_cache(maxsize=16)
@@ -259,10 +261,9 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
     are independent), so the results are those of one device.
     """
     g, n, p_kind, has_u, depth = spec.g, spec.n, spec.p_kind, spec.has_u, spec.depth
-    n_devices, small_batch = spec.n_devices, spec.small_batch
+    n_devices = spec.n_devices
     uncertain_p, point_p = p_kind == "interval", p_kind == "point"
-    if config.unroll is None:  # decided for the chunk a device filters, as integrate_boxes does
-        config = replace(config, unroll=not small_batch)
+    config = resolved_for_batch(config, spec.boxes_per_device)
     rhs = _normalised_rhs(f, n, uncertain_p)
     F = lift(rhs, bulk=True)
     G = _measurement_inclusion(g, n, uncertain_p, point_p)
@@ -324,7 +325,7 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
         B, R = PartitionSpec("b"), PartitionSpec()
         start = jax.shard_map(start, mesh=mesh, in_specs=(B, B, R, R, R, R), out_specs=B, check_vma=False)
         block = jax.shard_map(block, mesh=mesh, in_specs=(B, R, R, R, R, B, R, R, R, R), out_specs=B, check_vma=False)
-    options = compiler_options(1 if small_batch else None)
+    options = compiler_options(spec.boxes_per_device)
     return jax.jit(start, compiler_options=options), jax.jit(block, compiler_options=options)
 
 
@@ -332,9 +333,7 @@ def _build_filter(who, f, g, config, prob, consts, contractor_depth, devices, ch
     """The filter of one estimation: its compiled kernels (cached on ``f``, ``config``
     and :class:`FilterSpec`) over the problem's data."""
     nd = _devices(devices, chunk_size, who)
-    spec = FilterSpec(
-        g, prob.n, prob.p_kind, prob.u is not None, int(contractor_depth), nd, chunk_size // nd <= SMALL_BATCH
-    )
+    spec = FilterSpec(g, prob.n, prob.p_kind, prob.u is not None, int(contractor_depth), nd, chunk_size // nd)
     return _Filter(cached_build(_filter_kernels, who, f, config, spec), prob, consts, chunk_size, block)
 
 

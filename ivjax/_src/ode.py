@@ -623,16 +623,16 @@ def resolved_for_batch(config: IntegratorConfig, boxes_per_device: int) -> Integ
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled_core(f, config: IntegratorConfig, has_p: bool, uncertain_p: bool, has_u: bool, batch: str):
-    """One jitted core per ``(f, config, argument kinds, batch)``; bounded, so it keeps at
-    most 32 right-hand sides alive. ``batch``: ``"small"`` or ``"large"`` (called outside
-    any JAX transformation: :func:`ivjax.compiler_options` for that batch) or ``"nested"``
-    (under a transformation, which refuses options: the outermost ``jit``'s apply)."""
+def _compiled_core(f, config: IntegratorConfig, has_p: bool, uncertain_p: bool, has_u: bool, boxes: int | None):
+    """One jitted core per ``(f, config, argument kinds, boxes)``; bounded, so it keeps at
+    most 32 of them alive. ``boxes``: the batch size, called outside any JAX
+    transformation (:func:`ivjax.compiler_options` for that batch), or ``None`` under a
+    transformation, which refuses options (the outermost ``jit``'s apply)."""
 
     def run(x0, t, p, u):
         return integrate_boxes(f, x0, t, p=p if has_p else None, u=u if has_u else None, config=config)
 
-    options = None if batch == "nested" else compiler_options(1 if batch == "small" else None)
+    options = None if boxes is None else compiler_options(boxes)
     return jax.jit(run, compiler_options=options)
 
 
@@ -728,7 +728,7 @@ def integrate(
         p is not None,
         isinstance(p, Interval),
         u is not None,
-        ("small" if xb.shape[0] <= SMALL_BATCH else "large") if at_top_level() else "nested",
+        xb.shape[0] if at_top_level() else None,
     )
     res = run(xb, t, pp if p is not None else 0.0, uu if u is not None else 0.0)
     if single:
