@@ -113,6 +113,32 @@ def test_row_reads_and_writes_equal_lax_slices_under_nested_vmap_and_batched_ind
     assert "scatter" not in hlo and "gather" not in hlo
 
 
+def test_row_reads_and_writes_differentiate_like_lax_slices_forward_and_reverse():
+    from jax import lax
+
+    from ivjax._src.loops import read_row, read_window, update_row
+
+    S = jnp.arange(2 * 5 * 3, dtype=jnp.float64).reshape(2, 5, 3)
+    v = -jnp.arange(2 * 3, dtype=jnp.float64).reshape(2, 3)
+
+    def mine(S, v):
+        T = update_row(S, jnp.sin(v), 1)
+        return jnp.sum(read_row(T, 1) * read_row(T, 3) ** 2) + jnp.sum(jnp.cos(read_window(T, 2, 3)))
+
+    def ref(S, v):
+        T = lax.dynamic_update_index_in_dim(S, jnp.sin(v), 1, 0)
+        return jnp.sum(T[1] * T[3] ** 2) + jnp.sum(jnp.cos(T[2:5]))
+
+    tS, tv = jnp.cos(S), jnp.sin(v)
+    for op in (
+        lambda g: jax.vmap(lambda a, b, c, d: jax.jvp(g, (a, b), (c, d))[1])(S, v, tS, tv),
+        lambda g: jax.vmap(jax.grad(g, argnums=(0, 1)))(S, v),
+        lambda g: jax.jit(jax.vmap(jax.grad(g, argnums=(0, 1))))(S, v),
+    ):
+        for a, b in zip(jax.tree_util.tree_leaves(op(mine)), jax.tree_util.tree_leaves(op(ref))):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-15, atol=0)
+
+
 def test_config_is_validated_once_and_hashable():
     assert hash(iv.IntegratorConfig()) == hash(iv.IntegratorConfig())
     for bad in (

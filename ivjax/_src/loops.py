@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 from jax.extend import core
-from jax.interpreters import batching, mlir
+from jax.interpreters import ad, batching, mlir
 
 __all__ = [
     "batched_like",
@@ -155,13 +155,48 @@ def _row_primitive(name: str, op, shape_rule):
         arrays = [batching.bdim_at_front(a, d, size) for a, d in zip(arrays, array_dims)]
         return prim.bind(*arrays, i, axis=axis + 1, **static), 0
 
+    def jvp(primals, tangents, **params):  # linear in the arrays, the index a constant
+        *arrays, i = primals
+        tangents = [ad.instantiate_zeros(t) for t in tangents[:-1]]
+        return prim.bind(*arrays, i, **params), prim.bind(*tangents, i, **params)
+
     batching.primitive_batchers[prim] = rule
+    ad.primitive_jvps[prim] = jvp
     return prim
 
 
 write_row_p = _row_primitive("ivjax_write_row", _write, _write_shape)
 read_row_p = _row_primitive("ivjax_read_row", _read, _read_shape)
 read_window_p = _row_primitive("ivjax_read_window", _slice, _slice_shape)
+
+
+# Transposes (reverse mode): a read's cotangent is written into zeros, a write's splits
+# into the operand's (the row zeroed) and the row's (read back).
+
+
+def _zeros_of(x):
+    aval = x.aval if ad.is_undefined_primal(x) else jax.core.get_aval(x)
+    return jnp.zeros(aval.shape, aval.dtype)
+
+
+def _write_transpose(ct, S, v, i, *, axis):
+    ct = ad.instantiate_zeros(ct)
+    ct_S = write_row_p.bind(ct, _zeros_of(v), i, axis=axis) if ad.is_undefined_primal(S) else None
+    ct_v = read_row_p.bind(ct, i, axis=axis) if ad.is_undefined_primal(v) else None
+    return ct_S, ct_v, None
+
+
+def _read_transpose(ct, S, i, *, axis):
+    return write_row_p.bind(_zeros_of(S), ad.instantiate_zeros(ct), i, axis=axis), None
+
+
+def _window_transpose(ct, S, i, *, axis, size):
+    return lax.dynamic_update_slice_in_dim(_zeros_of(S), ad.instantiate_zeros(ct), i, axis), None
+
+
+ad.primitive_transposes[write_row_p] = _write_transpose
+ad.primitive_transposes[read_row_p] = _read_transpose
+ad.primitive_transposes[read_window_p] = _window_transpose
 
 
 def _index(i):
