@@ -85,7 +85,6 @@ def measure() -> dict:
     t1, p1 = time.perf_counter(), time.process_time()
     lowered = traced.lower()
     t2, p2 = time.perf_counter(), time.process_time()
-    c0 = p2
     compiled = lowered.compile()
     t3, c1 = time.perf_counter(), time.process_time()
     jax.block_until_ready(compiled(*args))
@@ -100,7 +99,7 @@ def measure() -> dict:
         "lower_s": round(t2 - t1, 2),
         "lower_cpu_s": round(p2 - p1, 2),
         "compile_wall_s": round(t3 - t2, 2),
-        "compile_cpu_s": round(c1 - c0, 2),
+        "compile_cpu_s": round(c1 - p2, 2),
         "first_call_s": round(t3 - t0, 2),
         "jaxpr_equations": len(traced.jaxpr.eqns),
         "stablehlo_lines": lowered.as_text().count("\n"),

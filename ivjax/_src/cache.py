@@ -11,8 +11,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .loops import at_top_level  # noqa: F401  (where the kernels ask it)
-
 DEFAULT_DIRECTORY = os.path.join("~", ".cache", "ivjax", "xla")
 
 #: Boxes per device up to which :func:`compiler_options` asks for XLA CPU's classic
