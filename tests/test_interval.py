@@ -322,3 +322,41 @@ def test_select_is_jnp_where_in_values_dtypes_and_shapes_eagerly_and_under_jit()
             assert got.dtype == want.dtype and got.shape == want.shape
             np.testing.assert_array_equal(np.signbit(np.asarray(got)), np.signbit(np.asarray(want)))
             np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+
+
+@pytest.mark.parametrize(
+    "name, lo, hi",
+    [
+        ("exp", [709.4598891085554, 709.7827, -745.2, -1e-300, 0.0], [709.78, 709.7827, -745.1, 0.0, 1e-300]),
+        ("sin", [-1e-300, 1.5, 0.0, 7e5, -3.2], [1e-300, 1.6, 6.3, 7e5 + 1, 3.2]),  # extrema inside, large args
+        ("cos", [0.0, 3.1, -1e-300, 1e22], [0.0, 3.2, 1e-300, 1e22]),
+        ("log", [2.2250738585072014e-308, 0.999, 1.7e308], [2.5e-308, 1.001, 1.7976931348623157e308]),
+        ("atan", [-1e308, -1e-300, 0.9], [1e308, 1e-300, 1.1]),
+    ],
+)
+def test_eager_polynomial_loops_equal_the_compiled_ones_and_enclose_the_truth(name, lo, hi):
+    """Eagerly the Horner loops run in Python (``small_body``), under ``jit`` as a lax loop:
+    both enclose the truth at the overflow and underflow edges, around extrema and for
+    huge arguments, on a batch and on a one-element box (n = 1), and they agree to an ulp
+    (XLA's fusion may contract a bound's widening into an FMA: ``sin`` of ``-1e-300``
+    differs in its last bit eagerly and compiled, on the previous commit's code too)."""
+    fn, ref = getattr(iv, name), getattr(mpmath, name)  # at the module's 60 digits
+    box = Interval(np.array(lo), np.array(hi))
+    eager, traced = fn(box), jax.jit(lambda a, b: fn(Interval(a, b)))(box.lo, box.hi)
+    for a, b in ((eager.lo, traced.lo), (eager.hi, traced.hi)):
+        a, b = np.asarray(a), np.asarray(b)
+        assert np.all((a == b) | (np.abs(a - b) <= np.spacing(np.abs(a)))), (a, b)
+    one = fn(Interval(np.array(lo[:1]), np.array(hi[:1])))
+    np.testing.assert_array_equal(np.asarray(one.lo), np.asarray(eager.lo)[:1])
+    np.testing.assert_array_equal(np.asarray(one.hi), np.asarray(eager.hi)[:1])
+    big = mpmath.mpf(float(np.finfo(np.float64).max))
+    for res in (eager, traced):
+        for x0, x1, r0, r1 in zip(lo, hi, np.asarray(res.lo), np.asarray(res.hi)):
+            for x in (x0, x1):
+                v = ref(mpmath.mpf(x))
+                assert mpmath.mpf(float(r0)) <= v and (v <= mpmath.mpf(float(r1)) or (v > big and r1 == np.inf)), (
+                    name,
+                    x,
+                    r0,
+                    r1,
+                )
