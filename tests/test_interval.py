@@ -216,6 +216,30 @@ def test_example_II_1():
     assert (float(p.lo), float(p.hi)) == (-3.0, 6.0)
 
 
+def _sqrt_under_jit_with_lift(x):
+    return iv.lift(jnp.sqrt)(x)
+
+
+@pytest.mark.parametrize("mode", ["eager", "jit", "lift under jit"])
+def test_sqrt_is_exact_only_on_exact_squares_in_compiled_code_too(mode):
+    """XLA rewrites ``sqrt(a) * sqrt(a)`` to ``a``: an exactness test by squaring passed for
+    every root in compiled code, and ``sqrt([0.9999, 1 + 2**-52])`` had the upper bound 1,
+    below the true root. Exact squares stay exact."""
+    fn = {"eager": iv.sqrt, "jit": jax.jit(iv.sqrt), "lift under jit": jax.jit(_sqrt_under_jit_with_lift)}[mode]
+    tricky = np.array([1 + 2.0**-52, 2.0, 3.0, 0.5, 1e-300, 1.7e308, (2.0**27 + 1) ** 2, 2.0**-1022 * 3])
+    squares = np.array([0.0, 4.0, 9.0, 0.0625, 2.0**-1020, 2.0**1022, (2.0**26 + 1) ** 2, 2.25])
+    lo = np.concatenate([tricky, squares])
+    r = fn(Interval(lo, lo))
+    mpmath.mp.prec = 200
+    for a, rl, rh in zip(lo, np.asarray(r.lo), np.asarray(r.hi)):
+        root = mpmath.sqrt(mpmath.mpf(float(a)))
+        assert mpmath.mpf(float(rl)) <= root <= mpmath.mpf(float(rh)), (mode, a, rl, rh)
+    exact = np.asarray(r.lo)[len(tricky) :], np.asarray(r.hi)[len(tricky) :]
+    np.testing.assert_array_equal(exact[0], np.sqrt(squares))
+    np.testing.assert_array_equal(exact[1], np.sqrt(squares))
+    assert np.all(np.asarray(r.lo)[: len(tricky)] < np.asarray(r.hi)[: len(tricky)])
+
+
 def test_example_II_2():
     assert_encloses(iv.exp(Interval(0.0, 1.0)), 1, mpmath.e)
     assert bool(iv.is_empty(iv.log(Interval(-2.0, -1.0))))

@@ -82,7 +82,7 @@ from .interval import (  # the algebraic functions live in the interval layer, r
     sqr,
 )
 from .loops import batched_fori_loop, read_row
-from .rounding import INF, MAX, down, down_finite, enclose_fraction, product_is_exact, select, up, up_finite
+from .rounding import INF, MAX, down, down_finite, enclose_fraction, is_exact_square_root, select, up, up_finite
 
 __all__ = [
     "sqr",
@@ -700,14 +700,9 @@ def sqrt(x) -> Interval:
     s_lo = jnp.sqrt(jnp.maximum(xd.lo, 0.0))
     s_hi = jnp.sqrt(jnp.maximum(xd.hi, 0.0))
     # IEEE sqrt is correctly rounded: one ulp out is a proof, unless s*s == a proves s exact
-    lo = select(_exact_root(s_lo, xd.lo), s_lo, jnp.maximum(down(s_lo), 0.0))
-    hi = select(_exact_root(s_hi, xd.hi), s_hi, up(s_hi))
+    lo = select(is_exact_square_root(s_lo, xd.lo), s_lo, jnp.maximum(down(s_lo), 0.0))
+    hi = select(is_exact_square_root(s_hi, xd.hi), s_hi, up(s_hi))
     return _with_empty(Interval._raw(lo, hi), xd)
-
-
-def _exact_root(s, a):
-    sq = s * s
-    return (sq == a) & product_is_exact(s, s, sq) & jnp.isfinite(a)
 
 
 def rsqrt(x) -> Interval:

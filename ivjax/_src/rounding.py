@@ -193,6 +193,35 @@ def product_is_exact(a, b, r):
     return zero | (fits & jnp.isfinite(r) & (jnp.abs(r) >= 2.0 * TINY))
 
 
+def is_exact_square_root(s, a):
+    """Whether ``s * s`` equals ``a`` exactly (``s = fl(sqrt(a))`` is then exact), for
+    ``s, a >= 0`` normal or zero.
+
+    Decided in integers on the bit patterns: write each as an odd integer times a power of
+    two, ``s = m 2**k`` and ``a = M 2**K``; then ``s * s == a`` iff ``m * m == M`` and
+    ``2 k == K`` (the odd factor and the exponent of a nonzero double are unique), and
+    ``m < 2**27`` is necessary (else ``m * m`` has more than 53 bits) and keeps
+    ``m * m`` within int64. Not with a floating product: XLA's algebraic simplifier
+    rewrites ``sqrt(a) * sqrt(a)`` to ``a``, which made every root look exact in compiled
+    code (``sqrt([0.9999, 1 + 2**-52])`` had the upper bound 1, below the true root).
+    """
+    bs, ba = _bits(s), _bits(a)
+
+    def odd_part(b):
+        tz = _trailing_zeros(b)
+        return ((b & _MANT_MASK) | _HIDDEN) >> tz, _biased_exponent(b) + tz
+
+    m, k = odd_part(bs)
+    M, K = odd_part(ba)
+    small = m < (1 << 27)
+    m = select(small, m, 0)
+    # biased exponents: s = m 2**(k - 1075), a = M 2**(K - 1075)
+    same = small & (m * m == M) & (2 * k - 1075 == K)
+    finite = (_biased_exponent(ba) < 0x7FF) & (_biased_exponent(bs) < 0x7FF)
+    nonzero = (_biased_exponent(bs) > 0) & (_biased_exponent(ba) > 0)
+    return select((s == 0) | (a == 0), (s == 0) & (a == 0), nonzero & finite & same)
+
+
 def sanitize_lo(x):
     """Round subnormal lower bounds outward (to ``0`` or ``-2**-1022``)."""
     if isinstance(x, np.ndarray) or np.isscalar(x):
