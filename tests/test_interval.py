@@ -358,12 +358,12 @@ def test_select_is_jnp_where_in_values_dtypes_and_shapes_eagerly_and_under_jit()
         ("atan", [-1e308, -1e-300, 0.9], [1e308, 1e-300, 1.1]),
     ],
 )
-def test_eager_polynomial_loops_equal_the_compiled_ones_and_enclose_the_truth(name, lo, hi):
-    """Eagerly the Horner loops run in Python (``small_body``), under ``jit`` as a lax loop:
-    both enclose the truth at the overflow and underflow edges, around extrema and for
-    huge arguments, on a batch and on a one-element box (n = 1), and they agree to an ulp
-    (XLA's fusion may contract a bound's widening into an FMA: ``sin`` of ``-1e-300``
-    differs in its last bit eagerly and compiled, on the previous commit's code too)."""
+def test_eager_calls_equal_a_users_jit_and_enclose_the_truth(name, lo, hi):
+    """An eager call runs its own compiled program (small-batch compiler options), a
+    ``jit`` around it the user's: both enclose the truth at the overflow and underflow
+    edges, around extrema and for huge arguments, on a batch and on a one-element box
+    (n = 1), and they agree to an ulp (XLA's fusion may contract a bound's widening into
+    an FMA: ``sin`` of ``-1e-300`` differs in its last bit between the two)."""
     fn, ref = getattr(iv, name), getattr(mpmath, name)  # at the module's 60 digits
     box = Interval(np.array(lo), np.array(hi))
     eager, traced = fn(box), jax.jit(lambda a, b: fn(Interval(a, b)))(box.lo, box.hi)
@@ -384,3 +384,33 @@ def test_eager_polynomial_loops_equal_the_compiled_ones_and_enclose_the_truth(na
                     r0,
                     r1,
                 )
+
+
+def test_eager_operations_compile_once_per_signature_check_operands_and_inline_under_jit(caplog):
+    """An eager interval operation is one compiled program per signature: a Python number
+    operand is an input of it (new values compile nothing), a bad one is refused eagerly as
+    by ``as_interval``, and under a trace the operation is inlined, not a nested call."""
+    import logging
+
+    box = Interval(np.array([0.1, -0.2, 0.3, 2.0]), np.array([0.3, 0.25, 0.4, 2.5]))
+    first = iv.exp(box * 0.5 + 1.0)
+    with caplog.at_level(logging.WARNING, logger="jax"), jax.log_compiles():
+        again = [iv.exp(box * c + 1.0) for c in (0.25, 0.75, 3.0)]
+        # a point operand of another kind (a numpy scalar) is an input too
+        again.append(iv.exp(box * np.float64(0.5) + 1.0))
+    compiles = [r.getMessage() for r in caplog.records if "Compiling" in r.getMessage()]
+    assert not compiles, compiles[:3]
+    np.testing.assert_array_equal(np.asarray(again[-1].lo), np.asarray(first.lo))
+    for c, r in zip((0.25, 0.75, 3.0), again):
+        assert np.all(np.asarray(r.lo) <= np.asarray(r.hi))
+        lo_true = [mpmath.exp(mpmath.mpf(float(b)) * mpmath.mpf(c) + 1) for b in np.asarray(box.lo)]
+        hi_true = [mpmath.exp(mpmath.mpf(float(b)) * mpmath.mpf(c) + 1) for b in np.asarray(box.hi)]
+        assert all(mpmath.mpf(float(a)) <= t for a, t in zip(np.asarray(r.lo), lo_true)), c
+        assert all(t <= mpmath.mpf(float(a)) for a, t in zip(np.asarray(r.hi), hi_true)), c
+    with pytest.raises(ValueError, match="NaN"):
+        box * np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        box + np.array([0.0, np.nan, 0.0, 0.0])
+    jaxpr = jax.make_jaxpr(lambda a, b: iv.exp(Interval(a, b) * 0.5).lo)(box.lo, box.hi)
+    nested = {str(e.params.get("name")) for e in jaxpr.jaxpr.eqns if e.primitive.name in ("pjit", "jit")}
+    assert not nested & {"flat", "exp", "mul", "call"}, nested  # jnp's own (_where, round) may remain

@@ -285,9 +285,9 @@ def test_bulk_lift_contains_the_fast_one_and_turns_every_nan_into_an_infinite_bo
 
 
 def test_a_second_eager_evaluation_compiles_nothing(caplog):
-    """Eager interval functions and lifted models run op by op: each operation compiles
-    once per shape, and the polynomial loops of exp/sin/... run in Python, not as a lax
-    loop whose new closure body JAX would compile again at every call."""
+    """Eager interval functions run as one compiled program per signature, and a lifted
+    model's rules through them: a second evaluation dispatches programs already compiled
+    (op by op, a lax loop's new closure body would compile again at every call)."""
     import logging
 
     box = Interval(np.array([0.1, 0.2, 0.3]), np.array([0.3, 0.25, 0.4]))

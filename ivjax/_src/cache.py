@@ -153,3 +153,66 @@ def enable_compilation_cache(directory: str | None = None, min_compile_seconds: 
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_seconds))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return directory
+
+
+def at_top_level() -> bool:
+    """Whether no JAX transformation is tracing the caller (eager code): only then may a
+    ``jax.jit`` carry ``compiler_options`` (JAX refuses them on a nested jit), and only
+    then does :func:`compiled_when_eager` compile its call."""
+    try:
+        from jax._src.core import trace_state_clean
+    except ImportError:  # pragma: no cover - a JAX without it: never compiled separately
+        return False
+    return bool(trace_state_clean())
+
+
+_EAGER_PROGRAMS = 64  # compiled signatures kept per wrapped function (least recently used dropped)
+
+
+def compiled_when_eager(fn):
+    """``fn`` run as one compiled XLA program when called eagerly; as itself when traced.
+
+    Eager JAX runs a function one primitive at a time, compiling each primitive once per
+    shape: an interval ``exp`` of a new shape compiled ~60 small programs (0.6 s on this
+    project's 2-core machine) and then took 26 ms a call, its Horner loops compiling their
+    bodies anew at every call. Compiled whole, the first call of a shape costs one compile
+    of a few hundred ms and later calls one dispatch (as each ``jax.numpy`` function is a
+    ``jit`` of its own). Inside a transformation (``jit``, ``vmap``, a kernel's trace)
+    ``fn`` is inlined: a nested ``jit`` would only add a call to trace and lower.
+
+    Array leaves of the arguments (``jax.Array``, numpy arrays and scalars, the bounds of an
+    :class:`~ivjax.Interval`) are the program's inputs; every other leaf (Python numbers,
+    strings, ``None``) is static, part of the signature, like ``functools.partial``. A
+    call whose static leaves are not hashable runs eagerly. The program is
+    ``jax.jit(fn)``'s with :func:`compiler_options` for a small batch (XLA's NaN semantics,
+    which the proofs assume, and the emitters that compile small programs fastest), so an
+    eager result is what ``fn`` under a user's ``jit`` gives, up to the order in which XLA
+    adds a reduction's terms (which every error bound allows for).
+    """
+    programs: dict = {}
+
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        if not at_top_level():
+            return fn(*args, **kwargs)
+        leaves, treedef = jax.tree_util.tree_flatten((args, kwargs))
+        dynamic = tuple(isinstance(x, (jax.Array, np.ndarray, np.generic)) for x in leaves)
+        key = (treedef, dynamic, tuple(x for x, d in zip(leaves, dynamic) if not d))
+        try:
+            program = programs.pop(key)
+        except TypeError:  # an unhashable static argument
+            return fn(*args, **kwargs)
+        except KeyError:
+
+            def flat(*inputs):
+                it = iter(inputs)
+                a, kw = jax.tree_util.tree_unflatten(treedef, [next(it) if d else x for x, d in zip(leaves, dynamic)])
+                return fn(*a, **kw)
+
+            program = jax.jit(flat, compiler_options=compiler_options(1))
+            if len(programs) >= _EAGER_PROGRAMS:
+                programs.pop(next(iter(programs)))
+        programs[key] = program  # most recently used last
+        return program(*(x for x, d in zip(leaves, dynamic) if d))
+
+    return call

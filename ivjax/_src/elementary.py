@@ -70,6 +70,7 @@ from .interval import (  # the algebraic functions live in the interval layer, r
     abs,
     add_bounds,
     as_interval,
+    compiled_on_intervals,
     div,
     div_bounds,
     intersect,
@@ -82,7 +83,17 @@ from .interval import (  # the algebraic functions live in the interval layer, r
     sqr,
 )
 from .loops import batched_fori_loop, read_row
-from .rounding import INF, MAX, down, down_finite, enclose_fraction, is_exact_square_root, select, up, up_finite
+from .rounding import (
+    INF,
+    MAX,
+    down,
+    down_finite,
+    enclose_fraction,
+    is_exact_square_root,
+    select,
+    up,
+    up_finite,
+)
 
 __all__ = [
     "sqr",
@@ -298,7 +309,7 @@ def _horner(coeffs, z, nonneg_z: bool, choose=None, alt=None):
 
     acc0 = coef(n - 1)
     acc0 = tuple(jnp.broadcast_to(a, jnp.shape(z[0])) for a in acc0)
-    return batched_fori_loop(0, n - 1, body, acc0, like=z[0], small_body=True)
+    return batched_fori_loop(0, n - 1, body, acc0, like=z[0])
 
 
 def _mul_nonneg_finite(p, q):
@@ -645,16 +656,19 @@ def _restrict(x: Interval, lo, hi) -> Interval:
     return intersect(x, Interval._raw(jnp.full(x.shape, lo), jnp.full(x.shape, hi)))
 
 
+@compiled_on_intervals(1)
 def exp(x) -> Interval:
     """``exp([x])``: increasing; ``exp([-inf, 0]) = [0, 1]``."""
     return _increasing(_exp_point, x)
 
 
+@compiled_on_intervals(1)
 def expm1(x) -> Interval:
     """``exp([x]) - 1`` without cancellation near 0."""
     return _increasing(_expm1_point, x)
 
 
+@compiled_on_intervals(1)
 def log(x) -> Interval:
     """``log`` of the part of ``[x]`` in ``(0, +inf]``; ``log([0, 1]) = [-inf, 0]``, ``log([-2,-1]) = ∅``."""
     x = as_interval(x)
@@ -668,6 +682,7 @@ def _empty_where(x: Interval, mask) -> Interval:
     return Interval._raw(select(mask, INF, x.lo), select(mask, -INF, x.hi))
 
 
+@compiled_on_intervals(1)
 def log1p(x) -> Interval:
     """``log(1 + [x])`` for the part of ``[x]`` in ``(-1, +inf]``, accurate near 0."""
     x = as_interval(x)
@@ -693,6 +708,7 @@ def log1p(x) -> Interval:
     return _increasing(point, xd)
 
 
+@compiled_on_intervals(1)
 def sqrt(x) -> Interval:
     """``sqrt`` of the part of ``[x]`` in ``[0, +inf]``: ``sqrt([-2, 4]) = [0, 2]``."""
     x = as_interval(x)
@@ -705,21 +721,25 @@ def sqrt(x) -> Interval:
     return _with_empty(Interval._raw(lo, hi), xd)
 
 
+@compiled_on_intervals(1)
 def rsqrt(x) -> Interval:
     """``1 / sqrt([x])``."""
     return div(1.0, sqrt(x))
 
 
+@compiled_on_intervals(1)
 def sin(x) -> Interval:
     """``sin([x])``, hull of the image: ``sin([0, 2π/3]) = [0, 1]`` with the 1 exact."""
     return _sin_shifted(as_interval(x), 0)
 
 
+@compiled_on_intervals(1)
 def cos(x) -> Interval:
     """``cos([x]) = sin([x] + π/2)``, shifted exactly in the quadrant index."""
     return _sin_shifted(as_interval(x), 1)
 
 
+@compiled_on_intervals(1)
 def sincos(x, tight: bool = True) -> tuple[Interval, Interval]:
     """``(sin([x]), cos([x]))``, each exactly as :func:`sin` and :func:`cos` return it, from
     one argument reduction (half the work of calling both).
@@ -732,6 +752,7 @@ def sincos(x, tight: bool = True) -> tuple[Interval, Interval]:
     return _sin_shifted(x, 0, reduced), _sin_shifted(x, 1, reduced)
 
 
+@compiled_on_intervals(1)
 def tan(x) -> Interval:
     """``tan([x])``: the whole line if ``[x]`` may contain a pole ``(2j+1) π/2``."""
     x = as_interval(x)
@@ -746,20 +767,24 @@ def tan(x) -> Interval:
     return _with_empty(Interval._raw(lo, hi), x)
 
 
+@compiled_on_intervals(1)
 def atan(x) -> Interval:
     """``atan([x])``, increasing; ``atan([-inf, inf]) = [-π/2, π/2]`` (outward)."""
     return _increasing(_atan_point, x)
 
 
+@compiled_on_intervals(1)
 def tanh(x) -> Interval:
     """``tanh([x])``, increasing, within ``[-1, 1]``."""
     return _increasing(_tanh_point, x)
 
 
+@compiled_on_intervals(1)
 def sinh(x) -> Interval:
     return _increasing(_sinh_point, x)
 
 
+@compiled_on_intervals(1)
 def cosh(x) -> Interval:
     """``cosh([x]) = [cosh(mig), cosh(mag)]``."""
     x = as_interval(x)
@@ -768,11 +793,13 @@ def cosh(x) -> Interval:
     return _with_empty(Interval._raw(lo, hi), x)
 
 
+@compiled_on_intervals(1)
 def asin(x) -> Interval:
     """``asin`` of the part of ``[x]`` in ``[-1, 1]``."""
     return _increasing(_asin_point, _restrict(as_interval(x), -1.0, 1.0))
 
 
+@compiled_on_intervals(1)
 def acos(x) -> Interval:
     """``acos`` of the part of ``[x]`` in ``[-1, 1]`` (decreasing)."""
     x = _restrict(as_interval(x), -1.0, 1.0)
@@ -780,6 +807,7 @@ def acos(x) -> Interval:
     return _with_empty(Interval._raw(blo, ahi), x)
 
 
+@compiled_on_intervals(1)
 def pow(x, y) -> Interval:
     """``x^y = exp(y log x)`` on ``x >= 0`` (IEEE 1788 ``pow``), for interval ``y``.
 

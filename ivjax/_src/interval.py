@@ -28,6 +28,7 @@ subnormals as zero).
 from __future__ import annotations
 
 import builtins
+import functools
 from fractions import Fraction
 from typing import Any
 
@@ -36,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from .cache import at_top_level, compiled_when_eager
 from .rounding import (
     INF,
     TINY,
@@ -494,18 +496,43 @@ def div_bounds(al, ah, bl, bh, prove_exact=True):
 # --- public arithmetic --------------------------------------------------------
 
 
+def compiled_on_intervals(count: int):
+    """Decorator: the public interval operation it wraps runs compiled when called eagerly
+    (:func:`ivjax._src.cache.compiled_when_eager`), its first ``count`` positional
+    arguments taken as intervals first. That conversion runs eagerly, so a bad point
+    operand (NaN, a decimal string) is checked or enclosed as by :func:`as_interval`, and
+    a Python number becomes an input of the program (one program for every value), not
+    a constant compiled into it."""
+
+    def wrap(fn):
+        compiled = compiled_when_eager(fn)
+
+        @functools.wraps(fn)
+        def call(*args, **kwargs):
+            if not at_top_level():
+                return fn(*args, **kwargs)
+            return compiled(*(as_interval(a) for a in args[:count]), *args[count:], **kwargs)
+
+        return call
+
+    return wrap
+
+
+@compiled_on_intervals(2)
 def add(x, y) -> Interval:
     """``[x] + [y]``, outward rounded (exact when the bit patterns prove it)."""
     x, y = _broadcast(as_interval(x), as_interval(y))
     return _with_empty(Interval._raw(*add_bounds(x.lo, x.hi, y.lo, y.hi)), x, y)
 
 
+@compiled_on_intervals(2)
 def sub(x, y) -> Interval:
     """``[x] - [y] = [x.lo - y.hi, x.hi - y.lo]``."""
     x, y = _broadcast(as_interval(x), as_interval(y))
     return _with_empty(Interval._raw(*add_bounds(x.lo, x.hi, -y.hi, -y.lo)), x, y)
 
 
+@compiled_on_intervals(2)
 def mul(x, y) -> Interval:
     """``[x] * [y]``: hull of the four endpoint products (IEEE 1788: ``0 * inf = 0``)."""
     x, y = _broadcast(as_interval(x), as_interval(y))
@@ -626,6 +653,7 @@ def div_by_positive_bulk(x: Interval, c) -> Interval:
     return Interval._raw(down_finite(x.lo / c), up_finite(x.hi / c))
 
 
+@compiled_on_intervals(2)
 def div(x, y) -> Interval:
     """``[x] / [y]`` per IEEE 1788.
 
@@ -848,6 +876,7 @@ def _pow_pos(a, n: int, rounding):
     return result
 
 
+@compiled_on_intervals(1)
 def pown(x, n: int) -> Interval:
     """``[x]^n`` for an integer ``n`` (IEEE 1788 ``pown``).
 
@@ -875,6 +904,7 @@ def pown(x, n: int) -> Interval:
     return _with_empty(Interval._raw(lo, hi), x)
 
 
+@compiled_on_intervals(1)
 def abs(x) -> Interval:
     """``|[x]| = [mig, mag]`` (exact)."""
     x = as_interval(x)
@@ -882,12 +912,14 @@ def abs(x) -> Interval:
     return _with_empty(Interval._raw(m, M), x)
 
 
+@compiled_on_intervals(2)
 def minimum(x, y) -> Interval:
     """Elementwise ``min`` (exact)."""
     x, y = _broadcast(as_interval(x), as_interval(y))
     return _with_empty(Interval._raw(jnp.minimum(x.lo, y.lo), jnp.minimum(x.hi, y.hi)), x, y)
 
 
+@compiled_on_intervals(2)
 def maximum(x, y) -> Interval:
     """Elementwise ``max`` (exact)."""
     x, y = _broadcast(as_interval(x), as_interval(y))

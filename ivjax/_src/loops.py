@@ -55,17 +55,6 @@ def batched_like(tree, ref):
     return jax.tree_util.tree_map(tie, tree)
 
 
-def at_top_level() -> bool:
-    """Whether no JAX transformation is tracing the caller (eager code): only then may a
-    ``jax.jit`` carry ``compiler_options`` (JAX refuses them on a nested jit), and only
-    then does a ``small_body`` loop (:func:`batched_fori_loop`) run in Python."""
-    try:
-        from jax._src.core import trace_state_clean
-    except ImportError:  # pragma: no cover - a JAX without it: always the lax loops
-        return False
-    return bool(trace_state_clean())
-
-
 def batched_while_loop(cond, body, init, *, like):
     """``lax.while_loop(cond, body, init)`` with the carry batched like ``like``."""
     return lax.while_loop(cond, body, batched_like(init, like))
@@ -76,20 +65,8 @@ def batched_scan(body, init, xs, *, like):
     return lax.scan(body, batched_like(init, like), xs)
 
 
-def batched_fori_loop(lower: int, upper: int, body, init, *, like, small_body: bool = False):
-    """``lax.fori_loop(lower, upper, body, init)`` with the carry batched like ``like``.
-
-    ``small_body``: the body is a few operations (a polynomial's Horner step). Called
-    eagerly (concrete values, no transformation), a ``lax`` loop compiles its body at
-    every call, the body being a new closure each time (an eager interval ``exp`` or
-    ``sin`` paid ~70 ms per polynomial loop, twenty of them in a small lifted model:
-    1.4 s per evaluation); such a loop then runs in Python, op by op like the rest of
-    eager code. A large body (the Taylor interpreter's orders) is cheaper compiled."""
-    if small_body and at_top_level():
-        carry = jax.tree_util.tree_map(jnp.asarray, init)
-        for i in range(lower, upper):
-            carry = body(jnp.asarray(i), carry)
-        return carry
+def batched_fori_loop(lower: int, upper: int, body, init, *, like):
+    """``lax.fori_loop(lower, upper, body, init)`` with the carry batched like ``like``."""
     return lax.fori_loop(lower, upper, body, batched_like(init, like))
 
 

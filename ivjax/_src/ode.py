@@ -61,11 +61,11 @@ import numpy as np
 
 from . import elementary as el
 from . import interval as ivm
-from .cache import SMALL_BATCH, compiler_options
+from .cache import SMALL_BATCH, at_top_level, compiler_options
 from .interval import Interval, as_interval, check_box_bounds, entire, hull, mid, subset
 from .lift import lift
 from .linalg import householder_q, inverse_product, matmul_bulk, matvec_bulk, verified_inverse_parts
-from .loops import at_top_level, batched_fori_loop, batched_scan, batched_while_loop, read_row
+from .loops import batched_fori_loop, batched_scan, batched_while_loop, read_row
 from .rounding import select
 from .taylor import extend_parameters, taylor_coefficients
 
