@@ -216,6 +216,38 @@ def test_example_II_1():
     assert (float(p.lo), float(p.hi)) == (-3.0, 6.0)
 
 
+@pytest.mark.parametrize("bits", [1, 5, 26, 27, 53])
+def test_product_equals_is_the_exact_product_test_on_bits_under_jit(bits):
+    """``product_equals(x, y, z)`` (the exactness proofs of sqrt and division) against
+    exact rational products, under ``jit``: operands with short and full significands,
+    signs, zeros, products exact or one ulp off, and non-finite values."""
+    from ivjax._src.rounding import product_equals
+
+    rng = np.random.default_rng(bits)
+    n = 3000
+
+    def short():
+        m = rng.integers(1, 2**bits, n) | 1
+        return rng.choice([-1.0, 1.0], n) * m.astype(np.float64) * 2.0 ** rng.integers(-60, 60, n)
+
+    x, y = short(), short()
+    z = x * y
+    k = rng.integers(0, 3, n)
+    z = np.where(k == 1, np.nextafter(z, np.inf), np.where(k == 2, np.nextafter(z, -np.inf), z))
+    z = np.where(rng.random(n) < 0.05, 0.0, z)
+    x = np.where(rng.random(n) < 0.03, 0.0, x)
+    x = np.concatenate([x, [np.inf, 2.0, np.nan, 3.0, -2.0, 0.0]])
+    y = np.concatenate([y, [1.0, np.inf, 1.0, -1.0, -3.0, np.inf]])
+    z = np.concatenate([z, [np.inf, np.inf, np.nan, -3.0, 6.0, 0.0]])
+    finite = np.isfinite(x) & np.isfinite(y) & np.isfinite(z)
+    truth = np.array(
+        [f and Fraction(float(a)) * Fraction(float(b)) == Fraction(float(c)) for a, b, c, f in zip(x, y, z, finite)]
+    )
+    got = np.asarray(jax.jit(product_equals)(x, y, z))
+    np.testing.assert_array_equal(got, truth)
+    assert truth.sum() > 5  # exact cases were drawn (with full significands: zeros, the specials)
+
+
 def _sqrt_under_jit_with_lift(x):
     return iv.lift(jnp.sqrt)(x)
 

@@ -47,6 +47,7 @@ from .rounding import (
     down_unless,
     enclose_fraction,
     fraction_up,
+    product_equals,
     product_is_exact,
     sanitize_hi,
     sanitize_lo,
@@ -438,9 +439,10 @@ def mul_bounds_fast(al, ah, bl, bh):
 
 
 def _quotient_exact(a, b, q):
-    """``q = fl(a / b)`` is exact iff ``q * b == a`` with an exact product."""
-    p = q * b
-    return (p == a) & product_is_exact(q, b, p) & jnp.isfinite(q) & (q != 0)
+    """``q = fl(a / b)`` is exact iff ``q * b == a`` exactly, decided on the bit patterns
+    (:func:`ivjax._src.rounding.product_equals`: XLA may rewrite ``(a / b) * b`` to ``a``).
+    A zero quotient counts as inexact (it may be a flushed subnormal)."""
+    return product_equals(q, b, a) & (q != 0)
 
 
 def _div_down(a, b, prove_exact=True):

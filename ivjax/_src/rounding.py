@@ -193,33 +193,37 @@ def product_is_exact(a, b, r):
     return zero | (fits & jnp.isfinite(r) & (jnp.abs(r) >= 2.0 * TINY))
 
 
-def is_exact_square_root(s, a):
-    """Whether ``s * s`` equals ``a`` exactly (``s = fl(sqrt(a))`` is then exact), for
-    ``s, a >= 0`` normal or zero.
+def product_equals(x, y, z):
+    """Whether ``x * y == z`` exactly (the real product), for doubles normal or zero.
 
-    Decided in integers on the bit patterns: write each as an odd integer times a power of
-    two, ``s = m 2**k`` and ``a = M 2**K``; then ``s * s == a`` iff ``m * m == M`` and
-    ``2 k == K`` (the odd factor and the exponent of a nonzero double are unique), and
-    ``m < 2**27`` is necessary (else ``m * m`` has more than 53 bits) and keeps
-    ``m * m`` within int64. Not with a floating product: XLA's algebraic simplifier
-    rewrites ``sqrt(a) * sqrt(a)`` to ``a``, which made every root look exact in compiled
-    code (``sqrt([0.9999, 1 + 2**-52])`` had the upper bound 1, below the true root).
+    Decided in integers on the bit patterns, never by a floating product: XLA's algebraic
+    simplifier may rewrite one (``sqrt(a) * sqrt(a)`` to ``a``, which made every root look
+    exact in compiled code: ``sqrt([0.9999, 1 + 2**-52])`` had the upper bound 1, below the
+    true root). Write each nonzero value as an odd integer times a power of two,
+    ``x = m 2**k``; the odd factor and the exponent of a double are unique, so
+    ``x y = z`` iff the signs agree, ``m_x m_y = m_z`` and ``k_x + k_y = k_z``. The odd
+    factor of ``z`` has at most 53 bits, so equality needs ``m_x m_y < 2**54``, which
+    the test asks first (and which keeps the integer product within int64). A zero
+    factor gives ``z == 0``. Infinities and NaN are never equal to a product here.
     """
-    bs, ba = _bits(s), _bits(a)
+    bx, by, bz = _bits(x), _bits(y), _bits(z)
 
     def odd_part(b):
         tz = _trailing_zeros(b)
-        return ((b & _MANT_MASK) | _HIDDEN) >> tz, _biased_exponent(b) + tz
+        return ((b & _MANT_MASK) | _HIDDEN) >> tz, _biased_exponent(b) + tz, 53 - tz
 
-    m, k = odd_part(bs)
-    M, K = odd_part(ba)
-    small = m < (1 << 27)
-    m = select(small, m, 0)
-    # biased exponents: s = m 2**(k - 1075), a = M 2**(K - 1075)
-    same = small & (m * m == M) & (2 * k - 1075 == K)
-    finite = (_biased_exponent(ba) < 0x7FF) & (_biased_exponent(bs) < 0x7FF)
-    nonzero = (_biased_exponent(bs) > 0) & (_biased_exponent(ba) > 0)
-    return select((s == 0) | (a == 0), (s == 0) & (a == 0), nonzero & finite & same)
+    (mx, kx, nx), (my, ky, ny), (mz, kz, _) = odd_part(bx), odd_part(by), odd_part(bz)
+    fits = nx + ny <= 54
+    # biased exponents: x = m_x 2**(k_x - 1075)
+    same = fits & (select(fits, mx, 0) * select(fits, my, 0) == mz) & (kx + ky - 1075 == kz) & ((bx ^ by ^ bz) >= 0)
+    finite = (_biased_exponent(bx) < 0x7FF) & (_biased_exponent(by) < 0x7FF) & (_biased_exponent(bz) < 0x7FF)
+    zero = (x == 0) | (y == 0)
+    return finite & select(zero, z == 0, (z != 0) & same)
+
+
+def is_exact_square_root(s, a):
+    """Whether ``s = fl(sqrt(a))`` is exact: ``s * s == a`` (:func:`product_equals`)."""
+    return product_equals(s, s, a)
 
 
 def sanitize_lo(x):
