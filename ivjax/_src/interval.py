@@ -680,6 +680,7 @@ def is_empty(x) -> jax.Array:
     return x.lo > x.hi
 
 
+@compiled_on_intervals(1)
 def width(x) -> jax.Array:
     """``hi - lo`` rounded up (``nan`` for the empty set, as IEEE 1788)."""
     x = as_interval(x)
@@ -687,6 +688,7 @@ def width(x) -> jax.Array:
     return select(is_empty(x), jnp.nan, up_unless(w, sum_is_exact(x.hi, -x.lo, w)))
 
 
+@compiled_on_intervals(1)
 def mid(x) -> jax.Array:
     """A double inside ``[x]`` near its centre: ``0`` for the whole line, ``+-MAX`` for rays.
 
@@ -700,6 +702,7 @@ def mid(x) -> jax.Array:
     return select(is_empty(x), jnp.nan, m)
 
 
+@compiled_on_intervals(1)
 def rad(x) -> jax.Array:
     """Radius: an upper bound of ``max(mid - lo, hi - mid)``."""
     x = as_interval(x)
@@ -736,12 +739,14 @@ def mig_mag_bounds(lo, hi):
     return m, jnp.maximum(jnp.abs(lo), jnp.abs(hi))
 
 
+@compiled_on_intervals(1)
 def mag(x) -> jax.Array:
     """Magnitude ``max |x|`` over ``[x]``."""
     x = as_interval(x)
     return select(is_empty(x), jnp.nan, mig_mag_bounds(x.lo, x.hi)[1])
 
 
+@compiled_on_intervals(1)
 def mig(x) -> jax.Array:
     """Mignitude ``min |x|`` over ``[x]`` (0 when ``[x]`` contains 0)."""
     x = as_interval(x)

@@ -27,7 +27,15 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from . import interval as ivm
-from .interval import Interval, as_interval, interval_sum, interval_sum_bulk, magnitude_sum_upper
+from .cache import compiled_when_eager
+from .interval import (
+    Interval,
+    as_interval,
+    compiled_on_intervals,
+    interval_sum,
+    interval_sum_bulk,
+    magnitude_sum_upper,
+)
 from .loops import batched_fori_loop, read_row
 from .rounding import INF, down_finite, select, up, up_finite
 
@@ -44,6 +52,7 @@ __all__ = [
 ]
 
 
+@compiled_on_intervals(2)
 def matmul(A, B) -> Interval:
     """Enclosure of ``A @ B`` for ``(m, k)`` and ``(k, n)`` interval/point matrices."""
     A, B = as_interval(A), as_interval(B)
@@ -51,6 +60,7 @@ def matmul(A, B) -> Interval:
     return interval_sum(prod, (1,))
 
 
+@compiled_on_intervals(2)
 def matvec(A, x) -> Interval:
     """Enclosure of ``A @ x`` for an ``(m, n)`` matrix and an ``(n,)`` vector."""
     A, x = as_interval(A), as_interval(x)
@@ -99,6 +109,7 @@ def _norm_inf_upper(M: Interval) -> jnp.ndarray:
     return jnp.max(magnitude_sum_upper(ivm.mig_mag_bounds(M.lo, M.hi)[1], (1,)))
 
 
+@compiled_when_eager
 def householder_q(M: jnp.ndarray) -> jnp.ndarray:
     """The orthogonal factor ``Q`` of ``M = Q R`` (``(n, n)``, floating point).
 
@@ -131,6 +142,7 @@ def householder_q(M: jnp.ndarray) -> jnp.ndarray:
     return batched_fori_loop(0, n - 1, body, (M, jnp.eye(n, dtype=M.dtype)), like=M)[1]
 
 
+@compiled_when_eager
 def approximate_inverse(A: jnp.ndarray) -> jnp.ndarray:
     """``≈ A^{-1}`` for ``A`` ``(n, n)`` by Gauss–Jordan elimination with partial pivoting.
 
@@ -158,6 +170,7 @@ def approximate_inverse(A: jnp.ndarray) -> jnp.ndarray:
     return batched_fori_loop(0, n, body, M0, like=A)[:, n:]
 
 
+@compiled_when_eager
 def verified_inverse(A: jnp.ndarray, approx: jnp.ndarray | None = None) -> Interval:
     """Rigorous enclosure of ``A^{-1}`` for a point matrix ``A`` ``(n, n)``.
 
@@ -172,6 +185,7 @@ def verified_inverse(A: jnp.ndarray, approx: jnp.ndarray | None = None) -> Inter
     return Interval._raw(select(ok, enc.lo, -INF), select(ok, enc.hi, INF))
 
 
+@compiled_when_eager
 def verified_inverse_parts(A: jnp.ndarray, approx: jnp.ndarray | None = None, one_reduction: bool = False):
     """``(R, δ)`` with ``|A^{-1} - R| <= δ`` entrywise (real arithmetic): the midpoint and
     radius of :func:`verified_inverse`'s enclosure, ``δ = inf`` where nothing is proved.
@@ -194,6 +208,7 @@ def verified_inverse_parts(A: jnp.ndarray, approx: jnp.ndarray | None = None, on
     return R, select(ok, delta, INF)
 
 
+@compiled_when_eager
 def inverse_product(R: jnp.ndarray, delta, M: Interval, one_reduction: bool = False) -> Interval:
     r"""An enclosure of ``{X Y : |X - R| <= δ, Y ∈ [M]}`` (``M`` a matrix or a vector), finite operands.
 
