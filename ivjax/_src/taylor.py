@@ -63,6 +63,7 @@ from jax.extend.core import Literal
 from . import elementary as el
 from . import interval as ivm
 from . import rules
+from .cache import compiled_when_eager
 from .interval import Interval, as_interval, interval_sum_bulk
 from .lift import BoolInterval, IntInterval, arithmetic, dot_general_intervals, eval_eqn
 from .loops import batched_fori_loop, read_row, read_window, update_row
@@ -866,6 +867,7 @@ class ConstantStates:
         return jnp.concatenate([self.f(z[:n], z[n:], *params), jnp.zeros_like(z[n:])])
 
 
+@compiled_when_eager
 def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians: bool = False, unroll: bool = False):
     """Enclosures of the normalised Taylor coefficients ``x[0..order]`` of ``x' = f(x, *params)``.
 
@@ -889,7 +891,8 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians
         ``x^{(i)}/i!`` for every initial state in ``x`` and parameter in
         ``params``; with ``jacobians=True`` also an :class:`Interval`
         ``(order + 1, n, n)`` whose ``[i, a, b]`` encloses ``∂x_a[i]/∂x_b(0)``.
-        ``jit``/``vmap``-able.
+        ``jit``/``vmap``-able; called eagerly, one compiled program per signature
+        (``f``, ``order`` and the flags are static).
     """
     x = as_interval(x)
     n = x.shape[-1]
@@ -1051,6 +1054,7 @@ def variational_system(f: Callable, n: int) -> Callable:
     return aug
 
 
+@compiled_when_eager
 def ode_taylor_kernel(f: Callable, x: Interval, order: int, *params):
     """Coefficients ``x[0..order]`` and Jacobians ``∂x[i]/∂x(0)`` over the box ``x``.
 
