@@ -1014,8 +1014,11 @@ def _add_triples(a, b):
 
 def _sum_error_bound(mag, n: int):
     """A bound of the rounding error of a floating sum of ``n`` terms whose computed
-    magnitude sum is ``mag`` (:func:`_sum_error_factor`; ``TINY`` per addition)."""
-    return up(mag * _sum_error_factor(n) + (n - 1) * TINY)
+    magnitude sum is ``mag`` (:func:`_sum_error_factor`; ``TINY`` per addition). The bound
+    is never ``-inf`` (``mag >= 0``), so :func:`up_finite` is :func:`up` here, without the
+    infinity test (two operations fewer per sum; a fifth of a kernel's operations are
+    these roundings)."""
+    return up_finite(mag * _sum_error_factor(n) + (n - 1) * TINY)
 
 
 def magnitude_sum_upper(m, axes):
@@ -1026,7 +1029,7 @@ def magnitude_sum_upper(m, axes):
     axes = tuple(a % m.ndim for a in axes)
     n = int(np.prod([m.shape[a] for a in axes]))
     s = lax.reduce_sum(m, axes)
-    return s if n <= 1 else up(s + _sum_error_bound(s, n))
+    return s if n <= 1 else up_finite(s + _sum_error_bound(s, n))  # s >= 0: never -inf
 
 
 # --- arithmetic rules -------------------------------------------------------------
