@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import ivjax
 from ivjax._src import interval as ivm
 
 N = int(os.environ.get("IVJAX_FUZZ_N", "20000"))
@@ -49,6 +50,28 @@ def test_unary_containment(fname):
 @pytest.mark.parametrize("op", ["add", "sub", "mul", "div"])
 def test_binary_containment(op):
     rep = fuzz.check_binary(op, N, seed=12)
+    assert not rep.failures, f"{rep}; first: {rep.failures[:3]}"
+
+
+# An eager call runs ivjax's own compiled program (small-batch options); a user's ``jit``
+# (and every kernel of more than 128 boxes) compiles with XLA's default emitters, whose
+# fusions and rewrites differ: the containment fuzz once more through such a program.
+N_JIT = max(N // 5, 1000)
+
+
+@pytest.mark.parametrize("fname", UNARY)
+def test_unary_containment_under_a_users_jit(fname):
+    fn = getattr(ivjax, fname)
+    rep = fuzz.check_unary(fname, N_JIT, seed=21, impl=jax.jit(lambda x: fn(x)))
+    assert rep.points > N_JIT
+    assert not rep.failures, f"{rep}; first: {rep.failures[:3]}"
+
+
+@pytest.mark.parametrize("op", ["add", "sub", "mul", "div"])
+def test_binary_containment_under_a_users_jit(op):
+    ops = {"add": lambda a, b: a + b, "sub": lambda a, b: a - b, "mul": lambda a, b: a * b, "div": lambda a, b: a / b}
+    impl = jax.jit(ops[op])
+    rep = fuzz.check_binary(op, N_JIT, seed=22, impl=impl)
     assert not rep.failures, f"{rep}; first: {rep.failures[:3]}"
 
 
