@@ -446,3 +446,14 @@ def test_eager_operations_compile_once_per_signature_check_operands_and_inline_u
     jaxpr = jax.make_jaxpr(lambda a, b: iv.exp(Interval(a, b) * 0.5).lo)(box.lo, box.hi)
     nested = {str(e.params.get("name")) for e in jaxpr.jaxpr.eqns if e.primitive.name in ("pjit", "jit")}
     assert not nested & {"flat", "exp", "mul", "call"}, nested  # jnp's own (_where, round) may remain
+
+
+def test_eager_programs_tell_apart_static_values_python_thinks_equal():
+    """``0.0 == -0.0`` and ``1 == True`` in Python, but as constants of a program they differ."""
+    from ivjax._src.cache import compiled_when_eager
+
+    f = compiled_when_eager(lambda x, c, k: x + jnp.copysign(1.0, c) + (10.0 if k is True else 0.0))
+    x = jnp.zeros(2)
+    assert float(f(x, 0.0, 1)[0]) == 1.0
+    assert float(f(x, -0.0, 1)[0]) == -1.0
+    assert float(f(x, 0.0, True)[0]) == 11.0

@@ -169,6 +169,12 @@ def at_top_level() -> bool:
 _EAGER_PROGRAMS = 64  # compiled signatures kept per wrapped function (least recently used dropped)
 
 
+def _static_key(x):
+    """``x`` as part of a signature: ``True``, ``1`` and ``1.0`` are equal in Python, and so
+    are ``0.0`` and ``-0.0``, but they are different constants of a program."""
+    return (type(x), repr(x)) if isinstance(x, float) else (type(x), x)
+
+
 def compiled_when_eager(fn):
     """``fn`` run as one compiled XLA program when called eagerly; as itself when traced.
 
@@ -185,9 +191,10 @@ def compiled_when_eager(fn):
     strings, ``None``) is static, part of the signature, like ``functools.partial``. A
     call whose static leaves are not hashable runs eagerly. The program is
     ``jax.jit(fn)``'s with :func:`compiler_options` for a small batch (XLA's NaN semantics,
-    which the proofs assume, and the emitters that compile small programs fastest), so an
-    eager result is what ``fn`` under a user's ``jit`` gives, up to the order in which XLA
-    adds a reduction's terms (which every error bound allows for).
+    which the proofs assume, and the emitters that compile small programs fastest). An
+    eager result and ``fn`` under a user's ``jit`` are both enclosures; they may differ in
+    a last bit where XLA fuses differently (an FMA contraction, the order of a
+    reduction's terms), which every error bound allows for.
     """
     programs: dict = {}
 
@@ -197,7 +204,7 @@ def compiled_when_eager(fn):
             return fn(*args, **kwargs)
         leaves, treedef = jax.tree_util.tree_flatten((args, kwargs))
         dynamic = tuple(isinstance(x, (jax.Array, np.ndarray, np.generic)) for x in leaves)
-        key = (treedef, dynamic, tuple(x for x, d in zip(leaves, dynamic) if not d))
+        key = (treedef, dynamic, tuple(_static_key(x) for x, d in zip(leaves, dynamic) if not d))
         try:
             program = programs.pop(key)
         except TypeError:  # an unhashable static argument
