@@ -457,3 +457,21 @@ def test_eager_programs_tell_apart_static_values_python_thinks_equal():
     assert float(f(x, 0.0, 1)[0]) == 1.0
     assert float(f(x, -0.0, 1)[0]) == -1.0
     assert float(f(x, 0.0, True)[0]) == 11.0
+
+
+def test_eager_powers_take_numpy_integers_and_integral_floats_as_pown():
+    """``pown``'s ``n`` and ``pow``'s integral ``y`` are read in Python: numpy scalars and
+    concrete 0-d arrays work eagerly as Python numbers do (exact squares stay exact)."""
+    x = Interval(np.array([0.5, 2.0, -3.0]), np.array([1.0, 3.0, -2.0]))
+    want = iv.pown(x, 2)
+    assert (np.asarray(want.lo).tolist(), np.asarray(want.hi).tolist()) == ([0.25, 4.0, 4.0], [1.0, 9.0, 9.0])
+    for n in (np.int64(2), np.int32(2), jnp.asarray(2)):
+        r = iv.pown(x, n)
+        np.testing.assert_array_equal(np.asarray(r.lo), np.asarray(want.lo))
+        np.testing.assert_array_equal(np.asarray(r.hi), np.asarray(want.hi))
+    xp = Interval(np.array([0.5, 2.0]), np.array([1.0, 3.0]))
+    for y in (2, 2.0, np.float64(2.0), np.int64(2), jnp.asarray(2.0)):
+        r = iv.pow(xp, y)
+        assert np.asarray(r.lo).tolist() == [0.25, 4.0] and np.asarray(r.hi).tolist() == [1.0, 9.0], y
+    half = iv.pow(xp, 0.5)  # the general exp(y log x) path, rigorous around sqrt
+    assert np.all(np.asarray(half.lo) <= np.sqrt([0.5, 2.0])) and np.all(np.asarray(half.hi) >= np.sqrt([1.0, 3.0]))

@@ -59,6 +59,7 @@ import builtins
 import math
 from fractions import Fraction
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
@@ -807,18 +808,25 @@ def acos(x) -> Interval:
     return _with_empty(Interval._raw(blo, ahi), x)
 
 
-@compiled_on_intervals(1)
 def pow(x, y) -> Interval:
     """``x^y = exp(y log x)`` on ``x >= 0`` (IEEE 1788 ``pow``), for interval ``y``.
 
     Each variable occurs once, so the interval evaluation is the hull of the
-    image up to rounding. A point integer ``y`` is handed to :func:`pown`
-    (which also accepts negative ``x``).
+    image up to rounding. A point integer ``y`` (a Python or numpy number, or a concrete
+    0-d array, whose value is an integer) is handed to :func:`pown` (which also accepts
+    negative ``x``).
     """
-    if isinstance(y, (int, np.integer)):
-        return pown(x, int(y))
-    if isinstance(y, float) and float(y).is_integer() and builtins.abs(y) < 2**31:
-        return pown(x, int(y))
+    if not isinstance(y, Interval) and np.ndim(y) == 0 and not isinstance(y, jax.core.Tracer):
+        v = y.item() if hasattr(y, "item") else y
+        if isinstance(v, int) and not isinstance(v, bool):
+            return pown(x, v)
+        if isinstance(v, float) and v.is_integer() and builtins.abs(v) < 2**31:
+            return pown(x, int(v))
+    return _pow_general(x, y)
+
+
+@compiled_on_intervals(2)
+def _pow_general(x, y) -> Interval:
     x = as_interval(x)
     y = as_interval(y)
     x, y = _broadcast(x, y)

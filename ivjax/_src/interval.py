@@ -498,13 +498,23 @@ def div_bounds(al, ah, bl, bh, prove_exact=True):
 # --- public arithmetic --------------------------------------------------------
 
 
+def _as_static(a):
+    """A parameter after the interval operands (``pown``'s ``n``, ``sincos``'s ``tight``):
+    a numpy scalar or a concrete 0-d array as the Python number it holds, which the
+    operation reads in Python (``int(n)``) and the compiled program takes as a constant."""
+    if isinstance(a, np.generic) or (isinstance(a, (np.ndarray, jax.Array)) and np.ndim(a) == 0):
+        return a.item()
+    return a
+
+
 def compiled_on_intervals(count: int):
     """Decorator: the public interval operation it wraps runs compiled when called eagerly
     (:func:`ivjax._src.cache.compiled_when_eager`), its first ``count`` positional
     arguments taken as intervals first. That conversion runs eagerly, so a bad point
     operand (NaN, a decimal string) is checked or enclosed as by :func:`as_interval`, and
     a Python number becomes an input of the program (one program for every value), not
-    a constant compiled into it."""
+    a constant compiled into it. The arguments after them are parameters read in Python
+    (static: numpy scalars are made Python numbers first)."""
 
     def wrap(fn):
         compiled = compiled_when_eager(fn)
@@ -513,7 +523,8 @@ def compiled_on_intervals(count: int):
         def call(*args, **kwargs):
             if not at_top_level():
                 return fn(*args, **kwargs)
-            return compiled(*(as_interval(a) for a in args[:count]), *args[count:], **kwargs)
+            operands = (as_interval(a) for a in args[:count])
+            return compiled(*operands, *map(_as_static, args[count:]), **kwargs)
 
         return call
 
