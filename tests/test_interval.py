@@ -457,6 +457,11 @@ def test_eager_programs_tell_apart_static_values_python_thinks_equal():
     assert float(f(x, 0.0, 1)[0]) == 1.0
     assert float(f(x, -0.0, 1)[0]) == -1.0
     assert float(f(x, 0.0, True)[0]) == 11.0
+    # numpy integer scalars are structure, as Python ints are: a shape here, an order below
+    g = compiled_when_eager(lambda x, n: jnp.zeros((n,)) + x[0])
+    assert g(x, np.int64(3)).shape == (3,)
+    series = iv.taylor.taylor_coefficients(lambda z: -z, Interval(np.ones(1), np.ones(1)), np.int64(4))
+    assert series.shape == (5, 1) and float(series.lo[4, 0]) <= 1 / 24 <= float(series.hi[4, 0])
 
 
 def test_eager_powers_take_numpy_integers_and_integral_floats_as_pown():

@@ -186,9 +186,10 @@ def compiled_when_eager(fn):
     ``jit`` of its own). Inside a transformation (``jit``, ``vmap``, a kernel's trace)
     ``fn`` is inlined: a nested ``jit`` would only add a call to trace and lower.
 
-    Array leaves of the arguments (``jax.Array``, numpy arrays and scalars, the bounds of an
-    :class:`~ivjax.Interval`) are the program's inputs; every other leaf (Python numbers,
-    strings, ``None``) is static, part of the signature, like ``functools.partial``. A
+    Array leaves of the arguments (``jax.Array``, numpy arrays and float scalars, the bounds
+    of an :class:`~ivjax.Interval`) are the program's inputs; every other leaf (Python
+    numbers, numpy integer and bool scalars, strings, ``None``) is static, part of the
+    signature, like ``functools.partial``. A
     call whose static leaves are not hashable runs eagerly. The program is
     ``jax.jit(fn)``'s with :func:`compiler_options` for a small batch (XLA's NaN semantics,
     which the proofs assume, and the emitters that compile small programs fastest). An
@@ -203,6 +204,9 @@ def compiled_when_eager(fn):
         if not at_top_level():
             return fn(*args, **kwargs)
         leaves, treedef = jax.tree_util.tree_flatten((args, kwargs))
+        # numpy integer and bool scalars are structure (an order, a count, a flag), as
+        # Python's are: static, as the numbers they hold
+        leaves = [x.item() if isinstance(x, (np.integer, np.bool_)) else x for x in leaves]
         dynamic = tuple(isinstance(x, (jax.Array, np.ndarray, np.generic)) for x in leaves)
         key = (treedef, dynamic, tuple(_static_key(x) for x, d in zip(leaves, dynamic) if not d))
         try:
