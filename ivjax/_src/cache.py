@@ -222,7 +222,7 @@ def compiled_when_eager(fn):
 
             program = jax.jit(flat, compiler_options=compiler_options(1))
             if len(programs) >= _EAGER_PROGRAMS:
-                programs.pop(next(iter(programs)))
+                programs.pop(next(iter(programs), None), None)  # None: another thread emptied it
         programs[key] = program  # most recently used last
         return program(*(x for x, d in zip(leaves, dynamic) if d))
 
