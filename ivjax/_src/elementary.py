@@ -716,7 +716,8 @@ def sqrt(x) -> Interval:
     xd = _empty_where(_restrict(x, 0.0, INF), x.hi < 0)
     s_lo = jnp.sqrt(jnp.maximum(xd.lo, 0.0))
     s_hi = jnp.sqrt(jnp.maximum(xd.hi, 0.0))
-    # IEEE sqrt is correctly rounded: one ulp out is a proof, unless s*s == a proves s exact
+    # IEEE sqrt is correctly rounded: one ulp out is a proof, unless s * s == a exactly
+    # (decided on the bits, see is_exact_square_root) proves s exact
     lo = select(is_exact_square_root(s_lo, xd.lo), s_lo, jnp.maximum(down(s_lo), 0.0))
     hi = select(is_exact_square_root(s_hi, xd.hi), s_hi, up(s_hi))
     return _with_empty(Interval._raw(lo, hi), xd)
