@@ -175,7 +175,18 @@ def _static_key(x):
     return (type(x), repr(x)) if isinstance(x, float) else (type(x), x)
 
 
-def compiled_when_eager(fn):
+def as_python_number(x):
+    """A numpy scalar or a concrete 0-d array as the Python number it holds; anything else
+    (a tracer, an array, an interval, a Python value) as it is. For parameters that are read
+    in Python (``pown``'s ``n``, ``pow``'s integral ``y``, an order)."""
+    if isinstance(x, np.generic) or (
+        isinstance(x, (np.ndarray, jax.Array)) and np.ndim(x) == 0 and not isinstance(x, jax.core.Tracer)
+    ):
+        return x.item()
+    return x
+
+
+def compiled_when_eager(fn=None, *, prepare=None):
     """``fn`` run as one compiled XLA program when called eagerly; as itself when traced.
 
     Eager JAX runs a function one primitive at a time, compiling each primitive once per
@@ -189,24 +200,29 @@ def compiled_when_eager(fn):
     Array leaves of the arguments (``jax.Array``, numpy arrays and float scalars, the bounds
     of an :class:`~ivjax.Interval`) are the program's inputs; every other leaf (Python
     numbers, numpy integer and bool scalars, strings, ``None``) is static, part of the
-    signature, like ``functools.partial``. A
-    call whose static leaves are not hashable runs eagerly. The program is
-    ``jax.jit(fn)``'s with :func:`compiler_options` for a small batch (XLA's NaN semantics,
-    which the proofs assume, and the emitters that compile small programs fastest). An
-    eager result and ``fn`` under a user's ``jit`` are both enclosures; they may differ in
-    a last bit where XLA fuses differently (an FMA contraction, the order of a
-    reduction's terms), which every error bound allows for.
+    signature, like ``functools.partial``. A call whose static leaves are not hashable runs
+    eagerly. ``prepare(args) -> args`` runs eagerly first, on the positional arguments
+    (:func:`ivjax._src.interval.compiled_on_intervals` converts operands there). The
+    program is ``jax.jit(fn)``'s with :func:`compiler_options` for a small batch (XLA's
+    NaN semantics, which the proofs assume, and the emitters that compile small programs
+    fastest). An eager result and ``fn`` under a user's ``jit`` are both enclosures; they
+    may differ in a last bit where XLA fuses differently (an FMA contraction, the order of
+    a reduction's terms), which every error bound allows for.
     """
+    if fn is None:
+        return functools.partial(compiled_when_eager, prepare=prepare)
     programs: dict = {}
 
     @functools.wraps(fn)
     def call(*args, **kwargs):
         if not at_top_level():
             return fn(*args, **kwargs)
+        if prepare is not None:
+            args = prepare(args)
         leaves, treedef = jax.tree_util.tree_flatten((args, kwargs))
         # numpy integer and bool scalars are structure (an order, a count, a flag), as
         # Python's are: static, as the numbers they hold
-        leaves = [x.item() if isinstance(x, (np.integer, np.bool_)) else x for x in leaves]
+        leaves = [as_python_number(x) if isinstance(x, (np.integer, np.bool_)) else x for x in leaves]
         dynamic = tuple(isinstance(x, (jax.Array, np.ndarray, np.generic)) for x in leaves)
         key = (treedef, dynamic, tuple(_static_key(x) for x, d in zip(leaves, dynamic) if not d))
         try:

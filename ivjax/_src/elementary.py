@@ -59,11 +59,11 @@ import builtins
 import math
 from fractions import Fraction
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from .cache import as_python_number
 from .interval import (  # the algebraic functions live in the interval layer, re-exported here
     Interval,
     _broadcast,
@@ -817,12 +817,11 @@ def pow(x, y) -> Interval:
     0-d array, whose value is an integer) is handed to :func:`pown` (which also accepts
     negative ``x``).
     """
-    if not isinstance(y, Interval) and np.ndim(y) == 0 and not isinstance(y, jax.core.Tracer):
-        v = y.item() if hasattr(y, "item") else y
-        if isinstance(v, int) and not isinstance(v, bool):
-            return pown(x, v)
-        if isinstance(v, float) and v.is_integer() and builtins.abs(v) < 2**31:
-            return pown(x, int(v))
+    v = as_python_number(y)
+    if isinstance(v, int) and not isinstance(v, bool):
+        return pown(x, v)
+    if isinstance(v, float) and v.is_integer() and builtins.abs(v) < 2**31:
+        return pown(x, int(v))
     return _pow_general(x, y)
 
 

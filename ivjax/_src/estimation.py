@@ -104,6 +104,9 @@ from .ode import (
 from .rounding import sanitize_hi, sanitize_lo, select
 from .sivia import INNER, REJECTED, UNDETERMINED, SiviaResult, frontier_sivia
 
+# boxes filtered per kernel call by default (both estimators), and so per device by default
+CHUNK_SIZE = 64
+
 __all__ = ["estimate_state", "estimate_parameters", "StateEstimate", "INCONSISTENT", "STATUS_MESSAGES"]
 
 INCONSISTENT = 3
@@ -239,7 +242,7 @@ class FilterSpec:
     has_u: bool
     depth: int = 8
     n_devices: int = 1
-    boxes_per_device: int = 64
+    boxes_per_device: int = CHUNK_SIZE
 
 
 @functools.lru_cache(maxsize=16)
@@ -755,7 +758,7 @@ def estimate_state(
     tol: float = 1e-3,
     contract_set: bool = True,
     contractor_depth: int = 8,
-    chunk_size: int = 64,
+    chunk_size: int = CHUNK_SIZE,
     block: int = 10,
     devices: int | None = None,
     order: int = 8,
@@ -894,7 +897,7 @@ def estimate_parameters(
     t0=None,
     bisect_x0: bool = False,
     contractor_depth: int = 8,
-    chunk_size: int = 64,
+    chunk_size: int = CHUNK_SIZE,
     block: int = 10,
     max_boxes: int | None = None,
     progress: bool = False,

@@ -28,7 +28,6 @@ subnormals as zero).
 from __future__ import annotations
 
 import builtins
-import functools
 from fractions import Fraction
 from typing import Any
 
@@ -37,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from .cache import at_top_level, compiled_when_eager
+from .cache import as_python_number, compiled_when_eager
 from .rounding import (
     INF,
     TINY,
@@ -498,15 +497,6 @@ def div_bounds(al, ah, bl, bh, prove_exact=True):
 # --- public arithmetic --------------------------------------------------------
 
 
-def _as_static(a):
-    """A parameter after the interval operands (``pown``'s ``n``, ``sincos``'s ``tight``):
-    a numpy scalar or a concrete 0-d array as the Python number it holds, which the
-    operation reads in Python (``int(n)``) and the compiled program takes as a constant."""
-    if isinstance(a, np.generic) or (isinstance(a, (np.ndarray, jax.Array)) and np.ndim(a) == 0):
-        return a.item()
-    return a
-
-
 def compiled_on_intervals(count: int):
     """Decorator: the public interval operation it wraps runs compiled when called eagerly
     (:func:`ivjax._src.cache.compiled_when_eager`), its first ``count`` positional
@@ -514,21 +504,13 @@ def compiled_on_intervals(count: int):
     operand (NaN, a decimal string) is checked or enclosed as by :func:`as_interval`, and
     a Python number becomes an input of the program (one program for every value), not
     a constant compiled into it. The arguments after them are parameters read in Python
-    (static: numpy scalars are made Python numbers first)."""
+    (``pown``'s ``n``, ``sincos``'s ``tight``): static, numpy scalars and concrete 0-d
+    arrays made Python numbers first."""
 
-    def wrap(fn):
-        compiled = compiled_when_eager(fn)
+    def prepare(args):
+        return (*(as_interval(a) for a in args[:count]), *map(as_python_number, args[count:]))
 
-        @functools.wraps(fn)
-        def call(*args, **kwargs):
-            if not at_top_level():
-                return fn(*args, **kwargs)
-            operands = (as_interval(a) for a in args[:count])
-            return compiled(*operands, *map(_as_static, args[count:]), **kwargs)
-
-        return call
-
-    return wrap
+    return compiled_when_eager(prepare=prepare)
 
 
 @compiled_on_intervals(2)
