@@ -270,6 +270,10 @@ def test_sqrt_is_exact_only_on_exact_squares_in_compiled_code_too(mode):
     np.testing.assert_array_equal(exact[0], np.sqrt(squares))
     np.testing.assert_array_equal(exact[1], np.sqrt(squares))
     assert np.all(np.asarray(r.lo)[: len(tricky)] < np.asarray(r.hi)[: len(tricky)])
+    # one element (n = 1), a 0-d interval, and the same bounds as in the batch
+    for shape in ((1,), ()):
+        one = fn(Interval(np.full(shape, 1 + 2.0**-52), np.full(shape, 1 + 2.0**-52)))
+        assert float(np.ravel(one.lo)[0]) == float(r.lo[0]) and float(np.ravel(one.hi)[0]) == float(r.hi[0]), shape
 
 
 def test_example_II_2():
