@@ -491,22 +491,64 @@ def _sincos_reduced(k, r, shift):
     return jnp.clip(lo, -1.0, 1.0), jnp.clip(hi, -1.0, 1.0)
 
 
-def _stacked(point_fn, x: Interval):
-    """Run a point enclosure on both end points.
+def _join(*arrays):
+    """Arrays of one shape as one array, along the first axis (0-d ones stacked): a point
+    kernel evaluated once on it evaluates every part, elementwise, so with the same bits
+    as part by part, in a program a fraction of the size (see :func:`_stacked`)."""
+    if jnp.ndim(arrays[0]) == 0:
+        return jnp.stack(arrays)
+    return jnp.concatenate(arrays, axis=0)
 
-    (Evaluating a ``jnp.stack``-ed pair in one pass halves the program but
-    runs about 7 times slower on XLA CPU, which fuses it badly.)
+
+def _parts(joined, like, count: int):
+    """The ``count`` parts of :func:`_join`'s result, each of ``like``'s shape, in order."""
+    if jnp.ndim(like) == 0:
+        return [joined[i] for i in range(count)]
+    m = jnp.shape(like)[0]
+    return [joined[i * m : (i + 1) * m] for i in range(count)]
+
+
+def _stacked(point_fn, x: Interval):
+    """Run a point enclosure on both end points, as one evaluation on the two joined
+    (:func:`_join`): ``((lo, hi) at x.lo, (lo, hi) at x.hi)``.
+
+    One copy of the kernel in the program instead of two. Measured on this project's
+    2-core machine (classic emitters, 64 elements): ``atan`` 1,624 StableHLO lines
+    instead of 3,209 and a compile of 0.43 s instead of 0.87 s, ``tanh`` 1,470 against
+    2,901 lines, the same run time and bit-identical bounds at 64 and 4,096 elements.
+    (The bounds stacked on a new leading axis, ``(2, n)``, had made XLA CPU fuse the
+    kernel badly: about 7 times slower, measured in an earlier version; concatenated
+    on the existing axis they are one longer vector.)
     """
-    return point_fn(x.lo), point_fn(x.hi)
+    a, b = jnp.broadcast_arrays(x.lo, x.hi)
+    lo, hi = point_fn(_join(a, b))
+    (alo, blo), (ahi, bhi) = _parts(lo, a, 2), _parts(hi, a, 2)
+    return (alo, ahi), (blo, bhi)
 
 
 def _index_range(x: Interval, tight: bool = True):
-    """Integers ``j`` with possibly ``x.lo <= j π/2 <= x.hi``: ``[J_lo, J_hi]`` and reductions."""
-    ka, ra = _trig_reduce(x.lo, tight)
-    kb, rb = _trig_reduce(x.hi, tight)
-    j_lo = ka + (ra[0] > 0)
-    j_hi = kb - (rb[1] < 0)
-    return (ka, kb), (ra, rb), j_lo, j_hi
+    """Integers ``j`` with possibly ``x.lo <= j π/2 <= x.hi``: ``(reduction, J_lo, J_hi,
+    like)``, the reduction ``(k, [r])`` of both end points joined (:func:`_join`), and
+    ``like`` an end point (the shape of the parts)."""
+    lo, hi = jnp.broadcast_arrays(x.lo, x.hi)
+    k, r = _trig_reduce(_join(lo, hi), tight)
+    (ka, kb), (ra_lo, _), (_, rb_hi) = _parts(k, lo, 2), _parts(r[0], lo, 2), _parts(r[1], lo, 2)
+    j_lo = ka + (ra_lo > 0)
+    j_hi = kb - (rb_hi < 0)
+    return (k, r), j_lo, j_hi, lo
+
+
+def _shifted_end_values(reduced, shifts) -> dict:
+    """``sin(x + s π/2)`` enclosed at both end points of ``[x]`` for each ``s`` in
+    ``shifts``, by one polynomial evaluation on every case joined (:func:`_join`):
+    ``{s: ((lo, hi) at x.lo, (lo, hi) at x.hi)}``. ``sincos`` and ``tan`` need four
+    cases: one copy of the kernel in the program instead of four."""
+    (k, r), _, _, like = reduced
+    c = len(shifts)
+    shift = _join(*[jnp.full(k.shape, float(s)) for s in shifts])
+    lo, hi = _sincos_reduced(_join(*[k] * c), (_join(*[r[0]] * c), _join(*[r[1]] * c)), shift)
+    los, his = _parts(lo, like, 2 * c), _parts(hi, like, 2 * c)
+    return {s: ((los[2 * i], his[2 * i]), (los[2 * i + 1], his[2 * i + 1])) for i, s in enumerate(shifts)}
 
 
 def _contains_residue(j_lo, j_hi, residue):
@@ -515,11 +557,12 @@ def _contains_residue(j_lo, j_hi, residue):
     return first <= j_hi
 
 
-def _sin_shifted(x: Interval, shift: int, reduced=None) -> Interval:
-    """``sin([x] + shift π/2)`` (``reduced``: :func:`_index_range` of ``x``, if known)."""
-    k, r, j_lo, j_hi = _index_range(x) if reduced is None else reduced
-    a = _sincos_reduced(k[0], r[0], shift)
-    b = _sincos_reduced(k[1], r[1], shift)
+def _sin_shifted(x: Interval, shift: int, reduced=None, values=None) -> Interval:
+    """``sin([x] + shift π/2)`` (``reduced``: :func:`_index_range` of ``x``, and
+    ``values``: :func:`_shifted_end_values` for ``shift``, if known)."""
+    reduced = _index_range(x) if reduced is None else reduced
+    _, j_lo, j_hi, _ = reduced
+    a, b = (_shifted_end_values(reduced, (shift,)) if values is None else values)[shift]
     lo = jnp.minimum(a[0], b[0])
     hi = jnp.maximum(a[1], b[1])
     # g(x) = sin(x + shift π/2) has its maxima at j π/2 with j + shift ≡ 1 (mod 4)
@@ -751,16 +794,19 @@ def sincos(x, tight: bool = True) -> tuple[Interval, Interval]:
     compiled kernels use, through ``lift(f, tight=False)``)."""
     x = as_interval(x)
     reduced = _index_range(x, tight)
-    return _sin_shifted(x, 0, reduced), _sin_shifted(x, 1, reduced)
+    values = _shifted_end_values(reduced, (0, 1))
+    return _sin_shifted(x, 0, reduced, values), _sin_shifted(x, 1, reduced, values)
 
 
 @compiled_on_intervals(1)
 def tan(x) -> Interval:
     """``tan([x])``: the whole line if ``[x]`` may contain a pole ``(2j+1) π/2``."""
     x = as_interval(x)
-    k, r, j_lo, j_hi = _index_range(x)
-    lo = _div(_sincos_reduced(k[0], r[0], 0), _sincos_reduced(k[0], r[0], 1))[0]
-    hi = _div(_sincos_reduced(k[1], r[1], 0), _sincos_reduced(k[1], r[1], 1))[1]
+    reduced = _index_range(x)
+    _, j_lo, j_hi, _ = reduced
+    values = _shifted_end_values(reduced, (0, 1))  # sin and cos at both end points
+    lo = _div(values[0][0], values[1][0])[0]
+    hi = _div(values[0][1], values[1][1])[1]
     pole = _contains_residue(j_lo, j_hi, 1.0) | _contains_residue(j_lo, j_hi, 3.0)
     too_big = ~((jnp.abs(x.lo) <= _TRIG_LIMIT) & (jnp.abs(x.hi) <= _TRIG_LIMIT))
     bad = pole | too_big
