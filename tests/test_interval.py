@@ -422,6 +422,42 @@ def test_eager_calls_equal_a_users_jit_and_enclose_the_truth(name, lo, hi):
                 )
 
 
+# the two ways the elementary kernels join their operands before one evaluation: both end
+# points (elementary._stacked: exp, log, atan, ...) and all four (end point, shift) cases
+# of sin and cos (elementary._shifted_end_values: sincos, tan; sin and cos take two)
+_JOINED = {"exp": iv.exp, "sincos": lambda x: iv.elementary.sincos(x, tight=False)}
+
+
+def test_elementary_bounds_do_not_depend_on_the_layout_of_the_operand():
+    """The kernels evaluate both end points (and, for ``sincos``/``tan``, both shifts) as
+    one joined array split afterwards: each element's bounds must be those of the flat
+    batch, whatever the operand's shape (0-d under ``vmap``, three axes; one element is
+    ``test_eager_calls_equal_a_users_jit_and_enclose_the_truth``'s) and
+    with empty, entire, degenerate and huge intervals among its neighbours."""
+    lo = np.array([-np.inf, 0.0, 1.5707963267948966, -3.0, 7e15, np.inf, -1e-300, 0.3, -0.7, 2.0, 1e300, -5.5])
+    hi = np.array([np.inf, 0.0, 1.5707963267948966, 4.0, 7e15 + 8, -np.inf, 1e-300, 0.35, 0.9, 2.0, 1e300, -5.4])
+    lo, hi = np.concatenate([lo, lo * 0.37]), np.concatenate([hi, hi * 0.37])  # 24: empties stay empty
+    hi[12 + 5], lo[12 + 5] = -np.inf, np.inf
+
+    def bounds(r):
+        return [np.asarray(a) for q in (r if isinstance(r, tuple) else (r,)) for a in (q.lo, q.hi)]
+
+    @jax.jit
+    def layouts(a, b):
+        out = {}
+        for name, fn in _JOINED.items():
+            flat = fn(Interval._raw(a, b))
+            boxes = fn(Interval._raw(a.reshape(2, 3, 4), b.reshape(2, 3, 4)))
+            scalars = jax.vmap(lambda p, q: fn(Interval._raw(p, q)))(a, b)
+            out[name] = (flat, boxes, scalars)
+        return out
+
+    for name, (flat, boxes, scalars) in layouts(lo, hi).items():
+        for got in (boxes, scalars):
+            for r, g in zip(bounds(flat), bounds(got)):
+                np.testing.assert_array_equal(g.reshape(-1), r, err_msg=name)
+
+
 def test_eager_operations_compile_once_per_signature_check_operands_and_inline_under_jit(caplog):
     """An eager interval operation is one compiled program per signature: a Python number
     operand is an input of it (new values compile nothing), a bad one is refused eagerly as
