@@ -95,14 +95,19 @@ def _sweep_files(folder):
     return folder / "sweep.toml"
 
 
-def _sweep(args, **kw):
-    return subprocess.Popen([sys.executable, "-m", "ivjax.cli", "sweep", *args, "--quiet"], **kw)
+def _sweep(args, cache):
+    """``ivjax sweep`` in a new process with the compilation cache in ``cache``, as a user's
+    sweeps have it by default (the suite's ``IVJAX_NO_CACHE`` lifted): a resumed or second
+    sweep of the same model reuses the first one's compiled kernel."""
+    env = {k: v for k, v in os.environ.items() if k != "IVJAX_NO_CACHE"}
+    cmd = [sys.executable, "-m", "ivjax.cli", "sweep", *args, "--quiet", "--cache-dir", str(cache)]
+    return subprocess.Popen(cmd, env=env)
 
 
 def test_a_killed_sweep_resumes_and_ends_as_an_uninterrupted_one(tmp_path):
     sweep = _sweep_files(tmp_path)
-    killed, clean = tmp_path / "killed", tmp_path / "clean"
-    proc = _sweep([str(sweep), "--out", str(killed)])
+    killed, clean, cache = tmp_path / "killed", tmp_path / "clean", tmp_path / "xla"
+    proc = _sweep([str(sweep), "--out", str(killed)], cache)
     checkpoint = killed / "case_001" / "checkpoint.npz"
     deadline = time.time() + 240
     while not checkpoint.exists() and proc.poll() is None and time.time() < deadline:
@@ -113,8 +118,8 @@ def test_a_killed_sweep_resumes_and_ends_as_an_uninterrupted_one(tmp_path):
     proc.wait()
     assert (killed / "case_000" / "summary.json").exists() and not (killed / "case_001" / "summary.json").exists()
     first_done = (killed / "case_000" / "summary.json").stat().st_mtime
-    assert _sweep([str(sweep), "--out", str(killed)]).wait() == 0  # resume
-    assert _sweep([str(sweep), "--out", str(clean)]).wait() == 0  # uninterrupted
+    assert _sweep([str(sweep), "--out", str(killed)], cache).wait() == 0  # resume
+    assert _sweep([str(sweep), "--out", str(clean)], cache).wait() == 0  # uninterrupted
     assert (killed / "case_000" / "summary.json").stat().st_mtime == first_done  # not redone
     for case in ("case_000", "case_001"):
         a, b = iv.Paving.load(str(killed / case / "paving.npz")), iv.Paving.load(str(clean / case / "paving.npz"))
