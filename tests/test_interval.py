@@ -431,7 +431,8 @@ _JOINED = {"exp": iv.exp, "sincos": lambda x: iv.elementary.sincos(x, tight=Fals
 def test_elementary_bounds_do_not_depend_on_the_layout_of_the_operand():
     """The kernels evaluate both end points (and, for ``sincos``/``tan``, both shifts) as
     one joined array split afterwards: each element's bounds must be those of the flat
-    batch, whatever the operand's shape (0-d under ``vmap``, three axes; one element is
+    batch, whatever the operand's shape (0-d under ``vmap``, three axes, no element at all,
+    which their loops' carries once failed on; one element is
     ``test_eager_calls_equal_a_users_jit_and_enclose_the_truth``'s) and
     with empty, entire, degenerate and huge intervals among its neighbours."""
     lo = np.array([-np.inf, 0.0, 1.5707963267948966, -3.0, 7e15, np.inf, -1e-300, 0.3, -0.7, 2.0, 1e300, -5.5])
@@ -449,13 +450,15 @@ def test_elementary_bounds_do_not_depend_on_the_layout_of_the_operand():
             flat = fn(Interval._raw(a, b))
             boxes = fn(Interval._raw(a.reshape(2, 3, 4), b.reshape(2, 3, 4)))
             scalars = jax.vmap(lambda p, q: fn(Interval._raw(p, q)))(a, b)
-            out[name] = (flat, boxes, scalars)
+            none = fn(Interval._raw(a.reshape(2, 12)[:, :0], b.reshape(2, 12)[:, :0]))  # no element
+            out[name] = (flat, boxes, scalars, none)
         return out
 
-    for name, (flat, boxes, scalars) in layouts(lo, hi).items():
+    for name, (flat, boxes, scalars, none) in layouts(lo, hi).items():
         for got in (boxes, scalars):
             for r, g in zip(bounds(flat), bounds(got)):
                 np.testing.assert_array_equal(g.reshape(-1), r, err_msg=name)
+        assert all(g.shape == (2, 0) for g in bounds(none)), name
 
 
 def test_eager_operations_compile_once_per_signature_check_operands_and_inline_under_jit(caplog):

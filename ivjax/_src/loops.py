@@ -45,6 +45,8 @@ def batched_like(tree, ref):
     it is the identity. The dependency is ``select(r == r, a, a)``, which XLA folds
     away (``r`` is an element of ``ref``; a NaN ``r`` selects the same ``a``).
     """
+    if np.size(ref) == 0:  # an empty operand (a level of no boxes): no element to tie to
+        return tree
     r = jnp.ravel(ref)[0]
     same = r == r
 
