@@ -162,50 +162,22 @@ class Dual:
     This replaces the dense variational system ``V' = J_f V`` of DESIGN §4:
     ``n`` directions through each primitive instead of ``n²`` series through
     ``J_f`` — the same enclosure of ``∂x[i]/∂x(0)``, at a fraction of the work.
-
-    Stored as one interval array ``s`` of shape ``v.shape + (1 + n,)``, the value in
-    slot 0 beside its tangents: a sum, a row read or write, a window, a mask, a
-    product with a point or with an interval without tangents, a selection is then one
-    operation on ``s`` for value and tangents together (one copy in the program
-    instead of two), elementwise as before (the same bits).
     """
 
-    __slots__ = ("s",)
-
     def __init__(self, v: Interval, d: Interval):
-        lead = jnp.broadcast_shapes(v.shape, d.shape[:-1])
-        full = lead + d.shape[-1:]
-
-        def stack(a, b):
-            return jnp.concatenate([jnp.broadcast_to(a, lead)[..., None], jnp.broadcast_to(b, full)], axis=-1)
-
-        self.s = Interval._raw(stack(v.lo, d.lo), stack(v.hi, d.hi))
-
-    @classmethod
-    def stacked(cls, s: Interval) -> Dual:
-        """The :class:`Dual` whose stacked array is ``s``."""
-        obj = object.__new__(cls)
-        obj.s = s
-        return obj
-
-    @property
-    def v(self) -> Interval:
-        return Interval._raw(self.s.lo[..., 0], self.s.hi[..., 0])
-
-    @property
-    def d(self) -> Interval:
-        return Interval._raw(self.s.lo[..., 1:], self.s.hi[..., 1:])
+        self.v = v
+        self.d = d
 
     def tree_flatten(self):
-        return (self.s,), None
+        return (self.v, self.d), None
 
     @classmethod
     def tree_unflatten(cls, aux, ch):
-        return cls.stacked(*ch)
+        return cls(*ch)
 
     @property
     def shape(self):
-        return self.s.shape[:-1]
+        return self.v.shape
 
 
 def _val(a):
@@ -227,8 +199,6 @@ def _iv(a) -> Interval:
 
 
 def _add(a, b):
-    if isinstance(a, Dual) and isinstance(b, Dual):
-        return Dual.stacked(ivm.add_bulk(a.s, b.s))
     v = ivm.add_bulk(_iv(_val(a)), _iv(_val(b)))
     ds = [x.d for x in (a, b) if isinstance(x, Dual)]
     if not ds:
@@ -239,7 +209,7 @@ def _add(a, b):
 
 
 def _neg(a):
-    return Dual.stacked(-a.s) if isinstance(a, Dual) else -a
+    return Dual(-a.v, -a.d) if isinstance(a, Dual) else -a
 
 
 def _sub(a, b):
@@ -257,16 +227,13 @@ def _mul(a, b):
     if _is_point(b):
         c = jnp.asarray(b, jnp.float64)
         if isinstance(a, Dual):
-            return Dual.stacked(ivm.scale_bulk(a.s, c[..., None]))
+            return Dual(ivm.scale_bulk(a.v, c), ivm.scale_bulk(a.d, c[..., None]))
         return ivm.scale_bulk(_iv(a), c)
     if isinstance(a, Dual) and isinstance(b, Dual):
-        # [u w, u' w] in one product of the stacked u by w, then u w' beside it
-        p = ivm.mul_bulk(a.s, _tan(b.v))
-        tangents = ivm.add_bulk(Interval._raw(p.lo[..., 1:], p.hi[..., 1:]), ivm.mul_bulk(_tan(a.v), b.d))
-        return Dual(Interval._raw(p.lo[..., 0], p.hi[..., 0]), tangents)
+        return Dual(ivm.mul_bulk(a.v, b.v), ivm.add_bulk(ivm.mul_bulk(a.d, _tan(b.v)), ivm.mul_bulk(_tan(a.v), b.d)))
     if isinstance(a, Dual) or isinstance(b, Dual):
         x, c = (a, b) if isinstance(a, Dual) else (b, a)
-        return Dual.stacked(ivm.mul_bulk(x.s, _tan(c)))
+        return Dual(ivm.mul_bulk(x.v, c), ivm.mul_bulk(x.d, _tan(c)))
     return ivm.mul_bulk(a, b)
 
 
@@ -291,8 +258,6 @@ def _where(pred, a, b):
         n = (a if isinstance(a, Dual) else b).d.shape[-1]
         da = a.d if isinstance(a, Dual) else _zero_tangent(a, n)
         db = b.d if isinstance(b, Dual) else _zero_tangent(b, n)
-        if isinstance(a, Dual) and isinstance(b, Dual):
-            return Dual.stacked(ivm.where(jnp.asarray(pred)[..., None], a.s, b.s))
         return Dual(ivm.where(pred, _val(a), _val(b)), ivm.where(jnp.asarray(pred)[..., None], da, db))
     return ivm.where(pred, a, b)
 
@@ -309,8 +274,8 @@ def _zero_like(x: Interval) -> Interval:
 
 def _map(fn, *xs):
     """``fn`` on the value and on the tangent parts (both Intervals) of series/coefficients."""
-    if isinstance(xs[0], Dual):  # value and tangents in one call on the stacked arrays
-        return Dual.stacked(fn(*[x.s for x in xs]))
+    if isinstance(xs[0], Dual):
+        return Dual(fn(*[x.v for x in xs]), fn(*[x.d for x in xs]))
     return fn(*xs)
 
 
@@ -333,8 +298,8 @@ def _set(S, i, v):
     tangent-carrying series gets zero tangents)."""
     if isinstance(S, Dual):
         if not isinstance(v, Dual):
-            v = Dual(as_interval(v), _zero_tangent(as_interval(v), S.s.shape[-1] - 1))
-        return Dual.stacked(_set_iv(S.s, i, v.s))
+            v = Dual(as_interval(v), _zero_tangent(as_interval(v), S.d.shape[-1]))
+        return Dual(_set_iv(S.v, i, v.v), _set_iv(S.d, i, v.d))
     return _set_iv(S, i, _val(v))
 
 
@@ -349,7 +314,7 @@ def _align(S: Interval, nd: int) -> Interval:
 
 def _align_series(S, nd: int):
     if isinstance(S, Dual):
-        return Dual.stacked(_align(S.s, nd + 1))
+        return Dual(_align(S.v, nd), _align(S.d, nd + 1))
     return _align(S, nd)
 
 
@@ -516,7 +481,7 @@ def _const_at(c, i):
     algebra broadcasts it against the other operand); a time-constant :class:`Dual`'s
     tangents likewise."""
     if isinstance(c, Dual):
-        return Dual.stacked(_const_at(c.s, i))
+        return Dual(_const_at(c.v, i), _const_at(c.d, i))
     c = as_interval(c)
     z = jnp.zeros(c.shape)
     return Interval._raw(select(i == 0, c.lo, z), select(i == 0, c.hi, z))
@@ -638,7 +603,7 @@ def _order_zero(i, u0, value, tangent_factor):
 
     def elsewhere():
         z = _zero_like(_val(u0))
-        return z if not isinstance(u0, Dual) else Dual.stacked(_zero_like(u0.s))
+        return z if not isinstance(u0, Dual) else Dual(z, _zero_like(u0.d))
 
     return _at_order_zero(i, at_zero, elsewhere)
 
@@ -692,7 +657,7 @@ def _sincos_series(ctx, eqn, ins, outs, i):
 
     def elsewhere():
         z = _zero_like(_val(u0))
-        z = z if not isinstance(u0, Dual) else Dual.stacked(_zero_like(u0.s))
+        z = z if not isinstance(u0, Dual) else Dual(z, _zero_like(u0.d))
         return z, z
 
     z0 = _at_order_zero(i, at_zero, elsewhere)
@@ -853,29 +818,13 @@ def _runs_on(outs, keys) -> bool:
     return outs[0] in keys
 
 
-def _is_float_operand(c) -> bool:
-    """An interval or float point operand (tangent zero), as opposed to an index or predicate."""
-    return isinstance(c, Interval) or (
-        not isinstance(c, (BoolInterval, IntInterval)) and jnp.issubdtype(jnp.result_type(c), jnp.floating)
-    )
-
-
 def _linear_eqn(eqn, coefs):
     """A linear/structural primitive on coefficients: ``lift``'s rule on the values and,
     vmapped over the trailing axis, on the tangents (float constants have zero tangent;
     integer and boolean operands — indices, predicates — are shared)."""
-    duals = [c for c in coefs if isinstance(c, Dual)]
-    if duals and all(isinstance(c, Dual) or not _is_float_operand(c) for c in coefs):
-        # value and tangents as one vmapped rule over the stacked arrays' last axis
-        outs = jax.vmap(
-            lambda *a: [_to_interval(r) for r in eval_eqn(eqn, list(a))],
-            in_axes=[-1 if isinstance(c, Dual) else None for c in coefs],
-            out_axes=-1,
-            axis_size=duals[0].s.shape[-1],
-        )(*[c.s if isinstance(c, Dual) else c for c in coefs])
-        return [Dual.stacked(o) for o in outs]
     vals = [_val(c) for c in coefs]
     res = [_to_interval(r) for r in eval_eqn(eqn, vals)]
+    duals = [c for c in coefs if isinstance(c, Dual)]
     if not duals:
         return res
     n = duals[0].d.shape[-1]
@@ -884,7 +833,9 @@ def _linear_eqn(eqn, coefs):
         if isinstance(c, Dual):
             axes.append(-1)
             targs.append(c.d)
-        elif _is_float_operand(c):
+        elif isinstance(c, Interval) or (
+            not isinstance(c, (BoolInterval, IntInterval)) and jnp.issubdtype(jnp.result_type(c), jnp.floating)
+        ):
             axes.append(None)
             targs.append(_zero_like(as_interval(c)))
         else:
@@ -1011,8 +962,8 @@ def _zero_series(prog, keys, specs, hidden_keys, K1: int, n: int, jacobians: boo
         s = Interval._raw(z, z)
         if not jacobians:
             return s
-        zt = jnp.zeros((K1,) + tuple(shape) + (1 + n,))
-        return Dual.stacked(Interval._raw(zt, zt))
+        zt = jnp.zeros((K1,) + tuple(shape) + (n,))
+        return Dual(s, Interval._raw(zt, zt))
 
     return {k: zeros(shapes[k]) for k in list(keys) + list(hidden_keys.values())}
 
@@ -1047,7 +998,8 @@ def _to_row(r, shape, tangents: int | None = None):
     if tuple(r.shape) == tuple(shape):
         return r
     if isinstance(r, Dual):
-        return Dual.stacked(_to_row(r.s, tuple(shape) + r.s.shape[-1:]))
+        n = r.d.shape[-1]
+        return Dual(_to_row(r.v, shape), _to_row(r.d, tuple(shape) + (n,)))
     return Interval._raw(jnp.broadcast_to(r.lo, shape), jnp.broadcast_to(r.hi, shape))
 
 
