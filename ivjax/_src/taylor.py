@@ -50,6 +50,8 @@ series at degenerate boxes contain jet's point series.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -162,22 +164,95 @@ class Dual:
     This replaces the dense variational system ``V' = J_f V`` of DESIGN §4:
     ``n`` directions through each primitive instead of ``n²`` series through
     ``J_f`` — the same enclosure of ``∂x[i]/∂x(0)``, at a fraction of the work.
+
+    In the looped orders (:func:`taylor_coefficients` without ``unroll``) it is stored
+    as one interval array ``s`` of shape ``v.shape + (1 + n,)``, the value in slot 0
+    beside its tangents: a sum, a row read or write, a window, a mask, a product with a
+    point or with an interval without tangents, a selection, a linear primitive is then
+    one operation on ``s`` for value and tangents together (one copy in the program
+    instead of two). Otherwise ``v`` and ``d`` are kept apart. Both layouts give ``v``,
+    ``d`` and ``s``; the operations take the one-array path when every operand is stacked.
     """
 
-    def __init__(self, v: Interval, d: Interval):
-        self.v = v
-        self.d = d
+    __slots__ = ("_v", "_d", "_s")
 
-    def tree_flatten(self):
-        return (self.v, self.d), None
+    def __init__(self, v: Interval, d: Interval):
+        if _STACKED.get():
+            self._v = self._d = None
+            self._s = _stack(v, d)
+        else:
+            self._v, self._d, self._s = v, d, None
 
     @classmethod
-    def tree_unflatten(cls, aux, ch):
-        return cls(*ch)
+    def stacked(cls, s: Interval) -> Dual:
+        """The :class:`Dual` whose stacked array is ``s``."""
+        obj = object.__new__(cls)
+        obj._v = obj._d = None
+        obj._s = s
+        return obj
+
+    @property
+    def is_stacked(self) -> bool:
+        return self._s is not None
+
+    @property
+    def v(self) -> Interval:
+        return self._v if self._s is None else Interval._raw(self._s.lo[..., 0], self._s.hi[..., 0])
+
+    @property
+    def d(self) -> Interval:
+        return self._d if self._s is None else Interval._raw(self._s.lo[..., 1:], self._s.hi[..., 1:])
+
+    @property
+    def s(self) -> Interval:
+        return self._s if self._s is not None else _stack(self._v, self._d)
+
+    def tree_flatten(self):
+        return ((self._s,), True) if self._s is not None else ((self._v, self._d), False)
+
+    @classmethod
+    def tree_unflatten(cls, stacked, ch):
+        if stacked:
+            return cls.stacked(*ch)
+        obj = object.__new__(cls)
+        obj._v, obj._d, obj._s = ch[0], ch[1], None
+        return obj
 
     @property
     def shape(self):
-        return self.v.shape
+        return self._v.shape if self._s is None else self._s.shape[:-1]
+
+
+# Whether the Duals built now are stacked (:class:`Dual`): set by taylor_coefficients for the
+# run it traces (a context variable, as lift's arithmetic mode): the looped orders stack
+# them; the unrolled ones keep value and tangents apart, which measured faster on large
+# batches (4,096 boxes, XLA's default emitters: 78k-84k box-steps/s stacked against 92k-100k)
+_STACKED = contextvars.ContextVar("ivjax_stacked_duals", default=False)
+
+
+@contextlib.contextmanager
+def _dual_layout(stacked: bool):
+    token = _STACKED.set(stacked)
+    try:
+        yield
+    finally:
+        _STACKED.reset(token)
+
+
+def _stack(v: Interval, d: Interval) -> Interval:
+    """``v`` and ``d`` as one array ``lead + (1 + n,)``, the value in slot 0."""
+    lead = jnp.broadcast_shapes(v.shape, d.shape[:-1])
+    full = lead + d.shape[-1:]
+
+    def join(a, b):
+        return jnp.concatenate([jnp.broadcast_to(a, lead)[..., None], jnp.broadcast_to(b, full)], axis=-1)
+
+    return Interval._raw(join(v.lo, d.lo), join(v.hi, d.hi))
+
+
+def _stacked(*xs) -> bool:
+    """Whether every one of ``xs`` is a stacked :class:`Dual`."""
+    return all(isinstance(x, Dual) and x.is_stacked for x in xs)
 
 
 def _val(a):
@@ -199,6 +274,8 @@ def _iv(a) -> Interval:
 
 
 def _add(a, b):
+    if _stacked(a, b):
+        return Dual.stacked(ivm.add_bulk(a.s, b.s))
     v = ivm.add_bulk(_iv(_val(a)), _iv(_val(b)))
     ds = [x.d for x in (a, b) if isinstance(x, Dual)]
     if not ds:
@@ -209,7 +286,9 @@ def _add(a, b):
 
 
 def _neg(a):
-    return Dual(-a.v, -a.d) if isinstance(a, Dual) else -a
+    if isinstance(a, Dual):
+        return Dual.stacked(-a.s) if a.is_stacked else Dual(-a.v, -a.d)
+    return -a
 
 
 def _sub(a, b):
@@ -226,13 +305,22 @@ def _mul(a, b):
         a, b = b, a
     if _is_point(b):
         c = jnp.asarray(b, jnp.float64)
+        if _stacked(a):
+            return Dual.stacked(ivm.scale_bulk(a.s, c[..., None]))
         if isinstance(a, Dual):
             return Dual(ivm.scale_bulk(a.v, c), ivm.scale_bulk(a.d, c[..., None]))
         return ivm.scale_bulk(_iv(a), c)
+    if _stacked(a, b):
+        # [u w, u' w] in one product of the stacked u by w, then u w' beside it
+        p = ivm.mul_bulk(a.s, _tan(b.v))
+        tangents = ivm.add_bulk(Interval._raw(p.lo[..., 1:], p.hi[..., 1:]), ivm.mul_bulk(_tan(a.v), b.d))
+        return Dual(Interval._raw(p.lo[..., 0], p.hi[..., 0]), tangents)
     if isinstance(a, Dual) and isinstance(b, Dual):
         return Dual(ivm.mul_bulk(a.v, b.v), ivm.add_bulk(ivm.mul_bulk(a.d, _tan(b.v)), ivm.mul_bulk(_tan(a.v), b.d)))
     if isinstance(a, Dual) or isinstance(b, Dual):
         x, c = (a, b) if isinstance(a, Dual) else (b, a)
+        if x.is_stacked:
+            return Dual.stacked(ivm.mul_bulk(x.s, _tan(c)))
         return Dual(ivm.mul_bulk(x.v, c), ivm.mul_bulk(x.d, _tan(c)))
     return ivm.mul_bulk(a, b)
 
@@ -254,6 +342,8 @@ def _div(a, b):
 
 
 def _where(pred, a, b):
+    if _stacked(a, b):
+        return Dual.stacked(ivm.where(jnp.asarray(pred)[..., None], a.s, b.s))
     if isinstance(a, Dual) or isinstance(b, Dual):
         n = (a if isinstance(a, Dual) else b).d.shape[-1]
         da = a.d if isinstance(a, Dual) else _zero_tangent(a, n)
@@ -273,7 +363,11 @@ def _zero_like(x: Interval) -> Interval:
 
 
 def _map(fn, *xs):
-    """``fn`` on the value and on the tangent parts (both Intervals) of series/coefficients."""
+    """``fn`` on series/coefficients: on a :class:`Dual`'s value and tangents, in one call on
+    their stacked arrays when every one of ``xs`` is stacked (``fn`` acts on the leading,
+    coefficient axes or elementwise)."""
+    if _stacked(*xs):  # value and tangents in one call on the stacked arrays
+        return Dual.stacked(fn(*[x.s for x in xs]))
     if isinstance(xs[0], Dual):
         return Dual(fn(*[x.v for x in xs]), fn(*[x.d for x in xs]))
     return fn(*xs)
@@ -299,6 +393,8 @@ def _set(S, i, v):
     if isinstance(S, Dual):
         if not isinstance(v, Dual):
             v = Dual(as_interval(v), _zero_tangent(as_interval(v), S.d.shape[-1]))
+        if S.is_stacked:
+            return Dual.stacked(_set_iv(S.s, i, v.s))
         return Dual(_set_iv(S.v, i, v.v), _set_iv(S.d, i, v.d))
     return _set_iv(S, i, _val(v))
 
@@ -313,6 +409,8 @@ def _align(S: Interval, nd: int) -> Interval:
 
 
 def _align_series(S, nd: int):
+    if _stacked(S):
+        return Dual.stacked(_align(S.s, nd + 1))
     if isinstance(S, Dual):
         return Dual(_align(S.v, nd), _align(S.d, nd + 1))
     return _align(S, nd)
@@ -480,6 +578,8 @@ def _const_at(c, i):
     """Series coefficient ``i`` of a constant: ``c`` at ``i = 0``, else 0 (the series
     algebra broadcasts it against the other operand); a time-constant :class:`Dual`'s
     tangents likewise."""
+    if _stacked(c):
+        return Dual.stacked(_const_at(c.s, i))
     if isinstance(c, Dual):
         return Dual(_const_at(c.v, i), _const_at(c.d, i))
     c = as_interval(c)
@@ -818,13 +918,29 @@ def _runs_on(outs, keys) -> bool:
     return outs[0] in keys
 
 
+def _is_float_operand(c) -> bool:
+    """An interval or float point operand (tangent zero), as opposed to an index or predicate."""
+    return isinstance(c, Interval) or (
+        not isinstance(c, (BoolInterval, IntInterval)) and jnp.issubdtype(jnp.result_type(c), jnp.floating)
+    )
+
+
 def _linear_eqn(eqn, coefs):
     """A linear/structural primitive on coefficients: ``lift``'s rule on the values and,
     vmapped over the trailing axis, on the tangents (float constants have zero tangent;
     integer and boolean operands — indices, predicates — are shared)."""
+    duals = [c for c in coefs if isinstance(c, Dual)]
+    if duals and all(_stacked(c) or not isinstance(c, Dual) and not _is_float_operand(c) for c in coefs):
+        # value and tangents as one vmapped rule over the stacked arrays' last axis
+        outs = jax.vmap(
+            lambda *a: [_to_interval(r) for r in eval_eqn(eqn, list(a))],
+            in_axes=[-1 if isinstance(c, Dual) else None for c in coefs],
+            out_axes=-1,
+            axis_size=duals[0].s.shape[-1],
+        )(*[c.s if isinstance(c, Dual) else c for c in coefs])
+        return [Dual.stacked(o) for o in outs]
     vals = [_val(c) for c in coefs]
     res = [_to_interval(r) for r in eval_eqn(eqn, vals)]
-    duals = [c for c in coefs if isinstance(c, Dual)]
     if not duals:
         return res
     n = duals[0].d.shape[-1]
@@ -833,9 +949,7 @@ def _linear_eqn(eqn, coefs):
         if isinstance(c, Dual):
             axes.append(-1)
             targs.append(c.d)
-        elif isinstance(c, Interval) or (
-            not isinstance(c, (BoolInterval, IntInterval)) and jnp.issubdtype(jnp.result_type(c), jnp.floating)
-        ):
+        elif _is_float_operand(c):
             axes.append(None)
             targs.append(_zero_like(as_interval(c)))
         else:
@@ -894,7 +1008,11 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians
         ``jit``/``vmap``-able; called eagerly, one compiled program per signature
         (``f``, ``order`` and the flags are static).
     """
-    x = as_interval(x)
+    with _dual_layout(bool(jacobians) and not unroll):
+        return _taylor_coefficients(f, as_interval(x), order, params, jacobians, unroll)
+
+
+def _taylor_coefficients(f, x: Interval, order: int, params, jacobians: bool, unroll: bool):
     n = x.shape[-1]
     m = n - f.n_states if isinstance(f, ConstantStates) else 0
     prog = _Program(f.f if m else f, n - m, params, n_const=m)
@@ -962,6 +1080,9 @@ def _zero_series(prog, keys, specs, hidden_keys, K1: int, n: int, jacobians: boo
         s = Interval._raw(z, z)
         if not jacobians:
             return s
+        if _STACKED.get():
+            zt = jnp.zeros((K1,) + tuple(shape) + (1 + n,))
+            return Dual.stacked(Interval._raw(zt, zt))
         zt = jnp.zeros((K1,) + tuple(shape) + (n,))
         return Dual(s, Interval._raw(zt, zt))
 
@@ -997,6 +1118,8 @@ def _to_row(r, shape, tangents: int | None = None):
         r = Dual(_iv(r), _zero_tangent(_iv(r), tangents))
     if tuple(r.shape) == tuple(shape):
         return r
+    if _stacked(r):
+        return Dual.stacked(_to_row(r.s, tuple(shape) + r.s.shape[-1:]))
     if isinstance(r, Dual):
         n = r.d.shape[-1]
         return Dual(_to_row(r.v, shape), _to_row(r.d, tuple(shape) + (n,)))
