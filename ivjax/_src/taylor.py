@@ -930,7 +930,8 @@ def _linear_eqn(eqn, coefs):
     vmapped over the trailing axis, on the tangents (float constants have zero tangent;
     integer and boolean operands — indices, predicates — are shared)."""
     duals = [c for c in coefs if isinstance(c, Dual)]
-    if duals and all(_stacked(c) or not isinstance(c, Dual) and not _is_float_operand(c) for c in coefs):
+    # every Dual stacked, every other operand an index or predicate (no tangent to make up)
+    if duals and all(_stacked(c) or (not isinstance(c, Dual) and not _is_float_operand(c)) for c in coefs):
         # value and tangents as one vmapped rule over the stacked arrays' last axis
         outs = jax.vmap(
             lambda *a: [_to_interval(r) for r in eval_eqn(eqn, list(a))],
