@@ -4,12 +4,15 @@ series. Its coefficients and Jacobians must enclose the point references at ever
 sample of the box (Lie derivatives by ``jvp``, and their ``jacfwd``) and be no wider than those of the same
 right-hand side without the structure."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from ivjax import Interval, compiler_options
+from ivjax._src.taylor import coefficients_with_jacobians_and_values
 from ivjax.taylor import ConstantStates, TaylorError, extend_parameters, taylor_coefficients
 
 ORDER = 4
@@ -37,24 +40,36 @@ def lie_coefficients(f, z, order):
     return jnp.stack([d(z) / fact[k] for k, d in enumerate(derivs)])
 
 
-def references(f, zs, order):
-    """``lie_coefficients`` and their Jacobians at the rows of ``zs``, compiled once."""
+@functools.cache
+def _references_kernel(f, order):
     coef = lambda w: lie_coefficients(f, w, order)  # noqa: E731
-    both = jax.jit(jax.vmap(lambda w: (coef(w), jax.jacfwd(coef)(w))))
-    return [np.asarray(a) for a in both(jnp.asarray(zs))]
+    return jax.jit(jax.vmap(lambda w: (coef(w), jax.jacfwd(coef)(w))))
 
 
-def jit_coefficients(f, box, jacobians):
+def references(f, zs, order):
+    """``lie_coefficients`` and their Jacobians at the rows of ``zs``, compiled once per
+    ``f`` and number of rows."""
+    return [np.asarray(a) for a in _references_kernel(f, order)(jnp.asarray(zs))]
+
+
+@functools.cache
+def _coefficients_kernel(f, jacobians):
     # one box: compiled with the options of the library's own one-box kernels
-    run = jax.jit(
+    return jax.jit(
         lambda lo, hi: taylor_coefficients(f, Interval._raw(lo, hi), ORDER, jacobians=jacobians),
         compiler_options=compiler_options(1),
     )
-    return run(box.lo, box.hi)
 
 
+def jit_coefficients(f, box, jacobians):
+    """The coefficients (and Jacobians) under ``jit`` with a traced box, compiled once per ``f``."""
+    return _coefficients_kernel(f, jacobians)(jnp.asarray(box.lo), jnp.asarray(box.hi))
+
+
+@functools.cache
 def flat(f, n):
-    """The same right-hand side as one function of ``z`` (no structure for the interpreter)."""
+    """The same right-hand side as one function of ``z`` (no structure for the interpreter;
+    one function per ``f``, so that what is compiled for it is reused)."""
     return lambda z: jnp.concatenate([f(z[:n], z[n:]), jnp.zeros_like(z[n:])])
 
 
@@ -90,6 +105,78 @@ def test_coefficients_and_jacobians_enclose_the_point_series_and_are_no_wider_th
     for a, b in ((c, c_flat), (plain, c_flat), (J, J_flat)):
         wa, wb = np.asarray(a.hi - a.lo), np.asarray(b.hi - b.lo)
         assert np.all(wa <= wb * (1 + 1e-9) + 1e-300)
+
+
+def no_structure(z):
+    """Tangents on both operands of products, a quotient, ``dot_general``, ``exp``, ``sin``
+    and ``log`` (each unary rule's order 0 is ``exp``'s or ``sin``'s path)."""
+    return jnp.stack(
+        [
+            z[1] * jnp.exp(-0.2 * z[0]) + z[1] / (2.0 + z[0] ** 2),
+            -jnp.sin(z[0]) + jnp.dot(z[:2], z[1:]),
+            jnp.log(2.0 + z[2] ** 2) * z[0],
+        ]
+    )
+
+
+BOX3 = Interval(np.array([0.3, -0.2, 0.1]), np.array([0.31, -0.19, 0.12]))
+
+
+def one_state_one_parameter(x, p):
+    return -p * x + jnp.exp(p) / (1.0 + x**2)
+
+
+def assert_same_to_rounding(a: Interval, b: Interval):
+    """The same enclosure up to the rounding of another fusion of the program."""
+    alo, ahi, blo, bhi = (np.asarray(v) for v in (a.lo, a.hi, b.lo, b.hi))
+    scale = 1.0 + np.abs(blo) + np.abs(bhi)
+    assert np.all(np.abs(alo - blo) <= 1e-13 * scale) and np.all(np.abs(ahi - bhi) <= 1e-13 * scale)
+
+
+@pytest.mark.parametrize(
+    "f, reference, box",
+    [
+        (ConstantStates(every_rule, 3), ConstantStates(every_rule, 3), BOX),
+        (no_structure, no_structure, BOX3),
+        (
+            ConstantStates(one_state_one_parameter, 1),
+            ConstantStates(one_state_one_parameter, 1),
+            Interval(np.array([0.5, -0.3]), np.array([0.6, -0.25])),
+        ),
+    ],
+    ids=["constant_states", "no_structure", "n=1"],
+)
+def test_one_run_gives_the_box_its_jacobians_and_each_other_box_its_own_coefficients(f, reference, box):
+    """What a validated step asks of one looped run: the coefficients and Jacobians over
+    the box, and the coefficients at a point and over a wider box (the a priori
+    enclosure) in the value slots beside them. Each must contain the point references
+    over its own box and be the enclosure a separate run gives it, under ``jit``."""
+    lo, hi = np.asarray(box.lo), np.asarray(box.hi)
+    point, w = (lo + hi) / 2, hi - lo
+    others = Interval(np.stack([point, lo - w / 2]), np.stack([point, hi + w / 2]))
+    run = jax.jit(
+        lambda lo, hi, olo, ohi: coefficients_with_jacobians_and_values(
+            f, Interval._raw(lo, hi), Interval._raw(olo, ohi), ORDER
+        ),
+        compiler_options=compiler_options(1),
+    )
+    c, J, oc = run(box.lo, box.hi, others.lo, others.hi)
+    assert oc.shape == (2, ORDER + 1, lo.size) and J.shape == (ORDER + 1, lo.size, lo.size)
+    c_alone, J_alone = jit_coefficients(f, box, jacobians=True)
+    assert_same_to_rounding(c, c_alone)
+    assert_same_to_rounding(J, J_alone)
+    # the references at samples of the box, at the point and at samples of the wider box, in one compiled call
+    qs = [samples(box, 2), point[None], samples(Interval(others.lo[1], others.hi[1]), 3, seed=2)]
+    refs, jrefs = references(reference, np.concatenate(qs), ORDER)
+    for ref, jref in zip(refs[:2], jrefs[:2]):
+        assert_encloses(Interval(np.asarray(c.lo)[1:], np.asarray(c.hi)[1:]), ref)
+        assert_encloses(Interval(np.asarray(J.lo)[1:], np.asarray(J.hi)[1:]), jref)
+    for e, own_refs in ((0, refs[2:3]), (1, refs[3:])):
+        mine = Interval(np.asarray(oc.lo)[e], np.asarray(oc.hi)[e])
+        assert_same_to_rounding(mine, jit_coefficients(f, Interval(others.lo[e], others.hi[e]), jacobians=False))
+        for ref in own_refs:
+            assert_encloses(Interval(np.asarray(mine.lo)[1:], np.asarray(mine.hi)[1:]), ref)
+        assert np.array_equal(np.asarray(mine.lo)[0], np.asarray(others.lo)[e])  # coefficient 0: the box
 
 
 def test_one_state_one_parameter_under_jit_with_a_traced_box():

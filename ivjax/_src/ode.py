@@ -67,7 +67,7 @@ from .lift import lift
 from .linalg import householder_q, inverse_product, matmul_bulk, matvec_bulk, verified_inverse_parts
 from .loops import batched_fori_loop, batched_scan, batched_while_loop, read_row
 from .rounding import select
-from .taylor import extend_parameters, taylor_coefficients
+from .taylor import coefficients_with_jacobians_and_values, extend_parameters, taylor_coefficients
 
 __all__ = [
     "integrate",
@@ -288,10 +288,16 @@ def taylor_step_parts(f: Callable, x: Interval, enc: Interval, h, order: int, ar
     ``unroll`` (every step function): the Taylor interpreter's orders unrolled
     (:func:`ivjax.taylor.taylor_coefficients`; :class:`IntegratorConfig` says when)."""
     xh = mid(x) if center is None else center
-    pt, re = _coefficients_pair(f, Interval._raw(xh, xh), enc, order, args, unroll)
+    if unroll:
+        pt, re = _coefficients_pair(f, Interval._raw(xh, xh), enc, order, args, unroll)
+        _, J = taylor_coefficients(f, x, order - 1, *args, jacobians=True, unroll=unroll)
+    else:  # one run: the point and the enclosure in the value slots of the box's
+        others = Interval._raw(jnp.stack([xh, enc.lo]), jnp.stack([xh, enc.hi]))
+        _, J, both = coefficients_with_jacobians_and_values(f, x, others, order, *args)
+        pt, re = both[0], both[1]
+        J = Interval._raw(J.lo[:order], J.hi[:order])  # rows 0..k-1 (row k unused)
     rem = ivm.mul_fast(el.pown(as_interval(h), order), re[order])
     v = ivm.add_fast(_poly_in_h(pt, h, order - 1), rem)
-    _, J = taylor_coefficients(f, x, order - 1, *args, jacobians=True, unroll=unroll)
     return v, _poly_in_h(J, h, order - 1), xh, rem
 
 

@@ -166,56 +166,90 @@ class Dual:
     ``J_f`` — the same enclosure of ``∂x[i]/∂x(0)``, at a fraction of the work.
 
     In the looped orders (:func:`taylor_coefficients` without ``unroll``) it is stored
-    as one interval array ``s`` of shape ``v.shape + (1 + n,)``, the value in slot 0
-    beside its tangents: a sum, a row read or write, a window, a mask, a product with a
-    point or with an interval without tangents, a selection, a linear primitive is then
-    one operation on ``s`` for value and tangents together (one copy in the program
-    instead of two). Otherwise ``v`` and ``d`` are kept apart. Both layouts give ``v``,
-    ``d`` and ``s``; the operations take the one-array path when every operand is stacked.
+    as one interval array ``s`` of shape ``v.shape + (V + n,)``: the value in slot 0,
+    the values of the same expression over ``V - 1`` other boxes in slots ``1..V-1``
+    (``V = 1`` unless the run evaluates other boxes beside the tangents' one, see
+    :func:`coefficients_with_jacobians_and_values`), then the tangents. A sum, a row
+    read or write, a window, a mask, a product with a point or with an interval without
+    tangents, a selection, a linear primitive is then one operation on ``s`` for values
+    and tangents together (one copy in the program instead of two). The tangents'
+    rules read slot 0 only (``v``). Otherwise ``v`` and ``d`` are kept apart (``V = 1``).
+    Both layouts give ``v``, ``vals`` (the ``V`` values, trailing axis), ``d`` and ``s``;
+    the operations take the one-array path when every operand is stacked.
     """
 
-    __slots__ = ("_v", "_d", "_s")
+    __slots__ = ("_v", "_d", "_s", "_nv")
 
     def __init__(self, v: Interval, d: Interval):
-        if _STACKED.get():
+        nv = _VALUES.get()
+        if nv > 1:  # v would be one value for V slots: only a constant's (_constant_dual)
+            raise TaylorError("ivjax.taylor (internal): Dual(v, d) in a run of several values")
+        self._nv = 1
+        if nv:
             self._v = self._d = None
             self._s = _stack(v, d)
         else:
             self._v, self._d, self._s = v, d, None
 
     @classmethod
-    def stacked(cls, s: Interval) -> Dual:
-        """The :class:`Dual` whose stacked array is ``s``."""
+    def stacked(cls, s: Interval, nv: int | None = None) -> Dual:
+        """The :class:`Dual` whose stacked array is ``s`` (``nv`` values first: the run's)."""
         obj = object.__new__(cls)
         obj._v = obj._d = None
         obj._s = s
+        obj._nv = max(_VALUES.get(), 1) if nv is None else nv
         return obj
+
+    @classmethod
+    def from_values(cls, vals: Interval, d: Interval) -> Dual:
+        """The stacked :class:`Dual` of the ``V`` values ``vals`` (trailing axis) and tangents ``d``."""
+        lead = jnp.broadcast_shapes(vals.shape[:-1], d.shape[:-1])
+
+        def join(a, b):
+            return jnp.concatenate(
+                [jnp.broadcast_to(a, lead + a.shape[-1:]), jnp.broadcast_to(b, lead + b.shape[-1:])], axis=-1
+            )
+
+        return cls.stacked(Interval._raw(join(vals.lo, d.lo), join(vals.hi, d.hi)), vals.shape[-1])
 
     @property
     def is_stacked(self) -> bool:
         return self._s is not None
 
     @property
+    def nv(self) -> int:
+        """``V``, the number of values (slot 0 is the tangents' box)."""
+        return self._nv
+
+    @property
     def v(self) -> Interval:
         return self._v if self._s is None else Interval._raw(self._s.lo[..., 0], self._s.hi[..., 0])
 
     @property
+    def vals(self) -> Interval:
+        """The ``V`` values, ``v.shape + (V,)`` (``v`` first)."""
+        if self._s is None:
+            return _tan(self._v)
+        return Interval._raw(self._s.lo[..., : self._nv], self._s.hi[..., : self._nv])
+
+    @property
     def d(self) -> Interval:
-        return self._d if self._s is None else Interval._raw(self._s.lo[..., 1:], self._s.hi[..., 1:])
+        return self._d if self._s is None else Interval._raw(self._s.lo[..., self._nv :], self._s.hi[..., self._nv :])
 
     @property
     def s(self) -> Interval:
         return self._s if self._s is not None else _stack(self._v, self._d)
 
     def tree_flatten(self):
-        return ((self._s,), True) if self._s is not None else ((self._v, self._d), False)
+        return ((self._s,), (True, self._nv)) if self._s is not None else ((self._v, self._d), (False, 1))
 
     @classmethod
-    def tree_unflatten(cls, stacked, ch):
+    def tree_unflatten(cls, aux, ch):
+        stacked, nv = aux
         if stacked:
-            return cls.stacked(*ch)
+            return cls.stacked(*ch, nv=nv)
         obj = object.__new__(cls)
-        obj._v, obj._d, obj._s = ch[0], ch[1], None
+        obj._v, obj._d, obj._s, obj._nv = ch[0], ch[1], None, 1
         return obj
 
     @property
@@ -223,20 +257,21 @@ class Dual:
         return self._v.shape if self._s is None else self._s.shape[:-1]
 
 
-# Whether the Duals built now are stacked (:class:`Dual`): set by taylor_coefficients for the
-# run it traces (a context variable, as lift's arithmetic mode): the looped orders stack
-# them; the unrolled ones keep value and tangents apart, which measured faster on large
-# batches (4,096 boxes, XLA's default emitters: 78k-84k box-steps/s stacked against 92k-100k)
-_STACKED = contextvars.ContextVar("ivjax_stacked_duals", default=False)
+# How the Duals built now are laid out (:class:`Dual`): 0 apart, else stacked with this
+# many values. Set by taylor_coefficients for the run it traces (a context variable, as
+# lift's arithmetic mode): the looped orders stack them; the unrolled ones keep value and
+# tangents apart, which measured faster on large batches (4,096 boxes, XLA's default
+# emitters: 78k-84k box-steps/s stacked against 92k-100k)
+_VALUES = contextvars.ContextVar("ivjax_dual_values", default=0)
 
 
 @contextlib.contextmanager
-def _dual_layout(stacked: bool):
-    token = _STACKED.set(stacked)
+def _dual_layout(values: int):
+    token = _VALUES.set(values)
     try:
         yield
     finally:
-        _STACKED.reset(token)
+        _VALUES.reset(token)
 
 
 def _stack(v: Interval, d: Interval) -> Interval:
@@ -248,6 +283,17 @@ def _stack(v: Interval, d: Interval) -> Interval:
         return jnp.concatenate([jnp.broadcast_to(a, lead)[..., None], jnp.broadcast_to(b, full)], axis=-1)
 
     return Interval._raw(join(v.lo, d.lo), join(v.hi, d.hi))
+
+
+def _constant_dual(c: Interval, n: int) -> Dual:
+    """A value that does not depend on the state as a :class:`Dual` with ``n`` zero
+    tangents (in every value slot of a run of several values)."""
+    nv = _VALUES.get()
+    if nv <= 1:
+        return Dual(c, _zero_tangent(c, n))
+    return Dual.from_values(
+        Interval._raw(*(jnp.broadcast_to(a[..., None], c.shape + (nv,)) for a in (c.lo, c.hi))), _zero_tangent(c, n)
+    )
 
 
 def _stacked(*xs) -> bool:
@@ -276,6 +322,9 @@ def _iv(a) -> Interval:
 def _add(a, b):
     if _stacked(a, b):
         return Dual.stacked(ivm.add_bulk(a.s, b.s))
+    if _stacked(a) or _stacked(b):  # a constant adds to the values, not to the tangents
+        x, c = (a, b) if _stacked(a) else (b, a)
+        return Dual.from_values(ivm.add_bulk(x.vals, _tan(_iv(c))), x.d)
     v = ivm.add_bulk(_iv(_val(a)), _iv(_val(b)))
     ds = [x.d for x in (a, b) if isinstance(x, Dual)]
     if not ds:
@@ -311,10 +360,16 @@ def _mul(a, b):
             return Dual(ivm.scale_bulk(a.v, c), ivm.scale_bulk(a.d, c[..., None]))
         return ivm.scale_bulk(_iv(a), c)
     if _stacked(a, b):
-        # [u w, u' w] in one product of the stacked u by w, then u w' beside it
-        p = ivm.mul_bulk(a.s, _tan(b.v))
-        tangents = ivm.add_bulk(Interval._raw(p.lo[..., 1:], p.hi[..., 1:]), ivm.mul_bulk(_tan(a.v), b.d))
-        return Dual(Interval._raw(p.lo[..., 0], p.hi[..., 0]), tangents)
+        # [u w, u' w] in one product of the stacked u by w (each value slot by its own),
+        # then u w' beside it
+        nv = a.nv
+        if nv == 1:
+            p = ivm.mul_bulk(a.s, _tan(b.v))
+            tangents = ivm.add_bulk(Interval._raw(p.lo[..., nv:], p.hi[..., nv:]), ivm.mul_bulk(_tan(a.v), b.d))
+            return Dual.from_values(Interval._raw(p.lo[..., :nv], p.hi[..., :nv]), tangents)
+        vals = ivm.mul_bulk(a.vals, b.vals)
+        tangents = ivm.add_bulk(ivm.mul_bulk(a.d, _tan(b.v)), ivm.mul_bulk(_tan(a.v), b.d))
+        return Dual.from_values(vals, tangents)
     if isinstance(a, Dual) and isinstance(b, Dual):
         return Dual(ivm.mul_bulk(a.v, b.v), ivm.add_bulk(ivm.mul_bulk(a.d, _tan(b.v)), ivm.mul_bulk(_tan(a.v), b.d)))
     if isinstance(a, Dual) or isinstance(b, Dual):
@@ -333,6 +388,13 @@ def _div_index(a, c):
 def _div(a, b):
     """Quotient rule: ``(u/w)' = (u' - (u/w) w') / w``."""
     b_dual = isinstance(b, Dual)
+    if _stacked(a) and not b_dual:  # values and tangents by the same divisor
+        return Dual.stacked(ivm.div_bulk(a.s, _tan(_iv(b))))
+    if _stacked(b):  # every value slot by its own divisor; the tangents at slot 0
+        qs = ivm.div_bulk(a.vals if isinstance(a, Dual) else _tan(_iv(a)), b.vals)
+        wq = ivm.mul_bulk(Interval._raw(qs.lo[..., :1], qs.hi[..., :1]), b.d)
+        num = ivm.sub_bulk(a.d, wq) if isinstance(a, Dual) else -wq
+        return Dual.from_values(qs, ivm.div_bulk(num, _tan(b.v)))
     q = ivm.div_bulk(_iv(_val(a)), _val(b) if b_dual else _iv(b))
     if not b_dual:
         return Dual(q, ivm.div_bulk(a.d, _tan(_iv(b)))) if isinstance(a, Dual) else q
@@ -342,6 +404,9 @@ def _div(a, b):
 
 
 def _where(pred, a, b):
+    if _stacked(a) != _stacked(b):
+        n = (a if _stacked(a) else b).d.shape[-1]
+        a, b = (x if isinstance(x, Dual) else _constant_dual(_iv(x), n) for x in (a, b))
     if _stacked(a, b):
         return Dual.stacked(ivm.where(jnp.asarray(pred)[..., None], a.s, b.s))
     if isinstance(a, Dual) or isinstance(b, Dual):
@@ -357,7 +422,12 @@ def _zero_tangent(a: Interval, n: int) -> Interval:
     return Interval._raw(z, z)
 
 
-def _zero_like(x: Interval) -> Interval:
+def _zero_like(x):
+    """Zeros shaped like an :class:`Interval` or a :class:`Dual` (value and tangents)."""
+    if _stacked(x):
+        return Dual.stacked(_zero_like(x.s), x.nv)
+    if isinstance(x, Dual):
+        return Dual(_zero_like(x.v), _zero_like(x.d))
     z = jnp.zeros(x.shape)
     return Interval._raw(z, z)
 
@@ -392,7 +462,7 @@ def _set(S, i, v):
     tangent-carrying series gets zero tangents)."""
     if isinstance(S, Dual):
         if not isinstance(v, Dual):
-            v = Dual(as_interval(v), _zero_tangent(as_interval(v), S.d.shape[-1]))
+            v = _constant_dual(as_interval(v), S.d.shape[-1])
         if S.is_stacked:
             return Dual.stacked(_set_iv(S.s, i, v.s))
         return Dual(_set_iv(S.v, i, v.v), _set_iv(S.d, i, v.d))
@@ -651,7 +721,12 @@ def _dot(eqn, a, b, batched: bool):
     """``dot_general`` of coefficients with the product rule on tangents (leading axis
     of ``a``, ``b`` mapped when ``batched``; tangents are the trailing axis)."""
     base = jax.vmap(lambda x, y: _dot_one(eqn, x, y)) if batched else (lambda x, y: _dot_one(eqn, x, y))
-    v = base(_val(a), _val(b))
+    stacked = _stacked(a) or _stacked(b)
+    if stacked:  # every value slot, the constant operand shared
+        axes = [-1 if isinstance(x, Dual) else None for x in (a, b)]
+        v = jax.vmap(base, in_axes=axes, out_axes=-1)(*[x.vals if isinstance(x, Dual) else x for x in (a, b)])
+    else:
+        v = base(_val(a), _val(b))
     parts = []
     if isinstance(a, Dual):
         parts.append(jax.vmap(lambda da: base(da, _val(b)), in_axes=-1, out_axes=-1)(a.d))
@@ -660,7 +735,7 @@ def _dot(eqn, a, b, batched: bool):
     if not parts:
         return v
     d = parts[0] if len(parts) == 1 else ivm.add_bulk(parts[0], parts[1])
-    return Dual(v, d)
+    return Dual.from_values(v, d) if stacked else Dual(v, d)
 
 
 @rules.defseries("dot_general", reads=_reads_operands_unless_constant)
@@ -696,14 +771,17 @@ def _order_zero(i, u0, value, tangent_factor):
     chain rule gives ``d v_0 = fn'(u_0) d u_0``."""
 
     def at_zero():
-        v0 = value(_val(u0))
         if not isinstance(u0, Dual):
-            return v0
-        return Dual(v0, ivm.mul_fast(_tan(tangent_factor(v0, u0.v)), u0.d))
+            return value(u0)
+        if not u0.is_stacked:
+            v0 = value(u0.v)
+            return Dual(v0, ivm.mul_fast(_tan(tangent_factor(v0, u0.v)), u0.d))
+        v0 = value(u0.vals)  # every value slot in one call
+        v00 = Interval._raw(v0.lo[..., 0], v0.hi[..., 0])
+        return Dual.from_values(v0, ivm.mul_fast(_tan(tangent_factor(v00, u0.v)), u0.d))
 
     def elsewhere():
-        z = _zero_like(_val(u0))
-        return z if not isinstance(u0, Dual) else Dual(z, _zero_like(u0.d))
+        return _zero_like(u0)
 
     return _at_order_zero(i, at_zero, elsewhere)
 
@@ -750,14 +828,20 @@ def _sincos_series(ctx, eqn, ins, outs, i):
     u0 = _coef(U, 0)
 
     def at_zero():
-        s0, c0 = el.sincos(_val(u0), tight=False)  # bulk, like the rest of the series
         if not isinstance(u0, Dual):
-            return s0, c0
-        return Dual(s0, ivm.mul_fast(_tan(c0), u0.d)), Dual(c0, -ivm.mul_fast(_tan(s0), u0.d))
+            return el.sincos(u0, tight=False)  # bulk, like the rest of the series
+        if not u0.is_stacked:
+            s0, c0 = el.sincos(u0.v, tight=False)
+            return Dual(s0, ivm.mul_fast(_tan(c0), u0.d)), Dual(c0, -ivm.mul_fast(_tan(s0), u0.d))
+        s0, c0 = el.sincos(u0.vals, tight=False)  # every value slot in one call
+        first = lambda x: Interval._raw(x.lo[..., :1], x.hi[..., :1])  # noqa: E731
+        return (
+            Dual.from_values(s0, ivm.mul_fast(first(c0), u0.d)),
+            Dual.from_values(c0, -ivm.mul_fast(first(s0), u0.d)),
+        )
 
     def elsewhere():
-        z = _zero_like(_val(u0))
-        z = z if not isinstance(u0, Dual) else Dual(z, _zero_like(u0.d))
+        z = _zero_like(u0)
         return z, z
 
     z0 = _at_order_zero(i, at_zero, elsewhere)
@@ -930,6 +1014,9 @@ def _linear_eqn(eqn, coefs):
     vmapped over the trailing axis, on the tangents (float constants have zero tangent;
     integer and boolean operands — indices, predicates — are shared)."""
     duals = [c for c in coefs if isinstance(c, Dual)]
+    if duals and _stacked(*duals):  # a float constant: its values in every slot, zero tangents
+        n = duals[0].d.shape[-1]
+        coefs = [_constant_dual(_iv(c), n) if not isinstance(c, Dual) and _is_float_operand(c) else c for c in coefs]
     # every Dual stacked, every other operand an index or predicate (no tangent to make up)
     if duals and all(_stacked(c) or (not isinstance(c, Dual) and not _is_float_operand(c)) for c in coefs):
         # value and tangents as one vmapped rule over the stacked arrays' last axis
@@ -1009,11 +1096,36 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians
         ``jit``/``vmap``-able; called eagerly, one compiled program per signature
         (``f``, ``order`` and the flags are static).
     """
-    with _dual_layout(bool(jacobians) and not unroll):
+    with _dual_layout(1 if jacobians and not unroll else 0):
         return _taylor_coefficients(f, as_interval(x), order, params, jacobians, unroll)
 
 
-def _taylor_coefficients(f, x: Interval, order: int, params, jacobians: bool, unroll: bool):
+def coefficients_with_jacobians_and_values(f: Callable, x: Interval, others: Interval, order: int, *params):
+    """:func:`taylor_coefficients` with ``jacobians=True`` over the box ``x``, and the
+    coefficients alone over each box of ``others``, in one run of the looped orders.
+
+    The values over ``others`` ride in the value slots of the run's :class:`Dual` s beside
+    the value over ``x``: every rule on values runs once for all of them (one copy in the
+    program, where separate runs were a copy each), the tangents' rules read ``x``'s.
+    A validated step needs the coefficients at a point, over the a priori enclosure and,
+    with their Jacobians, over the box: ``others`` are the point and the enclosure.
+
+    Args:
+        f, x, order, *params: as for :func:`taylor_coefficients` (``x`` is ``(n,)``).
+        others: ``Interval (E, n)``.
+
+    Returns:
+        ``(coeffs, jacobians, others_coeffs)``: :class:`Interval` s ``(order + 1, n)``,
+        ``(order + 1, n, n)`` and ``(E, order + 1, n)``, each the enclosure
+        :func:`taylor_coefficients` gives for its box (up to the rounding XLA's fusion of
+        the joined program may change).
+    """
+    x, others = as_interval(x), as_interval(others)
+    with _dual_layout(1 + others.shape[0]):
+        return _taylor_coefficients(f, x, order, params, True, False, others=others)
+
+
+def _taylor_coefficients(f, x: Interval, order: int, params, jacobians: bool, unroll: bool, others=None):
     n = x.shape[-1]
     m = n - f.n_states if isinstance(f, ConstantStates) else 0
     prog = _Program(f.f if m else f, n - m, params, n_const=m)
@@ -1022,12 +1134,25 @@ def _taylor_coefficients(f, x: Interval, order: int, params, jacobians: bool, un
         raise TaylorError("ivjax.taylor: f does not depend on the state")
     consts = prog.fold_constants()
     eye = jnp.eye(n)
-    xs = Interval._raw(x.lo[: n - m], x.hi[: n - m])
-    if jacobians:
-        xs = Dual(xs, Interval._raw(eye[: n - m], eye[: n - m]))
+
+    def seed(rows):
+        """The state's (or the constant states') coefficient 0: the boxes' rows, with
+        tangents the identity's rows."""
+        box = Interval._raw(x.lo[rows], x.hi[rows])
+        if not jacobians:
+            return box
+        tangents = Interval._raw(eye[rows], eye[rows])
+        if others is None:
+            return Dual(box, tangents)
+        vals = [
+            jnp.concatenate([a[rows][:, None], b[:, rows].T], axis=-1)
+            for a, b in ((x.lo, others.lo), (x.hi, others.hi))
+        ]
+        return Dual.from_values(Interval._raw(*vals), tangents)
+
+    xs = seed(slice(0, n - m))
     if m:  # the constant states' keys: coefficient 0 once, at a static order 0
-        q = Interval._raw(x.lo[n - m :], x.hi[n - m :])
-        q = Dual(q, Interval._raw(eye[n - m :], eye[n - m :])) if jacobians else q
+        q = seed(slice(n - m, n))
         tc_specs = _hidden_specs(prog, prog.tc)
         tc_hidden = {spec: f"g{idx}" for idx, spec in enumerate(tc_specs)}
         tc_series = _zero_series(prog, prog.tc, tc_specs, tc_hidden, 1, n, jacobians)
@@ -1063,6 +1188,9 @@ def _taylor_coefficients(f, x: Interval, order: int, params, jacobians: bool, un
         qs = _zero_series(prog, {"q": None}, {}, {}, order + 1, n, jacobians)["q"]
         join = lambda a, b: Interval._raw(jnp.concatenate([a.lo, b.lo], 1), jnp.concatenate([a.hi, b.hi], 1))  # noqa: E731
         xs = _map(join, xs, _set(qs, 0, q))
+    if others is not None:
+        rest = Interval._raw(xs.vals.lo[..., 1:], xs.vals.hi[..., 1:])
+        return xs.v, xs.d, Interval._raw(jnp.moveaxis(rest.lo, -1, 0), jnp.moveaxis(rest.hi, -1, 0))
     return (xs.v, xs.d) if jacobians else xs
 
 
@@ -1081,8 +1209,8 @@ def _zero_series(prog, keys, specs, hidden_keys, K1: int, n: int, jacobians: boo
         s = Interval._raw(z, z)
         if not jacobians:
             return s
-        if _STACKED.get():
-            zt = jnp.zeros((K1,) + tuple(shape) + (1 + n,))
+        if _VALUES.get():
+            zt = jnp.zeros((K1,) + tuple(shape) + (_VALUES.get() + n,))
             return Dual.stacked(Interval._raw(zt, zt))
         zt = jnp.zeros((K1,) + tuple(shape) + (n,))
         return Dual(s, Interval._raw(zt, zt))
@@ -1116,11 +1244,11 @@ def _to_row(r, shape, tangents: int | None = None):
     ``tangents``, a coefficient without them gets that many zero tangents (the carry's
     structure, whatever the model's output depends on)."""
     if tangents is not None and not isinstance(r, Dual):
-        r = Dual(_iv(r), _zero_tangent(_iv(r), tangents))
+        r = _constant_dual(_iv(r), tangents)
     if tuple(r.shape) == tuple(shape):
         return r
     if _stacked(r):
-        return Dual.stacked(_to_row(r.s, tuple(shape) + r.s.shape[-1:]))
+        return Dual.stacked(_to_row(r.s, tuple(shape) + r.s.shape[-1:]), r.nv)
     if isinstance(r, Dual):
         n = r.d.shape[-1]
         return Dual(_to_row(r.v, shape), _to_row(r.d, tuple(shape) + (n,)))
