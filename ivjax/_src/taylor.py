@@ -513,16 +513,24 @@ def _masked(keep, x: Interval) -> Interval:
     return Interval._raw(select(m, x.lo, 0.0), select(m, x.hi, 0.0))
 
 
-def _reversed_window(B, i):
-    """``B_{i-j}`` for ``j = 0..K`` (zeros for ``j > i``): one slice of ``B`` reversed and
-    padded with ``K`` zeros, a row window that stays a slice under ``vmap`` (no gather)."""
+def _reversed_window(B, i, size: int | None = None):
+    """``B_{i-j}`` for ``j = 0..size-1`` (default ``K + 1``, all rows; zeros for ``j > i``):
+    one slice of ``B`` reversed and padded with ``K`` zeros, a row window that stays a
+    slice under ``vmap`` (no gather)."""
     K1 = _val(B).shape[0]
 
     def window(x):
         rev = jnp.flip(x, axis=0)
-        return read_window(jnp.concatenate([rev, jnp.zeros_like(rev[1:])], axis=0), K1 - 1 - i, K1)
+        return read_window(jnp.concatenate([rev, jnp.zeros_like(rev[1:])], axis=0), K1 - 1 - i, size or K1)
 
     return _map(lambda b: Interval._raw(window(b.lo), window(b.hi)), B)
+
+
+def _loop_terms(K1: int) -> int:
+    """The most terms a Cauchy sum has in the order loop over series of ``K1`` rows: its
+    orders are ``i <= K1 - 2`` (the last row is only written, by the last order), so the
+    sums run over ``K1 - 1`` terms, one product fewer per term than the rows."""
+    return max(K1 - 1, 1)
 
 
 def _conv(A, B, i, jmin: int, jmax_back: int, weight: str | None = None):
@@ -538,10 +546,11 @@ def _conv(A, B, i, jmin: int, jmax_back: int, weight: str | None = None):
     k = _static_order(i)
     if k is not None and jmin <= k - jmax_back:
         return _conv_static(A, B, k, jmin, k - jmax_back, weight, nd)
-    j = jnp.arange(K1)
     if jmax_back:
-        B = _map(lambda x: _masked(j >= jmax_back, x), B)
-    Br = _reversed_window(B, i)
+        B = _map(lambda x: _masked(jnp.arange(K1) >= jmax_back, x), B)
+    L = K1 if k is not None else _loop_terms(K1)  # a static order here has no term: any length
+    A, Br = _rows(A, 0, L), _reversed_window(B, i, L)
+    j = jnp.arange(L)
     # the j-dependent factors (lower limit, weight) go on the factor without tangents
     # where there is one: fewer elements, and a zero factor zeroes value and tangents alike
     if isinstance(Br, Dual) and not isinstance(A, Dual):
@@ -746,9 +755,11 @@ def _dot_series(ctx, eqn, ins, outs, i):
         bv = _const_operand(ctx.val(b)) if ctx.is_const(b) else ctx.coef(b, i)
         return [_dot(eqn, av, bv, False)]
     A, B = _unrolled_operands(i, ctx.series[a], ctx.series[b])
-    terms = _dot(eqn, A, _reversed_window(B, i), True)
+    K1 = _val(A).shape[0]
+    L = K1 if _static_order(i) is not None else _loop_terms(K1)
+    terms = _dot(eqn, _rows(A, 0, L), _reversed_window(B, i, L), True)
     # the bulk products of the window's zero rows are not exact zeros: mask them
-    keep = jnp.arange(_val(A).shape[0]) <= i
+    keep = jnp.arange(L) <= i
     return [_sum0(_map(lambda x: _masked(keep, x), terms))]
 
 
