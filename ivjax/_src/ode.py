@@ -286,7 +286,11 @@ def taylor_step_parts(f: Callable, x: Interval, enc: Interval, h, order: int, ar
     """``([v], [S], x̂, [rem])`` of one step (see module doc; ``[rem] = h^k x[k]([x~])``
     is the Lagrange remainder); ``center`` (default ``mid([x])``) must lie in ``[x]``.
     ``unroll`` (every step function): the Taylor interpreter's orders unrolled
-    (:func:`ivjax.taylor.taylor_coefficients`; :class:`IntegratorConfig` says when)."""
+    (:func:`ivjax.taylor.taylor_coefficients`; :class:`IntegratorConfig` says when), with
+    the point's and the enclosure's coefficients in a run apart from the box's Jacobian
+    run; the loop computes all three in one run (one copy of the interpreter in the
+    program: its compile is most of a small batch's call), its tangents one order further
+    than the step reads."""
     xh = mid(x) if center is None else center
     if unroll:
         pt, re = _coefficients_pair(f, Interval._raw(xh, xh), enc, order, args, unroll)
