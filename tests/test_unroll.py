@@ -178,9 +178,12 @@ def _jump_sign(x):
 def test_unrolled_orders_refuse_kinks_and_jumps_by_name(f, primitive):
     """The unrolled interpreter has the loop's rule table: a primitive without a series
     rule (no derivative over the box) is an error naming it, under ``jit`` with a traced
-    box and in a batch large enough to unroll by default (n = 1)."""
+    box and in a batch large enough to unroll by default (n = 1), as in the loop."""
     with pytest.raises(iv.TaylorError, match=f"'{primitive}'"):
         coefficients_kernel(f, False, True)(jnp.array([0.2]), jnp.array([0.4]))
     boxes = Interval(np.full((SMALL_BATCH + 1, 1), 0.2), np.full((SMALL_BATCH + 1, 1), 0.4))
     with pytest.raises(iv.TaylorError, match=f"'{primitive}'"):
         iv.integrate_boxes(f, boxes, np.linspace(0.0, 1.0, 3))
+    # and the loop's one run for the step's point, enclosure and box (a batch of one)
+    with pytest.raises(iv.TaylorError, match=f"'{primitive}'"):
+        iv.integrate_boxes(f, Interval(boxes.lo[:1], boxes.hi[:1]), np.linspace(0.0, 1.0, 3))
