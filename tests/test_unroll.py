@@ -184,6 +184,6 @@ def test_unrolled_orders_refuse_kinks_and_jumps_by_name(f, primitive):
     boxes = Interval(np.full((SMALL_BATCH + 1, 1), 0.2), np.full((SMALL_BATCH + 1, 1), 0.4))
     with pytest.raises(iv.TaylorError, match=f"'{primitive}'"):
         iv.integrate_boxes(f, boxes, np.linspace(0.0, 1.0, 3))
-    # and the loop's one run for the step's point, enclosure and box (a batch of one)
+    # and the loop's one run for the step's point, enclosure and box
     with pytest.raises(iv.TaylorError, match=f"'{primitive}'"):
-        iv.integrate_boxes(f, Interval(boxes.lo[:1], boxes.hi[:1]), np.linspace(0.0, 1.0, 3))
+        iv.integrate_boxes(f, boxes, np.linspace(0.0, 1.0, 3), config=iv.IntegratorConfig(unroll=False))
