@@ -109,14 +109,16 @@ def test_coefficients_and_jacobians_enclose_the_point_series_and_are_no_wider_th
 
 def no_structure(z):
     """Tangents on both operands of products, a quotient, ``dot_general``, ``exp``, ``sin``
-    and ``log`` (each unary rule's order 0 is ``exp``'s or ``sin``'s path)."""
+    and ``log`` (each unary rule's order 0 is ``exp``'s or ``sin``'s path), and float
+    constants beside the state in linear primitives (``concatenate``, ``pad``, ``select_n``)."""
+    a = jnp.where(jnp.array([True, False, True]), jnp.concatenate([z[:2], jnp.array([0.5])]), 2.0)
     return jnp.stack(
         [
             z[1] * jnp.exp(-0.2 * z[0]) + z[1] / (2.0 + z[0] ** 2),
             -jnp.sin(z[0]) + jnp.dot(z[:2], z[1:]),
             jnp.log(2.0 + z[2] ** 2) * z[0],
         ]
-    )
+    ) + a * jnp.pad(z[1:], (0, 1), constant_values=0.25)
 
 
 BOX3 = Interval(np.array([0.3, -0.2, 0.1]), np.array([0.31, -0.19, 0.12]))
