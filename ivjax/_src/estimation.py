@@ -788,7 +788,11 @@ def estimate_state(
         contractor_depth: bisections of the small SIVIA correction for a general ``g``.
         chunk_size, block: the batch shape of the compiled filter; the defaults are
             those of :func:`estimate_parameters`, so both estimators of one model share
-            one compiled kernel (the state estimate is one real box of the batch).
+            one compiled kernel (the state estimate is one real box of the batch, the
+            others padding that the kernel computes too). A state estimate alone is faster
+            with ``chunk_size=1``, a kernel of its own: on the flight model
+            (``rhs_stability``, 2 cores) first call 8.6 s against 10.1 s, warm causal call
+            0.02–0.04 s against 0.72–0.74 s, non-causal 0.15 s against 4.2 s, the same boxes.
         devices: how many local devices share each chunk (``shard_map``; ``None``: one).
             Measured on 2 cores with 2 host devices (three-parameter compartment model):
             chunks of 64 take 3.9 s on 2 devices against 3.0 s on one (XLA already uses
