@@ -529,7 +529,7 @@ def _reversed_window(B, i, size: int | None = None):
 def _loop_terms(K1: int) -> int:
     """The most terms a Cauchy sum has in the order loop over series of ``K1`` rows: its
     orders are ``i <= K1 - 2`` (the last row is only written, by the last order), so the
-    sums run over ``K1 - 1`` terms, one product fewer per term than the rows."""
+    sums run over ``K1 - 1`` terms, one fewer than the rows (a product per term saved)."""
     return max(K1 - 1, 1)
 
 
