@@ -203,14 +203,7 @@ class Dual:
     @classmethod
     def from_values(cls, vals: Interval, d: Interval) -> Dual:
         """The stacked :class:`Dual` of the ``V`` values ``vals`` (trailing axis) and tangents ``d``."""
-        lead = jnp.broadcast_shapes(vals.shape[:-1], d.shape[:-1])
-
-        def join(a, b):
-            return jnp.concatenate(
-                [jnp.broadcast_to(a, lead + a.shape[-1:]), jnp.broadcast_to(b, lead + b.shape[-1:])], axis=-1
-            )
-
-        return cls.stacked(Interval._raw(join(vals.lo, d.lo), join(vals.hi, d.hi)), vals.shape[-1])
+        return cls.stacked(_join_slots(vals, d), vals.shape[-1])
 
     @property
     def is_stacked(self) -> bool:
@@ -274,15 +267,35 @@ def _dual_layout(values: int):
         _VALUES.reset(token)
 
 
-def _stack(v: Interval, d: Interval) -> Interval:
-    """``v`` and ``d`` as one array ``lead + (1 + n,)``, the value in slot 0."""
-    lead = jnp.broadcast_shapes(v.shape, d.shape[:-1])
-    full = lead + d.shape[-1:]
+def _join_slots(vals: Interval, d: Interval) -> Interval:
+    """Values ``lead + (V,)`` and tangents ``lead + (n,)`` (broadcast to one ``lead``) as
+    one array ``lead + (V + n,)``."""
+    lead = jnp.broadcast_shapes(vals.shape[:-1], d.shape[:-1])
 
     def join(a, b):
-        return jnp.concatenate([jnp.broadcast_to(a, lead)[..., None], jnp.broadcast_to(b, full)], axis=-1)
+        return jnp.concatenate(
+            [jnp.broadcast_to(a, lead + a.shape[-1:]), jnp.broadcast_to(b, lead + b.shape[-1:])], axis=-1
+        )
 
-    return Interval._raw(join(v.lo, d.lo), join(v.hi, d.hi))
+    return Interval._raw(join(vals.lo, d.lo), join(vals.hi, d.hi))
+
+
+def _stack(v: Interval, d: Interval) -> Interval:
+    """``v`` and ``d`` as one array ``lead + (1 + n,)``, the value in slot 0."""
+    return _join_slots(_tan(v), d)
+
+
+def _laid_out_as(u: Dual, vals: Interval, d: Interval) -> Dual:
+    """The :class:`Dual` of values ``vals`` (trailing axis, ``u.nv`` of them) and tangents
+    ``d`` in ``u``'s layout: stacked, or apart (``vals``' one slot)."""
+    if u.is_stacked:
+        return Dual.from_values(vals, d)
+    return Dual(_first_slot(vals), d)
+
+
+def _first_slot(vals: Interval) -> Interval:
+    """Slot 0 of values ``lead + (V,)``: the tangents' box, ``lead``."""
+    return Interval._raw(vals.lo[..., 0], vals.hi[..., 0])
 
 
 def _constant_dual(c: Interval, n: int) -> Dual:
@@ -359,19 +372,9 @@ def _mul(a, b):
         if isinstance(a, Dual):
             return Dual(ivm.scale_bulk(a.v, c), ivm.scale_bulk(a.d, c[..., None]))
         return ivm.scale_bulk(_iv(a), c)
-    if _stacked(a, b):
-        # [u w, u' w] in one product of the stacked u by w (each value slot by its own),
-        # then u w' beside it
-        nv = a.nv
-        if nv == 1:
-            p = ivm.mul_bulk(a.s, _tan(b.v))
-            tangents = ivm.add_bulk(Interval._raw(p.lo[..., nv:], p.hi[..., nv:]), ivm.mul_bulk(_tan(a.v), b.d))
-            return Dual.from_values(Interval._raw(p.lo[..., :nv], p.hi[..., :nv]), tangents)
-        vals = ivm.mul_bulk(a.vals, b.vals)
+    if isinstance(a, Dual) and isinstance(b, Dual):  # each value slot by its own; u' w + u w' at slot 0
         tangents = ivm.add_bulk(ivm.mul_bulk(a.d, _tan(b.v)), ivm.mul_bulk(_tan(a.v), b.d))
-        return Dual.from_values(vals, tangents)
-    if isinstance(a, Dual) and isinstance(b, Dual):
-        return Dual(ivm.mul_bulk(a.v, b.v), ivm.add_bulk(ivm.mul_bulk(a.d, _tan(b.v)), ivm.mul_bulk(_tan(a.v), b.d)))
+        return _laid_out_as(a, ivm.mul_bulk(a.vals, b.vals), tangents)
     if isinstance(a, Dual) or isinstance(b, Dual):
         x, c = (a, b) if isinstance(a, Dual) else (b, a)
         if x.is_stacked:
@@ -387,20 +390,18 @@ def _div_index(a, c):
 
 def _div(a, b):
     """Quotient rule: ``(u/w)' = (u' - (u/w) w') / w``."""
-    b_dual = isinstance(b, Dual)
-    if _stacked(a) and not b_dual:  # values and tangents by the same divisor
-        return Dual.stacked(ivm.div_bulk(a.s, _tan(_iv(b))))
-    if _stacked(b):  # every value slot by its own divisor; the tangents at slot 0
-        qs = ivm.div_bulk(a.vals if isinstance(a, Dual) else _tan(_iv(a)), b.vals)
-        wq = ivm.mul_bulk(Interval._raw(qs.lo[..., :1], qs.hi[..., :1]), b.d)
-        num = ivm.sub_bulk(a.d, wq) if isinstance(a, Dual) else -wq
-        return Dual.from_values(qs, ivm.div_bulk(num, _tan(b.v)))
-    q = ivm.div_bulk(_iv(_val(a)), _val(b) if b_dual else _iv(b))
-    if not b_dual:
-        return Dual(q, ivm.div_bulk(a.d, _tan(_iv(b)))) if isinstance(a, Dual) else q
-    wq = ivm.mul_bulk(_tan(q), b.d)
+    if not isinstance(b, Dual):  # values and tangents by the same divisor
+        c = _iv(b)
+        if _stacked(a):
+            return Dual.stacked(ivm.div_bulk(a.s, _tan(c)))
+        if isinstance(a, Dual):
+            return Dual(ivm.div_bulk(a.v, c), ivm.div_bulk(a.d, _tan(c)))
+        return ivm.div_bulk(_iv(a), c)
+    # every value slot by its own divisor; the tangents' rule at slot 0
+    qs = ivm.div_bulk(a.vals if isinstance(a, Dual) else _tan(_iv(a)), b.vals)
+    wq = ivm.mul_bulk(_tan(_first_slot(qs)), b.d)
     num = ivm.sub_bulk(a.d, wq) if isinstance(a, Dual) else -wq
-    return Dual(q, ivm.div_bulk(num, _tan(b.v)))
+    return _laid_out_as(b, qs, ivm.div_bulk(num, _tan(b.v)))
 
 
 def _where(pred, a, b):
@@ -784,12 +785,8 @@ def _order_zero(i, u0, value, tangent_factor):
     def at_zero():
         if not isinstance(u0, Dual):
             return value(u0)
-        if not u0.is_stacked:
-            v0 = value(u0.v)
-            return Dual(v0, ivm.mul_fast(_tan(tangent_factor(v0, u0.v)), u0.d))
         v0 = value(u0.vals)  # every value slot in one call
-        v00 = Interval._raw(v0.lo[..., 0], v0.hi[..., 0])
-        return Dual.from_values(v0, ivm.mul_fast(_tan(tangent_factor(v00, u0.v)), u0.d))
+        return _laid_out_as(u0, v0, ivm.mul_fast(_tan(tangent_factor(_first_slot(v0), u0.v)), u0.d))
 
     def elsewhere():
         return _zero_like(u0)
@@ -841,15 +838,10 @@ def _sincos_series(ctx, eqn, ins, outs, i):
     def at_zero():
         if not isinstance(u0, Dual):
             return el.sincos(u0, tight=False)  # bulk, like the rest of the series
-        if not u0.is_stacked:
-            s0, c0 = el.sincos(u0.v, tight=False)
-            return Dual(s0, ivm.mul_fast(_tan(c0), u0.d)), Dual(c0, -ivm.mul_fast(_tan(s0), u0.d))
         s0, c0 = el.sincos(u0.vals, tight=False)  # every value slot in one call
-        first = lambda x: Interval._raw(x.lo[..., :1], x.hi[..., :1])  # noqa: E731
-        return (
-            Dual.from_values(s0, ivm.mul_fast(first(c0), u0.d)),
-            Dual.from_values(c0, -ivm.mul_fast(first(s0), u0.d)),
-        )
+        ds = ivm.mul_fast(_tan(_first_slot(c0)), u0.d)
+        dc = -ivm.mul_fast(_tan(_first_slot(s0)), u0.d)
+        return _laid_out_as(u0, s0, ds), _laid_out_as(u0, c0, dc)
 
     def elsewhere():
         z = _zero_like(u0)
@@ -1025,12 +1017,12 @@ def _linear_eqn(eqn, coefs):
     vmapped over the trailing axis, on the tangents (float constants have zero tangent;
     integer and boolean operands — indices, predicates — are shared)."""
     duals = [c for c in coefs if isinstance(c, Dual)]
-    if duals and _stacked(*duals):  # a float constant: its values in every slot, zero tangents
+    if duals and _stacked(*duals):
+        # values and tangents as one vmapped rule over the stacked arrays' last axis: a
+        # float constant as a Dual (its value in every slot, zero tangents), indices and
+        # predicates shared
         n = duals[0].d.shape[-1]
         coefs = [_constant_dual(_iv(c), n) if not isinstance(c, Dual) and _is_float_operand(c) else c for c in coefs]
-    # every Dual stacked, every other operand an index or predicate (no tangent to make up)
-    if duals and all(_stacked(c) or (not isinstance(c, Dual) and not _is_float_operand(c)) for c in coefs):
-        # value and tangents as one vmapped rule over the stacked arrays' last axis
         outs = jax.vmap(
             lambda *a: [_to_interval(r) for r in eval_eqn(eqn, list(a))],
             in_axes=[-1 if isinstance(c, Dual) else None for c in coefs],
