@@ -13,6 +13,12 @@ the enclosure (more than 64 ulps from both bounds, relative to the larger
 magnitude) is accepted on that estimate; every other point, and a random 2 %
 of the deep ones, goes to the exact oracle. A failure can only hide behind
 an estimate that is more than 60 ulps wrong, which glibc never is.
+
+Where python-flint is installed (the ``test`` extra), a point goes to Arb's ball
+arithmetic first: a ball that lies inside the enclosure proves the point contained
+(about 30× cheaper than mpmath, which made mpmath the fuzz's main cost). A ball that does
+not, such as one touching a bound, goes to mpmath, which alone reports failures. So the
+verdicts are mpmath's whether or not python-flint is there.
 """
 
 from __future__ import annotations
@@ -25,7 +31,14 @@ import numpy as np
 
 import ivjax as iv
 
+try:
+    import flint
+except ImportError:  # the oracle is mpmath alone: slower, the same verdicts
+    flint = None
+
 mpmath.mp.dps = 50
+if flint is not None:
+    flint.ctx.prec = 200
 HALF_PI = np.pi / 2
 
 MP = {
@@ -46,6 +59,32 @@ MP = {
     "sqr": lambda x: x * x,
     "abs": abs,
 }
+# Arb's functions of the same names (python-flint), for the fast containment proof
+_ARB = {name: name for name in MP if name not in ("sqr", "abs")}
+
+
+def _arb_value(fname: str, x: float):
+    a = flint.arb(x)
+    if fname == "sqr":
+        return a * a
+    if fname == "abs":
+        return abs(a)
+    return getattr(a, _ARB[fname])()
+
+
+def arb_proves_inside(fname: str, x: float, lo: float, hi: float) -> bool:
+    """Whether Arb's ball of ``fname(x)`` lies inside ``[lo, hi]`` (a proof: an Arb
+    comparison is true only when it holds for every point of the balls). ``False`` means
+    "not proved" (no python-flint, a ball touching a bound, a value outside the domain):
+    the caller asks mpmath."""
+    if flint is None:
+        return False
+    v = _arb_value(fname, x)
+    if not v.is_finite():
+        return False
+    return bool((lo == -np.inf or flint.arb(lo) <= v) and (hi == np.inf or v <= flint.arb(hi)))
+
+
 NP = {
     "exp": np.exp,
     "expm1": np.expm1,
@@ -181,6 +220,8 @@ def check_unary(fname: str, n: int, seed: int = 0, inner: int = 3, impl=None) ->
     f = MP[fname]
     for i, j in zip(*todo):
         x = float(pts[i, j])
+        if arb_proves_inside(fname, x, float(rlo[i]), float(rhi[i])):
+            continue
         v = f(mpmath.mpf(x))
         if isinstance(v, mpmath.mpc) or v != v:
             continue
