@@ -178,3 +178,18 @@ def test_bulk_kernels_bind_the_same_arithmetic_on_jax_arrays_as_on_numpy_ones(na
         assert got.shape == ref.shape == (4, 3, 5)
         np.testing.assert_array_equal(np.asarray(got.lo), np.asarray(ref.lo))
         np.testing.assert_array_equal(np.asarray(got.hi), np.asarray(ref.hi))
+
+
+@pytest.mark.parametrize("fname", ["exp", "sin", "asin"])
+def test_the_oracle_reports_enclosures_one_ulp_too_tight(fname):
+    # the fuzz itself: an enclosure pulled in by one ulp at each end (where it stays an
+    # interval) must fail, whether Arb or mpmath judges the points
+    def too_tight(x):
+        r = getattr(ivjax, fname)(x)
+        lo, hi = np.asarray(r.lo), np.asarray(r.hi)
+        lo2, hi2 = np.nextafter(lo, np.inf), np.nextafter(hi, -np.inf)
+        keep = lo2 <= hi2
+        return ivjax.Interval(np.where(keep, lo2, lo), np.where(keep, hi2, hi))
+
+    rep = fuzz.check_unary(fname, 2000, seed=11, impl=too_tight)
+    assert len(rep.failures) >= 10, rep
