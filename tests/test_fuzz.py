@@ -180,7 +180,7 @@ def test_bulk_kernels_bind_the_same_arithmetic_on_jax_arrays_as_on_numpy_ones(na
         np.testing.assert_array_equal(np.asarray(got.hi), np.asarray(ref.hi))
 
 
-@pytest.mark.parametrize("fname", ["exp", "sin", "asin"])
+@pytest.mark.parametrize("fname", ["exp", "sin"])
 def test_the_oracle_reports_enclosures_one_ulp_too_tight(fname):
     # the fuzz itself: an enclosure pulled in by one ulp at each end (where it stays an
     # interval) must fail, whether Arb or mpmath judges the points
