@@ -59,17 +59,14 @@ MP = {
     "sqr": lambda x: x * x,
     "abs": abs,
 }
-# Arb's functions of the same names (python-flint), for the fast containment proof
-_ARB = {name: name for name in MP if name not in ("sqr", "abs")}
-
-
 def _arb_value(fname: str, x: float):
+    """``fname(x)`` as an Arb ball (python-flint's ``arb`` has methods of the same names)."""
     a = flint.arb(x)
     if fname == "sqr":
         return a * a
     if fname == "abs":
         return abs(a)
-    return getattr(a, _ARB[fname])()
+    return getattr(a, fname)()
 
 
 def arb_proves_inside(fname: str, x: float, lo: float, hi: float) -> bool:
