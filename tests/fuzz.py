@@ -59,6 +59,8 @@ MP = {
     "sqr": lambda x: x * x,
     "abs": abs,
 }
+
+
 def _arb_value(fname: str, x: float):
     """``fname(x)`` as an Arb ball (python-flint's ``arb`` has methods of the same names)."""
     a = flint.arb(x)

@@ -187,7 +187,7 @@ def test_the_oracle_reports_enclosures_one_ulp_too_tight(fname):
     def too_tight(x):
         r = getattr(ivjax, fname)(x)
         lo, hi = np.asarray(r.lo), np.asarray(r.hi)
-        with np.errstate(over="ignore"):  # nextafter(inf, -inf) is the largest double
+        with np.errstate(over="ignore"):  # a lower bound at the largest double steps to inf
             lo2, hi2 = np.nextafter(lo, np.inf), np.nextafter(hi, -np.inf)
         keep = lo2 <= hi2
         return ivjax.Interval(np.where(keep, lo2, lo), np.where(keep, hi2, hi))
