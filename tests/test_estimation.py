@@ -233,11 +233,12 @@ def compartment_estimate():
 
 
 def _mp_solution(p, t):
-    """Reference: mpmath's high-precision Taylor integrator of the two-compartment model."""
-    mp.mp.dps = 30
-    p0, p1 = mp.mpf(p[0]), mp.mpf(p[1])
-    sol = mp.odefun(lambda s, x: [-p0 * x[0], p0 * x[0] - p1 * x[1]], 0, [mp.mpf(1), mp.mpf(0)])
-    return np.array([[float(v) for v in sol(mp.mpf(tt))] for tt in t])
+    """Reference: mpmath's high-precision Taylor integrator of the two-compartment model
+    (20 digits, rounded to doubles, as ``helpers.mp_solve``)."""
+    with mp.workdps(20):
+        p0, p1 = mp.mpf(p[0]), mp.mpf(p[1])
+        sol = mp.odefun(lambda s, x: [-p0 * x[0], p0 * x[0] - p1 * x[1]], 0, [mp.mpf(1), mp.mpf(0)])
+        return np.array([[float(v) for v in sol(mp.mpf(tt))] for tt in t])
 
 
 def test_parameter_estimation_encloses_the_truth_and_inner_boxes_explain_the_data(compartment_estimate):
