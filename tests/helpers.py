@@ -31,13 +31,19 @@ def jet_references(f, points, order):
     return np.asarray(_jet_kernel(f, order)(jnp.asarray(points, jnp.float64)))
 
 
-def mp_solve(f_mp, x0, t_end):
-    """High-precision point reference: ``x(t_end)`` of ``x' = f_mp(x)`` from ``x0`` by
-    mpmath's Taylor ODE solver (``f_mp`` written with mpmath functions), solved to 20
-    digits and rounded to doubles: five digits beyond a double, so the same doubles as at
-    30 digits (checked on the suite's systems) in under half the time. A reference
-    rounded to nearest lies in a box with double bounds iff the exact point does, unless
-    the box misses it by less than half an ulp."""
+def mp_solution(f_mp, x0, times):
+    """High-precision point reference: ``x(t)`` of ``x' = f_mp(x)`` from ``x0`` at each of
+    ``times`` ``(T,)``, as doubles ``(T, n)``, by mpmath's Taylor ODE solver (``f_mp``
+    written with mpmath functions; one solve for all the times). Solved to 20 digits and
+    rounded to doubles: five digits beyond a double, so the same doubles as at 30 digits
+    (checked on the suite's systems) in under half the time. A reference rounded to
+    nearest lies in a box with double bounds iff the exact point does, unless the box
+    misses it by less than half an ulp."""
     with mpmath.workdps(20):
         sol = mpmath.odefun(lambda t, y: f_mp(y), 0, [mpmath.mpf(float(v)) for v in x0])
-        return [float(v) for v in sol(mpmath.mpf(t_end))]
+        return np.array([[float(v) for v in sol(mpmath.mpf(float(t)))] for t in times])
+
+
+def mp_solve(f_mp, x0, t_end):
+    """:func:`mp_solution` at the one time ``t_end``, as a list of doubles."""
+    return list(mp_solution(f_mp, x0, [t_end])[0])

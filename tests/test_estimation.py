@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import mpmath as mp
 import numpy as np
 import pytest
+from helpers import mp_solution
 
 import ivjax as iv
 from ivjax._src.estimation import (
@@ -233,12 +234,9 @@ def compartment_estimate():
 
 
 def _mp_solution(p, t):
-    """Reference: mpmath's high-precision Taylor integrator of the two-compartment model
-    (20 digits, rounded to doubles, as ``helpers.mp_solve``)."""
-    with mp.workdps(20):
-        p0, p1 = mp.mpf(p[0]), mp.mpf(p[1])
-        sol = mp.odefun(lambda s, x: [-p0 * x[0], p0 * x[0] - p1 * x[1]], 0, [mp.mpf(1), mp.mpf(0)])
-        return np.array([[float(v) for v in sol(mp.mpf(tt))] for tt in t])
+    """Reference: the two-compartment model from ``(1, 0)`` by mpmath (``helpers.mp_solution``)."""
+    p0, p1 = (mp.mpf(float(v)) for v in p)
+    return mp_solution(lambda x: [-p0 * x[0], p0 * x[0] - p1 * x[1]], [1.0, 0.0], t)
 
 
 def test_parameter_estimation_encloses_the_truth_and_inner_boxes_explain_the_data(compartment_estimate):

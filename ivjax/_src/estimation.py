@@ -726,14 +726,19 @@ def _rel_shrink(old_lo, old_hi, new_lo, new_hi) -> float:
     return float(np.max(np.where(ok, (wo - wn) / np.where(ok, wo, 1.0), 0.0), initial=0.0))
 
 
-def _devices(devices, chunk_size, who) -> int:
+def _device_count(devices, who) -> int:
+    """The estimators' ``devices``, checked: ``None`` is one device."""
     check_devices(devices, who)
-    nd = 1 if devices is None else devices
+    return 1 if devices is None else int(devices)
+
+
+def _devices(devices, chunk_size, who) -> int:
+    nd = _device_count(devices, who)
     if chunk_size % nd:
         if devices is not None:
             raise ValueError(f"{who}: chunk_size={chunk_size} must be a multiple of devices={nd}")
         nd = 1  # a chunk that does not split evenly runs on one device
-    return int(nd)
+    return nd
 
 
 def _check_options(who, **opts):
@@ -811,8 +816,7 @@ def estimate_state(
     who = "ivjax.estimate_state"
     config = IntegratorConfig(order=order, method=method, **integrator_options)
     if chunk_size is None:  # the one box, on each device
-        check_devices(devices, who)
-        chunk_size = 1 if devices is None else int(devices)
+        chunk_size = _device_count(devices, who)
     _check_options(who, max_sweeps=max_sweeps, contractor_depth=contractor_depth, chunk_size=chunk_size, block=block)
     if not (tol >= 0):
         raise ValueError(f"{who}: tol must be >= 0, got {tol!r}")

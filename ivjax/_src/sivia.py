@@ -143,14 +143,16 @@ def _checked_codes(out, size: int) -> np.ndarray:
     return a.astype(np.int8)
 
 
-def check_devices(devices, who: str) -> None:
+def check_devices(devices, who: str) -> list:
     """Raise a ``ValueError`` naming ``devices`` unless it is ``None`` or a count of local
-    devices (an integer, not a bool, in ``1..len(jax.local_devices())``)."""
-    available = len(jax.local_devices())
+    devices (an integer, not a bool, in ``1..len(jax.local_devices())``). Returns the local
+    devices it checked against (what ``None`` means is the caller's)."""
+    available = jax.local_devices()
     if devices is not None and (
-        isinstance(devices, bool) or not (isinstance(devices, (int, np.integer)) and 1 <= devices <= available)
+        isinstance(devices, bool) or not (isinstance(devices, (int, np.integer)) and 1 <= devices <= len(available))
     ):
-        raise ValueError(f"{who}: devices must be an integer in 1..{available} (local devices), got {devices!r}")
+        raise ValueError(f"{who}: devices must be an integer in 1..{len(available)} (local devices), got {devices!r}")
+    return available
 
 
 class _ChunkRunner:
@@ -159,8 +161,7 @@ class _ChunkRunner:
     def __init__(self, test: Callable, chunk_size: int, args: tuple = (), devices: int | None = None):
         self.chunk_size = int(chunk_size)
         self.args = tuple(args)
-        check_devices(devices, "sivia")
-        available = jax.local_devices()
+        available = check_devices(devices, "sivia")
         devices = available if devices is None else available[:devices]
         self.n_dev = len(devices)
         if self.n_dev > 1:
