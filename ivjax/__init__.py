@@ -42,7 +42,7 @@ from .elementary import (
     tan,
     tanh,
 )
-from .errors import EnclosureError, IvjaxError, LiftError, SiviaLimitError, TaylorError
+from .errors import CheckpointMismatchError, EnclosureError, IvjaxError, LiftError, SiviaLimitError, TaylorError
 from .estimation import INCONSISTENT, StateEstimate, estimate_parameters, estimate_state
 from .estimation import STATUS_MESSAGES as ESTIMATION_STATUS_MESSAGES
 from .interval import (
@@ -176,4 +176,5 @@ __all__ = [
     "TaylorError",
     "EnclosureError",
     "SiviaLimitError",
+    "CheckpointMismatchError",
 ]

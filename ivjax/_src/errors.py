@@ -3,7 +3,7 @@ failure that ivjax itself diagnoses (argument errors stay ``ValueError`` / ``Typ
 
 from __future__ import annotations
 
-__all__ = ["IvjaxError", "LiftError", "TaylorError", "EnclosureError", "SiviaLimitError"]
+__all__ = ["IvjaxError", "LiftError", "TaylorError", "EnclosureError", "SiviaLimitError", "CheckpointMismatchError"]
 
 
 class IvjaxError(Exception):
@@ -24,3 +24,10 @@ class EnclosureError(IvjaxError, RuntimeError):
 
 class SiviaLimitError(IvjaxError, RuntimeError):
     """A SIVIA run (or a parameter estimation) exceeded ``max_boxes`` evaluations."""
+
+
+class CheckpointMismatchError(IvjaxError, ValueError):
+    """A checkpoint (or a saved sweep case) was made by another problem: its fingerprint
+    (model program, data, error bounds, prior, eps, integrator configuration) differs from
+    the one of the run asked for, so resuming from it would report another problem's
+    boxes. Delete the file, or give another path, to start again."""
