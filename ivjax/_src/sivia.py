@@ -39,6 +39,7 @@ import json
 import os
 import sys
 import time
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -47,7 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .cache import compiler_options
-from .errors import SiviaLimitError
+from .errors import CheckpointMismatchError, SiviaLimitError
 from .files import atomic_write
 from .interval import Interval, check_box_bounds, disjoint, intersect, subset
 from .lift import centered, lift
@@ -62,11 +63,15 @@ __all__ = [
     "REJECTED",
     "INNER",
     "UNDETERMINED",
+    "FAILED",
     "bisect_boxes",
     "inclusion_test",
 ]
 
 REJECTED, INNER, UNDETERMINED = 0, 1, 2
+# undetermined because the test could not be evaluated on the box (e.g. the validated
+# integration failed for that parameter box): treated as UNDETERMINED, but counted apart
+FAILED = 3
 
 
 @dataclass
@@ -104,29 +109,32 @@ def bisect_boxes(lo: np.ndarray, hi: np.ndarray):
     rows = np.arange(lo.shape[0])
     m = 0.5 * lo[rows, k] + 0.5 * hi[rows, k]
     m = np.clip(m, lo[rows, k], hi[rows, k])
-    llo, lhi = lo.copy(), hi.copy()
-    rlo, rhi = lo.copy(), hi.copy()
-    lhi[rows, k] = m
-    rlo[rows, k] = m
-    out_lo = np.empty((2 * lo.shape[0], lo.shape[1]))
-    out_hi = np.empty_like(out_lo)
-    out_lo[0::2], out_lo[1::2] = llo, rlo
-    out_hi[0::2], out_hi[1::2] = lhi, rhi
+    # each parent twice, then the split side cut: the children are the only copy made
+    # (a fine-eps run bisects millions of boxes, and memory is what bounds it)
+    out_lo = np.repeat(np.asarray(lo, dtype=float), 2, axis=0)
+    out_hi = np.repeat(np.asarray(hi, dtype=float), 2, axis=0)
+    out_hi[2 * rows, k] = m
+    out_lo[2 * rows + 1, k] = m
     return out_lo, out_hi
 
 
-def _validate_prior(X0) -> tuple[np.ndarray, np.ndarray]:
+def _validate_prior(
+    X0, name: str = "X0", who: str = "", why: str = ": SIVIA bisects X0, give a bounded box"
+) -> tuple[np.ndarray, np.ndarray]:
+    """The concrete bounds of the box argument ``name`` (of ``who``), refusing what is
+    not a bounded, non-empty, concrete :class:`Interval` with a message naming it."""
+    at = f"{who}: " if who else ""
     if not isinstance(X0, Interval):
-        raise TypeError("X0 must be an ivjax.Interval box of shape (n,)")
+        raise TypeError(f"{at}{name} must be an ivjax.Interval box of shape (n,), got {type(X0).__name__}")
     if isinstance(X0.lo, jax.core.Tracer) or isinstance(X0.hi, jax.core.Tracer):
         raise TypeError(
-            "SIVIA runs on the host (each level's size depends on the previous one), so it cannot "
-            "be called under jax.jit/vmap with a traced X0; call it outside jit: the inclusion "
+            f"{who or 'SIVIA'} runs on the host (it decides on the host how many boxes come next), so it cannot "
+            f"be called under jax.jit/vmap with a traced {name}; call it outside jit: the inclusion "
             "test is what is compiled"
         )
     lo = np.asarray(X0.lo, dtype=float).reshape(-1)
     hi = np.asarray(X0.hi, dtype=float).reshape(-1)
-    check_box_bounds("X0", lo, hi, why=": SIVIA bisects X0, give a bounded box")
+    check_box_bounds(name, lo, hi, who=who, why=why)
     return lo, hi
 
 
@@ -138,7 +146,8 @@ def _checked_codes(out, size: int) -> np.ndarray:
         raise ValueError(f"sivia: the test must return one code per box, shape ({size},); got shape {a.shape}")
     if not (np.issubdtype(a.dtype, np.integer) or a.dtype == np.bool_):
         raise ValueError(
-            f"sivia: the test must return integer codes (REJECTED=0, INNER=1, UNDETERMINED=2); got dtype {a.dtype}"
+            f"sivia: the test must return integer codes (REJECTED=0, INNER=1, UNDETERMINED=2, FAILED=3); "
+            f"got dtype {a.dtype}"
         )
     return a.astype(np.int8)
 
@@ -207,6 +216,7 @@ def sivia_test(
     max_frontier: int = 2_000_000,
     keep_rejected: bool = False,
     max_boxes: int | None = None,
+    max_memory: int | None = None,
     progress: bool = False,
     test_args: tuple = (),
     devices: int | None = None,
@@ -216,15 +226,23 @@ def sivia_test(
     Args:
         test: ``test(boxes) -> codes`` for an :class:`Interval` of shape
             ``(batch, n)``, returning an int array ``(batch,)`` of
-            :data:`REJECTED` (0), :data:`INNER` (1) or :data:`UNDETERMINED`
-            (2). Must be ``jit``-able (it is compiled once per chunk size).
+            :data:`REJECTED` (0), :data:`INNER` (1), :data:`UNDETERMINED`
+            (2) or :data:`FAILED` (3: the test could not be evaluated; treated
+            as undetermined, counted in ``paving.meta["failed_boundary"]``).
+            Must be ``jit``-able (it is compiled once per chunk size).
         X0: prior box, an :class:`Interval` of shape ``(n,)``, bounded.
         eps: boxes narrower than this (widest side) are not bisected.
         chunk_size: boxes per kernel call (a power of two is best).
         max_frontier: frontier size above which the frontier is processed
             in pieces, depth-first.
         keep_rejected: also return the rejected boxes (memory).
-        max_boxes: stop with an error beyond this many evaluations.
+        max_boxes: stop with :class:`~ivjax.SiviaLimitError` beyond this many
+            evaluations (its ``partial`` attribute: the result so far, still
+            guaranteed, boxes not classified down to ``eps`` counted as boundary).
+        max_memory: bytes the run may keep (the stack of boxes to classify and the
+            boxes found); going on beyond it stops with :class:`~ivjax.SiviaLimitError`
+            and its ``partial`` result, never by the system killing the process.
+            ``None``: half of the machine's memory (:func:`default_max_memory`).
         progress: print one line per depth to stderr.
         test_args: extra runtime arguments, ``test(boxes, *test_args)``: data that
             changes between calls (a target box, measurements) without recompiling.
@@ -233,104 +251,341 @@ def sivia_test(
     """
     run = _ChunkRunner(test, chunk_size, test_args, devices)
     return frontier_sivia(
-        run, X0, eps, max_frontier=max_frontier, keep_rejected=keep_rejected, max_boxes=max_boxes, progress=progress
+        run,
+        X0,
+        eps,
+        max_frontier=max_frontier,
+        keep_rejected=keep_rejected,
+        max_boxes=max_boxes,
+        max_memory=max_memory,
+        progress=progress,
     )
 
 
-_CHECKPOINT_FORMAT = "ivjax-frontier-1"
+# format 2: the problem's fingerprint, the FAILED count and the running totals are saved;
+# the stack is saved piece by piece (no concatenated copy of it while saving)
+_CHECKPOINT_FORMAT = "ivjax-frontier-2"
+
+# bytes counted for a numpy array besides its data (its header): the stack and the found
+# lists hold many small arrays at fine eps, so the headers are part of the bill
+_ARRAY_OVERHEAD = 128
+_FOUND = ("inner_lo", "inner_hi", "bnd_lo", "bnd_hi", "rej_lo", "rej_hi")
+
+
+def _nbytes(*arrays) -> int:
+    return sum(int(a.nbytes) + _ARRAY_OVERHEAD for a in arrays)
 
 
 def _stacked_rows(parts, n):
     return np.concatenate(parts) if parts else np.zeros((0, n))
 
 
+@functools.lru_cache(maxsize=1)
+def _machine_memory() -> int | None:
+    """The memory this process may use, in bytes: the physical memory, or the control
+    group's limit when one is set and smaller (a container); ``None`` when neither can
+    be read."""
+    limits = []
+    try:
+        limits.append(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):  # not a POSIX system, or no such names
+        pass
+    for path in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            with open(path) as fh:
+                text = fh.read().strip()
+        except OSError:
+            continue
+        if text.isdigit():  # "max" (cgroup v2) means no limit
+            limits.append(int(text))
+    limits = [m for m in limits if m > 0]
+    return min(limits) if limits else None
+
+
+def default_max_memory() -> int:
+    """The default ``max_memory`` of :func:`frontier_sivia`: half of the memory this
+    process may use (the physical memory, or a smaller control-group limit), leaving
+    the other half to what the budget does not count (the classifier, JAX, transient
+    copies); 4 GiB when the machine's memory cannot be read."""
+    m = _machine_memory()
+    return m // 2 if m is not None else 4 * 2**30
+
+
+def _memory_budget(max_memory, label) -> int:
+    if max_memory is None:
+        return default_max_memory()
+    if (
+        isinstance(max_memory, bool)
+        or not isinstance(max_memory, (int, float, np.integer, np.floating))
+        or not np.isfinite(max_memory)
+        or not max_memory > 0
+    ):
+        raise ValueError(
+            f"{label}: max_memory must be a number of bytes > 0 (e.g. 8 * 2**30 for 8 GiB), or None for the "
+            f"default (half of this machine's memory, {default_max_memory()} bytes); got {max_memory!r}"
+        )
+    return int(max_memory)
+
+
+def _checkpoint_path(checkpoint, label) -> str | None:
+    """``checkpoint`` as a string path whose folder exists, checked before any work (a
+    missing folder would otherwise fail at the first save, after the work it was to keep)."""
+    if checkpoint is None:
+        return None
+    if not isinstance(checkpoint, (str, os.PathLike)):
+        raise TypeError(f"{label}: checkpoint must be a file path (str or os.PathLike) or None, got {checkpoint!r}")
+    path = os.fspath(checkpoint)
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise ValueError(
+            f"{label}: the folder of checkpoint={path!r}, {folder!r}, does not exist; create it or give a "
+            "checkpoint path in an existing folder"
+        )
+    return path
+
+
+def _flat_numbers(values, label) -> dict:
+    """The caller's running totals (``totals()``) as a JSON-safe ``{name: int | float}``."""
+    if not isinstance(values, dict) or not all(
+        isinstance(k, str) and isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+        for k, v in values.items()
+    ):
+        raise ValueError(
+            f"{label}: totals() must return a flat dict of numbers, {{name: int or float}} "
+            f"(e.g. {{'box_steps': 120, 'kernel_seconds': 3.5}}); got {values!r}"
+        )
+    return {k: int(v) if isinstance(v, (int, np.integer)) else float(v) for k, v in values.items()}
+
+
+def _add_totals(a: dict, b: dict) -> dict:
+    return {k: a.get(k, 0) + b.get(k, 0) for k in {**a, **b}}
+
+
 class _FrontierState:
     """Everything a frontier run accumulates: the stack of frontiers still to classify,
-    the boxes found so far (inner, boundary, rejected), the statistics per level.
+    the boxes found so far (inner, boundary, rejected), the statistics per level, and
+    ``held``, the bytes of the stack's and the found lists' arrays (the memory the run
+    keeps, which ``max_memory`` bounds).
 
-    Saved and loaded whole (:meth:`save`, :meth:`load`), so a run resumes box for box."""
+    Saved and loaded whole (:meth:`save`, :meth:`load`), so a run resumes box for box;
+    with it the totals of the runs before (seconds, lookahead counts, the caller's
+    counters), so a resumed run reports totals over all runs."""
 
-    def __init__(self, lo0, hi0, eps, keep_rejected):
+    def __init__(self, lo0, hi0, eps, keep_rejected, fingerprint=None):
         self.lo0, self.hi0, self.eps, self.keep_rejected = lo0, hi0, float(eps), keep_rejected
-        self.stack = [(0, lo0[None, :], hi0[None, :])]
-        self.found = {k: [] for k in ("inner_lo", "inner_hi", "bnd_lo", "bnd_hi", "rej_lo", "rej_hi")}
+        self.fingerprint = "" if fingerprint is None else str(fingerprint)
+        self.stack: list = []
+        self.held = 0
+        self.push(0, lo0[None, :].copy(), hi0[None, :].copy())
+        self.found = {k: [] for k in _FOUND}
         self.rejected_volume = 0.0
         self.levels: dict[int, dict] = {}
         self.evaluated = 0
+        self.failed_boundary = 0  # boundary boxes whose last code was FAILED
+        # totals of the runs before this one, from a checkpoint (zero for a fresh run)
+        self.resumed = False
+        self.seconds_before = 0.0
+        self.ahead_before = {"classified_ahead": 0, "reused": 0}
+        self.resumed_totals: dict = {}
 
-    def record(self, depth, flo, fhi, codes):
-        """File the boxes of one classified frontier; push the ones to bisect. Returns
-        the masks ``(inner, boundary, rejected, bisected)``."""
-        ins, rej, und = codes == INNER, codes == REJECTED, codes == UNDETERMINED
+    def push(self, depth, lo, hi):
+        self.stack.append((depth, lo, hi))
+        self.held += _nbytes(lo, hi)
+
+    def pop(self):
+        depth, lo, hi = self.stack.pop()
+        self.held -= _nbytes(lo, hi)
+        return depth, lo, hi
+
+    def _file(self, key, rows):
+        if rows.shape[0]:  # an empty array would cost its header and hold nothing
+            self.found[key].append(rows)
+            self.held += _nbytes(rows)
+
+    def masks(self, flo, fhi, codes):
+        """``(inner, boundary, rejected, bisected)`` masks of a classified frontier:
+        UNDETERMINED and FAILED boxes are bisected while wider than ``eps``, else boundary."""
+        und = (codes == UNDETERMINED) | (codes == FAILED)
         small = und & (np.max(fhi - flo, axis=1) <= self.eps)
-        split = und & ~small
-        f = self.found
-        f["inner_lo"].append(flo[ins])
-        f["inner_hi"].append(fhi[ins])
-        f["bnd_lo"].append(flo[small])
-        f["bnd_hi"].append(fhi[small])
+        return codes == INNER, small, codes == REJECTED, und & ~small
+
+    def need(self, flo, masks) -> int:
+        """Bytes that filing a classified frontier adds (before it is filed): its inner
+        and boundary boxes (and rejected, if kept) and the children of the bisected ones."""
+        ins, small, rej, split = (int(m.sum()) for m in masks)
+        rows = ins + small + (rej if self.keep_rejected else 0) + 2 * split
+        headers = 6 if self.keep_rejected else 4
+        return 2 * rows * flo.shape[1] * flo.itemsize + (headers + 2) * _ARRAY_OVERHEAD
+
+    def _level(self, levels, depth):
+        return levels.setdefault(
+            depth,
+            {
+                "depth": depth,
+                "frontier": 0,
+                "inner": 0,
+                "boundary": 0,
+                "rejected": 0,
+                "bisected": 0,
+                "failed": 0,
+                "seconds": 0.0,
+            },
+        )
+
+    def record(self, depth, flo, fhi, codes, masks):
+        """File the boxes of one classified frontier; push the ones to bisect."""
+        ins, small, rej, split = masks
+        failed = codes == FAILED
+        self._file("inner_lo", flo[ins])
+        self._file("inner_hi", fhi[ins])
+        self._file("bnd_lo", flo[small])
+        self._file("bnd_hi", fhi[small])
+        self.failed_boundary += int((failed & small).sum())
         self.rejected_volume += float(np.sum(box_volumes(flo[rej], fhi[rej])))
         if self.keep_rejected:
-            f["rej_lo"].append(flo[rej])
-            f["rej_hi"].append(fhi[rej])
-        st = self.levels.setdefault(
-            depth,
-            {"depth": depth, "frontier": 0, "inner": 0, "boundary": 0, "rejected": 0, "bisected": 0, "seconds": 0.0},
-        )
-        for key, mask in (("inner", ins), ("boundary", small), ("rejected", rej), ("bisected", split)):
+            self._file("rej_lo", flo[rej])
+            self._file("rej_hi", fhi[rej])
+        st = self._level(self.levels, depth)
+        for key, mask in (
+            ("inner", ins),
+            ("boundary", small),
+            ("rejected", rej),
+            ("bisected", split),
+            ("failed", failed),
+        ):
             st[key] += int(mask.sum())
         st["frontier"] += int(flo.shape[0])
+        self.evaluated += int(flo.shape[0])
         if split.any():
             clo, chi = bisect_boxes(flo[split], fhi[split])
-            self.stack.append((depth + 1, clo, chi))
-        return ins, small, rej, split
+            self.push(depth + 1, clo, chi)
 
-    def paving(self) -> Paving:
-        n, f = self.lo0.shape[0], self.found
+    def _compact(self):
+        """Each found list as one array, list by list (the copy in flight is one list's,
+        not all of them), so saving or paving the result needs no second copy of all."""
+        n = self.lo0.shape[0]
+        for key, parts in self.found.items():
+            if len(parts) != 1:
+                whole = _stacked_rows(parts, n)
+                self.held += _nbytes(whole) - _nbytes(*parts)
+                self.found[key] = [whole]
 
-        def cat(key):
-            return _stacked_rows(f[key], n)
-
-        rej = (cat("rej_lo"), cat("rej_hi")) if self.keep_rejected else (None, None)
-        pav = Paving(cat("inner_lo"), cat("inner_hi"), cat("bnd_lo"), cat("bnd_hi"), self.lo0, self.hi0, *rej)
-        pav.meta.update(eps=self.eps, rejected_volume=self.rejected_volume)
+    def _meta(self, pav, rejected_volume, failed_boundary):
+        pav.meta.update(eps=self.eps, rejected_volume=rejected_volume, failed_boundary=failed_boundary)
         return pav
 
-    def save(self, path):
-        n = self.lo0.shape[0]
+    def paving(self) -> Paving:
+        self._compact()
+        f = {k: v[0] for k, v in self.found.items()}
+        rej = (f["rej_lo"], f["rej_hi"]) if self.keep_rejected else (None, None)
+        pav = Paving(f["inner_lo"], f["inner_hi"], f["bnd_lo"], f["bnd_hi"], self.lo0, self.hi0, *rej)
+        return self._meta(pav, self.rejected_volume, self.failed_boundary)
+
+    def partial(self, depth, flo, fhi, codes, masks) -> tuple[Paving, list, int]:
+        """The paving of a run stopped with ``flo, fhi`` (depth ``depth``) classified but
+        not filed, without changing the state: that frontier's boxes filed by their codes,
+        except that the ones to bisect are boundary, and every box still on the stack is
+        boundary too. Unclassified boxes are undecided, so this is still an outer
+        approximation (``meta["unresolved"]`` counts them) and the volumes still add up.
+        Returns the paving, the levels and the number of boxes evaluated."""
+        ins, small, rej, split = masks
+        self._compact()
+        f = {k: v[0] for k, v in self.found.items()}
+        open_lo = [flo[split]] + [lo for _, lo, _ in self.stack]
+        open_hi = [fhi[split]] + [hi for _, _, hi in self.stack]
+        inner = (np.concatenate([f["inner_lo"], flo[ins]]), np.concatenate([f["inner_hi"], fhi[ins]]))
+        bnd = (np.concatenate([f["bnd_lo"], flo[small]] + open_lo), np.concatenate([f["bnd_hi"], fhi[small]] + open_hi))
+        rej_box = (None, None)
+        if self.keep_rejected:
+            rej_box = (np.concatenate([f["rej_lo"], flo[rej]]), np.concatenate([f["rej_hi"], fhi[rej]]))
+        pav = Paving(*inner, *bnd, self.lo0, self.hi0, *rej_box)
+        failed = codes == FAILED
+        self._meta(
+            pav,
+            self.rejected_volume + float(np.sum(box_volumes(flo[rej], fhi[rej]))),
+            self.failed_boundary + int((failed & (small | split)).sum()),
+        )
+        pav.meta.update(partial=True, unresolved=int(sum(a.shape[0] for a in open_lo)))
+        levels = json.loads(json.dumps(self.levels))  # a copy: the state is left as it was
+        levels = {int(k): v for k, v in levels.items()}
+        st = self._level(levels, depth)
+        for key, mask in (("inner", ins), ("boundary", small), ("rejected", rej), ("failed", failed)):
+            st[key] += int(mask.sum())
+        st["unresolved"] = st.get("unresolved", 0) + int(split.sum())  # not bisected: the run stopped
+        st["frontier"] += int(flo.shape[0])
+        return pav, [levels[d] for d in sorted(levels)], self.evaluated + int(flo.shape[0])
+
+    def save(self, path, seconds, lookahead, totals):
+        """Write the state and the running totals (``seconds``, ``lookahead`` counts and
+        the caller's ``totals``, all over every run so far) to ``path``, atomically."""
+        self._compact()
         arrays = dict(
             format=np.array(_CHECKPOINT_FORMAT),
+            fingerprint=np.array(self.fingerprint),
             lo0=self.lo0,
             hi0=self.hi0,
             eps=np.array(self.eps),
             stack_depth=np.array([d for d, _, _ in self.stack], np.int64),
-            stack_size=np.array([a.shape[0] for _, a, _ in self.stack], np.int64),
-            stack_lo=_stacked_rows([a for _, a, _ in self.stack], n),
-            stack_hi=_stacked_rows([b for _, _, b in self.stack], n),
             rejected_volume=np.array(self.rejected_volume),
             levels=np.array(json.dumps(self.levels)),
             evaluated=np.array(self.evaluated),
-            **{k: _stacked_rows(v, n) for k, v in self.found.items()},
+            failed_boundary=np.array(self.failed_boundary),
+            seconds=np.array(float(seconds)),
+            lookahead=np.array(json.dumps(lookahead)),
+            totals=np.array(json.dumps(totals)),
+            **{k: v[0] for k, v in self.found.items()},
         )
+        for i, (_, lo, hi) in enumerate(self.stack):  # piece by piece: no concatenated copy
+            arrays[f"stack_lo_{i}"], arrays[f"stack_hi_{i}"] = lo, hi
         with atomic_write(path, "wb") as fh:
             np.savez(fh, **arrays)
 
-    def load(self, path):
-        with np.load(path, allow_pickle=False) as d:
-            same = np.array_equal(d["lo0"], self.lo0) and np.array_equal(d["hi0"], self.hi0)
-            if str(d["format"]) != _CHECKPOINT_FORMAT or not (same and float(d["eps"]) == self.eps):
-                raise ValueError(
-                    f"checkpoint {path!r} belongs to another problem (prior box or eps differ); "
-                    "delete it to start again"
+    def load(self, path, label):
+        """Resume from ``path``; a checkpoint of another problem (fingerprint, prior box,
+        eps) or of another format raises :class:`CheckpointMismatchError`."""
+        again = "delete it or choose another path to start again"
+        try:
+            d = np.load(path, allow_pickle=False)
+        except (OSError, ValueError, zipfile.BadZipFile) as exc:
+            raise CheckpointMismatchError(
+                f"{label}: checkpoint {path!r} is not a checkpoint file (not a readable .npz archive: "
+                f"{type(exc).__name__}); {again}"
+            ) from None
+        with d:
+            fmt = str(d["format"]) if "format" in d else None
+            if fmt != _CHECKPOINT_FORMAT:
+                raise CheckpointMismatchError(
+                    f"{label}: checkpoint {path!r} has format {fmt!r}, not {_CHECKPOINT_FORMAT!r} (written by "
+                    f"another version of ivjax, or not a checkpoint); {again}"
                 )
-            self.stack, at = [], 0
-            for depth, size in zip(d["stack_depth"], d["stack_size"]):
-                self.stack.append((int(depth), d["stack_lo"][at : at + size], d["stack_hi"][at : at + size]))
-                at += size
-            self.found = {k: [d[k]] for k in self.found}
+            differ = []
+            if str(d["fingerprint"]) != self.fingerprint:
+                differ.append(
+                    f"problem fingerprint ({str(d['fingerprint']) or None!r} != {self.fingerprint or None!r})"
+                )
+            if not (np.array_equal(d["lo0"], self.lo0) and np.array_equal(d["hi0"], self.hi0)):
+                differ.append("prior box")
+            if float(d["eps"]) != self.eps:
+                differ.append(f"eps ({float(d['eps'])!r} != {self.eps!r})")
+            if differ:
+                raise CheckpointMismatchError(
+                    f"{label}: checkpoint {path!r} was made by another problem: its {', '.join(differ)} differ "
+                    f"from this run's; {again}"
+                )
+            self.stack, self.held = [], 0
+            for i, depth in enumerate(d["stack_depth"]):
+                self.push(int(depth), d[f"stack_lo_{i}"], d[f"stack_hi_{i}"])
+            self.found = {k: [] for k in _FOUND}
+            for k in _FOUND:
+                self._file(k, d[k])
             self.levels = {int(k): v for k, v in json.loads(str(d["levels"])).items()}
             self.rejected_volume = float(d["rejected_volume"])
             self.evaluated = int(d["evaluated"])
+            self.failed_boundary = int(d["failed_boundary"])
+            self.seconds_before = float(d["seconds"])
+            self.ahead_before = json.loads(str(d["lookahead"]))
+            self.resumed_totals = json.loads(str(d["totals"]))
+            self.resumed = True
 
 
 def _check_eps(eps, label):
@@ -343,15 +598,14 @@ def _check_eps(eps, label):
         raise ValueError(f"{label}: eps must be a finite number > 0, got {eps!r}")
 
 
-def _valid_codes(codes, size, label, depth, evaluated, max_boxes):
+def _valid_codes(codes, size, label):
     codes = _checked_codes(codes, size)
-    if max_boxes is not None and evaluated > max_boxes:
-        raise SiviaLimitError(
-            f"{label}: more than max_boxes={max_boxes} boxes evaluated (depth {depth}); increase eps or max_boxes"
-        )
-    bad = (codes != REJECTED) & (codes != INNER) & (codes != UNDETERMINED)
+    bad = (codes != REJECTED) & (codes != INNER) & (codes != UNDETERMINED) & (codes != FAILED)
     if bad.any():
-        raise ValueError(f"sivia: test returned codes outside {{0, 1, 2}}: {np.unique(codes[bad]).tolist()}")
+        raise ValueError(
+            f"{label}: the test returned codes outside {{0, 1, 2, 3}} (REJECTED, INNER, UNDETERMINED, FAILED): "
+            f"{np.unique(codes[bad]).tolist()}"
+        )
     return codes
 
 
@@ -422,56 +676,166 @@ def frontier_sivia(
     max_frontier: int = 2_000_000,
     keep_rejected: bool = False,
     max_boxes: int | None = None,
+    max_memory: int | None = None,
     progress: bool = False,
     label: str = "sivia",
     on_level: Callable | None = None,
     checkpoint: str | None = None,
     checkpoint_every: float = 30.0,
     lookahead: int | None = None,
+    fingerprint: str | None = None,
+    totals: Callable[[], dict] | None = None,
 ) -> SiviaResult:
     """The breadth-first frontier engine behind :func:`sivia_test` and
     :func:`ivjax.estimate_parameters`.
 
     ``classify(lo, hi) -> codes`` is a host function on numpy arrays ``(N, n)`` returning
-    one code per box (:data:`REJECTED`, :data:`INNER`, :data:`UNDETERMINED`); it sees a
-    whole level (or a piece of at most ``max_frontier`` boxes) at once. Other arguments
-    as in :func:`sivia_test`, and:
+    one code per box (:data:`REJECTED`, :data:`INNER`, :data:`UNDETERMINED`, or
+    :data:`FAILED` when the test could not be evaluated on the box, e.g. a validated
+    integration that failed; a FAILED box is treated as an UNDETERMINED one: bisected
+    while wider than ``eps``, else boundary); it sees a whole level (or a piece of at
+    most ``max_frontier`` boxes) at once. Other arguments as in :func:`sivia_test`, and:
 
+    - ``max_memory``: a budget in bytes for what the run keeps: the stack of frontiers
+      still to classify and the boxes found so far (at a fine ``eps``, millions of
+      boundary boxes). Before a classified frontier is filed, the bytes it adds (its
+      boxes and the children of the ones to bisect) are counted; when the total would
+      exceed the budget, the run stops with :class:`~ivjax.SiviaLimitError` (as it does
+      beyond ``max_boxes`` evaluations). ``None``: :func:`default_max_memory`, half of
+      the machine's memory (or of a smaller control-group limit). The budget does not
+      count the classifier's own memory nor transient copies (a frontier cut into
+      pieces, the final paving's concatenation), hence the margin of the default;
     - ``on_level(depth, frontier, (inner, boundary, rejected))``: called after each level;
-    - ``checkpoint``: a file where the whole state (the stack of frontiers, the boxes
-      found so far, the statistics) is saved at most every ``checkpoint_every`` seconds
-      (and at the end of each level when it is 0); when the file exists at the start,
-      the run resumes from it. The stack is saved in order and the classifier is a
-      function of the boxes, so a resumed run ends with the same paving, box for box;
+    - ``checkpoint``: a file (in an existing folder) where the whole state (the stack of
+      frontiers, the boxes found so far, the statistics, the running totals) is saved at
+      most every ``checkpoint_every`` seconds (and at the end of each level when it is
+      0), and when a limit stops the run; when the file exists at the start, the run
+      resumes from it. The stack is saved in order and the classifier is a function of
+      the boxes, so a resumed run ends with the same paving, box for box;
+    - ``fingerprint``: a digest of everything that defines the problem (the caller's),
+      saved in the checkpoint: a checkpoint whose fingerprint, prior box, eps or format
+      differ raises :class:`~ivjax.CheckpointMismatchError` instead of resuming;
+    - ``totals``: ``totals() -> {name: number}``, the caller's running counters, saved
+      (added to those of earlier runs) with each checkpoint; a resumed run exposes the
+      saved ones as ``paving.meta["resumed_totals"]`` for the caller to add to its own;
     - ``lookahead``: the classifier's batch size, when a call costs the same for fewer
       boxes (a compiled kernel padding its input): each call is filled with descendants
       of the level's boxes whose codes later levels reuse (:class:`_Lookahead`; the
       same paving, in fewer calls). ``result.levels`` then count the boxes each level
       filed, as without it, and ``paving.meta["lookahead"]`` how many were classified
       ahead and how many of those a level used.
+
+    A limit (``max_boxes``, ``max_memory``) raises :class:`~ivjax.SiviaLimitError` whose
+    ``partial`` attribute is the :class:`SiviaResult` so far: the frontier in hand filed
+    by its codes and every box not classified down to ``eps`` (the ones to bisect, the
+    stack) counted as boundary, so it is still a guaranteed outer approximation and its
+    volumes still add up to ``vol(X0)``; ``paving.meta["partial"]`` is True and
+    ``meta["unresolved"]`` counts those boxes.
+
+    ``paving.meta`` also holds: ``failed_boundary`` (boundary boxes whose last code was
+    FAILED; each level's ``"failed"`` counts its FAILED codes), ``resumed`` (whether the
+    run started from a checkpoint), ``resumed_totals`` (the caller's totals saved by the
+    earlier runs, ``{}`` when not resumed), ``memory_peak`` (the most bytes the run
+    counted) and ``max_memory`` (the budget). ``result.seconds`` and
+    ``meta["lookahead"]`` are totals over the resumed runs (up to their last checkpoint:
+    work after it was done again).
     """
     _check_eps(eps, label)
     lo0, hi0 = _validate_prior(X0)
+    budget = _memory_budget(max_memory, label)
+    checkpoint = _checkpoint_path(checkpoint, label)
+    if totals is not None and not callable(totals):
+        raise TypeError(f"{label}: totals must be a function returning a dict of numbers, or None; got {totals!r}")
+    if fingerprint is not None and not isinstance(fingerprint, str):
+        raise TypeError(f"{label}: fingerprint must be a string (a hex digest of the problem) or None")
     t0 = time.perf_counter()
-    state = _FrontierState(lo0, hi0, eps, keep_rejected)
+    state = _FrontierState(lo0, hi0, eps, keep_rejected, fingerprint)
     if checkpoint is not None and os.path.exists(checkpoint):
-        state.load(checkpoint)
-    saved = time.perf_counter()
+        state.load(checkpoint, label)
     ahead = _Lookahead(classify, lookahead, eps) if lookahead else None
+    peak = state.held
+
+    def lookahead_counts():
+        now = {"classified_ahead": ahead.speculated, "reused": ahead.reused} if ahead is not None else {}
+        return _add_totals(state.ahead_before, now)
+
+    def save():
+        mine = _flat_numbers(totals(), label) if totals is not None else {}
+        state.save(
+            checkpoint,
+            state.seconds_before + time.perf_counter() - t0,
+            lookahead_counts(),
+            _add_totals(state.resumed_totals, mine),
+        )
+
+    def result(pav, levels, evaluated):
+        counts = lookahead_counts()
+        if ahead is not None or any(counts.values()):
+            pav.meta["lookahead"] = counts
+        pav.meta.update(
+            resumed=state.resumed, resumed_totals=dict(state.resumed_totals), memory_peak=peak, max_memory=budget
+        )
+        vol0 = float(np.prod(hi0 - lo0))
+        total = pav.inner_volume + pav.boundary_volume + pav.meta["rejected_volume"]
+        verr = abs(total - vol0) / vol0 if vol0 > 0 else 0.0
+        return SiviaResult(pav, levels, evaluated, state.seconds_before + time.perf_counter() - t0, verr)
+
+    saved = time.perf_counter()
     while state.stack:
         if checkpoint is not None and time.perf_counter() - saved >= checkpoint_every:
-            state.save(checkpoint)
+            save()
             saved = time.perf_counter()
-        depth, flo, fhi = state.stack.pop()
-        if flo.shape[0] > max_frontier:  # memory cap: split, process depth-first
+        depth, flo, fhi = state.pop()
+        if flo.shape[0] > max_frontier:  # frontier cap: split, process depth-first
+            # copies, not views: a view would keep the whole frontier alive while the
+            # byte count says only its pieces are held
             for s in reversed(range(0, flo.shape[0], max_frontier)):
-                state.stack.append((depth, flo[s : s + max_frontier], fhi[s : s + max_frontier]))
+                state.push(depth, flo[s : s + max_frontier].copy(), fhi[s : s + max_frontier].copy())
             continue
         tl = time.perf_counter()
-        state.evaluated += flo.shape[0]
         raw = ahead(depth, flo, fhi) if ahead is not None else classify(flo, fhi)
-        codes = _valid_codes(raw, flo.shape[0], label, depth, state.evaluated, max_boxes)
-        ins, small, rej, split = state.record(depth, flo, fhi, codes)
+        codes = _valid_codes(raw, flo.shape[0], label)
+        masks = state.masks(flo, fhi, codes)
+        # counted before filing: the state held, this frontier, and what filing it adds
+        # (its found boxes and the children of the bisected ones, not yet created)
+        held, need = state.held + _nbytes(flo, fhi), state.need(flo, masks)
+        over_boxes = max_boxes is not None and state.evaluated + flo.shape[0] > max_boxes
+        if over_boxes or held + need > budget:
+            pav, levels, evaluated = state.partial(depth, flo, fhi, codes, masks)
+            peak = max(peak, held)
+            partial = result(pav, levels, evaluated)
+            state.push(depth, flo, fhi)  # the state as before this frontier: a resumed run classifies it again
+            if checkpoint is not None:
+                save()
+            where = f"depth {depth}, {evaluated} boxes evaluated, {held} bytes held"
+            kept = (
+                f"; the state is saved in checkpoint {checkpoint!r}: run again with a larger limit to go on from there"
+                if checkpoint is not None
+                else ""
+            )
+            tail = (
+                f"{kept}. The paving so far (boxes not classified down to eps counted as boundary, still an outer "
+                "approximation) is this exception's .partial"
+            )
+            if over_boxes:
+                err = SiviaLimitError(
+                    f"{label}: more than max_boxes={max_boxes} boxes evaluated ({where}); increase eps or "
+                    f"max_boxes{tail}"
+                )
+            else:
+                which = (
+                    "max_memory" if max_memory is not None else "the default max_memory (half of this machine's memory)"
+                )
+                err = SiviaLimitError(
+                    f"{label}: going on needs more memory than {which} = {budget} bytes allows ({where} by the stack "
+                    f"of boxes to classify and the boxes found; filing this frontier needs {need} more). Use a larger "
+                    f"eps (fewer boundary boxes), a larger max_memory, or a checkpoint to resume from{tail}"
+                )
+            err.partial = partial
+            raise err
+        peak = max(peak, held + need)
+        state.record(depth, flo, fhi, codes, masks)
+        ins, small, rej, split = masks
         dt = time.perf_counter() - tl
         state.levels[depth]["seconds"] += dt
         if on_level is not None:
@@ -480,18 +844,12 @@ def frontier_sivia(
             print(
                 f"{label} depth {depth:3d}: frontier {flo.shape[0]:9d}  inner {int(ins.sum()):8d}  "
                 f"boundary {int(small.sum()):8d}  rejected {int(rej.sum()):8d}  bisected {int(split.sum()):8d}  "
-                f"{flo.shape[0] / max(dt, 1e-9):9.0f} boxes/s",
+                f"{flo.shape[0] / max(dt, 1e-9):9.0f} boxes/s  {state.held / 2**20:9.1f} MiB held",
                 file=sys.stderr,
                 flush=True,
             )
     pav = state.paving()
-    if ahead is not None:
-        pav.meta["lookahead"] = {"classified_ahead": ahead.speculated, "reused": ahead.reused}
-    vol0 = float(np.prod(hi0 - lo0))
-    total = pav.inner_volume + pav.boundary_volume + state.rejected_volume
-    verr = abs(total - vol0) / vol0 if vol0 > 0 else 0.0
-    levels = [state.levels[d] for d in sorted(state.levels)]
-    return SiviaResult(pav, levels, state.evaluated, time.perf_counter() - t0, verr)
+    return result(pav, [state.levels[d] for d in sorted(state.levels)], state.evaluated)
 
 
 def inclusion_test(F: Callable, Y: Interval) -> Callable:
@@ -519,6 +877,7 @@ def sivia(
     max_frontier: int = 2_000_000,
     keep_rejected: bool = False,
     max_boxes: int | None = None,
+    max_memory: int | None = None,
     progress: bool = False,
     devices: int | None = None,
 ) -> SiviaResult:
@@ -533,10 +892,12 @@ def sivia(
         eps: precision (widest side of boundary boxes), a number > 0.
         form: ``"natural"`` (``lift(f)``), ``"centered"`` (mean-value form)
             or ``"both"`` (their intersection: the tightest, costs both).
-        chunk_size, max_frontier, keep_rejected, max_boxes, progress, devices: as in
+        chunk_size, max_frontier, keep_rejected, max_boxes, max_memory, progress, devices: as in
             :func:`sivia_test` (boxes per kernel call, the frontier size processed
-            at once, keep the rejected boxes, a limit on evaluations, one line per level,
-            local devices to shard each chunk over).
+            at once, keep the rejected boxes, a limit on evaluations, a limit on the bytes
+            kept (default: half of the machine's memory), one line per level, local
+            devices to shard each chunk over). A limit raises
+            :class:`~ivjax.SiviaLimitError` carrying the paving so far as ``.partial``.
 
     Returns:
         :class:`SiviaResult` (its ``paving``: inner boxes proved in ``f^{-1}(Y)``).
@@ -552,6 +913,7 @@ def sivia(
         max_frontier=max_frontier,
         keep_rejected=keep_rejected,
         max_boxes=max_boxes,
+        max_memory=max_memory,
         progress=progress,
         devices=devices,
     )
@@ -699,7 +1061,13 @@ def image_sp(
         xlo = np.concatenate([X.inner_lo, X.boundary_lo])
         xhi = np.concatenate([X.inner_hi, X.boundary_hi])
     else:
-        l0, h0 = _validate_prior(X)
+        l0, h0 = _validate_prior(
+            X,
+            "X",
+            "image_sp",
+            why=": image_sp cuts X into a regular grid of boxes with sides <= eps, so X must be bounded; "
+            "give a bounded box (intersect it with the region of interest) or a Paving",
+        )
         xlo, xhi = l0[None], h0[None]
     F = _image_kernel(f, form)
     whole = F(Interval._raw(jnp.asarray(xlo), jnp.asarray(xhi)))  # [f] on each box of X contains its images
@@ -709,7 +1077,8 @@ def image_sp(
     if not (np.all(np.isfinite(glo)) and np.all(np.isfinite(ghi)) and width_ok):
         raise ValueError(
             "image_sp: f has unbounded enclosures on X (e.g. a division by an interval "
-            "containing 0); the image cannot be paved"
+            "containing 0); the image cannot be paved: give an X that excludes where f is unbounded, "
+            "or rewrite f so that its interval extension stays bounded there"
         )
     counts = _grid_counts(glo, ghi, eps)
     cells = int(np.prod(counts))
