@@ -1,13 +1,15 @@
 r"""The ``ivjax`` command line: estimations and sweeps described in TOML files.
 
 ``ivjax estimate PROBLEM.toml [--out DIR] [--quiet]`` runs one parameter (or state)
-estimation and writes into the output folder ``paving.npz`` (or ``boxes.npz``),
-``summary.json`` and a figure. ``ivjax sweep SWEEP.toml`` runs a grid of such problems,
-one folder per case plus ``table.csv``; started again after an interruption it skips
-the finished cases and resumes a long SIVIA run from its last checkpoint, with the same
-final paving as an uninterrupted run.
+estimation and writes into the output folder (created once the problem file has been
+checked, so a bad file leaves nothing behind) ``paving.npz`` and ``paving.png`` (or
+``boxes.npz`` and ``envelopes.png``) and ``summary.json``. ``ivjax sweep SWEEP.toml``
+runs a grid of such problems, one folder per case plus ``table.csv``; started again
+after an interruption it skips the finished cases and resumes a long SIVIA run from its
+last checkpoint, with the same final paving as an uninterrupted run.
 
-A problem file::
+A problem file (every section and key: ``ivjax estimate --help``, generated from
+:data:`SCHEMA`, the table the files are checked against; unknown keys are refused)::
 
     kind = "parameters"                  # or "state"
     [model]
@@ -25,6 +27,7 @@ A problem file::
     [prior]
     x0 = [[1.0, 1.0], [0.0, 0.0]]        # [lo, hi] per state
     p0 = [[0.3, 1.0], [0.05, 0.4]]       # [lo, hi] per parameter ("p" for a state estimation)
+    names = ["k1", "k2"]                 # optional names of the parameters (figure axes)
     [settings]
     eps = 0.01
     order = 8
@@ -39,31 +42,336 @@ problem and the values to combine::
     [grid]
     "settings.eps" = [0.05, 0.02]
     "errors.scale" = [1.0, 2.0]          # scales lo and hi
+
+Each case has its own folder ``case-<id>``, ``<id>`` a hash of the case's overrides and
+of the fingerprint of the base problem (its parsed TOML and the bytes of the data and
+model files it references): editing the problem or the grid gives new folders, so no
+result of an old problem is reported for a new one. ``table.csv`` has one row per case,
+read from that case's own ``summary.json`` (which records the overrides and the
+fingerprint, checked when it is read).
+
+Exit codes (:data:`EXIT_CODES`): 0 done; 2 a bad problem or sweep file (one line naming
+the key, nothing written); 3 the data are proved inconsistent with the model, errors
+and prior (results and status written); 4 the estimation could not be completed (an
+enclosure failed, or ``max_boxes`` was reached). A sweep runs every case and exits with
+the largest code of its cases.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import difflib
+import hashlib
 import importlib
 import importlib.util
 import itertools
 import json
+import math
 import os
 import sys
 import time
-from typing import Any
+from collections.abc import Callable
+from types import SimpleNamespace
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from ._src.cache import enable_compilation_cache
 from ._src.files import atomic_write
 
-__all__ = ["main", "load_problem", "run_problem", "run_sweep", "ProblemError"]
+__all__ = [
+    "main",
+    "load_problem",
+    "run_problem",
+    "run_sweep",
+    "ProblemError",
+    "SCHEMA",
+    "EXIT_CODES",
+    "case_id",
+]
+
+EXIT_CODES = {
+    0: "done",
+    2: "bad problem or sweep file (nothing written)",
+    3: "data proved inconsistent (results and status written)",
+    4: "the estimation could not be completed (enclosure failure, max_boxes reached)",
+}
+_EXIT_OF_STATUS = {"consistent": 0, "undetermined": 0, "inconsistent": 3, "failed": 4}
+README_SECTION = "README.md, section 'Command line'"
 
 
 class ProblemError(ValueError):
     """A problem or sweep file that cannot be run (the message says what to fix)."""
+
+
+# --- the table of valid keys ----------------------------------------------------------
+
+PAR, STA = ("parameters",), ("state",)
+BOTH = PAR + STA
+
+
+class Key(NamedTuple):
+    kinds: tuple  # the kinds of problem that take the key
+    check: Callable  # check(where, value) -> the value, converted; raises ProblemError
+    help: str
+    required: tuple = ()  # the kinds for which it is required
+    to: str | None = None  # "call": passed to the estimator as a keyword argument
+
+
+def _what(text):
+    def mark(check):
+        check.what = text
+        return check
+
+    return mark
+
+
+def _bad(where, what, v):
+    raise ProblemError(f"{where} must be {what}, got {v!r}")
+
+
+def _is_num(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _number(lo=None, strict=True, finite=True):
+    what = "a finite number" if finite else "a number (inf allowed)"
+    if lo is not None:
+        what += f" {'>' if strict else '>='} {lo}"
+
+    @_what(what)
+    def check(where, v):
+        if not _is_num(v) or math.isnan(v) or (finite and math.isinf(v)):
+            _bad(where, what, v)
+        if lo is not None and (v <= lo if strict else v < lo):
+            _bad(where, what, v)
+        return float(v)
+
+    return check
+
+
+def _integer(lo):
+    @_what(f"integer >= {lo}")
+    def check(where, v):
+        if not isinstance(v, int) or isinstance(v, bool) or v < lo:
+            _bad(where, f"an integer >= {lo}", v)
+        return v
+
+    return check
+
+
+@_what("true/false")
+def _boolean(where, v):
+    if not isinstance(v, bool):
+        _bad(where, "true or false", v)
+    return v
+
+
+def _choice(*options):
+    @_what(" | ".join(f'"{o}"' for o in options))
+    def check(where, v):
+        if v not in options:
+            _bad(where, "one of " + ", ".join(f'"{o}"' for o in options), v)
+        return v
+
+    return check
+
+
+@_what("string")
+def _string(where, v):
+    if not isinstance(v, str) or not v:
+        _bad(where, "a non-empty string", v)
+    return v
+
+
+@_what('"module:function"')
+def _spec(where, v):
+    if not isinstance(v, str) or ":" not in v:
+        _bad(where, "'module:function' or 'file.py:function'", v)
+    return v
+
+
+@_what('["name", ...]')
+def _strings(where, v):
+    if not isinstance(v, list) or not all(isinstance(s, str) and s for s in v):
+        _bad(where, "a list of non-empty strings", v)
+    if len(set(v)) != len(v):
+        _bad(where, "a list of distinct names", v)
+    return list(v)
+
+
+@_what("[number, ...]")
+def _numbers(where, v):
+    if not isinstance(v, list) or not v or not all(_is_num(x) for x in v):
+        _bad(where, "a non-empty list of numbers", v)
+    a = np.asarray(v, dtype=np.float64)
+    if np.any(np.isnan(a)):
+        raise ProblemError(f"{where}: nan in components {np.nonzero(np.isnan(a))[0].tolist()}: give numbers")
+    return a
+
+
+@_what("[[lo, hi], ...]")
+def _pairs(where, v):
+    ok = isinstance(v, list) and v and all(isinstance(r, list) and len(r) == 2 and all(map(_is_num, r)) for r in v)
+    if not ok:
+        _bad(where, "a non-empty list of [lo, hi] pairs of numbers", v)
+    a = np.asarray(v, dtype=np.float64)
+    bad = np.nonzero(~np.all(np.isfinite(a), 1))[0]
+    if bad.size:
+        raise ProblemError(f"{where}: components {bad.tolist()} are not finite ({a[bad].tolist()}): give finite bounds")
+    bad = np.nonzero(a[:, 0] > a[:, 1])[0]
+    if bad.size:
+        raise ProblemError(f"{where}: lo > hi in components {bad.tolist()} ({a[bad].tolist()})")
+    return a[:, 0], a[:, 1]
+
+
+def _methods():
+    from ._src.ode import METHODS
+
+    return METHODS
+
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "": {"kind": Key(BOTH, _choice("parameters", "state"), "default parameters (SIVIA over p0)")},
+    "model": {
+        "function": Key(BOTH, _spec, "right-hand side f(x, p[, u]) (or 'file.py:function')", BOTH),
+        "observation": Key(BOTH, _spec, "observation g(x, p) (default: the full state)"),
+    },
+    "data": {
+        "file": Key(BOTH, _string, "the measurement CSV, relative to the problem file", BOTH),
+        "time": Key(BOTH, _string, 'the time column (default "t")'),
+        "outputs": Key(BOTH, _strings, "the measured columns, one per output of g", BOTH),
+        "t0": Key(BOTH, _number(), "time of the initial box x0 (default: x0 is at the first measurement)"),
+        "inputs": Key(BOTH, _strings, "columns of piecewise-constant inputs u (the row of t_j holds on (t_j-1, t_j])"),
+    },
+    "errors": {
+        "lo": Key(BOTH, _numbers, "lower bounds of e = y - g(x), one per output", BOTH),
+        "hi": Key(BOTH, _numbers, "upper bounds of e = y - g(x), one per output", BOTH),
+        "scale": Key(BOTH, _number(0.0), "factor applied to lo and hi (default 1; handy in sweeps)"),
+    },
+    "prior": {
+        "x0": Key(BOTH, _pairs, "the initial box, [lo, hi] per state", BOTH),
+        "p0": Key(PAR, _pairs, "the prior parameter box, [lo, hi] per parameter", PAR),
+        "p": Key(STA, _pairs, "uncertain parameters, [lo, hi] each, estimated with the state (default: none)"),
+        "names": Key(BOTH, _strings, "names of the parameters (figure axes; default p0, p1, ...)"),
+    },
+    "settings": {
+        "eps": Key(PAR, _number(0.0), "boxes narrower than this are not bisected", PAR, "call"),
+        "order": Key(BOTH, _integer(1), "Taylor order (default 8)", (), "call"),
+        "method": Key(
+            BOTH, _choice(*_methods()), "set representation of the integrator (default doubleton)", (), "call"
+        ),
+        "enclosure": Key(BOTH, _choice("first_order", "taylor"), "a priori enclosure test", (), "call"),
+        "min_step": Key(BOTH, _number(0.0), "smallest step before an enclosure failure", (), "call"),
+        "max_substeps": Key(BOTH, _integer(1), "sub-steps allowed per measurement interval", (), "call"),
+        "iterations": Key(BOTH, _integer(1), "inflation iterations of the enclosure test", (), "call"),
+        "remainder_tol": Key(BOTH, _number(0.0, finite=False), "step control tolerance (inf: off)", (), "call"),
+        "accuracy_halvings": Key(BOTH, _integer(1), "most step halvings of the step control", (), "call"),
+        "unroll": Key(BOTH, _boolean, "unroll the Taylor orders (default: by batch size)", (), "call"),
+        "contractor_depth": Key(BOTH, _integer(1), "bisections of the correction for a general g", (), "call"),
+        "chunk_size": Key(BOTH, _integer(1), "boxes per kernel call", (), "call"),
+        "block": Key(BOTH, _integer(1), "measurement intervals between two compactions", (), "call"),
+        "devices": Key(BOTH, _integer(1), "local devices sharing each chunk (default one)", (), "call"),
+        "bisect_x0": Key(PAR, _boolean, "bisect the initial state too (paving projected onto p)", (), "call"),
+        "max_boxes": Key(PAR, _integer(1), "stop (exit code 4) after this many box evaluations", (), "call"),
+        "max_memory": Key(PAR, _number(0.0), "bytes the search may keep (default: half the memory)", (), "call"),
+        "lookahead": Key(PAR, _boolean, "fill kernel calls with descendants (default true)", (), "call"),
+        "keep_rejected": Key(PAR, _boolean, "keep the rejected boxes in paving.npz", (), "call"),
+        "checkpoint_every": Key(PAR, _number(0.0, strict=False), "seconds between sweep checkpoints (0: every level)"),
+        "causal": Key(STA, _boolean, "true (default): causal filter; false: forward-backward sweeps", (), "call"),
+        "max_sweeps": Key(STA, _integer(1), "most passes of the non-causal estimator", (), "call"),
+        "tol": Key(STA, _number(0.0, strict=False), "the sweeps stop below this relative shrink", (), "call"),
+        "contract_set": Key(STA, _boolean, "contract the Lohner set by each correction", (), "call"),
+    },
+}
+
+# arguments of the estimators that a problem file does not set as settings, and why
+NOT_SETTINGS = {
+    "f": "[model] function",
+    "g": "[model] observation",
+    "x0": "[prior] x0",
+    "p0": "[prior] p0",
+    "p": "[prior] p",
+    "t": "[data] time",
+    "y": "[data] outputs",
+    "e": "[errors] lo and hi",
+    "u": "[data] inputs",
+    "t0": "[data] t0",
+}
+REFUSED_SETTINGS = {
+    "progress": "the command line prints its own progress (--quiet silences it)",
+    "on_level": "the command line prints its own progress (--quiet silences it)",
+    "checkpoint": "sweeps keep one checkpoint per case folder; `ivjax estimate` runs without one",
+}
+
+
+def _suggest(key, valid):
+    close = difflib.get_close_matches(key, list(valid), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _key_error(sec, key, kind):
+    where = f"[{sec}]" if sec else "the top level"
+    if sec == "settings" and key in NOT_SETTINGS:
+        return f"[settings] {key}: not a setting, it is given by {NOT_SETTINGS[key]}"
+    if sec == "settings" and key in REFUSED_SETTINGS:
+        return f"[settings] {key}: not accepted: {REFUSED_SETTINGS[key]}"
+    entry = SCHEMA.get(sec, {}).get(key)
+    if entry is not None:  # a key of the other kind of problem
+        return f"[{sec}] {key} is for kind = {entry.kinds[0]!r} problems; this one is kind = {kind!r}: remove it"
+    valid = [k for k, e in SCHEMA.get(sec, {}).items() if kind in e.kinds]
+    if not sec:
+        valid += [s for s in SCHEMA if s]
+    return f"{where}: unknown key {key!r}{_suggest(key, valid)}; valid keys: {', '.join(valid)}"
+
+
+def check_config(cfg: dict) -> dict:
+    """Check a parsed problem against :data:`SCHEMA`; returns ``{section: {key: value}}``
+    with the values converted (raises :class:`ProblemError` naming the first bad key)."""
+    kind = cfg.get("kind", "parameters")
+    kind = SCHEMA[""]["kind"].check("kind", kind)
+    out: dict[str, dict] = {"": {"kind": kind}}
+    for sec in cfg:
+        if sec == "kind":
+            continue
+        if sec not in SCHEMA or not sec:
+            raise ProblemError(_key_error("", sec, kind))
+        if not isinstance(cfg[sec], dict):
+            raise ProblemError(f"[{sec}] must be a table (a [{sec}] section), got {cfg[sec]!r}")
+    for sec, keys in SCHEMA.items():
+        if not sec:
+            continue
+        given = cfg.get(sec, {})
+        for key in given:
+            if key not in keys or kind not in keys[key].kinds:
+                raise ProblemError(_key_error(sec, key, kind))
+        out[sec] = {}
+        for key, entry in keys.items():
+            if key in given:
+                out[sec][key] = entry.check(f"[{sec}] {key}", given[key])
+            elif kind in entry.required:
+                raise ProblemError(f"[{sec}] {key} is missing: {entry.help}")
+    return out
+
+
+def _epilog() -> str:
+    lines = [
+        "problem file (TOML; documented in " + README_SECTION + " and `pydoc ivjax.cli`;",
+        "examples in examples/problems/). Unknown keys are refused. Sections and keys",
+        "(* required; (parameters) / (state): only for that kind):",
+    ]
+    for sec, keys in SCHEMA.items():
+        lines.append(f"  [{sec}]" if sec else "  top level")
+        for key, e in keys.items():
+            star = "*" if e.required else " "
+            only = "" if len(e.kinds) == 2 else f" ({e.kinds[0]})"
+            lines.append(f"   {star}{key:18s} {e.check.what}: {e.help}{only}")
+    lines.append("exit codes: " + "; ".join(f"{c} {w}" for c, w in EXIT_CODES.items()))
+    return "\n".join(lines)
+
+
+# --- reading a problem ------------------------------------------------------------------
 
 
 def _toml(path: str) -> dict:
@@ -76,13 +384,14 @@ def _toml(path: str) -> dict:
             return tomllib.load(fh)
     except FileNotFoundError:
         raise ProblemError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise ProblemError(f"{path}: a folder, not a TOML file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ProblemError(f"{path}: not valid TOML: {exc}") from None
 
 
 def _function(spec: str, base: str, what: str):
-    if not isinstance(spec, str) or ":" not in spec:
-        raise ProblemError(f"[model] {what} must be 'module:function' or 'file.py:function', got {spec!r}")
+    """The function of ``spec`` and the file that defines it (None if unknown)."""
     mod, name = spec.rsplit(":", 1)
     if mod.endswith(".py"):
         path = mod if os.path.isabs(mod) else os.path.join(base, mod)
@@ -104,17 +413,7 @@ def _function(spec: str, base: str, what: str):
     fn = getattr(module, name, None)
     if not callable(fn):
         raise ProblemError(f"[model] {what}: {mod!r} has no function {name!r}")
-    return fn
-
-
-def _pairs(name: str, rows) -> tuple[np.ndarray, np.ndarray]:
-    a = np.asarray(rows, dtype=np.float64)
-    if a.ndim != 2 or a.shape[1] != 2:
-        raise ProblemError(f"[prior] {name} must be a list of [lo, hi] pairs, got {rows!r}")
-    bad = np.nonzero(a[:, 0] > a[:, 1])[0]
-    if bad.size:
-        raise ProblemError(f"[prior] {name}: lo > hi in components {bad.tolist()} ({a[bad].tolist()})")
-    return a[:, 0], a[:, 1]
+    return fn, getattr(module, "__file__", None)
 
 
 def _read_csv(path: str, time_col: str, outputs: list, inputs: list):
@@ -132,9 +431,13 @@ def _read_csv(path: str, time_col: str, outputs: list, inputs: list):
 
     def column(c):
         try:
-            return np.array([float(r[c]) for r in rows])
-        except ValueError as exc:
+            a = np.array([float(r[c]) for r in rows])
+        except (TypeError, ValueError) as exc:
             raise ProblemError(f"[data] {path}: column {c!r} has a non-number: {exc}") from None
+        if not np.all(np.isfinite(a)):
+            k = int(np.argmax(~np.isfinite(a)))
+            raise ProblemError(f"[data] {path}: column {c!r} has {a[k]} on row {k + 2}: give finite numbers")
+        return a
 
     t = column(time_col)
     if not np.all(np.diff(t) > 0):
@@ -148,49 +451,86 @@ def _read_csv(path: str, time_col: str, outputs: list, inputs: list):
     return t, y, u
 
 
+def _sha_file(path: str) -> str:
+    with open(path, "rb") as fh:
+        return hashlib.sha256(fh.read()).hexdigest()
+
+
+def _canonical(v) -> str:
+    return json.dumps(v, sort_keys=True, default=str, separators=(",", ":"))
+
+
+def _apply_overrides(cfg: dict, overrides: dict) -> dict:
+    cfg = {k: (dict(v) if isinstance(v, dict) else v) for k, v in cfg.items()}
+    for key, val in overrides.items():
+        sec, k = _override_key(key)
+        if sec:
+            if not isinstance(cfg.setdefault(sec, {}), dict):
+                raise ProblemError(f"[{sec}] must be a table (a [{sec}] section), got {cfg[sec]!r}")
+            cfg[sec][k] = val
+        else:
+            cfg[k] = val
+    return cfg
+
+
+def _override_key(key: str) -> tuple[str, str]:
+    """``"section.key"`` (or ``"kind"``) of a sweep's grid, checked against :data:`SCHEMA`."""
+    if key in SCHEMA[""]:
+        return "", key
+    sec, dot, k = key.partition(".")
+    sections = [s for s in SCHEMA if s]
+    if not dot or sec not in SCHEMA or not sec:
+        raise ProblemError(
+            f"[grid] {key!r}: not 'section.key'{_suggest(sec, sections)}; sections: {', '.join(sections)}"
+        )
+    if k not in SCHEMA[sec]:
+        raise ProblemError(f"[grid] {key!r}: {_key_error(sec, k, 'parameters').split(': ', 1)[1]}")
+    return sec, k
+
+
 def load_problem(path: str, overrides: dict | None = None) -> dict:
-    """Read and check a problem file; ``overrides`` maps ``"section.key"`` to values
-    (``"errors.scale"`` scales the error bounds). Returns the arguments of the estimator."""
-    cfg = _toml(path)
-    for key, val in (overrides or {}).items():
-        sec, _, k = key.partition(".")
-        cfg.setdefault(sec, {})[k] = val
+    """Read and check a problem file (everything is checked here, before anything is
+    compiled); ``overrides`` maps ``"section.key"`` to values (``"errors.scale"`` scales
+    the error bounds). Returns the arguments of the estimator, with ``fingerprint``: the
+    sha256 of the parsed file and of the bytes of the data and model files it uses."""
+    raw = _toml(path)
+    cfg = check_config(_apply_overrides(raw, overrides or {}))
     base = os.path.dirname(os.path.abspath(path))
-    kind = cfg.get("kind", "parameters")
-    if kind not in ("parameters", "state"):
-        raise ProblemError(f"kind must be 'parameters' or 'state', got {kind!r}")
-    model = cfg.get("model", {})
-    f = _function(model.get("function"), base, "function")
-    g = _function(model["observation"], base, "observation") if "observation" in model else None
-    data = cfg.get("data", {})
-    outputs = list(data.get("outputs", []))
+    kind = cfg[""]["kind"]
+    model, data, err, prior, settings = (cfg[s] for s in ("model", "data", "errors", "prior", "settings"))
+    f, f_file = _function(model["function"], base, "function")
+    g, g_file = _function(model["observation"], base, "observation") if "observation" in model else (None, None)
+    outputs = data["outputs"]
     if not outputs:
         raise ProblemError("[data] outputs: name at least one measured column")
-    file = data.get("file")
-    if not file:
-        raise ProblemError("[data] file: the measurement CSV is missing")
-    t, y, u = _read_csv(
-        file if os.path.isabs(file) else os.path.join(base, file),
-        data.get("time", "t"),
-        outputs,
-        list(data.get("inputs", [])),
-    )
+    file = data["file"] if os.path.isabs(data["file"]) else os.path.join(base, data["file"])
+    inputs = data.get("inputs", [])
+    t, y, u = _read_csv(file, data.get("time", "t"), outputs, inputs)
     t0 = data.get("t0")
+    if t0 is not None and not t0 < t[0]:
+        raise ProblemError(f"[data] t0 = {t0} must be before the first measurement time {t[0]}")
     if u is not None:  # the row of t_j holds on (t_{j-1}, t_j]
         u = u if t0 is not None else u[1:]
-    err = cfg.get("errors", {})
-    scale = float(err.get("scale", 1.0))
-    elo = np.asarray(err.get("lo", []), dtype=np.float64) * scale
-    ehi = np.asarray(err.get("hi", []), dtype=np.float64) * scale
+        if u.shape[0] == 0:
+            raise ProblemError("[data] inputs: without t0 the first row's input is unused: give t0 or more rows")
+    scale = err.get("scale", 1.0)
+    elo, ehi = err["lo"] * scale, err["hi"] * scale
     if elo.shape != (len(outputs),) or ehi.shape != (len(outputs),):
-        raise ProblemError(f"[errors] lo and hi need one value per output ({len(outputs)})")
+        raise ProblemError(f"[errors] lo and hi need one value per output ({len(outputs)}: {outputs})")
     if np.any(elo > ehi):
         raise ProblemError(f"[errors] lo > hi for outputs {np.nonzero(elo > ehi)[0].tolist()}")
-    prior = cfg.get("prior", {})
-    if "x0" not in prior:
-        raise ProblemError("[prior] x0: the initial box is missing")
-    x0 = _pairs("x0", prior["x0"])
-    settings = dict(cfg.get("settings", {}))
+    x0 = prior["x0"]
+    pbox = prior.get("p0" if kind == "parameters" else "p")
+    n_par = 0 if pbox is None else pbox[0].shape[0]
+    names = prior.get("names")
+    if names is not None and len(names) != n_par:
+        raise ProblemError(f"[prior] names: {len(names)} names for {n_par} parameters: give one per parameter")
+    _check_settings(settings, kind)
+    files = {"data.file": _sha_file(file)}
+    for role, fpath in (("model.function", f_file), ("model.observation", g_file)):
+        if fpath and os.path.exists(fpath):
+            files[role] = _sha_file(fpath)
+    fingerprint = hashlib.sha256(_canonical({"problem": raw, "files": files}).encode()).hexdigest()
     out = {
         "kind": kind,
         "f": f,
@@ -202,18 +542,36 @@ def load_problem(path: str, overrides: dict | None = None) -> dict:
         "u": u,
         "t0": t0,
         "settings": settings,
+        "names": names or [f"p{i}" for i in range(n_par)],
+        "outputs": outputs,
         "source": os.path.abspath(path),
+        "fingerprint": fingerprint,
     }
     if kind == "parameters":
-        if "p0" not in prior:
-            raise ProblemError("[prior] p0: the prior parameter box is missing")
-        out["p0"] = _pairs("p0", prior["p0"])
-        if "eps" not in settings:
-            raise ProblemError("[settings] eps is missing")
+        out["p0"] = pbox
     else:
-        p = prior.get("p")
-        out["p"] = None if p is None else _pairs("p", p)
+        out["p"] = pbox
     return out
+
+
+def _check_settings(settings: dict, kind: str) -> None:
+    """The checks of the library that need no compile, run here with the key's name."""
+    from ._src.ode import IntegratorConfig
+    from ._src.sivia import check_devices
+
+    fields = IntegratorConfig.__dataclass_fields__
+    try:
+        IntegratorConfig(**{k: v for k, v in settings.items() if k in fields})
+    except ValueError as exc:
+        raise ProblemError(f"[settings] {str(exc).split(': ', 1)[-1]}") from None
+    if "devices" in settings:
+        try:
+            check_devices(settings["devices"], "ivjax")
+        except ValueError as exc:
+            raise ProblemError(f"[settings] {str(exc).split(': ', 1)[-1]}") from None
+
+
+# --- running a problem ------------------------------------------------------------------
 
 
 def _progress_printer(quiet: bool, label: str):
@@ -232,71 +590,155 @@ def _progress_printer(quiet: bool, label: str):
     return show
 
 
+NULLS_NOTE = (
+    "JSON has no inf or nan: such numbers are written as null and listed in null_values "
+    "('+inf' / '-inf': unbounded, 'nan'); other nulls mean none (no inconsistent time, an empty hull)"
+)
+
+
+def _jsonable(v, path: str, nulls: dict):
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x, f"{path}.{k}" if path else str(k), nulls) for k, x in v.items()}
+    if isinstance(v, np.ndarray):
+        v = v.tolist()
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x, f"{path}[{i}]", nulls) for i, x in enumerate(v)]
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        if math.isfinite(v):
+            return v
+        nulls[path] = "nan" if math.isnan(v) else ("+inf" if v > 0 else "-inf")
+        return None
+    return v
+
+
+def write_summary(path: str, summary: dict) -> dict:
+    """Write ``summary`` as strict JSON (inf / nan as null, listed in ``null_values``)."""
+    nulls: dict = {}
+    clean = _jsonable(summary, "", nulls)
+    clean["nulls"] = NULLS_NOTE
+    clean["null_values"] = nulls
+    with atomic_write(path) as fh:  # a sweep's "case finished" mark
+        json.dump(clean, fh, indent=1, allow_nan=False)
+    return clean
+
+
+def _parameter_status(res) -> tuple[str, str]:
+    """(code, message) of a parameter estimation: the library's ``res.status`` when it has
+    one, else from the paving (every box rejected: proved inconsistent)."""
+    st = getattr(res, "status", None)
+    if st is not None:
+        code = "inconsistent" if st.proved_inconsistent else str(st.code)
+        return code, st.message()
+    pav = res.paving
+    if pav.n_inner == 0 and pav.n_boundary == 0:
+        return "inconsistent", "inconsistent: every box of p0 was rejected (proved: no parameter in p0 fits the data)"
+    if pav.n_inner > 0:
+        return "consistent", f"consistent: {pav.n_inner} boxes of parameters proved to fit every measurement"
+    return "undetermined", "undetermined: no box proved consistent or rejected everywhere (boundary boxes only)"
+
+
+class LimitReached(Exception):
+    """``max_boxes`` was reached (exit code 4)."""
+
+
 def run_problem(
-    problem: dict, out: str, *, quiet: bool = False, label: str = "estimate", checkpoint: str | None = None
+    problem: dict,
+    out: str,
+    *,
+    quiet: bool = False,
+    label: str = "estimate",
+    checkpoint: str | None = None,
+    extra: dict | None = None,
 ) -> dict:
-    """Run a loaded problem, write its results into ``out`` and return the summary."""
+    """Run a loaded problem, write its results into ``out`` (created when the results are
+    there) and return the summary; ``extra`` is added to the summary (a sweep's case)."""
     import ivjax as iv
 
-    os.makedirs(out, exist_ok=True)
     s = dict(problem["settings"])
     x0 = iv.Interval(*problem["x0"])
     e = iv.Interval(*problem["e"])
-    opts = {k: s[k] for k in ("order", "method", "chunk_size", "block") if k in s}
-    tic = time.perf_counter()
-    try:
+    opts = {k: v for k, v in s.items() if SCHEMA["settings"][k].to == "call" and k != "eps"}
+
+    def estimate(ck):
         if problem["kind"] == "parameters":
-            res = iv.estimate_parameters(
+            return iv.estimate_parameters(
                 problem["f"],
                 x0,
                 iv.Interval(*problem["p0"]),
                 problem["t"],
                 problem["y"],
                 e,
-                float(s["eps"]),
+                s["eps"],
                 g=problem["g"],
                 u=problem["u"],
                 t0=problem["t0"],
-                max_boxes=s.get("max_boxes"),
                 on_level=_progress_printer(quiet, label),
-                checkpoint=checkpoint,
-                checkpoint_every=float(s.get("checkpoint_every", 30)),
+                checkpoint=ck,
+                checkpoint_every=s.get("checkpoint_every", 30.0),
                 **opts,
             )
-        else:
-            p = None if problem["p"] is None else iv.Interval(*problem["p"])
-            res = iv.estimate_state(
-                problem["f"],
-                x0,
-                problem["t"],
-                problem["y"],
-                e,
-                p=p,
-                g=problem["g"],
-                u=problem["u"],
-                t0=problem["t0"],
-                causal=bool(s.get("causal", True)),
-                **opts,
+        p = None if problem["p"] is None else iv.Interval(*problem["p"])
+        return iv.estimate_state(
+            problem["f"],
+            x0,
+            problem["t"],
+            problem["y"],
+            e,
+            p=p,
+            g=problem["g"],
+            u=problem["u"],
+            t0=problem["t0"],
+            **opts,
+        )
+
+    try:
+        try:
+            res = estimate(checkpoint)
+        except iv.CheckpointMismatchError:
+            aside = checkpoint + ".other-problem"
+            os.replace(checkpoint, aside)
+            print(
+                f"[{label}] the checkpoint {checkpoint} belonged to another problem: moved to {aside}; "
+                "running this one from scratch",
+                file=sys.stderr,
+                flush=True,
             )
-    except (ValueError, IndexError) as exc:  # argument errors of the estimators, named there
+            res = estimate(checkpoint)
+    except iv.SiviaLimitError as exc:
+        raise LimitReached(f"[settings] max_boxes = {s.get('max_boxes')} reached ({exc}): raise it or eps") from None
+    except (ValueError, IndexError, TypeError) as exc:  # argument errors of the estimators, named there
         raise ProblemError(str(exc)) from None
-    seconds = time.perf_counter() - tic
-    summary: dict[str, Any] = {"problem": problem["source"], "kind": problem["kind"], "seconds": seconds, "settings": s}
+    summary: dict[str, Any] = {"problem": problem["source"], "kind": problem["kind"], **(extra or {})}
+    summary.update(settings=s, fingerprint=problem["fingerprint"])
+    os.makedirs(out, exist_ok=True)
     if problem["kind"] == "parameters":
         pav = res.paving
         pav.save(os.path.join(out, "paving.npz"))
+        code, message = _parameter_status(res)
+        empty = pav.n_inner + pav.n_boundary == 0
         h = pav.hull()
+        meta = {k: pav.meta[k] for k in ("box_steps", "kernel_seconds", "lookahead") if k in pav.meta}
         summary.update(
+            status=code,
+            message=message,
+            seconds=res.seconds,  # the library's total (a resumed run included)
             inner_boxes=pav.n_inner,
             boundary_boxes=pav.n_boundary,
             boxes_evaluated=res.boxes_evaluated,
             inner_volume=pav.inner_volume,
             outer_volume=pav.outer_volume,
-            hull_lo=np.asarray(h.lo).tolist(),
-            hull_hi=np.asarray(h.hi).tolist(),
+            hull_lo=None if empty else np.asarray(h.lo),
+            hull_hi=None if empty else np.asarray(h.hi),
             volume_error=res.volume_error,
+            parameter_names=problem["names"],
+            **meta,
         )
-        _paving_figure(pav, os.path.join(out, "paving.png"))
+        _paving_figure(pav, os.path.join(out, "paving.png"), problem["names"])
     else:
         np.savez_compressed(
             os.path.join(out, "boxes.npz"),
@@ -305,93 +747,203 @@ def run_problem(
             hi=np.asarray(res.boxes.hi),
             status=res.status,
         )
+        code = "inconsistent" if not res.consistent else ("failed" if res.failure_time is not None else "consistent")
+        message = res.message()
         summary.update(
-            status=res.message(),
+            status=code,
+            message=message,
+            seconds=res.seconds,
             inconsistent_time=res.inconsistent_time,
             failure_time=res.failure_time,
             sweeps=res.sweeps,
-            final_lo=np.asarray(res.boxes.lo)[-1].tolist(),
-            final_hi=np.asarray(res.boxes.hi)[-1].tolist(),
+            final_lo=np.asarray(res.boxes.lo)[-1],
+            final_hi=np.asarray(res.boxes.hi)[-1],
         )
-    with atomic_write(os.path.join(out, "summary.json")) as fh:  # a sweep's "case finished" mark
-        json.dump(summary, fh, indent=1)
+        _envelope_figure(res, problem, os.path.join(out, "envelopes.png"))
+    summary["exit_code"] = _EXIT_OF_STATUS.get(code, 0)
+    summary = write_summary(os.path.join(out, "summary.json"), summary)
+    if code in ("inconsistent", "failed"):
+        print(f"[{label}] {message}", file=sys.stderr, flush=True)
     if not quiet:
-        print(f"[{label}] done in {seconds:.1f} s -> {out}", file=sys.stderr, flush=True)
+        print(f"[{label}] {code} ({summary['seconds']:.1f} s) -> {out}", file=sys.stderr, flush=True)
     return summary
 
 
-def _paving_figure(pav, path):
+def _figure_module():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .plot import plot_paving
+    return plt
 
-    fig, ax = plt.subplots(figsize=(5, 5))
-    plot_paving(pav, (0, 1) if pav.dim > 1 else (0, 0), ax, show_rejected=False, edges=None)
+
+def _paving_figure(pav, path, names):
+    """2-D pavings (projected onto the first two parameters) as boxes; one parameter as
+    intervals on one axis (inner and boundary on two rows)."""
+    plt = _figure_module()
+    from .plot import COLORS, plot_paving
+
+    if pav.dim == 1:
+        fig, ax = plt.subplots(figsize=(6, 2.2))
+        for row, kind in enumerate(("boundary", "inner")):
+            lo, hi = getattr(pav, f"{kind}_lo")[:, 0], getattr(pav, f"{kind}_hi")[:, 0]
+            ax.broken_barh(
+                list(zip(lo, hi - lo)), (row - 0.35, 0.7), facecolors=COLORS[kind], edgecolors="k", linewidths=0.3
+            )
+        ax.set_xlim(pav.prior_lo[0], pav.prior_hi[0])
+        ax.set_ylim(-0.6, 1.6)
+        ax.set_yticks([0, 1], ["boundary", "inner"])
+        ax.set_xlabel(names[0])
+        fig.tight_layout()
+    else:
+        fig, ax = plt.subplots(figsize=(5, 5))
+        plot_paving(pav, (0, 1), ax, show_rejected=False, edges=None, labels=names[:2])
+        if pav.dim > 2:
+            ax.set_title(f"projection onto ({names[0]}, {names[1]})", fontsize=9)
+        fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return fig
+
+
+def _envelope_figure(res, problem, path):
+    plt = _figure_module()
+    from .plot import plot_envelopes
+
+    n = np.asarray(res.boxes.lo).shape[-1]
+    full = problem["g"] is None  # the outputs are the states: draw the measurements too
+    names = problem["outputs"] if full else [f"x{i}" for i in range(n)]
+    lo, hi = np.asarray(res.boxes.lo), np.asarray(res.boxes.hi)
+    ok = np.all(np.isfinite(lo) & np.isfinite(hi) & (lo <= hi), 1)  # empty boxes after an inconsistency
+    boxes = SimpleNamespace(lo=np.where(ok[:, None], lo, np.nan), hi=np.where(ok[:, None], hi, np.nan))
+    axs = plot_envelopes(
+        res.t,
+        boxes,
+        names=names,
+        measurements=problem["y"] if full else None,
+        measurement_t=problem["t"] if full else None,
+    )
+    fig = axs[0].figure
+    fig.suptitle(res.message(), fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return fig
+
+
+# --- sweeps -------------------------------------------------------------------------------
+
+SWEEP_KEYS = {
+    "problem": "the base problem file, relative to the sweep file",
+    "grid": "a table 'section.key' = [values]",
+}
+TABLE_KEYS = (
+    "status",
+    "inner_boxes",
+    "boundary_boxes",
+    "inner_volume",
+    "outer_volume",
+    "boxes_evaluated",
+    "box_steps",
+    "seconds",
+    "inconsistent_time",
+    "failure_time",
+)
 
 
 def _cases(grid: dict) -> list[dict]:
+    if not isinstance(grid, dict) or not grid:
+        raise ProblemError("[grid] must be a table of 'section.key' = [values] with at least one key")
     keys = list(grid)
     for k in keys:
-        if not isinstance(grid[k], list) or not grid[k]:
+        _override_key(k)
+        vals = grid[k]
+        if not isinstance(vals, list) or not vals:
             raise ProblemError(f"[grid] {k!r} must be a non-empty list of values")
+        seen = [_canonical(v) for v in vals]
+        if len(set(seen)) != len(seen):
+            raise ProblemError(f"[grid] {k!r} lists a value twice ({vals!r}): give each value once")
     return [dict(zip(keys, vals)) for vals in itertools.product(*(grid[k] for k in keys))]
 
 
+def case_id(fingerprint: str, overrides: dict) -> str:
+    """The name of a sweep case: a hash of its overrides and of its problem's fingerprint."""
+    return hashlib.sha256(_canonical({"fingerprint": fingerprint, "overrides": overrides}).encode()).hexdigest()[:16]
+
+
+def _saved_case(folder: str, fingerprint: str, overrides: dict) -> dict | None:
+    """The summary saved in ``folder`` if it is the result of this very case, else None."""
+    done = os.path.join(folder, "summary.json")
+    if not os.path.exists(done):
+        return None
+    try:
+        with open(done) as fh:
+            summary = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    case = summary.get("case", {})
+    if case.get("fingerprint") != fingerprint or _canonical(case.get("overrides")) != _canonical(overrides):
+        return None
+    return summary
+
+
 def run_sweep(path: str, out: str, *, quiet: bool = False) -> list[dict]:
-    """Run every case of a sweep file (module doc), skipping finished ones; returns the rows
-    of ``table.csv``."""
+    """Run every case of a sweep file (module doc), skipping the cases finished before;
+    returns the rows of ``table.csv`` (each with the case's ``exit_code``)."""
     cfg = _toml(path)
+    for key in cfg:
+        if key not in SWEEP_KEYS:
+            raise ProblemError(
+                f"{path}: unknown key {key!r}{_suggest(key, SWEEP_KEYS)}; valid keys: {', '.join(SWEEP_KEYS)}"
+            )
     base = os.path.dirname(os.path.abspath(path))
     if "problem" not in cfg:
         raise ProblemError(f"{path}: 'problem' (the base problem file) is missing")
-    problem_path = cfg["problem"] if os.path.isabs(cfg["problem"]) else os.path.join(base, cfg["problem"])
+    problem_path = _string("problem", cfg["problem"])
+    problem_path = problem_path if os.path.isabs(problem_path) else os.path.join(base, problem_path)
     cases = _cases(cfg.get("grid", {}))
+    problems = []
+    for case in cases:  # every case is checked before anything runs
+        try:
+            problems.append(load_problem(problem_path, case))
+        except ProblemError as exc:
+            raise ProblemError(f"case {case}: {exc}") from None
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ProblemError(f"--out {out}: a file, not a folder")
     os.makedirs(out, exist_ok=True)
     rows = []
-    for k, case in enumerate(cases):
-        folder = os.path.join(out, f"case_{k:03d}")
-        done = os.path.join(folder, "summary.json")
-        if os.path.exists(done):
+    for k, (case, problem) in enumerate(zip(cases, problems)):
+        fp = problem["fingerprint"]
+        name = f"case-{case_id(fp, case)}"
+        folder = os.path.join(out, name)
+        label = f"case {k + 1}/{len(cases)}"
+        summary = _saved_case(folder, fp, case)
+        row: dict[str, Any] = {"case": k, **case, "folder": name}
+        if summary is not None:
             if not quiet:
-                print(f"[sweep] case {k + 1}/{len(cases)} {case}: done before, skipped", file=sys.stderr, flush=True)
-            with open(done) as fh:
-                summary = json.load(fh)
+                print(f"[sweep] {label} {case}: done before ({name}), skipped", file=sys.stderr, flush=True)
         else:
             if not quiet:
-                print(f"[sweep] case {k + 1}/{len(cases)} {case}", file=sys.stderr, flush=True)
-            problem = load_problem(problem_path, case)
+                print(f"[sweep] {label} {case} -> {name}", file=sys.stderr, flush=True)
+            for stale in ("summary.json", "paving.npz", "boxes.npz", "paving.png", "envelopes.png"):
+                if os.path.exists(os.path.join(folder, stale)):  # not this case's (a collision, or a copy)
+                    os.remove(os.path.join(folder, stale))
             os.makedirs(folder, exist_ok=True)
-            summary = run_problem(
-                problem,
-                folder,
-                quiet=quiet,
-                label=f"case {k + 1}/{len(cases)}",
-                checkpoint=os.path.join(folder, "checkpoint.npz"),
-            )
+            info = {"overrides": case, "fingerprint": fp, "id": name, "problem": problem["source"]}
+            with atomic_write(os.path.join(folder, "case.json")) as fh:
+                json.dump(info, fh, indent=1)
             ck = os.path.join(folder, "checkpoint.npz")
-            if os.path.exists(ck):
-                os.remove(ck)
-        row = {"case": k, **{key: case[key] for key in case}}
-        row.update(
-            {
-                key: summary.get(key)
-                for key in (
-                    "inner_boxes",
-                    "boundary_boxes",
-                    "inner_volume",
-                    "outer_volume",
-                    "boxes_evaluated",
-                    "seconds",
-                    "status",
-                )
-                if key in summary
-            }
-        )
+            try:
+                summary = run_problem(problem, folder, quiet=quiet, label=label, checkpoint=ck, extra={"case": info})
+            except LimitReached as exc:
+                print(f"[sweep] {label}: {exc}", file=sys.stderr, flush=True)
+                summary = {"status": "failed", "exit_code": 4}
+            else:
+                if os.path.exists(ck):
+                    os.remove(ck)
+        row.update({key: summary.get(key) for key in TABLE_KEYS if key in summary})
+        row["exit_code"] = summary.get("exit_code", 0)
         rows.append(row)
         _write_table(os.path.join(out, "table.csv"), rows)
     return rows
@@ -403,6 +955,9 @@ def _write_table(path, rows):
         w = csv.DictWriter(fh, fieldnames=keys)
         w.writeheader()
         w.writerows(rows)
+
+
+# --- the command ----------------------------------------------------------------------------
 
 
 def _cache_arguments(p) -> None:
@@ -426,32 +981,56 @@ def use_compilation_cache(args) -> None:
 
 
 def main(argv=None) -> int:
+    raw = argparse.RawDescriptionHelpFormatter
     ap = argparse.ArgumentParser(prog="ivjax", description="Guaranteed estimation from the command line.")
     sub = ap.add_subparsers(dest="command", required=True)
-    est = sub.add_parser("estimate", help="run one estimation described in a TOML file")
+    est = sub.add_parser(
+        "estimate",
+        help="run one estimation described in a TOML file",
+        description="Run one estimation described in a TOML problem file.",
+        epilog=_epilog(),
+        formatter_class=raw,
+    )
     est.add_argument("problem")
     est.add_argument("--out", default=None, help="output folder (default: next to the problem, <name>_out)")
     est.add_argument("--quiet", action="store_true")
-    sw = sub.add_parser("sweep", help="run a grid of estimations; restart to resume")
+    sweep_epilog = (
+        "sweep file (TOML): "
+        + "; ".join(f"{k}: {v}" for k, v in SWEEP_KEYS.items())
+        + ".\nEach case runs in a folder case-<hash of its overrides and of the problem's files>;"
+        "\ntable.csv has one row per case. Problem files: `ivjax estimate --help`, " + README_SECTION + "."
+    )
+    sw = sub.add_parser(
+        "sweep",
+        help="run a grid of estimations; restart to resume",
+        description="Run a grid of estimations; started again, it skips the finished cases.",
+        epilog=sweep_epilog,
+        formatter_class=raw,
+    )
     sw.add_argument("sweep")
-    sw.add_argument("--out", default=None)
+    sw.add_argument("--out", default=None, help="output folder (default: next to the sweep file, <name>_out)")
     sw.add_argument("--quiet", action="store_true")
     for p in (est, sw):
         _cache_arguments(p)
     args = ap.parse_args(argv)
-    use_compilation_cache(args)
     try:
         if args.command == "estimate":
             out = args.out or os.path.splitext(args.problem)[0] + "_out"
             problem = load_problem(args.problem)
-            run_problem(problem, out, quiet=args.quiet)
-        else:
-            out = args.out or os.path.splitext(args.sweep)[0] + "_out"
-            run_sweep(args.sweep, out, quiet=args.quiet)
+            if os.path.exists(out) and not os.path.isdir(out):
+                raise ProblemError(f"--out {out}: a file, not a folder")
+            use_compilation_cache(args)
+            return run_problem(problem, out, quiet=args.quiet)["exit_code"]
+        out = args.out or os.path.splitext(args.sweep)[0] + "_out"
+        use_compilation_cache(args)
+        rows = run_sweep(args.sweep, out, quiet=args.quiet)
+        return max([r["exit_code"] for r in rows], default=0)
     except ProblemError as exc:
         print(f"ivjax {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    return 0
+    except LimitReached as exc:
+        print(f"ivjax {args.command}: {exc}", file=sys.stderr)
+        return 4
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 """The ``ivjax`` command line: estimate, sweep, resume after a kill, clear errors."""
 
+import csv
 import json
 import os
 import shutil
@@ -104,28 +105,37 @@ def _sweep(args, cache):
     return subprocess.Popen(cmd, env=env)
 
 
+def _case_folders(out):
+    """The case folders of a sweep, in the order of its grid (table.csv's folder column)."""
+    with open(out / "table.csv", newline="") as fh:
+        return [out / row["folder"] for row in csv.DictReader(fh)]
+
+
 def test_a_killed_sweep_resumes_and_ends_as_an_uninterrupted_one(tmp_path):
     sweep = _sweep_files(tmp_path)
     killed, clean, cache = tmp_path / "killed", tmp_path / "clean", tmp_path / "xla"
     proc = _sweep([str(sweep), "--out", str(killed)], cache)
-    checkpoint = killed / "case_001" / "checkpoint.npz"
     deadline = time.time() + 240
-    while not checkpoint.exists() and proc.poll() is None and time.time() < deadline:
+    while not list(killed.glob("case-*/checkpoint.npz")) and proc.poll() is None and time.time() < deadline:
         time.sleep(0.05)
-    assert checkpoint.exists(), "the long case never wrote a checkpoint"
+    assert list(killed.glob("case-*/checkpoint.npz")), "the long case never wrote a checkpoint"
     time.sleep(0.3)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert (killed / "case_000" / "summary.json").exists() and not (killed / "case_001" / "summary.json").exists()
-    first_done = (killed / "case_000" / "summary.json").stat().st_mtime
+    (first,) = _case_folders(killed)  # the table has the finished case only
+    (running,) = [c.parent for c in killed.glob("case-*/checkpoint.npz")]
+    assert (first / "summary.json").exists() and not (running / "summary.json").exists()
+    first_done = (first / "summary.json").stat().st_mtime
     assert _sweep([str(sweep), "--out", str(killed)], cache).wait() == 0  # resume
     assert _sweep([str(sweep), "--out", str(clean)], cache).wait() == 0  # uninterrupted
-    assert (killed / "case_000" / "summary.json").stat().st_mtime == first_done  # not redone
-    for case in ("case_000", "case_001"):
+    assert (first / "summary.json").stat().st_mtime == first_done  # not redone
+    assert [c.name for c in _case_folders(killed)] == [first.name, running.name]
+    assert [c.name for c in _case_folders(clean)] == [first.name, running.name]  # named by the case, not the run
+    for case in (first.name, running.name):
         a, b = iv.Paving.load(str(killed / case / "paving.npz")), iv.Paving.load(str(clean / case / "paving.npz"))
         for k in ("inner_lo", "inner_hi", "boundary_lo", "boundary_hi"):
             np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
-    assert not (killed / "case_001" / "checkpoint.npz").exists()
+    assert not (running / "checkpoint.npz").exists()
     rows_k = (killed / "table.csv").read_text().splitlines()
     rows_c = (clean / "table.csv").read_text().splitlines()
     assert len(rows_k) == len(rows_c) == 3
