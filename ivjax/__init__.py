@@ -43,8 +43,7 @@ from .elementary import (
     tanh,
 )
 from .errors import CheckpointMismatchError, EnclosureError, IvjaxError, LiftError, SiviaLimitError, TaylorError
-from .estimation import INCONSISTENT, StateEstimate, estimate_parameters, estimate_state
-from .estimation import STATUS_MESSAGES as ESTIMATION_STATUS_MESSAGES
+from .estimation import ParameterEstimate, ParameterStatus, StateEstimate, estimate_parameters, estimate_state
 from .interval import (
     Interval,
     as_interval,
@@ -69,10 +68,20 @@ from .interval import (
     width,
 )
 from .lift import centered
-from .ode import ENCLOSURE_FAILED, INVALID_TIME_GRID, OK, IntegratorConfig, ODEResult, integrate, integrate_boxes
-from .ode import STATUS_MESSAGES as ODE_STATUS_MESSAGES
+from .ode import (
+    ENCLOSURE_FAILED,
+    INCONSISTENT,
+    INVALID_TIME_GRID,
+    OK,
+    STATUS_MESSAGES,
+    SUBSTEPS_EXHAUSTED,
+    IntegratorConfig,
+    ODEResult,
+    integrate,
+    integrate_boxes,
+)
 from .paving import Paving
-from .sivia import INNER, REJECTED, UNDETERMINED, SiviaResult, image_sp, sivia_test
+from .sivia import FAILED, INNER, REJECTED, UNDETERMINED, SiviaResult, image_sp, sivia_test
 
 # ``ivjax.interval``, ``ivjax.lift`` and ``ivjax.sivia`` are both public modules (``import
 # ivjax.lift as L; L.register``) and the public functions of DESIGN §8 (``iv.lift(f)``): a
@@ -137,6 +146,7 @@ __all__ = [
     "sivia_test",
     "image_sp",
     "SiviaResult",
+    "FAILED",
     "Paving",
     "INNER",
     "REJECTED",
@@ -149,13 +159,15 @@ __all__ = [
     "OK",
     "ENCLOSURE_FAILED",
     "INVALID_TIME_GRID",
-    "ODE_STATUS_MESSAGES",
+    "STATUS_MESSAGES",
+    "SUBSTEPS_EXHAUSTED",
     # estimation and models
     "estimate_state",
     "estimate_parameters",
     "StateEstimate",
     "INCONSISTENT",
-    "ESTIMATION_STATUS_MESSAGES",
+    "ParameterEstimate",
+    "ParameterStatus",
     # modules: the layers of DESIGN §1 (ivjax.lift, ivjax.sivia and ivjax.interval are also the
     # functions of their names), the primitive table, ready models
     "elementary",

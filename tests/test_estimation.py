@@ -14,9 +14,6 @@ from helpers import mp_solution
 
 import ivjax as iv
 from ivjax._src.estimation import (
-    ENCLOSURE_FAILED,
-    INCONSISTENT,
-    OK,
     FilterSpec,
     _contract_set,
     _Filter,
@@ -26,7 +23,7 @@ from ivjax._src.estimation import (
 )
 from ivjax.models import compartment as cm
 from ivjax.models import flight as fl
-from ivjax.ode import IntegratorConfig
+from ivjax.ode import ENCLOSURE_FAILED, INCONSISTENT, OK, SUBSTEPS_EXHAUSTED, IntegratorConfig
 from ivjax.sivia import INNER, REJECTED
 
 
@@ -185,11 +182,14 @@ def test_enclosure_failure_is_its_own_status():
     )
     assert est.failure_time is not None and 0.8 <= est.failure_time <= 1.0
     assert est.inconsistent_time is None
-    k = int(np.argmax(est.status == ENCLOSURE_FAILED))
-    assert np.all(est.status[:k] == OK) and np.all(est.status[k:] == ENCLOSURE_FAILED)
+    unproved = np.isin(est.status, [ENCLOSURE_FAILED, SUBSTEPS_EXHAUSTED])
+    k = int(np.argmax(unproved))
+    # from a measurement box near x = 100 the solution blows up within the next interval too:
+    # every restart fails, and no time after the first failure is reported as proved
+    assert np.all(est.status[:k] == OK) and np.all(unproved[k:])
     # after the failure the boxes are the measurement boxes: still valid, not stale
     assert np.all(np.asarray(est.boxes.lo)[k:, 0] <= y[k - 1 :, 0] + 0.5)
-    assert "could not be proved" in est.message()
+    assert "max_substeps sub-steps were not enough" in est.message()
 
 
 def g_radius_and_first(x):

@@ -51,19 +51,29 @@ fixed-size chunks, in blocks of ``block`` measurement intervals; between
 blocks the rejected boxes are dropped and the batch is compacted, so they
 stop costing work.
 
-Status per time (:data:`STATUS_MESSAGES`): ``OK``; ``ENCLOSURE_FAILED`` (the
-prediction could not be proved: from there the boxes are the correction of the
-whole line, still valid, e.g. the measurement box when ``g`` is the identity);
-``INCONSISTENT`` (an empty intersection: no trajectory of the model from the
-initial box is consistent with the data up to that time; the boxes are empty
-from there on). Neither raises: read ``status``, ``inconsistent_time`` and
-``failure_time`` of the result.
+Status per time (:data:`ivjax.STATUS_MESSAGES`): ``OK``; ``ENCLOSURE_FAILED`` or
+``SUBSTEPS_EXHAUSTED`` (the prediction could not be proved: the box at that time is the
+correction of the whole line, still valid, e.g. the measurement box when ``g`` is the
+identity, and the filter restarts from it when it is bounded); ``INCONSISTENT`` (an
+empty intersection: no trajectory of the model from the initial box is consistent with
+the data up to that time; the boxes are empty from there on). Neither raises: read
+``status``, ``inconsistent_time`` and ``failure_time`` of the result.
+
+**Could not prove is never proved impossible.** A box (a state box at one time, or a
+parameter box) is declared empty only by an empty intersection of valid enclosures.
+A failed prediction is the whole line (the parameters' own box kept), so its
+correction is never empty unless the data contradict each other; the integrator's
+set is not contracted then, since after a failure it describes the state at the last
+proved sub-step, not at the measurement time (meeting the two was the cause of a false
+``INCONSISTENT`` once).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -72,6 +82,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .cache import compiler_options
+from .fingerprint import Fingerprint
 from .interval import (
     Interval,
     add_bulk,
@@ -89,8 +100,9 @@ from .lift import lift
 from .linalg import inverse_product, matvec_bulk, verified_inverse_parts
 from .loops import batched_scan
 from .ode import (
-    ENCLOSURE_FAILED,
+    INCONSISTENT,
     OK,
+    STATUS_MESSAGES,
     WRAPPINGS,
     IntegratorConfig,
     _initial_state,
@@ -98,27 +110,28 @@ from .ode import (
     _output_interval,
     cached_build,
     check_rhs_shape,
+    failed,
     resolved_for_batch,
     set_inverse_parts,
 )
 from .rounding import sanitize_hi, sanitize_lo, select
-from .sivia import INNER, REJECTED, UNDETERMINED, SiviaResult, check_devices, frontier_sivia
+from .sivia import FAILED, INNER, REJECTED, UNDETERMINED, SiviaResult, check_devices, frontier_sivia
 
 #: Boxes filtered per kernel call by :func:`estimate_parameters` by default (and so per
 #: device by default). :func:`estimate_state` shares that compiled kernel when given
 #: ``chunk_size=CHUNK_SIZE``.
 CHUNK_SIZE = 64
 
-__all__ = ["estimate_state", "estimate_parameters", "StateEstimate", "INCONSISTENT", "STATUS_MESSAGES", "CHUNK_SIZE"]
-
-INCONSISTENT = 3
-STATUS_MESSAGES = {
-    OK: "ok",
-    ENCLOSURE_FAILED: "the prediction could not be proved (no a priori enclosure above min_step); "
-    "the boxes from here on are the correction of the whole line",
-    INCONSISTENT: "the data are inconsistent with the model (empty intersection): no trajectory from "
-    "the initial box explains the measurements up to this time",
-}
+__all__ = [
+    "estimate_state",
+    "estimate_parameters",
+    "StateEstimate",
+    "ParameterEstimate",
+    "ParameterStatus",
+    "INCONSISTENT",
+    "STATUS_MESSAGES",
+    "CHUNK_SIZE",
+]
 
 
 # --- the correction ---------------------------------------------------------------
@@ -217,6 +230,12 @@ def _measurement_inclusion(g: Callable | None, n: int, uncertain_p: bool, point_
     return lift(lambda z: jnp.atleast_1d(g(z)), tight=False)
 
 
+def _parameters_kept(box: Interval, n: int) -> Interval:
+    """The whole line on the ``n`` states, ``box`` on the parameters that follow them."""
+    inf = jnp.full((n,), jnp.inf)
+    return Interval._raw(jnp.concatenate([-inf, box.lo[n:]]), jnp.concatenate([inf, box.hi[n:]]))
+
+
 # --- the batched filter kernel ------------------------------------------------------
 
 
@@ -305,21 +324,37 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
                 )
                 Y = Interval._raw(ylo[j], yhi[j])
                 proved = stat2 == OK
+                # An unproved prediction knows nothing of the states; the parameters (extended
+                # states with p' = 0) keep their box, which holds at every time.
+                pbox = iv_where(proved, pbox, _parameters_kept(state[1], n))
                 not_inner = has_y[j] & ~(proved & jnp.all(subset(output(pbox, gconsts), Y)))
                 cbox = _correct(G, depth, nz, pbox, pr[j], ylo[j], yhi[j], has_y[j], gconsts)
+                # The set is contracted only after a proved prediction: after a failed one, ``st``
+                # describes the state at the last proved sub-step, not at this time, and meeting it
+                # with this time's box could come out empty for a consistent trajectory ("could not
+                # prove" must never become "proved impossible").
                 st_c, gone = _contract_set(config.method, (st[0], cbox), cbox)
                 st_c = jax.tree_util.tree_map(lambda a, b: select(contract, a, b), st_c, (st[0], cbox))
-                gone = select(contract, gone, False) | jnp.any(is_empty(cbox))
-                new_state = jax.tree_util.tree_map(lambda a, b: select(proved, a, b), st_c, st)
+                gone = (proved & select(contract, gone, False)) | jnp.any(is_empty(cbox))
                 cbox = iv_where(proved, st_c[1], cbox)
+                # After a failed prediction the filter restarts from the corrected box when it is
+                # bounded (a valid enclosure of the state at this time); otherwise it stays failed.
+                restart = ~proved & jnp.all(jnp.isfinite(cbox.lo) & jnp.isfinite(cbox.hi)) & ~gone
+                fresh = _initial_state(iv_where(restart, cbox, state[1]), config.method)
+                new_state = jax.tree_util.tree_map(lambda a, b: select(restart, a, b), fresh, st)
+                new_state = jax.tree_util.tree_map(lambda a, b: select(proved, a, b), st_c, new_state)
                 consistent2 = consistent & ~gone
-                code = select(~consistent2, INCONSISTENT, select(proved, OK, ENCLOSURE_FAILED))
+                code = select(~consistent2, INCONSISTENT, stat2)
                 pbox = iv_where(consistent, pbox, empty(pbox.shape))
                 cbox = iv_where(consistent2, cbox, empty(cbox.shape))
-                return (new_state, stat2, ft2, steps2, consistent2), (pbox, cbox, code, not_inner & consistent)
+                carry = (new_state, select(restart, OK, stat2), ft2, steps2, consistent2)
+                unproved = has_y[j] & ~proved & consistent
+                return carry, (pbox, cbox, code, not_inner & consistent, unproved)
 
-            c, (pred, corr, codes, not_inner) = batched_scan(body, c, jnp.arange(s.shape[0] - 1), like=c[0][1].lo)
-            return c, pred, corr, codes, ~c[4], jnp.any(not_inner)
+            c, (pred, corr, codes, not_inner, unproved) = batched_scan(
+                body, c, jnp.arange(s.shape[0] - 1), like=c[0][1].lo
+            )
+            return c, pred, corr, codes, ~c[4], jnp.any(not_inner), jnp.any(unproved)
 
         return jax.vmap(one)(carry, prior)
 
@@ -380,10 +415,9 @@ class _Filter:
             yield a, min(k, a + self.chunk)
 
     def run(self, zlo, zhi, prior_lo=None, prior_hi=None, *, backward=False, contract=True, keep_boxes=False):
-        """Filter ``k`` boxes ``(k, nz)`` over the grid (reversed if ``backward``). Returns
-        ``(rejected, not_inner, out)``; ``out`` (if ``keep_boxes``) holds predicted and
-        corrected boxes ``(k, T, nz)`` and codes ``(k, T)`` in the grid's order. Without
-        ``keep_boxes`` the boxes rejected by a block are dropped from the next ones."""
+        """Filter ``k`` boxes ``(k, nz)`` over the grid (reversed if ``backward``). Returns a
+        :class:`FilterOutcome`. Without ``keep_boxes`` the boxes rejected by a block are
+        dropped from the next ones."""
         tic = time.perf_counter()
         k, nz = zlo.shape
         data = self.data[backward]
@@ -391,18 +425,21 @@ class _Filter:
         plo, phi = self._priors(k, nz, prior_lo, prior_hi, backward)
         record = _BoxRecord(k, self.T + self.pad, nz) if keep_boxes else None
         carry, rejected, not_inner = self._start_all(zlo, zhi, plo, phi, data, record)
+        unproved = np.zeros(k, bool)
         alive = np.arange(k) if keep_boxes else np.nonzero(~rejected)[0]
         carry = carry if keep_boxes else _take(carry, alive)
         for j in range(self.blocks):
             if alive.size == 0:
                 break
-            carry, rej, noti = self._block_all(j, alive, carry, plo, phi, data, sgn, contract, record)
+            carry, rej, noti, unp = self._block_all(j, alive, carry, plo, phi, data, sgn, contract, record)
             rejected[alive] |= rej
             not_inner[alive] |= noti
+            unproved[alive] |= unp
             if not keep_boxes:  # compact: rejected boxes stop costing work
                 alive, carry = alive[~rej], _take(carry, ~rej)
         self.seconds += time.perf_counter() - tic
-        return rejected, not_inner, (record.result(self.T, backward) if keep_boxes else None)
+        out = record.result(self.T, backward) if keep_boxes else None
+        return FilterOutcome(rejected, not_inner, unproved & ~rejected, out)
 
     def _priors(self, k, nz, prior_lo, prior_hi, backward):
         """Prior boxes ``(k, T + pad, nz)`` in the pass's time order (unbounded if none)."""
@@ -460,11 +497,26 @@ class _Filter:
             self.box_steps += (b - a) * min(L, self.T - 1 - j * L)
             if record is not None:
                 record.put(idx, ts, (o[1].lo, o[1].hi), (o[2].lo, o[2].hi), o[3])
-        return (
-            _concat([o[0] for o in outs]),
-            np.concatenate([o[4] for o in outs]),
-            np.concatenate([o[5] for o in outs]),
-        )
+        return (_concat([o[0] for o in outs]),) + tuple(np.concatenate([o[i] for o in outs]) for i in (4, 5, 6))
+
+
+@dataclass
+class FilterOutcome:
+    """What :meth:`_Filter.run` found for ``k`` boxes.
+
+    Attributes:
+        rejected: ``(k,)`` an empty intersection of valid enclosures: proved inconsistent.
+        not_inner: ``(k,)`` some measured output not proved inside its ``Y_j``.
+        unproved: ``(k,)`` not rejected, and some prediction at a measured time could not be
+            proved (integration failed): undetermined for want of an enclosure.
+        boxes: with ``keep_boxes``, predicted and corrected boxes ``(k, T, nz)`` (lo and hi
+            each) and codes ``(k, T)`` in the grid's order; else ``None``.
+    """
+
+    rejected: np.ndarray
+    not_inner: np.ndarray
+    unproved: np.ndarray
+    boxes: tuple | None = None
 
 
 class _BoxRecord:
@@ -522,12 +574,23 @@ class StateEstimate:
         causal: the causal (first forward pass) boxes, ``(T, n)``.
         parameters: for an uncertain ``p``, its contracted boxes per time ``(T, m)``
             (the joint state–parameter estimate); else ``None``.
-        status: ``(T,)`` codes of :data:`STATUS_MESSAGES`.
+        status: ``(T,)`` codes of :data:`ivjax.STATUS_MESSAGES`, per time, of the causal
+            (first) pass: ``OK``; ``ENCLOSURE_FAILED`` or ``SUBSTEPS_EXHAUSTED`` where the
+            prediction to that time could not be proved (the box there is the correction of
+            the whole line, e.g. the measurement box for ``g = None``, still valid; the
+            filter restarts from it when it is bounded, so later times can be ``OK`` again);
+            ``INCONSISTENT`` from the first empty intersection of valid enclosures (found by
+            any pass) on. Only ``INCONSISTENT`` says anything about the data.
         sweeps: number of passes run (1 for the causal estimator).
         shrink: largest relative width reduction of any box made by each pass after
             the first.
         inconsistent_time: first time with an empty intersection, or ``None``.
-        failure_time: time at which an enclosure could not be proved, or ``None``.
+        failure_time: first time whose prediction could not be proved in the causal pass,
+            or ``None``.
+        pass_failures: for the non-causal estimator, the later passes that could not
+            prove some prediction: ``{"pass": k, "direction": "backward" | "forward",
+            "time": first time (in the pass's direction) where it failed}``. Their boxes
+            there are the earlier passes' boxes met with the data: valid, only not tightened.
         seconds: wall time; ``first_pass_seconds``: of which the first pass (with the
             compilation, on the first call for a model).
     """
@@ -542,6 +605,7 @@ class StateEstimate:
     shrink: list = field(default_factory=list)
     inconsistent_time: float | None = None
     failure_time: float | None = None
+    pass_failures: list = field(default_factory=list)
     seconds: float = 0.0
     first_pass_seconds: float = 0.0
 
@@ -550,15 +614,21 @@ class StateEstimate:
         return self.inconsistent_time is None
 
     def message(self) -> str:
-        """One line per kind of status met."""
-        return (
-            "; ".join(
-                f"{STATUS_MESSAGES[int(c)]} (from t = {self.t[int(np.argmax(self.status == c))]:.6g})"
-                for c in np.unique(self.status)
-                if c != OK
+        """One clause per kind of status met (and per later pass that failed)."""
+        parts = []
+        for c in np.unique(self.status):
+            if c == OK:
+                continue
+            at = np.nonzero(self.status == c)[0]
+            first = f"t = {self.t[at[0]]:.6g}"
+            when = f"from {first}" if c == INCONSISTENT else f"at {at.size} time(s), first {first}"
+            parts.append(f"{STATUS_MESSAGES[int(c)]} ({when})")
+        for pf in self.pass_failures:
+            parts.append(
+                f"pass {pf['pass']} ({pf['direction']}) could not prove a prediction at t = {pf['time']:.6g}: "
+                "its boxes there are the earlier passes' boxes met with the data"
             )
-            or "ok"
-        )
+        return "; ".join(parts) or "ok"
 
     def __repr__(self):
         w = np.asarray(self.boxes.hi - self.boxes.lo)
@@ -571,17 +641,45 @@ class StateEstimate:
 # --- argument checks ------------------------------------------------------------------
 
 
-def _box_arg(name: str, x, shape_hint: str, finite: bool = True) -> Interval:
-    """An ``Interval``, a ``(lo, hi)`` pair of arrays, or a point array, checked."""
+def _short_float(a) -> bool:
+    a = np.asarray(a)
+    return np.issubdtype(a.dtype, np.floating) and a.dtype.itemsize < 8
+
+
+def _widened_to_double(lo, hi):
+    """Bounds given in float32 / float16 stand for decimals the user wrote
+    (``np.float32(0.9)`` is 0.89999998): each bound moves out by one ulp of its own
+    format, which encloses every decimal that rounds to it, then is read exactly in
+    float64."""
+    lo, hi = np.asarray(lo), np.asarray(hi)
+    if _short_float(lo):
+        lo = np.nextafter(lo, np.array(-np.inf, lo.dtype))
+    if _short_float(hi):
+        hi = np.nextafter(hi, np.array(np.inf, hi.dtype))
+    return lo.astype(np.float64), hi.astype(np.float64)
+
+
+def _box_arg(name: str, x, shape_hint: str, finite: bool = True, point: bool = True) -> Interval:
+    """An ``Interval``, a ``(lo, hi)`` pair of arrays, or (if ``point``) a point array,
+    checked. Bounds in a shorter float format are widened outward (:func:`_widened_to_double`)."""
     if isinstance(x, Interval):
         lo, hi = np.asarray(x.lo), np.asarray(x.hi)
     elif isinstance(x, tuple) and len(x) == 2:
-        lo, hi = np.asarray(x[0], dtype=np.float64), np.asarray(x[1], dtype=np.float64)
+        try:
+            lo, hi = _widened_to_double(np.asarray(x[0]), np.asarray(x[1]))
+        except Exception as exc:  # noqa: BLE001 - re-raised with the argument's name
+            raise TypeError(f"{name}: the (lo, hi) pair must hold numbers or arrays of numbers") from exc
         if lo.shape != hi.shape:
             raise ValueError(f"{name}: lo and hi have different shapes {lo.shape} and {hi.shape}")
+    elif not point:
+        raise TypeError(
+            f"{name} must be an ivjax.Interval {shape_hint} or a (lo, hi) pair, not a plain array: a plain "
+            f"array would be a box of zero width, which is almost never meant; for errors of at most ±b write "
+            f"{name}=(-b, b) or ivjax.Interval(-b, b)"
+        )
     else:
         try:
-            lo = hi = np.asarray(x, dtype=np.float64)
+            lo, hi = _widened_to_double(np.asarray(x), np.asarray(x))
         except Exception as exc:  # noqa: BLE001 - re-raised with the argument's name
             raise TypeError(f"{name} must be an ivjax.Interval {shape_hint} or a (lo, hi) pair") from exc
     check_box_bounds(name, lo, hi, bounded=finite)
@@ -636,26 +734,30 @@ def _time_grid(t, t0, who):
 
 def _measurement_boxes(y, e, t, has_t0, n, full_state, who):
     """``(ylo, yhi, has_y)``: the outward-rounded boxes ``y - E`` per time."""
-    y = np.asarray(y, dtype=np.float64)
-    if y.ndim == 1:
-        y = y[:, None]
+    y = np.asarray(y)
+    if not (np.issubdtype(y.dtype, np.floating) or np.issubdtype(y.dtype, np.integer)):
+        raise TypeError(f"{who}: y must be an array of real numbers, got dtype {y.dtype}")
+    y_lo, y_hi = _widened_to_double(y, y)  # float32 data: the decimals they stand for
+    if y_lo.ndim == 1:
+        y_lo, y_hi = y_lo[:, None], y_hi[:, None]
+    y = y_lo
     if y.ndim != 2 or y.shape[0] != t.size:
         raise ValueError(f"{who}: y must have shape (N, m) with N = len(t) = {t.size}; got {y.shape}")
-    if not np.all(np.isfinite(y)):
-        bad = np.argwhere(~np.isfinite(y))[:5].tolist()
+    if not np.all(np.isfinite(y) & np.isfinite(y_hi)):
+        bad = np.argwhere(~(np.isfinite(y) & np.isfinite(y_hi)))[:5].tolist()
         raise ValueError(f"{who}: y has NaN or infinite entries at (time, output) {bad}")
     m = y.shape[1]
     if full_state and m != n:
         raise ValueError(f"{who}: without g the measurements are the full state: y needs {n} columns, got {m}")
-    e = _box_arg("e", e, f"of shape ({m},) or ({t.size}, {m})")
+    e = _box_arg("e", e, f"of shape ({m},) or ({t.size}, {m})", point=False)
     if e.shape not in ((m,), (t.size, m)):
         raise ValueError(f"{who}: e must have shape ({m},) or ({t.size}, {m}) to match y; got {e.shape}")
     elo = np.broadcast_to(np.asarray(e.lo), y.shape)
     ehi = np.broadcast_to(np.asarray(e.hi), y.shape)
     # y = g(x) + e with e in E  =>  g(x) in y - E: one correctly rounded subtraction, widened
     # by one ulp, then subnormals rounded outward (XLA would read them as zero)
-    ylo = sanitize_lo(np.nextafter(y - ehi, -np.inf))
-    yhi = sanitize_hi(np.nextafter(y - elo, np.inf))
+    ylo = sanitize_lo(np.nextafter(y_lo - ehi, -np.inf))
+    yhi = sanitize_hi(np.nextafter(y_hi - elo, np.inf))
     has_y = np.ones(t.size, bool)
     if has_t0:
         ylo = np.concatenate([np.full((1, m), -np.inf), ylo])
@@ -673,15 +775,30 @@ def _parameters(p, who):
         return p, "interval"
     if p is None:
         return None, "none"
+    _warn_short_point("p", p, who)
     p = np.atleast_1d(np.asarray(p, dtype=np.float64))
     if not np.all(np.isfinite(p)):
         raise ValueError(f"{who}: p has NaN or infinite entries")
     return p, "point"
 
 
+def _warn_short_point(name, x, who):
+    """A point argument in float32 is used at its float32 values (a point has no width
+    to widen into): say so, since ``np.float32(0.9)`` is not 0.9."""
+    if _short_float(x):
+        hint = ", or an ivjax.Interval to cover the decimals' rounding" if name == "p" else ""
+        warnings.warn(
+            f"{who}: {name} is {np.asarray(x).dtype}: it is used at its {np.asarray(x).dtype} values exactly "
+            f"(np.float32(0.9) is 0.8999999761...), not at the decimals they were rounded from; pass float64 "
+            f"values{hint}",
+            stacklevel=4,
+        )
+
+
 def _inputs(u, n_intervals, who):
     if u is None:
         return None
+    _warn_short_point("u", u, who)
     u = np.asarray(u, dtype=np.float64)
     if u.ndim == 1:
         u = u[:, None]
@@ -712,7 +829,17 @@ def _check_model_shapes(f, g, n, p, p_kind, u, m, who):
     check_rhs_shape(f, n, p_shape, None if u is None else u.shape[1:], who)
     if g is not None:
         gargs = [jax.ShapeDtypeStruct(p_shape, jnp.float64)] if p_shape is not None else []
-        out = jax.eval_shape(lambda *a: jnp.atleast_1d(g(*a)), jax.ShapeDtypeStruct((n,), jnp.float64), *gargs)
+        try:
+            out = jax.eval_shape(lambda *a: jnp.atleast_1d(g(*a)), jax.ShapeDtypeStruct((n,), jnp.float64), *gargs)
+        except Exception as exc:  # noqa: BLE001 - re-raised with what was tried
+            call = "g(x, p)" if p_shape is not None else "g(x)"
+            raise ValueError(
+                f"{who}: calling {call} with x of shape ({n},)"
+                f"{f' and p of shape {p_shape}' if p_shape is not None else ''} failed: {exc} (with parameters, "
+                "g takes them too: g(x, p))"
+            ) from exc
+        if not jnp.issubdtype(out.dtype, jnp.floating):
+            raise ValueError(f"{who}: g must return real floating-point values; got dtype {out.dtype}")
         if out.shape != (m,):
             raise ValueError(f"{who}: g must return shape ({m},) like a row of y; got {out.shape}")
 
@@ -721,7 +848,8 @@ def _check_model_shapes(f, g, n, p, p_kind, u, m, who):
 
 
 def _rel_shrink(old_lo, old_hi, new_lo, new_hi) -> float:
-    wo, wn = old_hi - old_lo, new_hi - new_lo
+    with np.errstate(invalid="ignore"):  # empty boxes (after INCONSISTENT): inf - inf
+        wo, wn = old_hi - old_lo, new_hi - new_lo
     ok = np.isfinite(wo) & np.isfinite(wn) & (wo > 0)
     return float(np.max(np.where(ok, (wo - wn) / np.where(ok, wo, 1.0), 0.0), initial=0.0))
 
@@ -829,32 +957,39 @@ def estimate_state(
     consts = (np.asarray(p),) if p_kind == "point" else ()
     flt = _build_filter(who, f, g, config, prob, consts, contractor_depth, devices, chunk_size, block)
     tic = time.perf_counter()
-    _, _, (plo, phi, clo, chi, codes) = flt.run(zlo[None], zhi[None], contract=contract_set, keep_boxes=True)
+    plo, phi, clo, chi, codes = flt.run(zlo[None], zhi[None], contract=contract_set, keep_boxes=True).boxes
     first_pass = time.perf_counter() - tic
     causal_lo, causal_hi = clo, chi
-    sweeps, shrink = 1, []
+    sweeps, shrink, pass_failures = 1, [], []
+    codes = codes[0]
     if not causal:
         backward = True
-        while sweeps < max_sweeps and np.all(codes == OK):
+        while sweeps < max_sweeps and not np.any(codes == INCONSISTENT):
             start = -1 if backward else 0
-            _, _, out = flt.run(
+            out = flt.run(
                 clo[:, start], chi[:, start], clo, chi, backward=backward, contract=contract_set, keep_boxes=True
-            )
+            ).boxes
             sweeps += 1
             shrink.append(_rel_shrink(clo, chi, out[2], out[3]))
             if not backward:
                 plo, phi = out[0], out[1]
-            clo, chi, cd = out[2], out[3], out[4]
-            if np.any(cd != OK):  # found by this pass: report its statuses and stop
-                codes = cd
-                break
+            # every pass keeps what is valid: where it could not prove a prediction its boxes
+            # are the earlier passes' boxes met with the data; only an empty intersection of
+            # valid enclosures (INCONSISTENT) changes the status
+            clo, chi, cd = out[2], out[3], out[4][0]
+            unproved = np.nonzero(failed(cd))[0]
+            if unproved.size:
+                at = unproved[-1] if backward else unproved[0]
+                pass_failures.append(
+                    {"pass": sweeps, "direction": "backward" if backward else "forward", "time": float(grid[at])}
+                )
+            codes = np.where(cd == INCONSISTENT, INCONSISTENT, codes).astype(codes.dtype)
             backward = not backward
             if shrink[-1] <= tol:
                 break
     seconds = time.perf_counter() - tic
-    codes = codes[0]
     inconsistent = np.nonzero(codes == INCONSISTENT)[0]
-    failed = np.nonzero(codes == ENCLOSURE_FAILED)[0]
+    unproved = np.nonzero(failed(codes))[0]
 
     def box(lo, hi, sl):
         return Interval._raw(jnp.asarray(lo[0][:, sl]), jnp.asarray(hi[0][:, sl]))
@@ -870,13 +1005,101 @@ def estimate_state(
         sweeps=sweeps,
         shrink=shrink,
         inconsistent_time=float(grid[inconsistent[0]]) if inconsistent.size else None,
-        failure_time=float(grid[failed[0]]) if failed.size else None,
+        failure_time=float(grid[unproved[0]]) if unproved.size else None,
+        pass_failures=pass_failures,
         seconds=seconds,
         first_pass_seconds=first_pass,
     )
 
 
 # --- parameter estimation ----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ParameterStatus:
+    """What a parameter estimate proved, in one word and counts.
+
+    Attributes:
+        code: ``"consistent"``: some box is inner, so some parameters (the inner boxes)
+            are proved to explain every measurement; ``"inconsistent"``: every box of the
+            prior was rejected by an empty intersection of valid enclosures, so no
+            parameter in ``p0`` explains the data (from ``x0``): the data, the model, the
+            error bounds or the prior is wrong; ``"undetermined"``: no box proved
+            consistent and some not rejected (the boundary): a finer ``eps`` may decide,
+            or, for the boxes counted in ``failed_boundary``, an integration that succeeds
+            (``max_substeps``, ``min_step``, ``order``, more measurement times).
+        inner, boundary: the paving's box counts.
+        rejected: boxes rejected (each level's count added up).
+        failed_boundary: boundary boxes undetermined because a prediction of their filter
+            could not be proved (integration failed), not because of their width.
+    """
+
+    code: str
+    inner: int
+    boundary: int
+    rejected: int
+    failed_boundary: int = 0
+
+    @property
+    def proved_inconsistent(self) -> bool:
+        return self.code == "inconsistent"
+
+    def message(self) -> str:
+        counts = f"{self.inner} inner, {self.boundary} boundary, {self.rejected} rejected boxes"
+        if self.code == "inconsistent":
+            text = (
+                "the data are proved inconsistent with the model, x0 and the prior p0: every parameter box was "
+                "rejected by an empty intersection (check the data, the error bounds, x0 and p0)"
+            )
+        elif self.code == "consistent":
+            text = "consistent: the inner boxes are proved to explain every measurement"
+        else:
+            text = "undetermined: no box is proved consistent and not all are rejected (try a smaller eps)"
+        if self.failed_boundary:
+            text += (
+                f"; {self.failed_boundary} boundary box(es) are undetermined because their integration failed "
+                "(raise max_substeps, lower min_step, or give more measurement times)"
+            )
+        return f"{text} ({counts})"
+
+
+@dataclass(repr=False)
+class ParameterEstimate(SiviaResult):
+    """Result of :func:`estimate_parameters`: a :class:`ivjax.SiviaResult` (the paving over
+    the parameters, its levels and counters) and its :class:`ParameterStatus`."""
+
+    status: ParameterStatus | None = None
+
+    def __repr__(self):
+        return f"{super().__repr__()[:-1]}, status: {self.status.code if self.status else None})"
+
+
+def _parameter_status(res: SiviaResult) -> ParameterStatus:
+    pav = res.paving
+    rejected = sum(int(level.get("rejected", 0)) for level in res.levels)
+    failed_boundary = int(pav.meta.get("failed_boundary", 0))
+    if pav.n_inner:
+        code = "consistent"
+    elif pav.n_boundary:
+        code = "undetermined"
+    else:
+        code = "inconsistent"
+    return ParameterStatus(code, int(pav.n_inner), int(pav.n_boundary), rejected, failed_boundary)
+
+
+def _problem_fingerprint(f, g, config, prob: _Problem, p0: Interval, eps, **settings) -> str:
+    """The fingerprint (:mod:`ivjax._src.fingerprint`) of a parameter estimation: the model's
+    and the observation's programs, the data, error boxes, ``x0``, the prior, ``eps``, the
+    integrator configuration and the estimator's settings."""
+    n, m = prob.n, p0.shape[0]
+    x = jax.ShapeDtypeStruct((n,), jnp.float64)
+    p = jax.ShapeDtypeStruct((m,), jnp.float64)
+    u = () if prob.u is None else (jax.ShapeDtypeStruct(prob.u.shape[1:], jnp.float64),)
+    fp = Fingerprint().add_program("f", f, x, p, *u).add_program("g", g, x, p)
+    fp.add("config", config).add("eps", float(eps)).add("settings", settings)
+    fp.add("x0", (prob.x0.lo, prob.x0.hi)).add("p0", (p0.lo, p0.hi))
+    fp.add("data", (prob.grid, prob.ylo, prob.yhi, prob.has_y, prob.u))
+    return fp.hexdigest()
 
 
 class _ParameterTest:
@@ -892,8 +1115,9 @@ class _ParameterTest:
             k = lo.shape[0]
             lo = np.concatenate([np.repeat(self.x0lo[None], k, 0), lo], 1)
             hi = np.concatenate([np.repeat(self.x0hi[None], k, 0), hi], 1)
-        rejected, not_inner, _ = self.flt.run(lo, hi)
-        return np.where(rejected, REJECTED, np.where(not_inner, UNDETERMINED, INNER)).astype(np.int8)
+        out = self.flt.run(lo, hi)
+        undetermined = np.where(out.unproved, FAILED, UNDETERMINED)
+        return np.where(out.rejected, REJECTED, np.where(out.not_inner, undetermined, INNER)).astype(np.int8)
 
 
 def estimate_parameters(
@@ -913,6 +1137,7 @@ def estimate_parameters(
     chunk_size: int = CHUNK_SIZE,
     block: int = 10,
     max_boxes: int | None = None,
+    max_memory: int | None = None,
     progress: bool = False,
     keep_rejected: bool = False,
     on_level: Callable | None = None,
@@ -923,7 +1148,7 @@ def estimate_parameters(
     order: int = 8,
     method: str = "doubleton",
     **integrator_options,
-) -> SiviaResult:
+) -> ParameterEstimate:
     r"""Guaranteed parameter estimation by SIVIA over ``p0`` (module doc, Alg. IV.3 corrected).
 
     Args:
@@ -935,7 +1160,8 @@ def estimate_parameters(
         eps: boxes narrower than this (widest side) are not bisected.
         bisect_x0: bisect the initial state too: the search runs over ``(x0, p)`` and the
             result's paving is its projection onto ``p`` (boxes may overlap; the joint
-            paving is ``result.paving.meta["joint"]``).
+            paving is ``result.paving.meta["joint"]``). This changes what an inner box
+            means (see Returns).
         contractor_depth: as in :func:`estimate_state` (general ``g`` only).
         chunk_size: boxes per kernel call (one compiled shape); block: measurement
             intervals integrated between two compactions of the batch.
@@ -944,18 +1170,31 @@ def estimate_parameters(
             (their codes are reused by the levels that reach them): the same paving in
             fewer calls while the frontier is smaller than a chunk
             (:func:`ivjax.sivia.frontier_sivia`).
-        max_boxes, progress, keep_rejected: as in :func:`ivjax.sivia_test`.
+        max_boxes, max_memory, progress, keep_rejected: as in :func:`ivjax.sivia_test`
+            (a :class:`ivjax.SiviaLimitError` carries the paving found so far).
         on_level, checkpoint, checkpoint_every: a callback per level and a resumable
-            checkpoint file (:func:`ivjax.sivia.frontier_sivia`).
+            checkpoint file (:func:`ivjax.sivia.frontier_sivia`). The checkpoint holds
+            the fingerprint of the problem (the traced programs of ``f`` and ``g`` with
+            the constants they capture, the data, ``e``, ``x0``, ``p0``, ``eps``, ``u``,
+            ``t0``, the integrator configuration, ``bisect_x0``, ``contractor_depth``): a
+            checkpoint of another problem raises :class:`ivjax.CheckpointMismatchError`
+            instead of resuming.
         order, method, **integrator_options: :class:`ivjax.IntegratorConfig`.
 
     Returns:
-        :class:`ivjax.SiviaResult`: inner boxes are proved consistent (every parameter
-        in them explains every measurement from every start in ``x0``); rejected ones
-        are proved inconsistent; the rest is the boundary. ``paving.meta`` holds
-        ``box_steps`` (boxes times intervals the kernel integrated, boxes classified
-        ahead included), ``kernel_seconds`` and, with ``lookahead``, ``lookahead``
-        (``classified_ahead``, and how many of those the search ``reused``).
+        :class:`ParameterEstimate` (a :class:`ivjax.SiviaResult` with a
+        :class:`ParameterStatus` in ``status``). Rejected boxes are proved inconsistent:
+        no parameter in them explains the data from any start in ``x0``. Inner boxes are
+        proved consistent: with ``bisect_x0=False``, every parameter in them explains every
+        measurement *from every start in* ``x0``; with ``bisect_x0=True`` (the projection
+        of inner ``(x0, p)`` boxes), every parameter in them explains every measurement
+        *from some start in* ``x0`` (the feasible parameter set of the report), which is
+        weaker. The rest is the boundary. A box whose integration failed is never
+        rejected for it: it is boundary (counted in ``status.failed_boundary``) or
+        bisected. ``paving.meta`` holds ``box_steps`` (boxes times intervals the kernel
+        integrated, boxes classified ahead included), ``kernel_seconds`` and, with
+        ``lookahead``, ``lookahead`` (``classified_ahead``, and how many of those the
+        search ``reused``): all totals over the runs of a resumed checkpoint.
 
     Each box is predicted *and corrected* at every measurement time (the filter of
     :func:`estimate_state`): a correction never changes a box that passes the inner
@@ -971,6 +1210,11 @@ def estimate_parameters(
     prob = _problem(g, x0, t, y, e, p0, u, t0, who)
     x0, n = prob.x0, prob.n
     _check_model_shapes(f, g, n, p0, "interval", prob.u, prob.m, who)
+    fingerprint = None
+    if checkpoint is not None:
+        fingerprint = _problem_fingerprint(
+            f, g, config, prob, p0, eps, bisect_x0=bisect_x0, contractor_depth=int(contractor_depth)
+        )
     flt = _build_filter(who, f, g, config, prob, (), contractor_depth, devices, chunk_size, block)
     test = _ParameterTest(flt, x0, n, bisect_x0)
     search = p0 if not bisect_x0 else Interval._raw(jnp.concatenate([x0.lo, p0.lo]), jnp.concatenate([x0.hi, p0.hi]))
@@ -979,6 +1223,7 @@ def estimate_parameters(
         search,
         eps,
         max_boxes=max_boxes,
+        max_memory=max_memory,
         progress=progress,
         keep_rejected=keep_rejected,
         label="estimate_parameters",
@@ -986,10 +1231,17 @@ def estimate_parameters(
         checkpoint=checkpoint,
         checkpoint_every=checkpoint_every,
         lookahead=flt.chunk if lookahead else None,
+        fingerprint=fingerprint,
+        totals=lambda: {"box_steps": flt.box_steps, "kernel_seconds": flt.seconds},
     )
-    res.paving.meta.update(box_steps=flt.box_steps, kernel_seconds=flt.seconds)
+    before = res.paving.meta.get("resumed_totals") or {}
+    res.paving.meta.update(
+        box_steps=flt.box_steps + int(before.get("box_steps", 0)),
+        kernel_seconds=flt.seconds + float(before.get("kernel_seconds", 0.0)),
+    )
+    paving = res.paving
     if bisect_x0:
-        joint = res.paving
-        res.paving = joint.project(range(n, n + p0.shape[0]))
-        res.paving.meta["joint"] = joint
-    return res
+        paving = res.paving.project(range(n, n + p0.shape[0]))  # keeps the joint paving's meta
+        paving.meta["joint"] = res.paving
+    out = ParameterEstimate(paving, res.levels, res.boxes_evaluated, res.seconds, res.volume_error)
+    return dataclasses.replace(out, status=_parameter_status(out))
