@@ -85,16 +85,32 @@ __all__ = [
     "OK",
     "ENCLOSURE_FAILED",
     "INVALID_TIME_GRID",
+    "INCONSISTENT",
+    "SUBSTEPS_EXHAUSTED",
     "STATUS_MESSAGES",
     "METHODS",
 ]
 
-OK, ENCLOSURE_FAILED, INVALID_TIME_GRID = 0, 1, 2
+# The one status vocabulary of the integrators and the estimators (``ivjax.STATUS_MESSAGES``).
+# INCONSISTENT is the estimators' (an empty intersection of valid enclosures); it is
+# defined here so that every code has one home and one message.
+OK, ENCLOSURE_FAILED, INVALID_TIME_GRID, INCONSISTENT, SUBSTEPS_EXHAUSTED = 0, 1, 2, 3, 4
 STATUS_MESSAGES = {
     OK: "ok",
-    ENCLOSURE_FAILED: "no a priori enclosure above min_step (or max_substeps reached)",
+    ENCLOSURE_FAILED: "no a priori enclosure could be proved above min_step (the step was halved below it)",
     INVALID_TIME_GRID: "the time grid is not finite and strictly monotone",
+    INCONSISTENT: "the data are inconsistent with the model (empty intersection of valid enclosures): no "
+    "trajectory from the initial box explains the measurements up to this time",
+    SUBSTEPS_EXHAUSTED: "max_substeps sub-steps were not enough to cross the output interval (raise max_substeps, "
+    "or give more output times)",
 }
+
+
+def failed(status):
+    """Whether an integrator status says the enclosure could not be proved (either cause)."""
+    return (status == ENCLOSURE_FAILED) | (status == SUBSTEPS_EXHAUSTED)
+
+
 METHODS = ("doubleton", "hybrid", "qr", "parallelepiped", "mean_value", "box")
 
 
@@ -409,7 +425,9 @@ class ODEResult:
             the whole line ``[-inf, inf]`` from the first output a failed box did not reach.
         tube: a priori enclosures over each output interval, ``Interval (T-1, n)``
             (the whole line where not proved).
-        status: ``OK`` (0), ``ENCLOSURE_FAILED`` (1) or ``INVALID_TIME_GRID`` (2) per box
+        status: ``OK`` (0), ``ENCLOSURE_FAILED`` (1: no a priori enclosure above
+            ``min_step``), ``INVALID_TIME_GRID`` (2) or ``SUBSTEPS_EXHAUSTED`` (4:
+            ``max_substeps`` proved steps did not reach an output time) per box
             (:data:`STATUS_MESSAGES`).
         fail_time: time at which integration of a failed box stopped (``nan`` if ok).
         steps: number of Taylor steps tried.
@@ -522,7 +540,7 @@ def _output_interval(rhs, F, cfg: IntegratorConfig, carry, t0, dt, args):
     st, remaining, _, stat, nsub, tube, ft = batched_while_loop(cond, body, c0, like=state[1].lo)
     unfinished = (remaining > 0) & (stat == OK)
     ft = select(unfinished, t0 + (dt - remaining), ft)
-    stat = select(unfinished, ENCLOSURE_FAILED, stat)
+    stat = select(unfinished, SUBSTEPS_EXHAUSTED, stat)
     bad = stat != OK
     whole = entire((n,))
     box = ivm.where(bad, whole, st[1])
@@ -790,8 +808,14 @@ def _check_arguments(f, x0: Interval, t, p, u) -> None:
 
 
 def check_rhs_shape(f, n: int, p_shape, u_shape, who: str) -> None:
-    """``f(x[, p][, u])`` must accept ``x`` of shape ``(n,)`` and return shape ``(n,)``:
-    checked on shapes only (``jax.eval_shape``), before anything is compiled."""
+    """``f(x[, p][, u])`` must accept ``x`` of shape ``(n,)`` and return a real float64
+    array of shape ``(n,)``: checked on shapes and dtypes only (``jax.eval_shape``), before
+    anything is compiled.
+
+    Any other output dtype is refused, integers included: with float64 ``x`` (and ``p``,
+    ``u``) an integer or boolean output is a constant or comes from a rounding or a
+    comparison of the state, with no Taylor series, and casting it to float would not
+    make it one; a complex output has no interval enclosure; float32 would round."""
     args = [jax.ShapeDtypeStruct(tuple(sh), jnp.float64) for sh in (p_shape, u_shape) if sh is not None]
     try:
         out = jax.eval_shape(f, jax.ShapeDtypeStruct((n,), jnp.float64), *args)
@@ -806,6 +830,24 @@ def check_rhs_shape(f, n: int, p_shape, u_shape, who: str) -> None:
         raise ValueError(
             f"{who}: f must return an array of shape ({n},) like x0; got {getattr(out, 'shape', type(out).__name__)}"
         )
+    dtype = jnp.dtype(out.dtype)
+    if dtype != jnp.float64:
+        kinds = (
+            (jnp.complexfloating, "complex", "write the real and imaginary parts as separate real states"),
+            (jnp.floating, "lower-precision float", "do not cast to a lower precision (it rounds): compute in float64"),
+            (jnp.integer, "integer", "an integer output is a constant or a rounding of the state, without a Taylor "
+             "series: compute dx/dt in float64 from x with jax.numpy"),
+            (jnp.bool_, "boolean", "a boolean output is a comparison of the state, without a Taylor series: "
+             "compute dx/dt in float64 from x with jax.numpy"),
+        )  # fmt: skip
+        kind, hint = next(
+            ((k, h) for t, k, h in kinds if jnp.issubdtype(dtype, t)),
+            ("non-numeric", "compute dx/dt in float64 from x with jax.numpy"),
+        )
+        raise ValueError(
+            f"{who}: f must return real float64 values (the right-hand side dx/dt of a real ODE); it returns "
+            f"{kind} dtype {dtype}: {hint}."
+        )
 
 
 def _raise_on_status(res: ODEResult, min_step: float):
@@ -816,9 +858,18 @@ def _raise_on_status(res: ODEResult, min_step: float):
     if st[k] == INVALID_TIME_GRID:
         raise ValueError(f"ivjax.integrate: {STATUS_MESSAGES[INVALID_TIME_GRID]} (t = {np.asarray(res.t)!r})")
     ft = float(np.atleast_1d(np.asarray(res.fail_time))[k])
+    if st[k] == SUBSTEPS_EXHAUSTED:
+        cause = (
+            "max_substeps sub-steps did not reach the next output time (each step was proved; raise "
+            "max_substeps or give more output times)"
+        )
+    else:
+        cause = (
+            f"no a priori enclosure was found with a step above min_step={min_step:g}; the solution may "
+            "blow up, or the system is too stiff for this order/step (use more output times, a higher "
+            "order, or smaller boxes)"
+        )
     raise EnclosureError(
-        f"ivjax.integrate: no a priori enclosure at t = {ft:.6g} for box {k} "
-        f"({int(np.sum(st != OK))} of {st.size} boxes failed): the step fell below min_step={min_step:g} "
-        "or max_substeps was reached; the solution may blow up, or the system is too stiff for "
-        "this order/step (use more output times, a higher order, or smaller boxes)"
+        f"ivjax.integrate: the enclosure could not be proved at t = {ft:.6g} for box {k} "
+        f"({int(np.sum(st != OK))} of {st.size} boxes failed): {cause}"
     )
