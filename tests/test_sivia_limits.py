@@ -123,8 +123,9 @@ def test_memory_budget_bounds_what_the_run_allocates():
     finally:
         tracemalloc.stop()
     # the budget counts what the run keeps; the classifier's temporaries and the partial
-    # paving's concatenation come on top, but within a small factor of it
-    assert peak < 3 * budget, peak
+    # paving (built one array at a time from what the run held) come on top, within a
+    # fraction of it (about 1.4 times the budget in all here)
+    assert peak < 2 * budget, peak
     pav = info.value.partial.paving
     assert pav.rejected_lo.shape[0] > 0
     rejected = float(np.sum(np.prod(pav.rejected_hi - pav.rejected_lo, axis=1)))

@@ -481,39 +481,49 @@ class _FrontierState:
         pav = Paving(f["inner_lo"], f["inner_hi"], f["bnd_lo"], f["bnd_hi"], self.lo0, self.hi0, *rej)
         return self._meta(pav, self.rejected_volume, self.failed_boundary)
 
-    def partial(self, depth, flo, fhi, codes, masks) -> tuple[Paving, list, int]:
+    def stop(self, depth, flo, fhi, codes, masks) -> tuple[Paving, list, int]:
         """The paving of a run stopped with ``flo, fhi`` (depth ``depth``) classified but
-        not filed, without changing the state: that frontier's boxes filed by their codes,
-        except that the ones to bisect are boundary, and every box still on the stack is
-        boundary too. Unclassified boxes are undecided, so this is still an outer
-        approximation (``meta["unresolved"]`` counts them) and the volumes still add up.
-        Returns the paving, the levels and the number of boxes evaluated."""
+        not filed: that frontier's boxes filed by their codes, except that the ones to
+        bisect are boundary, and every box still on the stack is boundary too. Boxes not
+        classified down to ``eps`` are undecided, so this is still an outer approximation
+        (``meta["unresolved"]`` counts them) and the volumes still add up to ``vol(X0)``.
+        Returns the paving, the levels and the number of boxes evaluated.
+
+        The state is consumed (call it last): each list is freed as soon as the paving's
+        array is built from it, so the copy in flight is one array's, not a second copy
+        of everything held (a run stopped by ``max_memory`` has no room for that)."""
         ins, small, rej, split = masks
-        self._compact()
-        f = {k: v[0] for k, v in self.found.items()}
-        open_lo = [flo[split]] + [lo for _, lo, _ in self.stack]
-        open_hi = [fhi[split]] + [hi for _, _, hi in self.stack]
-        inner = (np.concatenate([f["inner_lo"], flo[ins]]), np.concatenate([f["inner_hi"], fhi[ins]]))
-        bnd = (np.concatenate([f["bnd_lo"], flo[small]] + open_lo), np.concatenate([f["bnd_hi"], fhi[small]] + open_hi))
-        rej_box = (None, None)
-        if self.keep_rejected:
-            rej_box = (np.concatenate([f["rej_lo"], flo[rej]]), np.concatenate([f["rej_hi"], fhi[rej]]))
-        pav = Paving(*inner, *bnd, self.lo0, self.hi0, *rej_box)
         failed = codes == FAILED
+        n = self.lo0.shape[0]
+        stack = {"lo": [lo for _, lo, _ in self.stack], "hi": [hi for _, _, hi in self.stack]}
+        unresolved = int(split.sum()) + sum(a.shape[0] for a in stack["lo"])
+        self.stack = []
+
+        def take(key, *more):
+            parts, self.found[key] = self.found[key] + list(more), []
+            return _stacked_rows(parts, n)
+
+        out = {}
+        for side, fr in (("lo", flo), ("hi", fhi)):
+            out[f"inner_{side}"] = take(f"inner_{side}", fr[ins])
+            out[f"bnd_{side}"] = take(f"bnd_{side}", fr[small], fr[split], *stack.pop(side))
+            if self.keep_rejected:
+                out[f"rej_{side}"] = take(f"rej_{side}", fr[rej])
+        rej_box = (out["rej_lo"], out["rej_hi"]) if self.keep_rejected else (None, None)
+        pav = Paving(out["inner_lo"], out["inner_hi"], out["bnd_lo"], out["bnd_hi"], self.lo0, self.hi0, *rej_box)
         self._meta(
             pav,
             self.rejected_volume + float(np.sum(box_volumes(flo[rej], fhi[rej]))),
             self.failed_boundary + int((failed & (small | split)).sum()),
         )
-        pav.meta.update(partial=True, unresolved=int(sum(a.shape[0] for a in open_lo)))
-        levels = json.loads(json.dumps(self.levels))  # a copy: the state is left as it was
-        levels = {int(k): v for k, v in levels.items()}
-        st = self._level(levels, depth)
+        pav.meta.update(partial=True, unresolved=unresolved)
+        st = self._level(self.levels, depth)
         for key, mask in (("inner", ins), ("boundary", small), ("rejected", rej), ("failed", failed)):
             st[key] += int(mask.sum())
         st["unresolved"] = st.get("unresolved", 0) + int(split.sum())  # not bisected: the run stopped
         st["frontier"] += int(flo.shape[0])
-        return pav, [levels[d] for d in sorted(levels)], self.evaluated + int(flo.shape[0])
+        self.evaluated += int(flo.shape[0])
+        return pav, [self.levels[d] for d in sorted(self.levels)], self.evaluated
 
     def save(self, path, seconds, lookahead, totals):
         """Write the state and the running totals (``seconds``, ``lookahead`` counts and
@@ -801,13 +811,14 @@ def frontier_sivia(
         held, need = state.held + _nbytes(flo, fhi), state.need(flo, masks)
         over_boxes = max_boxes is not None and state.evaluated + flo.shape[0] > max_boxes
         if over_boxes or held + need > budget:
-            pav, levels, evaluated = state.partial(depth, flo, fhi, codes, masks)
-            peak = max(peak, held)
-            partial = result(pav, levels, evaluated)
-            state.push(depth, flo, fhi)  # the state as before this frontier: a resumed run classifies it again
             if checkpoint is not None:
+                # the state as before this frontier: a resumed run classifies it again
+                state.push(depth, flo, fhi)
                 save()
-            where = f"depth {depth}, {evaluated} boxes evaluated, {held} bytes held"
+                state.pop()
+            peak = max(peak, held)
+            partial = result(*state.stop(depth, flo, fhi, codes, masks))
+            where = f"depth {depth}, {partial.boxes_evaluated} boxes evaluated, {held} bytes held"
             kept = (
                 f"; the state is saved in checkpoint {checkpoint!r}: run again with a larger limit to go on from there"
                 if checkpoint is not None
