@@ -115,15 +115,22 @@ def test_a_killed_sweep_resumes_and_ends_as_an_uninterrupted_one(tmp_path):
     sweep = _sweep_files(tmp_path)
     killed, clean, cache = tmp_path / "killed", tmp_path / "clean", tmp_path / "xla"
     proc = _sweep([str(sweep), "--out", str(killed)], cache)
+
+    def second_case_checkpoint():  # the first case done (in table.csv), the second one's checkpoint written
+        if not (killed / "table.csv").exists():
+            return None
+        done = {c.name for c in _case_folders(killed)}
+        return next((c.parent for c in killed.glob("case-*/checkpoint.npz") if c.parent.name not in done), None)
+
     deadline = time.time() + 240
-    while not list(killed.glob("case-*/checkpoint.npz")) and proc.poll() is None and time.time() < deadline:
+    while second_case_checkpoint() is None and proc.poll() is None and time.time() < deadline:
         time.sleep(0.05)
-    assert list(killed.glob("case-*/checkpoint.npz")), "the long case never wrote a checkpoint"
+    running = second_case_checkpoint()
+    assert running is not None, "the long case never wrote a checkpoint"
     time.sleep(0.3)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     (first,) = _case_folders(killed)  # the table has the finished case only
-    (running,) = [c.parent for c in killed.glob("case-*/checkpoint.npz")]
     assert (first / "summary.json").exists() and not (running / "summary.json").exists()
     first_done = (first / "summary.json").stat().st_mtime
     assert _sweep([str(sweep), "--out", str(killed)], cache).wait() == 0  # resume
