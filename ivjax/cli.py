@@ -825,7 +825,7 @@ def _envelope_figure(res, problem, path):
         measurement_t=problem["t"] if full else None,
     )
     fig = axs[0].figure
-    fig.suptitle(res.message(), fontsize=9)
+    fig.suptitle(f"state estimate (status: {res.message()})", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
