@@ -14,11 +14,20 @@ of undecided boxes is an array ``(N, n)`` and a level is processed at once
 3. undetermined boxes wider than ``ε`` are bisected along their widest side
    into the next frontier, the others are kept as *boundary*.
 
-Memory cap: a frontier larger than ``max_frontier`` boxes is split into
-pieces processed depth-first (a stack of pieces), so memory stays bounded
-and no box is ever dropped. Every box of ``X0`` ends up inner, boundary or
-rejected, so their volumes add up to ``vol(X0)``; the result reports the
-relative discrepancy (rounding only) as ``volume_error``.
+Memory: a frontier larger than ``max_frontier`` boxes is split into
+pieces processed depth-first (a stack of pieces), and no box is ever dropped.
+What still grows is the stack and the boxes found (at a fine ``eps``, millions
+of boundary boxes): ``max_memory`` bounds their bytes (by default half of the
+machine's memory). A run that would exceed it, or ``max_boxes``, stops with
+:class:`~ivjax.SiviaLimitError` carrying the paving so far (``.partial``),
+in which the boxes not yet classified down to ``eps`` are boundary boxes: it
+is still a guaranteed outer approximation. Every box of ``X0`` ends up inner,
+boundary or rejected, so their volumes add up to ``vol(X0)``; the result
+reports the relative discrepancy (rounding only) as ``volume_error``.
+
+Codes: a test answers :data:`REJECTED`, :data:`INNER`, :data:`UNDETERMINED`,
+or :data:`FAILED` (undetermined because the test could not be evaluated on
+the box; handled as undetermined, counted apart).
 
 Both host CPU devices are used when JAX exposes more than one (e.g. with
 ``XLA_FLAGS=--xla_force_host_platform_device_count=2``): each chunk is
@@ -64,6 +73,7 @@ __all__ = [
     "INNER",
     "UNDETERMINED",
     "FAILED",
+    "default_max_memory",
     "bisect_boxes",
     "inclusion_test",
 ]
@@ -83,7 +93,8 @@ class SiviaResult:
         levels: per-depth statistics (frontier size, inner / boundary /
             rejected / bisected counts, seconds), depth 0 being ``X0``.
         boxes_evaluated: number of inclusion tests run (padding excluded).
-        seconds: wall time.
+        seconds: wall time (a run resumed from a checkpoint adds that of the runs before,
+            up to their last checkpoint).
         volume_error: ``|vol(inner + boundary + rejected) - vol(X0)| / vol(X0)``.
     """
 
