@@ -86,7 +86,8 @@ from .sivia import FAILED, INNER, REJECTED, UNDETERMINED, SiviaResult, image_sp,
 # ``ivjax.interval``, ``ivjax.lift`` and ``ivjax.sivia`` are both public modules (``import
 # ivjax.lift as L; L.register``) and the public functions of DESIGN §8 (``iv.lift(f)``): a
 # module and a function cannot share one attribute of the package, so the module calls the
-# function of its name.
+# function of its name; its docstring (``help(ivjax.sivia)``) is the function's signature and
+# docstring, then the module's.
 _make_callable(interval, interval.interval)
 _make_callable(lift, lift.lift)
 _make_callable(sivia, sivia.sivia)

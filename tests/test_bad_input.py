@@ -63,6 +63,36 @@ def test_integrate_rejects_bad_arguments_before_compiling(call, exc, match):
         call()
 
 
+@pytest.mark.parametrize(
+    "f, kind",
+    [
+        (lambda x: rot(x) * (1.0 + 0.5j), "complex dtype complex128: write the real and imaginary parts"),
+        (lambda x: jnp.array([1, 2]), "integer dtype int64: an integer output"),
+        (lambda x: rot(x).astype(jnp.int32), "integer dtype int32"),
+        (lambda x: x > 0.0, "boolean dtype bool"),
+        (lambda x: rot(x).astype(jnp.float32), "lower-precision float dtype float32"),
+    ],
+)
+def test_integrate_refuses_a_right_hand_side_that_is_not_real_float64(f, kind):
+    """An integer, boolean, complex or float32 dx/dt is refused before compiling, naming f
+    and the dtype (integers too: cast or not, they have no Taylor series)."""
+    with pytest.raises(ValueError, match=r"ivjax.integrate: f must return real float64 values .* " + kind):
+        iv.integrate(f, BOX, [0.0, 1.0])
+
+
+def test_integrate_of_logsumexp_names_the_primitive_without_a_series():
+    """``jax.nn.logsumexp`` is lifted (its ``max(-inf, m)``, ``is_finite`` and
+    ``stop_gradient``: tests/test_lift.py), but its shift by the maximum has no Taylor
+    series: the integrator says so, not the ``[-inf, -inf]`` interval it once failed on."""
+    from ivjax.errors import TaylorError
+
+    def f(x):
+        return jnp.stack([-x[0] + 0.1 * jax.nn.logsumexp(x), -x[1]])
+
+    with pytest.raises(TaylorError, match="no series rule for primitive 'reduce_max'"):
+        iv.integrate(f, BOX, [0.0, 1.0])
+
+
 def test_integrate_boxes_checks_the_rows_of_u_under_jit():
     run = jax.jit(lambda lo, hi, u: iv.integrate_boxes(rot_u, Interval(lo, hi), jnp.linspace(0, 1, 11), u=u))
     with pytest.raises(ValueError, match="u needs one row per time interval"):

@@ -300,3 +300,121 @@ def test_a_second_eager_evaluation_compiles_nothing(caplog):
     assert not compiles, compiles[:3]
     for a, b in zip(first, second):
         same(a, b)
+
+
+def _mp_logsumexp(x, b=None):
+    import mpmath
+
+    with mpmath.workdps(40):
+        b = np.ones(len(x)) if b is None else b
+        return mpmath.log(mpmath.fsum(mpmath.mpf(float(w)) * mpmath.exp(mpmath.mpf(float(v))) for v, w in zip(x, b)))
+
+
+@pytest.mark.parametrize("kind", ["lift", "fast", "bulk", "centered"])
+def test_logsumexp_encloses_mpmath_at_points_of_the_box(kind):
+    """``jax.nn.logsumexp`` writes ``max(-inf, reduce_max(x))``, a ``where`` on its
+    ``is_finite`` and a ``stop_gradient``: the ``-inf`` is the identity of ``max`` (not a
+    degenerate interval, which has none), and the value at any point of the box is enclosed."""
+    import mpmath
+
+    rng = np.random.default_rng(7)
+    lo = np.array([-3.0, 0.25, 1.0, -40.0])
+    box = Interval(lo, lo + np.array([0.5, 1.0, 1e-3, 2.0]))
+    make = {
+        "lift": iv.lift,
+        "fast": functools.partial(iv.lift, tight=False),
+        "bulk": functools.partial(iv.lift, bulk=True),
+        "centered": iv.centered,
+    }[kind]
+    r = make(jax.nn.logsumexp)(box)
+    b = np.array([1.0, 2.0, 0.5, 3.0])
+    rb = make(lambda x: jax.nn.logsumexp(x, b=b))(box)
+    assert np.isfinite(float(r.lo)) and float(r.hi) - float(r.lo) < 4.0, r
+    pts = [np.asarray(box.lo), np.asarray(box.hi)] + [
+        np.asarray(box.lo) + rng.random(4) * (np.asarray(box.hi) - np.asarray(box.lo)) for _ in range(20)
+    ]
+    for x in pts:
+        assert mpmath.mpf(float(r.lo)) <= _mp_logsumexp(x) <= mpmath.mpf(float(r.hi)), (x, r)
+        assert mpmath.mpf(float(rb.lo)) <= _mp_logsumexp(x, b) <= mpmath.mpf(float(rb.hi)), (x, rb)
+    # along an axis, and softmax (the same shift by a stopped maximum)
+    rows = iv.lift(lambda x: jax.nn.logsumexp(x.reshape(2, 2), axis=1))(box)
+    sm = iv.lift(jax.nn.softmax)(box)
+    for x in pts:
+        for k in range(2):
+            exact = _mp_logsumexp(x[2 * k : 2 * k + 2])
+            assert mpmath.mpf(float(rows.lo[k])) <= exact <= mpmath.mpf(float(rows.hi[k]))
+        with mpmath.workdps(40):
+            e = [mpmath.exp(mpmath.mpf(float(v))) for v in x]
+            for k in range(4):
+                assert mpmath.mpf(float(sm.lo[k])) <= e[k] / mpmath.fsum(e) <= mpmath.mpf(float(sm.hi[k]))
+
+
+def test_max_and_min_with_an_infinite_point_operand():
+    """``max(x, -inf)`` and ``min(x, +inf)`` are ``x`` exactly (empty stays empty);
+    ``jnp.clip`` with an infinite side too. ``max(x, +inf)`` is no real number: refused,
+    naming ``max`` and its equation."""
+    box = Interval(np.array([-1.0, 0.0]), np.array([2.0, 1.0]))
+    same(iv.lift(lambda x: jnp.maximum(x, -jnp.inf))(box), box)
+    same(iv.lift(lambda x: jnp.minimum(jnp.inf, x))(box), box)
+    same(iv.lift(lambda x: lax.clamp(-jnp.inf, x, jnp.inf))(box), box)
+    same(iv.lift(lambda x: jnp.clip(x, 0.0, jnp.inf))(box), Interval(np.array([0.0, 0.0]), np.array([2.0, 1.0])))
+    mixed = iv.lift(lambda x: jnp.maximum(x, jnp.array([-jnp.inf, 0.5])))(box)
+    same(mixed, Interval(np.array([-1.0, 0.5]), np.array([2.0, 1.0])))
+    assert bool(np.all(iv.is_empty(iv.lift(lambda x: jnp.maximum(x, jnp.array([-jnp.inf, 0.5])))(iv.empty((2,))))))
+    with pytest.raises(LiftError, match=r"point operand of 'max' is \+inf or NaN \(equation: .*max"):
+        iv.lift(lambda x: jnp.maximum(x, jnp.inf))(box)
+    with pytest.raises(LiftError, match=r"point operand of 'min' is -inf or NaN"):
+        iv.lift(lambda x: jnp.minimum(x, jnp.nan))(box)
+
+
+def test_is_finite_is_uncertain_where_a_bound_is_infinite():
+    """``isfinite`` of an interval: certainly true with finite bounds; where the float
+    value may overflow (``exp`` on [700, 720]) both branches of a ``where`` on it are taken."""
+    f = iv.lift(lambda x: jnp.where(jnp.isfinite(jnp.exp(x)), 1.0, 2.0))
+    point = lambda x: jnp.where(jnp.isfinite(jnp.exp(x)), 1.0, 2.0)  # noqa: E731
+    assert point(700.0) == 1.0 and point(715.0) == 2.0  # the float function takes both values
+    same(f(Interval(700.0, 720.0)), Interval(1.0, 2.0))
+    same(f(Interval(1.0, 2.0)), Interval(1.0, 1.0))
+    # stop_gradient is the identity on values
+    same(iv.lift(lax.stop_gradient)(Interval(1.0, 2.0)), Interval(1.0, 2.0))
+
+
+def test_where_with_a_non_real_point_branch_is_the_whole_line_only_where_taken():
+    """A NaN / -inf branch of ``where`` (the masks of ``logsumexp(x, b=...)``) is not
+    refused: where it may be taken the result is the whole line, elsewhere the other branch."""
+    f = iv.lift(lambda x: jnp.where(x > 0.0, x, jnp.nan))
+    same(f(Interval(1.0, 2.0)), Interval(1.0, 2.0))
+    same(f(Interval(-1.0, 2.0)), iv.entire(()))
+    g = iv.lift(lambda x: jnp.where(jnp.array([True, False]), x, -jnp.inf))
+    r = g(Interval(np.array([1.0, 1.0]), np.array([2.0, 2.0])))
+    same(r, Interval(np.array([1.0, -np.inf]), np.array([2.0, np.inf])))
+
+
+def test_callable_modules_document_their_function():
+    """``help(iv.sivia)`` (pydoc), ``iv.sivia.__doc__`` and ``inspect.signature`` show the
+    function of the module's name, then the module's own docstring; the module's other
+    names still import (``import ivjax.sivia as S; S.sivia_test``)."""
+    import inspect
+    import pydoc
+
+    import ivjax.sivia as S
+    from ivjax._src import interval as _interval
+    from ivjax._src import lift as _lift
+    from ivjax._src import sivia as _sivia
+
+    for module, function, module_line in (
+        (iv.sivia, _sivia.sivia, "Set inversion by breadth-first SIVIA"),
+        (iv.lift, _lift.lift, "Inclusion functions by interpreting a function's jaxpr"),
+        (iv.interval, _interval.interval, "Intervals and boxes"),
+    ):
+        sig = inspect.signature(function)
+        assert inspect.signature(module) == sig
+        assert module.__doc__.startswith(f"{module.__name__}{sig}\n\n{inspect.cleandoc(function.__doc__)}")
+        text = pydoc.render_doc(module, renderer=pydoc.plaintext)
+        first_line = inspect.cleandoc(function.__doc__).splitlines()[0]
+        assert f"{module.__name__} - {module.__name__}{sig}" in text  # NAME: the call
+        assert first_line in text.split("DESCRIPTION", 1)[1]
+        assert module_line in text
+    assert "eps: precision" in pydoc.render_doc(iv.sivia, renderer=pydoc.plaintext)
+    assert S is iv.sivia and S.sivia_test is _sivia.sivia_test and S.image_sp is _sivia.image_sp
+    assert S.__wrapped__ is _sivia.sivia

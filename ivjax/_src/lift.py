@@ -629,8 +629,6 @@ _BINARY = {
     "sub": ivm.sub,
     "mul": ivm.mul,
     "div": ivm.div,
-    "max": el.maximum,
-    "min": el.minimum,
 }
 # Proof-free variants for lift(f, tight=False). Not for div: with div_fast (quotients
 # widened without the exactness test) XLA CPU fuses the flight model's divisions into a
@@ -698,6 +696,53 @@ for _name, _rule in _BINARY_BULK.items():
 rules.defpartners("sin", "cos", el.sincos)
 
 
+def _order(name: str, eqn, a, b) -> Interval:
+    """``max`` / ``min`` of two operands, exact on bounds. A point operand at the identity
+    of the operation (``-inf`` for ``max``, ``+inf`` for ``min``; ``jax.nn.logsumexp``
+    writes ``max(-inf, m)``, ``jnp.clip(x, 0, jnp.inf)`` a ``min`` with ``+inf``) is no real
+    number to enclose in an interval, but the result is the other operand, which is: the
+    operation is done on the bounds. A point operand at the other infinity, or NaN, would
+    make a result that is no real number, and is refused."""
+    fn, identity = (jnp.maximum, -INF) if name == "max" else (jnp.minimum, INF)
+    for c, v in ((a, b), (b, a)):
+        if not (_is_point(c) and isinstance(v, Interval)) or isinstance(c, jax.core.Tracer):
+            continue
+        if not _is_float_dtype(jnp.result_type(c)):
+            continue
+        cn = np.asarray(c, np.float64)
+        if np.any(np.isnan(cn) | (cn == -identity)):
+            raise LiftError(
+                f"ivjax.lift: a point operand of '{name}' is {-identity:+} or NaN (equation: {eqn}), so the "
+                f"result is not a real number and has no interval enclosure; give '{name}' finite operands "
+                f"(or {identity:+}, its identity)."
+            )
+        if np.any(cn == identity):
+            # fn(bound, identity) = bound; elsewhere the exact max / min of the bounds and a real
+            return ivm._with_empty(Interval._raw(fn(v.lo, cn), fn(v.hi, cn)), v)
+    return (el.maximum if name == "max" else el.minimum)(_to_iv(a), _to_iv(b))
+
+
+@rules.definterval("max", "min")
+def _order_rule(eqn, invals):
+    return [_order(eqn.primitive.name, eqn, *invals)]
+
+
+@rules.definterval("stop_gradient")
+def _stop_gradient_rule(eqn, invals):
+    """The identity on values (it only stops derivatives)."""
+    return [invals[0]]
+
+
+@rules.definterval("is_finite")
+def _is_finite_rule(eqn, invals):
+    """Certainly true where both bounds are finite (the value is a real of bounded size,
+    whose computation did not overflow), possibly true everywhere: an infinite bound means
+    an unbounded range or a possible overflow, so the answer is uncertain there (a ``where``
+    on it takes the hull of both branches)."""
+    x = _to_iv(invals[0])
+    return [BoolInterval(jnp.isfinite(x.lo) & jnp.isfinite(x.hi), jnp.ones(x.shape, bool))]
+
+
 @rules.definterval("integer_pow")
 def _integer_pow_rule(eqn, invals):
     return [el.pown(_to_iv(invals[0]), eqn.params["y"])]
@@ -721,7 +766,7 @@ def _monotone_exact_rule(eqn, invals):
 @rules.definterval("clamp")
 def _clamp_rule(eqn, invals):
     lo, x, hi = invals
-    return [el.minimum(el.maximum(_to_iv(x), _to_iv(lo)), _to_iv(hi))]
+    return [_order("min", eqn, _order("max", eqn, _to_iv(x), lo), hi)]
 
 
 @rules.definterval("reduce_sum")
@@ -945,9 +990,24 @@ def _hull_values(vals):
     return out
 
 
+def _case_iv(c) -> Interval:
+    """A case of ``select_n`` / ``cond`` as an interval. A point case may hold non-real
+    values, ``-inf`` or NaN, that the function never selects where it is defined
+    (``jnp.where(b != 0, x, -inf)``, ``jnp.where(s < 0, nan, y)`` in ``jax.nn.logsumexp``):
+    those elements are the whole line, as the bulk rules make a NaN bound (an enclosure
+    of anything a float can hold), so the case is never refused, and only matters where it
+    may be taken."""
+    if _is_point(c) and not isinstance(c, jax.core.Tracer) and _is_float_dtype(jnp.result_type(c)):
+        a = np.asarray(c, np.float64)
+        if not np.all(np.isfinite(a)):
+            ok = np.isfinite(a)
+            return Interval._raw(jnp.asarray(np.where(ok, a, -np.inf)), jnp.asarray(np.where(ok, a, np.inf)))
+    return _to_iv(c)
+
+
 def _select_by_range(lo_idx, hi_idx, cases):
     """Hull of ``cases[j]`` over the (elementwise) index range ``[lo_idx, hi_idx]``."""
-    cases = [_to_iv(c) for c in cases]
+    cases = [_case_iv(c) for c in cases]
     cases = ivm._broadcast(*cases)
     shape = cases[0].shape
     lo_idx = jnp.broadcast_to(lo_idx, shape)
@@ -969,7 +1029,7 @@ def _select_n_rule(eqn, invals):
             return _bind(eqn, invals)
         if any(isinstance(c, (BoolInterval, IntInterval)) for c in cases):
             raise LiftError("ivjax.lift: select_n over uncertain booleans/integers is not supported")
-        cs = ivm._broadcast(*[_to_iv(c) for c in cases])
+        cs = ivm._broadcast(*[_case_iv(c) for c in cases])
         lo = lax.select_n(pred, *[c.lo for c in cs])
         hi = lax.select_n(pred, *[c.hi for c in cs])
         return [Interval._raw(lo, hi)]
