@@ -848,10 +848,10 @@ def _check_model_shapes(f, g, n, p, p_kind, u, m, who):
 
 
 def _rel_shrink(old_lo, old_hi, new_lo, new_hi) -> float:
-    with np.errstate(invalid="ignore"):  # empty boxes (after INCONSISTENT): inf - inf
+    with np.errstate(invalid="ignore"):  # empty or unbounded boxes: inf - inf, filtered by ok
         wo, wn = old_hi - old_lo, new_hi - new_lo
-    ok = np.isfinite(wo) & np.isfinite(wn) & (wo > 0)
-    return float(np.max(np.where(ok, (wo - wn) / np.where(ok, wo, 1.0), 0.0), initial=0.0))
+        ok = np.isfinite(wo) & np.isfinite(wn) & (wo > 0)
+        return float(np.max(np.where(ok, (wo - wn) / np.where(ok, wo, 1.0), 0.0), initial=0.0))
 
 
 def _device_count(devices, who) -> int:
