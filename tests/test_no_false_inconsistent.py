@@ -44,11 +44,8 @@ def stiff_truth(t):
 
 def contains_truth(boxes: iv.Interval, truth) -> bool:
     lo, hi = np.asarray(boxes.lo), np.asarray(boxes.hi)
-    return all(
-        mp.mpf(float(lo[j, i])) <= v <= mp.mpf(float(hi[j, i]))
-        for j, row in enumerate(truth)
-        for i, v in enumerate(row)
-    )
+    cells = ((j, i, v) for j, row in enumerate(truth) for i, v in enumerate(row))
+    return all(mp.mpf(float(lo[j, i])) <= v <= mp.mpf(float(hi[j, i])) for j, i, v in cells)
 
 
 def data(truth, t):
