@@ -104,6 +104,9 @@ def test_stiff_system_with_a_partial_observation():
             assert est.inconsistent_time is None, (method, causal, est.message())
             assert np.any(np.isin(est.status, UNPROVED))
             assert contains_truth(est.boxes, stiff_truth(est.t))
+            if not causal:  # the later passes fail too: said, and their boxes kept valid
+                assert est.sweeps > 1 and est.pass_failures
+                assert f"pass 2 ({est.pass_failures[0]['direction']}) could not prove" in est.message()
 
 
 def test_the_true_parameter_is_never_rejected_where_integration_fails():
