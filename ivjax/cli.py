@@ -627,21 +627,6 @@ def write_summary(path: str, summary: dict) -> dict:
     return clean
 
 
-def _parameter_status(res) -> tuple[str, str]:
-    """(code, message) of a parameter estimation: the library's ``res.status`` when it has
-    one, else from the paving (every box rejected: proved inconsistent)."""
-    st = getattr(res, "status", None)
-    if st is not None:
-        code = "inconsistent" if st.proved_inconsistent else str(st.code)
-        return code, st.message()
-    pav = res.paving
-    if pav.n_inner == 0 and pav.n_boundary == 0:
-        return "inconsistent", "inconsistent: every box of p0 was rejected (proved: no parameter in p0 fits the data)"
-    if pav.n_inner > 0:
-        return "consistent", f"consistent: {pav.n_inner} boxes of parameters proved to fit every measurement"
-    return "undetermined", "undetermined: no box proved consistent or rejected everywhere (boundary boxes only)"
-
-
 class LimitReached(Exception):
     """``max_boxes`` was reached (exit code 4)."""
 
@@ -719,13 +704,14 @@ def run_problem(
     if problem["kind"] == "parameters":
         pav = res.paving
         pav.save(os.path.join(out, "paving.npz"))
-        code, message = _parameter_status(res)
+        code, message = res.status.code, res.status.message()
         empty = pav.n_inner + pav.n_boundary == 0
         h = pav.hull()
         meta = {k: pav.meta[k] for k in ("box_steps", "kernel_seconds", "lookahead") if k in pav.meta}
         summary.update(
             status=code,
             message=message,
+            failed_boundary_boxes=res.status.failed_boundary,
             seconds=res.seconds,  # the library's total (a resumed run included)
             inner_boxes=pav.n_inner,
             boundary_boxes=pav.n_boundary,
@@ -752,6 +738,7 @@ def run_problem(
         summary.update(
             status=code,
             message=message,
+            failed_boundary_boxes=res.status.failed_boundary,
             seconds=res.seconds,
             inconsistent_time=res.inconsistent_time,
             failure_time=res.failure_time,

@@ -89,7 +89,7 @@ def test_integrate_of_logsumexp_names_the_primitive_without_a_series():
     def f(x):
         return jnp.stack([-x[0] + 0.1 * jax.nn.logsumexp(x), -x[1]])
 
-    with pytest.raises(TaylorError, match="no series rule for primitive 'reduce_max'"):
+    with pytest.raises(TaylorError, match=r"no series rule for primitive 'reduce_max'.*jnp.log\(jnp.sum\(jnp.exp"):
         iv.integrate(f, BOX, [0.0, 1.0])
 
 

@@ -606,7 +606,7 @@ class _Program:
             if any(k in self.dep or k in self.tc for k in ins) and not _has_series_rule(name):
                 raise TaylorError(
                     f"ivjax.taylor: no series rule for primitive '{name}' on the state (equation: {eqn}); "
-                    "Taylor coefficients need smooth operations"
+                    f"Taylor coefficients need smooth operations{_NON_SMOOTH_HINTS.get(name, '')}"
                 )
 
     def fold_constants(self):
@@ -665,6 +665,15 @@ def _const_at(c, i):
     c = as_interval(c)
     z = jnp.zeros(c.shape)
     return Interval._raw(select(i == 0, c.lo, z), select(i == 0, c.hi, z))
+
+
+# what users most often write that reaches a primitive without a series, and the smooth form
+_NON_SMOOTH_HINTS = {
+    "reduce_max": " (jax.nn.logsumexp and softmax subtract a max for float safety: write "
+    "jnp.log(jnp.sum(jnp.exp(x))) and jnp.exp(x) / jnp.sum(jnp.exp(x)) instead)",
+    "max": " (max/min/relu/clip/abs switch between branches: the Taylor series of a step needs one smooth "
+    "branch on the whole a priori enclosure)",
+}
 
 
 def _has_series_rule(name: str) -> bool:
