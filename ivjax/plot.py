@@ -60,7 +60,8 @@ def plot_paving(
     ax.set_xlabel(names[0])
     ax.set_ylabel(names[1])
     ax.set_aspect("auto")
-    ax.legend(loc="upper right", fontsize=7)
+    if ax.get_legend_handles_labels()[0]:  # an empty paving has nothing to name
+        ax.legend(loc="upper right", fontsize=7)
     if title:
         ax.set_title(title)
     return ax

@@ -23,7 +23,8 @@ def oscillator(x, p):
 
 
 def oscillator_truth(t):
-    return [(mp.cos(W * mp.mpf(s)), -W * mp.sin(W * mp.mpf(s))) for s in t]
+    with mp.workdps(30):
+        return [(+mp.cos(W * mp.mpf(s)), -W * mp.sin(W * mp.mpf(s))) for s in t]
 
 
 def stiff(x, p):  # eigenvalues -1 and -p
@@ -34,11 +35,16 @@ K = 1000.0
 
 
 def stiff_truth(t):
-    out = []
+    with mp.workdps(30):
+        return _stiff_truth(t)
+
+
+def _stiff_truth(t):
+    out, k = [], mp.mpf(K)  # every operation in mpmath (1 / (K - 1) in floats is off by 1e-17)
     for s in t:
         s = mp.mpf(s)
-        x1 = mp.exp(-K * s)
-        out.append(((1 + 1 / (K - 1)) * mp.exp(-s) - x1 / (K - 1), x1))
+        x1 = mp.exp(-k * s)
+        out.append(((1 + 1 / (k - 1)) * mp.exp(-s) - x1 / (k - 1), x1))
     return out
 
 

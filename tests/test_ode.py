@@ -296,6 +296,13 @@ def test_blow_up_gives_a_clear_error():
     with pytest.raises(iv.EnclosureError, match="t = 0.9"):
         iv.integrate(square, point(1.0), np.array([0.0, 0.5, 1.5]), order=6, method="qr")
     res = iv.integrate(square, point(1.0), np.array([0.0, 0.5, 1.5]), order=6, method="qr", raise_on_failure=False)
+    # the steps shrink towards the pole until max_substeps is spent: the cause is reported as such
+    assert int(res.status) == iv.ode.SUBSTEPS_EXHAUSTED and 0.9 < float(res.fail_time) < 1.0
+    with pytest.raises(iv.EnclosureError, match="max_substeps sub-steps did not reach"):
+        iv.integrate(square, point(1.0), np.array([0.0, 0.5, 1.5]), order=6, method="qr")
+    # with sub-steps to spare, the step falls below min_step: the other cause, named
+    res = iv.integrate(square, point(1.0), np.array([0.0, 0.5, 1.5]), order=6, method="qr", raise_on_failure=False,
+                       max_substeps=100_000, min_step=1e-3)  # fmt: skip
     assert int(res.status) == iv.ode.ENCLOSURE_FAILED and 0.9 < float(res.fail_time) < 1.0
     lo, hi = np.asarray(res.boxes.lo), np.asarray(res.boxes.hi)
     assert np.all(np.isfinite(lo[:2])) and lo[1, 0] <= 2.0 <= hi[1, 0]  # x(0.5) = 1/(1-0.5) = 2
