@@ -200,6 +200,8 @@ def run(
         "inner_length": r1.paving.project([0]).inner_volume,
         "outer_length": r1.paving.project([0]).outer_volume,
         "box_steps": r1.paving.meta["box_steps"],
+        "status": r1.status.code,
+        "status_message": r1.status.message(),
     }
 
     _log(f"estimating {', '.join(names)} jointly from ±30 % priors, eps {eps4}", t0)
@@ -240,6 +242,8 @@ def run(
         "levels": r4.levels,
         "box_steps": r4.paving.meta["box_steps"],
         "true_in_paving": bool(r4.paving.contains(truth[None])[0] > 0),
+        "status": r4.status.code,
+        "status_message": r4.status.message(),
     }
     if figures:
         _parameter_figure(os.path.join(out, "flight_parameters.png"), r4, truth, names)
