@@ -23,7 +23,10 @@ class EnclosureError(IvjaxError, RuntimeError):
 
 
 class SiviaLimitError(IvjaxError, RuntimeError):
-    """A SIVIA run (or a parameter estimation) exceeded ``max_boxes`` evaluations."""
+    """A SIVIA run (or a parameter estimation) would exceed ``max_boxes`` evaluations or its
+    ``max_memory`` budget. ``.partial`` holds the result so far (a ``SiviaResult`` whose
+    unclassified boxes are boundary, so it is still a valid outer approximation and its
+    volumes add up); the message says how far the run got and what to change."""
 
 
 class CheckpointMismatchError(IvjaxError, ValueError):
