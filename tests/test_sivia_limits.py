@@ -231,34 +231,18 @@ def test_interrupted_runs_resume_to_the_same_paving_with_their_totals(tmp_path):
     ref = frontier_sivia(counting(ring_classifier(), ref_calls), X0, 0.02, keep_rejected=True)
     assert ref.paving.meta["resumed"] is False and ref.paving.meta["resumed_totals"] == {}
     done = {"calls": 0, "boxes": 0}
+    run = dict(keep_rejected=True, checkpoint=ck, checkpoint_every=0, fingerprint="ab12")
     for k in (5, 4):  # two interrupted runs, then one that finishes
         mine = {"calls": 0, "boxes": 0}
         with pytest.raises(KeyboardInterrupt):
-            frontier_sivia(
-                interrupted_after(counting(ring_classifier(), mine), k),
-                X0,
-                0.02,
-                keep_rejected=True,
-                checkpoint=ck,
-                checkpoint_every=0,
-                fingerprint="ab12",
-                totals=lambda mine=mine: dict(mine),
-            )
+            classify = interrupted_after(counting(ring_classifier(), mine), k)
+            frontier_sivia(classify, X0, 0.02, totals=lambda mine=mine: dict(mine), **run)
         assert mine["calls"] == k
         done = {key: done[key] + mine[key] for key in done}
     saved_seconds = float(np.load(ck)["seconds"])
     mine = {"calls": 0, "boxes": 0}
     t = time.perf_counter()
-    back = frontier_sivia(
-        counting(ring_classifier(), mine),
-        X0,
-        0.02,
-        keep_rejected=True,
-        checkpoint=ck,
-        checkpoint_every=0,
-        fingerprint="ab12",
-        totals=lambda: dict(mine),
-    )
+    back = frontier_sivia(counting(ring_classifier(), mine), X0, 0.02, totals=lambda: dict(mine), **run)
     wall = time.perf_counter() - t
     assert_same_paving(ref.paving, back.paving)
     assert back.boxes_evaluated == ref.boxes_evaluated
