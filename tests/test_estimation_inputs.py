@@ -81,3 +81,26 @@ def test_a_checkpoint_belongs_to_its_problem(tmp_path):
         args = dict(f=decay_p, e=e, y=y) | change
         with pytest.raises(iv.CheckpointMismatchError, match="ck.npz"):
             iv.estimate_parameters(args["f"], x0, p0, t, args["y"], args["e"], 0.05, **kw)
+
+
+def test_a_fingerprint_sees_the_program_and_its_captured_constants():
+    import jax
+
+    from ivjax._src.fingerprint import Fingerprint
+
+    x, p = jax.ShapeDtypeStruct((2,), jnp.float64), jax.ShapeDtypeStruct((1,), jnp.float64)
+
+    def of(fn, *extra):
+        fp = Fingerprint().add_program("f", fn, x, p)
+        for i, v in enumerate(extra):
+            fp.add(f"v{i}", v)
+        return fp.hexdigest()
+
+    a, b = np.array([1.0, 2.0]), np.array([1.0, 2.5])
+    assert of(lambda z, q: z * a) == of(lambda z, q: z * a.copy())  # the same program
+    assert of(lambda z, q: z * a) != of(lambda z, q: z * b)  # a captured array's value
+    assert of(lambda z, q: z * 2.0) != of(lambda z, q: z * 2.000001)  # a literal
+    assert of(lambda z, q: z + q[0]) != of(lambda z, q: z - q[0])  # a primitive
+    # the same bytes in another layout are another value
+    assert of(None, np.zeros((2, 3))) != of(None, np.zeros((3, 2)))
+    assert of(None, (1.0, 2.0)) != of(None, [1.0, (2.0,)])
