@@ -695,7 +695,13 @@ def run_problem(
             )
             res = estimate(checkpoint)
     except iv.SiviaLimitError as exc:
-        raise LimitReached(f"[settings] max_boxes = {s.get('max_boxes')} reached ({exc}): raise it or eps") from None
+        kept = (
+            f"; the run so far is kept in {checkpoint}: raise the limit and run again to resume"
+            if checkpoint is not None
+            else ""
+        )
+        limits = f"[settings] max_boxes = {s.get('max_boxes')}, max_memory = {s.get('max_memory')}"
+        raise LimitReached(f"{exc} ({limits}){kept}") from None
     except (ValueError, IndexError, TypeError) as exc:  # argument errors of the estimators, named there
         raise ProblemError(str(exc)) from None
     summary: dict[str, Any] = {"problem": problem["source"], "kind": problem["kind"], **(extra or {})}
