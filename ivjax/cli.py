@@ -711,6 +711,8 @@ def run_problem(
         pav = res.paving
         pav.save(os.path.join(out, "paving.npz"))
         code, message = res.status.code, res.status.message()
+        if code == "undetermined" and res.status.failed_boundary:
+            code = "failed"  # undetermined for want of an enclosure: exit 4, as for a state problem
         empty = pav.n_inner + pav.n_boundary == 0
         h = pav.hull()
         meta = {k: pav.meta[k] for k in ("box_steps", "kernel_seconds", "lookahead") if k in pav.meta}
@@ -744,7 +746,6 @@ def run_problem(
         summary.update(
             status=code,
             message=message,
-            failed_boundary_boxes=res.status.failed_boundary,
             seconds=res.seconds,
             inconsistent_time=res.inconsistent_time,
             failure_time=res.failure_time,

@@ -47,6 +47,16 @@ def test_parameters_proved_inconsistent_exit_3_with_a_strict_json_summary(tmp_pa
     assert "null" in s["nulls"] and (out / "paving.png").exists()
 
 
+def test_parameters_undetermined_for_want_of_an_enclosure_exit_4(tmp_path, capsys):
+    path = _problem(tmp_path, lambda s: s + "max_substeps = 1\nremainder_tol = 1e-12\n")
+    out = tmp_path / "out"
+    assert main(["estimate", str(path), "--out", str(out), "--quiet"]) == 4
+    s = _strict(out / "summary.json")
+    assert s["status"] == "failed" and s["exit_code"] == 4 and s["inner_boxes"] == 0
+    assert s["failed_boundary_boxes"] == s["boundary_boxes"] > 0  # never rejected for it
+    assert "integration failed" in capsys.readouterr().err
+
+
 def test_a_one_parameter_paving_is_drawn_as_intervals_on_one_named_axis(tmp_path):
     (tmp_path / "decay1.py").write_text(
         "import jax.numpy as jnp\n\ndef rhs(x, p):\n    return jnp.stack([-p[0] * x[0] + 0.2])\n"

@@ -104,3 +104,18 @@ def test_a_fingerprint_sees_the_program_and_its_captured_constants():
     # the same bytes in another layout are another value
     assert of(None, np.zeros((2, 3))) != of(None, np.zeros((3, 2)))
     assert of(None, (1.0, 2.0)) != of(None, [1.0, (2.0,)])
+
+
+def test_a_prior_must_be_a_box_and_a_scalar_pair_is_one_component():
+    t = np.linspace(0.1, 0.5, 5)
+    y, x0, e = np.exp(-0.5 * t)[:, None], iv.Interval(np.array([1.0]), np.array([1.0])), (-0.01, 0.01)
+    with pytest.raises(TypeError, match=r"p0 must be an ivjax.Interval.*not a plain array or list.*p0=\(lo, hi\)"):
+        iv.estimate_parameters(decay_p, x0, [0.1, 1.0], t, y, e, 0.1, t0=0.0, order=4)
+    res = iv.estimate_parameters(decay_p, x0, (0.1, 1.0), t, y, e, 0.1, t0=0.0, order=4)
+    assert res.paving.dim == 1 and res.status.code != "inconsistent" and res.status.rejected > 0
+    assert res.paving.contains(np.array([[0.5]]))[0] > 0
+
+
+def test_one_time_alone_is_refused_with_what_is_needed():
+    with pytest.raises(ValueError, match="at least two times are needed"):
+        iv.estimate_state(cubic_decay, X0, np.array([0.0]), np.array([[2.0]]), E)

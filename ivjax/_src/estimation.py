@@ -672,10 +672,15 @@ def _box_arg(name: str, x, shape_hint: str, finite: bool = True, point: bool = T
         if lo.shape != hi.shape:
             raise ValueError(f"{name}: lo and hi have different shapes {lo.shape} and {hi.shape}")
     elif not point:
+        advice = (
+            f"for errors of at most ±b write {name}=(-b, b) or ivjax.Interval(-b, b)"
+            if name == "e"
+            else f"write {name}=(lo, hi) with lo and hi arrays {shape_hint}, or ivjax.Interval(lo, hi) (a known "
+            "component has lo = hi)"
+        )
         raise TypeError(
-            f"{name} must be an ivjax.Interval {shape_hint} or a (lo, hi) pair, not a plain array: a plain "
-            f"array would be a box of zero width, which is almost never meant; for errors of at most ±b write "
-            f"{name}=(-b, b) or ivjax.Interval(-b, b)"
+            f"{name} must be an ivjax.Interval {shape_hint} or a (lo, hi) pair, not a plain array or list: it "
+            f"would be read as a box of zero width, which is almost never meant; {advice}"
         )
     else:
         try:
@@ -684,6 +689,11 @@ def _box_arg(name: str, x, shape_hint: str, finite: bool = True, point: bool = T
             raise TypeError(f"{name} must be an ivjax.Interval {shape_hint} or a (lo, hi) pair") from exc
     check_box_bounds(name, lo, hi, bounded=finite)
     return Interval._raw(jnp.asarray(lo), jnp.asarray(hi))
+
+
+def _one_dimensional(box: Interval) -> Interval:
+    """A scalar box (``(0.1, 1.0)``, ``Interval(0.1, 1.0)``) is the box of one component."""
+    return Interval._raw(box.lo.reshape(1), box.hi.reshape(1)) if box.ndim == 0 else box
 
 
 @dataclass
@@ -727,7 +737,11 @@ def _time_grid(t, t0, who):
     if t.ndim != 1 or t.size < 1:
         raise ValueError(f"{who}: t must be a 1-D array of measurement times, got shape {t.shape}")
     grid = t if t0 is None else np.concatenate([[float(t0)], t])
-    if grid.size < 2 or not np.all(np.isfinite(grid)) or not np.all(np.diff(grid) > 0):
+    if grid.size < 2:
+        raise ValueError(
+            f"{who}: at least two times are needed (t0 and one measurement, or two measurements); got grid {grid!r}"
+        )
+    if not np.all(np.isfinite(grid)) or not np.all(np.diff(grid) > 0):
         raise ValueError(f"{who}: t (after t0) must be finite and strictly increasing; got grid {grid!r}")
     return t, grid
 
@@ -750,6 +764,8 @@ def _measurement_boxes(y, e, t, has_t0, n, full_state, who):
     if full_state and m != n:
         raise ValueError(f"{who}: without g the measurements are the full state: y needs {n} columns, got {m}")
     e = _box_arg("e", e, f"of shape ({m},) or ({t.size}, {m})", point=False)
+    if e.ndim == 0:  # e = (-b, b) with scalars: the same bound on every output
+        e = Interval._raw(jnp.full((m,), e.lo), jnp.full((m,), e.hi))
     if e.shape not in ((m,), (t.size, m)):
         raise ValueError(f"{who}: e must have shape ({m},) or ({t.size}, {m}) to match y; got {e.shape}")
     elo = np.broadcast_to(np.asarray(e.lo), y.shape)
@@ -769,7 +785,7 @@ def _measurement_boxes(y, e, t, has_t0, n, full_state, who):
 def _parameters(p, who):
     """``(p, kind)``: an interval box, an exact point array, or ``None``."""
     if isinstance(p, Interval):
-        p = _box_arg("p", p, "of shape (m,)")
+        p = _one_dimensional(_box_arg("p", p, "of shape (m,)"))
         if p.ndim != 1:
             raise ValueError(f"{who}: p must have shape (m,), got {p.shape}")
         return p, "interval"
@@ -815,7 +831,7 @@ def _inputs(u, n_intervals, who):
 def _problem(g, x0, t, y, e, p, u, t0, who) -> _Problem:
     """The checked arrays of a problem (every malformed argument raises, naming it)."""
     _refuse_traced(who, x0, t, y, e, p, u, t0)
-    x0 = _box_arg("x0", x0, "of shape (n,)")
+    x0 = _one_dimensional(_box_arg("x0", x0, "of shape (n,)"))
     if x0.ndim != 1:
         raise ValueError(f"{who}: x0 must be a box of shape (n,), got shape {x0.shape}")
     t, grid = _time_grid(t, t0, who)
@@ -848,7 +864,7 @@ def _check_model_shapes(f, g, n, p, p_kind, u, m, who):
 
 
 def _rel_shrink(old_lo, old_hi, new_lo, new_hi) -> float:
-    with np.errstate(invalid="ignore"):  # empty or unbounded boxes: inf - inf, filtered by ok
+    with np.errstate(invalid="ignore", over="ignore"):  # empty or unbounded boxes, filtered by ok
         wo, wn = old_hi - old_lo, new_hi - new_lo
         ok = np.isfinite(wo) & np.isfinite(wn) & (wo > 0)
         return float(np.max(np.where(ok, (wo - wn) / np.where(ok, wo, 1.0), 0.0), initial=0.0))
@@ -905,7 +921,9 @@ def estimate_state(
         x0: initial box ``Interval (n,)`` at ``t0`` (or at ``t[0]`` when ``t0`` is None).
         t: measurement times ``(N,)``, strictly increasing.
         y: measurements ``(N, m)``.
-        e: error box ``Interval (m,)`` (all times) or ``(N, m)``: ``y_j - g(x_j) ∈ e_j``.
+        e: error box ``Interval (m,)`` (all times) or ``(N, m)``, or a ``(lo, hi)`` pair
+            (scalars: the same bounds on every output): ``y_j - g(x_j) ∈ e_j``. A plain
+            array is refused (it would be a zero-width box): write ``e=(-b, b)``.
         p: parameters: ``None``, a point array, or an ``Interval`` (uncertain, estimated
             jointly with the state: see ``parameters`` in the result).
         g: observation ``g(x)`` / ``g(x, p)``; ``None`` is the full state (``m = n``).
@@ -1071,7 +1089,8 @@ class ParameterEstimate(SiviaResult):
     status: ParameterStatus | None = None
 
     def __repr__(self):
-        return f"{super().__repr__()[:-1]}, status: {self.status.code if self.status else None})"
+        base = super().__repr__().removeprefix("SiviaResult(")[:-1]
+        return f"ParameterEstimate({base}, status: {self.status.code if self.status else None})"
 
 
 def _parameter_status(res: SiviaResult) -> ParameterStatus:
@@ -1154,8 +1173,9 @@ def estimate_parameters(
     Args:
         f: right-hand side ``f(x, p)`` or ``f(x, p, u)``.
         x0: initial box ``Interval (n,)`` (uncertain: every start in it is considered).
-        p0: prior parameter box ``Interval (m,)``; a zero-width side is a known parameter
-            (never bisected).
+        p0: prior parameter box: an ``Interval (m,)`` or a ``(lo, hi)`` pair (a plain array
+            or list is refused: it would be a point); a zero-width side is a known
+            parameter (never bisected).
         t, y, e, u, t0, g: as in :func:`estimate_state` (``g(x, p)``).
         eps: boxes narrower than this (widest side) are not bisected.
         bisect_x0: bisect the initial state too: the search runs over ``(x0, p)`` and the
@@ -1204,7 +1224,7 @@ def estimate_parameters(
     who = "ivjax.estimate_parameters"
     config = IntegratorConfig(order=order, method=method, **integrator_options)
     _check_options(who, contractor_depth=contractor_depth, chunk_size=chunk_size, block=block)
-    p0 = _box_arg("p0", p0, "of shape (m,)")
+    p0 = _one_dimensional(_box_arg("p0", p0, "of shape (m,)", point=False))
     if p0.ndim != 1:
         raise ValueError(f"{who}: p0 must be a box of shape (m,), got shape {p0.shape}")
     prob = _problem(g, x0, t, y, e, p0, u, t0, who)
