@@ -40,13 +40,18 @@ def ring_classifier(calls=None):
     return classify
 
 
+class Killed(Exception):
+    """A run stopped from outside (a KeyboardInterrupt itself can land in JAX's gc callback
+    and be reported as unraisable, or stop pytest)."""
+
+
 def interrupted_after(classify, k):
-    """``classify`` that raises KeyboardInterrupt at its call number k + 1 (a killed run)."""
+    """``classify`` that raises :class:`Killed` at its call number k + 1 (a killed run)."""
     done = [0]
 
     def f(lo, hi):
         if done[0] >= k:
-            raise KeyboardInterrupt
+            raise Killed
         done[0] += 1
         return classify(lo, hi)
 
@@ -195,7 +200,7 @@ def test_failed_boxes_are_treated_as_undetermined_and_counted(lookahead):
 def test_failed_count_survives_a_checkpoint(tmp_path):
     ck = str(tmp_path / "ck.npz")
     whole = frontier_sivia(failed_right_classifier(), X0, 0.05)
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(Killed):
         frontier_sivia(interrupted_after(failed_right_classifier(), 9), X0, 0.05, checkpoint=ck, checkpoint_every=0)
     back = frontier_sivia(failed_right_classifier(), X0, 0.05, checkpoint=ck, checkpoint_every=0)
     assert back.paving.meta["failed_boundary"] == whole.paving.meta["failed_boundary"] > 0
@@ -234,7 +239,7 @@ def test_interrupted_runs_resume_to_the_same_paving_with_their_totals(tmp_path):
     run = dict(keep_rejected=True, checkpoint=ck, checkpoint_every=0, fingerprint="ab12")
     for k in (5, 4):  # two interrupted runs, then one that finishes
         mine = {"calls": 0, "boxes": 0}
-        with pytest.raises(KeyboardInterrupt):
+        with pytest.raises(Killed):
             classify = interrupted_after(counting(ring_classifier(), mine), k)
             frontier_sivia(classify, X0, 0.02, totals=lambda mine=mine: dict(mine), **run)
         assert mine["calls"] == k
@@ -260,7 +265,7 @@ def test_interrupted_runs_resume_to_the_same_paving_with_their_totals(tmp_path):
 def test_lookahead_counts_are_totals_over_a_resume(tmp_path):
     ck = str(tmp_path / "ck.npz")
     first, second = [], []
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(Killed):
         frontier_sivia(
             interrupted_after(ring_classifier(first), 6), X0, 0.02, checkpoint=ck, checkpoint_every=0, lookahead=64
         )
@@ -275,7 +280,7 @@ def test_lookahead_counts_are_totals_over_a_resume(tmp_path):
 
 
 def make_checkpoint(path, fingerprint="ab12", eps=0.05, box=X0):
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(Killed):
         frontier_sivia(
             interrupted_after(ring_classifier(), 3),
             box,
