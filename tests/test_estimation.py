@@ -15,12 +15,12 @@ from helpers import mp_solution
 import ivjax as iv
 from ivjax._src.estimation import (
     FilterSpec,
-    _contract_set,
     _Filter,
     _filter_kernels,
     _ParameterTest,
     _problem,
 )
+from ivjax._src.ode import contract_set
 from ivjax.models import compartment as cm
 from ivjax.models import flight as fl
 from ivjax.ode import ENCLOSURE_FAILED, INCONSISTENT, OK, SUBSTEPS_EXHAUSTED, IntegratorConfig
@@ -133,7 +133,7 @@ def test_set_contraction_keeps_every_preimage_of_the_box(method, n):
         A = {"qr": Bm, "parallelepiped": C, "hybrid": Bm}[method]
         pts = xh + a @ A.T
     box = iv.Interval(pts[:3].min(0) - 1e-9, pts[:3].max(0) + 1e-9)  # the first three points
-    run = jax.jit(lambda st, lo, hi: _contract_set(method, st, iv.Interval._raw(lo, hi)))
+    run = jax.jit(lambda st, lo, hi: contract_set(method, st, iv.Interval._raw(lo, hi)))
     (reps, out), gone = run(state, box.lo, box.hi)
     assert not bool(gone)
     assert np.all(np.asarray(out.lo) <= pts[:3].min(0)) and np.all(pts[:3].max(0) <= np.asarray(out.hi))

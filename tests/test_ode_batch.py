@@ -321,14 +321,14 @@ def test_hybrid_keeps_its_qr_set_when_the_parallelepiped_set_bounds_nothing():
     """A parallelepiped set whose inverse was not proved carries a non-finite ``[r]`` (NaN
     from the bulk products): the hybrid step must bound the box by its QR set alone, not
     give NaN."""
-    from ivjax._src.ode import _initial_state, a_priori_enclosure, lohner_step
+    from ivjax._src.ode import a_priori_enclosure, initial_set, lohner_step
     from ivjax.lift import lift
 
     x = Interval(np.array([1.4, 2.4]) - 5e-4, np.array([1.4, 2.4]) + 5e-4)
     F = lift(van_der_pol, tight=False)
     enc, ok = jax.jit(lambda b: a_priori_enclosure(F, b, 0.05))(x)
     assert bool(ok)
-    (qr_rep,), _ = _initial_state(x, "qr")
+    (qr_rep,), _ = initial_set(x, "qr")
     nan = jnp.full(2, jnp.nan)
     broken = (qr_rep[0], jnp.zeros((2, 2)), Interval._raw(nan, nan))
     # compiled, not run op by op: one program per wrapping instead of thousands of dispatches

@@ -112,3 +112,21 @@ def test_the_two_interpreters_read_one_table():
     assert iv.rules.entry("sin").series is not None and iv.rules.entry("sin").hidden is not None
     with pytest.raises(TypeError, match="primitive names"):
         iv.rules.definterval(lambda eqn, invals: None)
+
+
+def test_the_estimators_use_only_the_integrators_package_interface():
+    # estimation reads the integrator's sets through ode's functions (initial_set,
+    # output_interval, contract_set), never its private helpers or layouts
+    tree = ast.parse((SRC / "estimation.py").read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module == "ode":
+            private = [a.name for a in node.names if a.name.startswith("_")]
+            assert not private, f"estimation imports private names of ode: {private}"
+
+
+def test_every_integration_method_has_a_set_contraction():
+    from ivjax._src.ode import METHODS, SET_CONTRACTIONS, contract_set
+
+    assert set(SET_CONTRACTIONS) == set(METHODS)
+    with pytest.raises(ValueError, match="no contraction for the set of method 'tripleton'"):
+        contract_set("tripleton", ((), iv.Interval(0.0, 1.0)), iv.Interval(0.0, 1.0))

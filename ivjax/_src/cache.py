@@ -1,17 +1,75 @@
-"""Compiling kernels: an opt-in persistent cache (JAX's compilation cache), and the XLA
+"""Compiling kernels: an opt-in persistent cache (JAX's compilation cache), the XLA
 options of every kernel: the one XLA's NaN semantics need (:data:`SEMANTICS`), a speed one
-(:data:`VECTORS`), and the emitters chosen by batch size."""
+(:data:`VECTORS`), and the emitters chosen by batch size; and the notices that a long
+compile has begun (:data:`compile_log`)."""
 
 from __future__ import annotations
 
 import functools
+import logging
 import os
+import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 DEFAULT_DIRECTORY = os.path.join("~", ".cache", "ivjax", "xla")
+
+#: The package's logger (README, "Global state"): its notices are INFO records, shown on
+#: stderr by default (:func:`install_notice_handler`); ``logging.getLogger("ivjax")
+#: .setLevel(logging.WARNING)`` silences them.
+LOGGER_NAME = "ivjax"
+#: Notices that a kernel is being compiled (seconds to minutes: without one, a first call
+#: looks like a hang): ``"ivjax.compile"``, INFO.
+compile_log = logging.getLogger(f"{LOGGER_NAME}.compile")
+
+
+class _NoticeHandler(logging.Handler):
+    """The notices on ``sys.stderr`` as it is when they are emitted (so a redirected stderr
+    gets them), the message alone, as the bare lines they replaced. It stands aside when
+    another handler the record reaches would show it (an application's own logging
+    configuration, ``logging.basicConfig``), so a notice is never shown twice."""
+
+    def __init__(self):
+        super().__init__(logging.INFO)
+        self.setFormatter(logging.Formatter("%(message)s"))
+
+    def _shown_elsewhere(self, record: logging.LogRecord) -> bool:
+        logger = logging.getLogger(record.name)
+        while logger is not None:
+            if any(h is not self and record.levelno >= h.level for h in logger.handlers):
+                return True
+            logger = logger.parent if logger.propagate else None
+        return False
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if self._shown_elsewhere(record):
+            return
+        try:
+            stream = sys.stderr
+            stream.write(self.format(record) + "\n")
+            stream.flush()
+        except Exception:  # noqa: BLE001 - logging's own policy: report, never raise
+            self.handleError(record)
+
+
+def install_notice_handler() -> bool:
+    """Show ivjax's notices on stderr by default: if the ``"ivjax"`` logger has no handler
+    yet, give it one that writes INFO and above to stderr (standing aside where the
+    application's own handlers show the record) and, if its level is unset, set it to
+    INFO. Run once, when ivjax is imported; a handler or level set before is kept. Returns
+    whether it added the handler."""
+    logger = logging.getLogger(LOGGER_NAME)
+    if logger.handlers:
+        return False
+    logger.addHandler(_NoticeHandler())
+    if logger.level == logging.NOTSET:
+        logger.setLevel(logging.INFO)
+    return True
+
+
+install_notice_handler()
 
 #: Boxes per device up to which :func:`compiler_options` asks for XLA CPU's classic
 #: (non-MLIR) fusion emitters.

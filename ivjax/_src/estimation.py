@@ -85,34 +85,30 @@ from .cache import compiler_options
 from .fingerprint import Fingerprint
 from .interval import (
     Interval,
-    add_bulk,
     bisect,
     check_box_bounds,
     disjoint,
     empty,
     intersect,
     is_empty,
-    sub_bulk,
     subset,
 )
 from .interval import where as iv_where
 from .lift import lift
-from .linalg import inverse_product, matvec_bulk, verified_inverse_parts
 from .loops import batched_scan
 from .ode import (
     INCONSISTENT,
     OK,
     STATUS_MESSAGES,
-    WRAPPINGS,
     IntegratorConfig,
-    _initial_state,
-    _normalised_rhs,
-    _output_interval,
     cached_build,
     check_rhs_shape,
+    contract_set,
     failed,
+    initial_set,
+    normalised_rhs,
+    output_interval,
     resolved_for_batch,
-    set_inverse_parts,
 )
 from .rounding import sanitize_hi, sanitize_lo, select
 from .sivia import FAILED, INNER, REJECTED, UNDETERMINED, SiviaResult, check_devices, frontier_sivia
@@ -137,13 +133,6 @@ __all__ = [
 # --- the correction ---------------------------------------------------------------
 
 
-def _meet(a: Interval, b: Interval) -> Interval:
-    """``a ∩ b``, or ``a`` where ``b`` has a NaN bound (from arithmetic on an empty or
-    unbounded set: then ``b`` carries no information)."""
-    nan = jnp.isnan(b.lo) | jnp.isnan(b.hi)
-    return intersect(a, Interval._raw(select(nan, -jnp.inf, b.lo), select(nan, jnp.inf, b.hi)))
-
-
 def _all_or_nothing(x: Interval) -> Interval:
     """A box with one empty component is empty."""
     return iv_where(jnp.any(is_empty(x)), empty(x.shape), x)
@@ -164,44 +153,6 @@ def _sivia_contract(G: Callable, box: Interval, Y: Interval, depth: int) -> Inte
         jnp.max(select(alive[:, None], hi, -jnp.inf), axis=0),
     )
     return _all_or_nothing(intersect(box, out))
-
-
-def _contract_set(method: str, state, box: Interval):
-    """Contract the integrator's set (module doc) to the corrected box; returns the new
-    state and the box intersected with the contracted set.
-
-    In the bulk kernels, the verified inverses as ``R ± δ`` (:func:`inverse_product`):
-    every bound they give is a bound, an infinite one on the right side, or NaN (an
-    infinite or empty operand), and :func:`_meet` takes a NaN piece as no information."""
-    reps = state[0]
-    if method == "doubleton":
-        xh, C, r0, Bm, r = reps
-        centre = Interval._raw(xh, xh)
-        d = sub_bulk(box, centre)
-        RB, dB = set_inverse_parts(Bm, "qr")  # B: QR-wrapped
-        r = _meet(r, inverse_product(RB, dB, sub_bulk(d, matvec_bulk(C, r0))))
-        RC, dC = verified_inverse_parts(C)
-        r0 = _meet(r0, inverse_product(RC, dC, sub_bulk(d, matvec_bulk(Bm, r))))
-        hull_set = add_bulk(add_bulk(centre, matvec_bulk(C, r0)), matvec_bulk(Bm, r))
-        box = _meet(box, hull_set)
-        reps, pieces = (xh, C, r0, Bm, r), (r0, r)
-    elif method in WRAPPINGS:
-        new, pieces = [], []
-        for (xh, A, r), kind in zip(reps, WRAPPINGS[method]):
-            R, delta = set_inverse_parts(A, kind)
-            centre = Interval._raw(xh, xh)
-            r = _meet(r, inverse_product(R, delta, sub_bulk(box, centre)))
-            box = _meet(box, add_bulk(centre, matvec_bulk(A, r)))
-            new.append((xh, A, r))
-            pieces.append(r)
-        reps = tuple(new)
-    else:
-        pieces = ()
-    gone = jnp.any(is_empty(box))
-    for piece in pieces:
-        gone = gone | jnp.any(is_empty(piece))
-    box = iv_where(gone, empty(box.shape), box)
-    return (reps, box), gone
 
 
 def _correct(G, depth: int, nz: int, box: Interval, prior: Interval, ylo, yhi, has_y, gconsts):
@@ -288,7 +239,7 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
     n_devices = spec.n_devices
     uncertain_p, point_p = p_kind == "interval", p_kind == "point"
     config = resolved_for_batch(config, spec.boxes_per_device)
-    rhs = _normalised_rhs(f, n, uncertain_p)
+    rhs = normalised_rhs(f, n, uncertain_p)
     F = lift(rhs, bulk=True)
     G = _measurement_inclusion(g, n, uncertain_p, point_p)
 
@@ -303,7 +254,7 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
             first = _correct(G, depth, nz, z, pr, ylo, yhi, has_y, gconsts)
             ok = ~jnp.any(is_empty(first))
             not_inner = has_y & ~jnp.all(subset(output(z, gconsts), Interval._raw(ylo, yhi)))
-            state = _initial_state(iv_where(ok, first, z), config.method)
+            state = initial_set(iv_where(ok, first, z), config.method)
             carry = (state, jnp.array(OK), jnp.array(jnp.nan), jnp.array(0), ok)
             return carry, iv_where(ok, first, empty(first.shape)), select(ok, OK, INCONSISTENT), ~ok, not_inner
 
@@ -319,7 +270,7 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
                 state, stat, ft, steps, consistent = c
                 dt = select(consistent, s[j + 1] - s[j], 0.0)
                 args = (sgn,) + tuple(consts) + ((u[j],) if has_u else ())
-                (st, stat2, ft2, steps2), (pbox, _) = _output_interval(
+                (st, stat2, ft2, steps2), (pbox, _) = output_interval(
                     rhs, F, config, (state, stat, ft, steps), s[j], dt, args
                 )
                 Y = Interval._raw(ylo[j], yhi[j])
@@ -333,14 +284,14 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
                 # describes the state at the last proved sub-step, not at this time, and meeting it
                 # with this time's box could come out empty for a consistent trajectory ("could not
                 # prove" must never become "proved impossible").
-                st_c, gone = _contract_set(config.method, (st[0], cbox), cbox)
+                st_c, gone = contract_set(config.method, (st[0], cbox), cbox)
                 st_c = jax.tree_util.tree_map(lambda a, b: select(contract, a, b), st_c, (st[0], cbox))
                 gone = (proved & select(contract, gone, False)) | jnp.any(is_empty(cbox))
                 cbox = iv_where(proved, st_c[1], cbox)
                 # After a failed prediction the filter restarts from the corrected box when it is
                 # bounded (a valid enclosure of the state at this time); otherwise it stays failed.
                 restart = ~proved & jnp.all(jnp.isfinite(cbox.lo) & jnp.isfinite(cbox.hi)) & ~gone
-                fresh = _initial_state(iv_where(restart, cbox, state[1]), config.method)
+                fresh = initial_set(iv_where(restart, cbox, state[1]), config.method)
                 new_state = jax.tree_util.tree_map(lambda a, b: select(restart, a, b), fresh, st)
                 new_state = jax.tree_util.tree_map(lambda a, b: select(proved, a, b), st_c, new_state)
                 consistent2 = consistent & ~gone

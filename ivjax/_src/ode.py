@@ -51,7 +51,6 @@ exact constants. Decreasing ``t`` integrates ``s = -t`` with right-hand side
 from __future__ import annotations
 
 import functools
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -61,7 +60,7 @@ import numpy as np
 
 from . import elementary as el
 from . import interval as ivm
-from .cache import SMALL_BATCH, at_top_level, compiler_options
+from .cache import SMALL_BATCH, at_top_level, compile_log, compiler_options
 from .interval import Interval, as_interval, check_box_bounds, entire, hull, mid, subset
 from .lift import lift
 from .linalg import householder_q, inverse_product, matmul_bulk, matvec_bulk, verified_inverse_parts
@@ -140,12 +139,12 @@ class IntegratorConfig:
             one reduction (:func:`ivjax.interval.interval_sum_bulk`). ``None``
             (default): unrolled for batches of more than 128 boxes per device (as for
             the XLA options of :func:`ivjax.compiler_options`), where the run time is
-            worth a longer compile (batch model of ``benchmarks/ode_batch.py``, 4096
-            boxes, order 8, doubleton: 54k → 102k box-steps/s on one device, 79k →
-            122k on two; trace and compile 12 s instead of 6.5 s); the loop at
-            and below it (single boxes, the estimators' 64-box chunks), where the
-            compile is most of a call. The enclosures differ by the rounding of sums
-            with fewer zero terms (the unrolled coefficients are no wider).
+            worth a longer compile (it runs large batches about twice as fast and takes
+            about twice as long to trace and compile; measurements in docs/HISTORY.md,
+            "Measurements moved from docstrings"); the loop at and below it (single
+            boxes, the estimators' 64-box chunks), where the compile is most of a call. The
+            enclosures differ by the rounding of sums with fewer zero terms (the unrolled
+            coefficients are no wider).
     """
 
     order: int = 8
@@ -460,7 +459,10 @@ class ODEResult:
         return cls(*ch)
 
 
-def _initial_state(x0: Interval, method: str):
+def initial_set(x0: Interval, method: str):
+    """The integrator's set for ``method`` enclosing the box ``x0``: ``(reps, x0)`` with
+    ``reps`` the doubleton ``(x̂, C, [r0], B, [r])``, a tuple of Lohner sets ``(x̂, A, [r])``
+    (one per wrapping of :data:`WRAPPINGS`), or ``()`` for the box methods."""
     n = x0.shape[-1]
     xh = mid(x0)
     eye = jnp.eye(n)
@@ -471,6 +473,82 @@ def _initial_state(x0: Interval, method: str):
         rep = (xh, eye, ivm.sub_fast(x0, xh))
         return (tuple(rep for _ in WRAPPINGS[method]), x0)
     return ((), x0)
+
+
+def _meet(a: Interval, b: Interval) -> Interval:
+    """``a ∩ b``, or ``a`` where ``b`` has a NaN bound (from arithmetic on an empty or
+    unbounded set: then ``b`` carries no information)."""
+    nan = jnp.isnan(b.lo) | jnp.isnan(b.hi)
+    return ivm.intersect(a, Interval._raw(select(nan, -jnp.inf, b.lo), select(nan, jnp.inf, b.hi)))
+
+
+def _contract_doubleton(reps, box: Interval):
+    """``x = x̂ + C a + B b`` (``a ∈ [r0]``, ``b ∈ [r]``):
+    ``[r] ∩= [B^{-1}]([x] - x̂ - C[r0])``, ``[r0] ∩= [C^{-1}]([x] - x̂ - B[r])``."""
+    xh, C, r0, Bm, r = reps
+    centre = Interval._raw(xh, xh)
+    d = ivm.sub_bulk(box, centre)
+    RB, dB = set_inverse_parts(Bm, "qr")  # B: QR-wrapped
+    r = _meet(r, inverse_product(RB, dB, ivm.sub_bulk(d, matvec_bulk(C, r0))))
+    RC, dC = verified_inverse_parts(C)
+    r0 = _meet(r0, inverse_product(RC, dC, ivm.sub_bulk(d, matvec_bulk(Bm, r))))
+    hull_set = ivm.add_bulk(ivm.add_bulk(centre, matvec_bulk(C, r0)), matvec_bulk(Bm, r))
+    return (xh, C, r0, Bm, r), _meet(box, hull_set), (r0, r)
+
+
+def _lohner_contraction(method: str):
+    """``x̂ + A[r]`` for each wrapping of ``method``: ``[r] ∩= [A^{-1}]([x] - x̂)``, then the box
+    meets the contracted set."""
+
+    def contract(reps, box: Interval):
+        new, pieces = [], []
+        for (xh, A, r), kind in zip(reps, WRAPPINGS[method]):
+            R, delta = set_inverse_parts(A, kind)
+            centre = Interval._raw(xh, xh)
+            r = _meet(r, inverse_product(R, delta, ivm.sub_bulk(box, centre)))
+            box = _meet(box, ivm.add_bulk(centre, matvec_bulk(A, r)))
+            new.append((xh, A, r))
+            pieces.append(r)
+        return tuple(new), box, tuple(pieces)
+
+    return contract
+
+
+def _box_only(reps, box: Interval):
+    """The box methods carry no set beyond the box: nothing to contract."""
+    return reps, box, ()
+
+
+#: One contraction per set representation (every method of :data:`METHODS`; a new
+#: representation without one is refused by :func:`contract_set`, never left uncontracted).
+SET_CONTRACTIONS = {
+    "doubleton": _contract_doubleton,
+    **{m: _lohner_contraction(m) for m in WRAPPINGS},
+    "mean_value": _box_only,
+    "box": _box_only,
+}
+
+
+def contract_set(method: str, state, box: Interval):
+    """Contract the integrator's set ``state = (reps, [x])`` (:func:`initial_set`) to a
+    corrected box ``box`` of the same time: every point of the set that lies in ``box``
+    stays. Returns ``((reps', box'), gone)`` with ``box' ⊆ box`` the box met with the
+    contracted set and ``gone`` whether it is proved empty.
+
+    In the bulk kernels the verified inverses are ``R ± δ`` (:func:`inverse_product`): every
+    bound they give is a bound, an infinite one on the right side, or NaN (an infinite or
+    empty operand), and a NaN piece is taken as no information, so a set is never declared
+    empty on arithmetic that was not done."""
+    try:
+        contract = SET_CONTRACTIONS[method]
+    except KeyError:
+        raise ValueError(f"contract_set: no contraction for the set of method {method!r}") from None
+    reps, box, pieces = contract(state[0], box)
+    gone = jnp.any(ivm.is_empty(box))
+    for piece in pieces:
+        gone = gone | jnp.any(ivm.is_empty(piece))
+    box = ivm.where(gone, ivm.empty(box.shape), box)
+    return (reps, box), gone
 
 
 def _advance(rhs, F, state, h, args, cfg: IntegratorConfig):
@@ -502,7 +580,7 @@ def _advance(rhs, F, state, h, args, cfg: IntegratorConfig):
     return new, enc, ok & finite, accurate
 
 
-def _output_interval(rhs, F, cfg: IntegratorConfig, carry, t0, dt, args):
+def output_interval(rhs, F, cfg: IntegratorConfig, carry, t0, dt, args):
     """Integrate one box across one output interval ``[t0, t0 + dt]`` with step halving."""
     state, status, fail_t, steps = carry
     n = state[1].shape[-1]
@@ -558,9 +636,9 @@ def _integrate_one(rhs, cfg: IntegratorConfig, x0: Interval, s, sgn, consts, u):
 
     def body(carry, j):
         args = (sgn,) + tuple(consts) + ((u[j],) if u is not None else ())
-        return _output_interval(rhs, F, cfg, carry, s[j], dts[j], args)
+        return output_interval(rhs, F, cfg, carry, s[j], dts[j], args)
 
-    carry0 = (_initial_state(x0, cfg.method), status0, jnp.array(jnp.nan), jnp.array(0))
+    carry0 = (initial_set(x0, cfg.method), status0, jnp.array(jnp.nan), jnp.array(0))
     (_, status, fail_t, steps), (boxes, tubes) = batched_scan(body, carry0, jnp.arange(dts.shape[0]), like=x0.lo)
     first = ivm.where(valid, x0, entire(x0.shape))
     boxes = Interval._raw(jnp.concatenate([first.lo[None], boxes.lo]), jnp.concatenate([first.hi[None], boxes.hi]))
@@ -568,7 +646,7 @@ def _integrate_one(rhs, cfg: IntegratorConfig, x0: Interval, s, sgn, consts, u):
     return boxes, tubes, status, fail_t, steps
 
 
-def _normalised_rhs(f: Callable, n: int, uncertain_p: bool) -> Callable:
+def normalised_rhs(f: Callable, n: int, uncertain_p: bool) -> Callable:
     """``rhs(z, sgn, *consts) = sgn · f(...)``: ``z = (x, p)`` with ``p' = 0`` for
     uncertain parameters (Remark III.2, a :class:`~ivjax.taylor.ConstantStates`);
     ``consts`` are the point parameters and the current input row, passed through to ``f``."""
@@ -628,7 +706,7 @@ def integrate_boxes(
             f"ivjax.integrate_boxes: u needs one row per time interval, shape ({t.shape[0] - 1}, q); "
             f"got shape {uu.shape}"
         )
-    rhs = _normalised_rhs(f, n, uncertain_p)
+    rhs = normalised_rhs(f, n, uncertain_p)
     sgn = select(t[-1] < t[0], -1.0, 1.0)
     s = sgn * t
 
@@ -719,8 +797,9 @@ def integrate(
                            jnp.linspace(0, 2 * jnp.pi, 41))
         res.boxes[-1]          # encloses the rotated box, width 0.2 (no wrapping)
 
-    The first call for a new ``f`` compiles the integrator (5–60 s, a notice is printed
-    to stderr); later calls with the same ``f`` and options reuse it. Under ``jax.jit``
+    The first call for a new ``f`` compiles the integrator (5–60 s, announced by an INFO
+    notice on the ``"ivjax.compile"`` logger, shown on stderr by default: see
+    :func:`cached_build`); later calls with the same ``f`` and options reuse it. Under ``jax.jit``
     nothing can be raised: read ``status``.
     """
     config = IntegratorConfig(
@@ -769,8 +848,17 @@ def integrate(
 
 def cached_build(builder, who: str, f, config: IntegratorConfig, *key):
     """``builder(f, config, *key)`` from its ``lru_cache`` (built for this call only when
-    ``f`` is unhashable), with one line on stderr when a new validated integrator will be
-    compiled: that takes seconds to minutes and would otherwise look like a hang."""
+    ``f`` is unhashable), with a notice when a new validated integrator will be compiled:
+    that takes seconds to minutes and would otherwise look like a hang.
+
+    The notice is one INFO record on the ``"ivjax.compile"`` logger (standard
+    :mod:`logging`), ``"<who>: compiling the validated integrator for <f> (order <k>,
+    <method>); first call only, this takes 5-60 s"``, logged once per new build (not when
+    the cache already holds it). By default it is shown on stderr: importing ivjax gives
+    the ``"ivjax"`` logger a stderr handler and the level INFO if it has no handler
+    (:func:`ivjax._src.cache.install_notice_handler`). ``logging.getLogger("ivjax")
+    .setLevel(logging.WARNING)`` (or ``"ivjax.compile"``) silences it; an application's
+    own logging configuration receives it like any other record."""
     misses = builder.cache_info().misses
     try:
         built = builder(f, config, *key)
@@ -778,11 +866,12 @@ def cached_build(builder, who: str, f, config: IntegratorConfig, *key):
         built, misses = builder.__wrapped__(f, config, *key), -1
     if builder.cache_info().misses != misses:
         name = getattr(f, "__qualname__", type(f).__name__)
-        print(
-            f"{who}: compiling the validated integrator for {name} (order {config.order}, {config.method}); "
-            "first call only, this takes 5-60 s",
-            file=sys.stderr,
-            flush=True,
+        compile_log.info(
+            "%s: compiling the validated integrator for %s (order %d, %s); first call only, this takes 5-60 s",
+            who,
+            name,
+            config.order,
+            config.method,
         )
     return built
 
