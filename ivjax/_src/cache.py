@@ -85,13 +85,14 @@ CLASSIC_EMITTERS = {"xla_cpu_use_fusion_emitters": False}
 #: the specified semantics: a bound that is NaN means "no bound" and must stay NaN (hence
 #: become the whole line) through every product and sum of the bulk kernels, of the
 #: Lohner and doubleton steps and of the verified inverse. Turning YNNPACK's fusions off
-#: restores them; it cost 1-4 % of the batch integrator's throughput (measured).
+#: restores them, at a small cost in the batch integrator's throughput (docs/HISTORY.md,
+#: "Measurements moved from docstrings").
 SEMANTICS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 
 #: A speed option: AVX-512 vectors where the CPU has them (XLA's default prefers 256-bit
-#: ones). The batch integrator ran 6-14 % faster with it (4096 boxes, doubleton, order 8,
-#: 1 and 2 host devices, both settings in one process) and gave bit-identical boxes: the
-#: same correctly rounded operations on wider vectors.
+#: ones). The batch integrator runs faster with it (docs/HISTORY.md, "Measurements moved
+#: from docstrings") and gives bit-identical boxes: the same correctly rounded operations
+#: on wider vectors.
 VECTORS = {"xla_cpu_prefer_vector_width": 512}
 
 
@@ -120,12 +121,10 @@ def compiler_options(batch_per_device: int | None = None) -> dict | None:
 
     XLA CPU's MLIR fusion emitters (its default) generate faster loops over long batches
     but take much longer to compile a validated integrator, whose program is large and
-    mostly small loops. On this project's 2-core machine (batch model of
-    ``benchmarks/ode_batch.py``, doubleton, order 8; both settings in one session) the
-    classic emitters compiled Van der Pol's single-box integrator in 3.8 s instead of
-    7.2 s and ran 64 boxes 27 % faster (9,460 against 7,420 box-steps/s), but ran 512
-    boxes 14 % and 4096 boxes 22 % slower; the test suite took 354 s instead of 443 s.
-    So: the classic emitters up to :data:`SMALL_BATCH` boxes per device, XLA's default
+    mostly small loops. XLA CPU's classic emitters compile a single-box integrator about
+    twice as fast and run small batches faster, but run batches of hundreds of boxes and
+    more slower (docs/HISTORY.md, "Measurements moved from docstrings"). So: the classic
+    emitters up to :data:`SMALL_BATCH` boxes per device, XLA's default
     above. Pass the result as ``jax.jit(..., compiler_options=...)`` (a nested ``jit``
     cannot carry options: the outermost one's apply). The options change how XLA generates
     code, not the rounding: every kernel rounds outward the same way (without YNNPACK a
@@ -248,10 +247,10 @@ def compiled_when_eager(fn=None, *, prepare=None):
     """``fn`` run as one compiled XLA program when called eagerly; as itself when traced.
 
     Eager JAX runs a function one primitive at a time, compiling each primitive once per
-    shape: an interval ``exp`` of a new shape compiled ~60 small programs (0.6 s on this
-    project's 2-core machine) and then took 26 ms a call, its Horner loops compiling their
-    bodies anew at every call. Compiled whole, the first call of a shape costs one compile
-    of a few hundred ms and later calls one dispatch (as each ``jax.numpy`` function is a
+    shape: an interval ``exp`` of a new shape compiled dozens of small programs and was
+    slow at every later call too, its Horner loops compiling their bodies anew each time
+    (docs/HISTORY.md, "Measurements moved from docstrings"). Compiled whole, the first call
+    of a shape costs one compile and later calls one dispatch (as each ``jax.numpy`` function is a
     ``jit`` of its own). Inside a transformation (``jit``, ``vmap``, a kernel's trace)
     ``fn`` is inlined: a nested ``jit`` would only add a call to trace and lower.
 

@@ -890,17 +890,17 @@ def estimate_state(
         contractor_depth: bisections of the small SIVIA correction for a general ``g``.
         chunk_size, block: the batch shape of the compiled filter. The state estimate is
             one box; ``chunk_size=None`` compiles the filter for that box alone (one per
-            device), which is fastest when the state is all that is estimated. On the
-            flight model (``rhs``, non-causal, 4 passes, 2 cores, 2026-12-17) the first
-            call took 15.7 s and a second 0.13 s, against 22.4 s and 2.5 s in a chunk of
-            64 (the other 63 boxes padding that the kernel computes too), the same
-            boxes. ``chunk_size=CHUNK_SIZE`` (64, :func:`estimate_parameters`' default)
-            shares that estimator's compiled kernel instead: one compile when both
-            estimators run on one model.
+            device), which is fastest when the state is all that is estimated, for the
+            first call (a smaller kernel to compile) and much more for later ones (a
+            chunk of 64 computes 63 boxes of padding too); the boxes are the same.
+            ``chunk_size=CHUNK_SIZE`` (64, :func:`estimate_parameters`' default) shares
+            that estimator's compiled kernel instead: one compile when both estimators
+            run on one model. Measurements: docs/HISTORY.md, "Measurements moved from
+            docstrings".
         devices: how many local devices share each chunk (``shard_map``; ``None``: one).
-            Measured on 2 cores with 2 host devices (three-parameter compartment model):
-            chunks of 64 take 3.9 s on 2 devices against 3.0 s on one (XLA already uses
-            both cores for one device), chunks of 256 take 3.4 s against 5.8 s.
+            Worth it for large chunks only: XLA already uses every core for one device,
+            so a chunk of 64 runs slower split over two host devices, and one of 256
+            faster (docs/HISTORY.md, "Measurements moved from docstrings").
         order, method, **integrator_options: passed to :class:`ivjax.IntegratorConfig`.
 
     Returns:

@@ -980,12 +980,11 @@ def interval_sum_bulk(x: Interval, axes, one_reduction: bool = False) -> Interva
 
     ``one_reduction``: the three sums as one variadic reduction. As three, XLA fuses the
     operand's producers (the interval products of a Cauchy sum) into each and computes
-    them three times. Which is faster depends on the program around them (both variants
-    compiled in one process and timed alternately): the unrolled integrator of 4096
-    boxes ran 40 % faster with one (97,823 against 69,720 box-steps/s, batch model, two
-    devices), the flight filter kernel (64 boxes, the order loop, XLA's classic emitters)
-    30-40 % slower (0.105-0.111 against 0.077-0.086 s a call). So the unrolled
-    integrator asks for one (``IntegratorConfig.unroll``), everything else keeps three.
+    them three times. Which is faster depends on the program around them: one reduction
+    speeds up the unrolled integrator on large batches and slows down the estimators'
+    small filter kernels (docs/HISTORY.md, "Measurements moved from docstrings"). So the
+    unrolled integrator asks for one (``IntegratorConfig.unroll``), everything else keeps
+    three.
     The error bound holds for any order of addition, whatever order XLA picks."""
     axes, n = _sum_axes(x, axes)
     if n <= 1:
