@@ -9,18 +9,17 @@ import pytest
 
 import ivjax as iv
 from ivjax import Interval
-from ivjax.interval import interval_sum, interval_sum_bulk
-from ivjax.linalg import (
+from ivjax._src.interval import interval_sum_bulk
+from ivjax._src.linalg import (
     approximate_inverse,
     householder_q,
     inverse_product,
-    matmul,
     matmul_bulk,
-    matvec,
     matvec_bulk,
-    verified_inverse,
     verified_inverse_parts,
 )
+from ivjax.interval import interval_sum
+from ivjax.linalg import matmul, matvec, verified_inverse
 
 
 def encloses_exact(enc: Interval, exact):

@@ -87,9 +87,8 @@ __all__ = [
     "minimum",
     "maximum",
     "interval_sum",
-    "interval_sum_bulk",
-    "nan_to_entire",
-    "magnitude_sum_upper",
+    # not exported: the bulk kernels' helpers interval_sum_bulk, nan_to_entire and
+    # magnitude_sum_upper (the package and its tests import them from ivjax._src.interval)
 ]
 
 

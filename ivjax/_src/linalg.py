@@ -42,13 +42,10 @@ from .rounding import INF, down_finite, select, up, up_finite
 __all__ = [
     "matmul",
     "matvec",
-    "matmul_bulk",
-    "matvec_bulk",
     "verified_inverse",
-    "verified_inverse_parts",
-    "inverse_product",
-    "householder_q",
-    "approximate_inverse",
+    # not exported: the integrator kernels' parts matmul_bulk, matvec_bulk,
+    # verified_inverse_parts, inverse_product, householder_q and approximate_inverse (the
+    # package and its tests import them from ivjax._src.linalg)
 ]
 
 
@@ -94,7 +91,7 @@ def _expand(a, index) -> Interval | jnp.ndarray:
 def matmul_bulk(A, B, one_reduction: bool = False) -> Interval:
     """``A @ B`` like :func:`matmul` for finite operands; a point operand (array) is exact
     and costs half the products. ``one_reduction``: as for
-    :func:`ivjax.interval.interval_sum_bulk` (what the unrolled integrator uses)."""
+    :func:`ivjax._src.interval.interval_sum_bulk` (what the unrolled integrator uses)."""
     prod = _product_bulk(_expand(A, (slice(None), slice(None), None)), _expand(B, (None,)))
     return interval_sum_bulk(prod, (1,), one_reduction)
 

@@ -136,7 +136,7 @@ class IntegratorConfig:
         unroll: unroll the Taylor interpreter's orders (each order's Cauchy sums
             over the coefficients it reads: about half the arithmetic at order 8, a
             program about ``order`` times larger), with each bulk sum of the step as
-            one reduction (:func:`ivjax.interval.interval_sum_bulk`). ``None``
+            one reduction (:func:`ivjax._src.interval.interval_sum_bulk`). ``None``
             (default): unrolled for batches of more than 128 boxes per device (as for
             the XLA options of :func:`ivjax.compiler_options`), where the run time is
             worth a longer compile (it runs large batches about twice as fast and takes
