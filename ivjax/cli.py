@@ -298,6 +298,7 @@ NOT_SETTINGS = {
     "e": "[errors] lo and hi",
     "u": "[data] inputs",
     "t0": "[data] t0",
+    "config": "[settings]: its keys are the IntegratorConfig's fields (order, method, min_step, ...)",
 }
 REFUSED_SETTINGS = {
     "progress": "the command line prints its own progress (--quiet silences it)",

@@ -103,6 +103,7 @@ from .ode import (
     IntegratorConfig,
     cached_build,
     check_rhs_shape,
+    configured,
     contract_set,
     failed,
     initial_set,
@@ -861,8 +862,7 @@ def estimate_state(
     chunk_size: int | None = None,
     block: int = 10,
     devices: int | None = None,
-    order: int = 8,
-    method: str = "doubleton",
+    config: IntegratorConfig | None = None,
     **integrator_options,
 ) -> StateEstimate:
     r"""Guaranteed state estimation from bounded-error measurements (module doc).
@@ -901,7 +901,9 @@ def estimate_state(
             Worth it for large chunks only: XLA already uses every core for one device,
             so a chunk of 64 runs slower split over two host devices, and one of 256
             faster (docs/HISTORY.md, "Measurements moved from docstrings").
-        order, method, **integrator_options: passed to :class:`ivjax.IntegratorConfig`.
+        config, **integrator_options: the integrator's :class:`ivjax.IntegratorConfig`, or
+            its fields as keywords (``order=4, method="qr"``; defaults order 8, doubleton),
+            with the same names as :func:`ivjax.integrate`'s.
 
     Returns:
         :class:`StateEstimate`. Inconsistent data and enclosure failures are statuses,
@@ -911,7 +913,7 @@ def estimate_state(
         ValueError: malformed arguments (naming the argument).
     """
     who = "ivjax.estimate_state"
-    config = IntegratorConfig(order=order, method=method, **integrator_options)
+    config = configured(who, config, integrator_options)
     if chunk_size is None:  # the one box, on each device
         chunk_size = _device_count(devices, who)
     _check_options(who, max_sweeps=max_sweeps, contractor_depth=contractor_depth, chunk_size=chunk_size, block=block)
@@ -1115,8 +1117,7 @@ def estimate_parameters(
     checkpoint_every: float = 30.0,
     devices: int | None = None,
     lookahead: bool = True,
-    order: int = 8,
-    method: str = "doubleton",
+    config: IntegratorConfig | None = None,
     **integrator_options,
 ) -> ParameterEstimate:
     r"""Guaranteed parameter estimation by SIVIA over ``p0`` (module doc, Alg. IV.3 corrected).
@@ -1150,7 +1151,7 @@ def estimate_parameters(
             ``t0``, the integrator configuration, ``bisect_x0``, ``contractor_depth``): a
             checkpoint of another problem raises :class:`ivjax.CheckpointMismatchError`
             instead of resuming.
-        order, method, **integrator_options: :class:`ivjax.IntegratorConfig`.
+        config, **integrator_options: as in :func:`estimate_state`.
 
     Returns:
         :class:`ParameterEstimate` (a :class:`ivjax.SiviaResult` with a
@@ -1173,7 +1174,7 @@ def estimate_parameters(
     least as much as comparing predictions with ``Y_j``.
     """
     who = "ivjax.estimate_parameters"
-    config = IntegratorConfig(order=order, method=method, **integrator_options)
+    config = configured(who, config, integrator_options)
     _check_options(who, contractor_depth=contractor_depth, chunk_size=chunk_size, block=block)
     p0 = _one_dimensional(_box_arg("p0", p0, "of shape (m,)", point=False))
     if p0.ndim != 1:

@@ -74,13 +74,12 @@ __all__ = [
     "IntegratorConfig",
     "ODEResult",
     "EnclosureError",
+    # the report's algorithms as building blocks (Alg. III.1-III.3 and the doubleton);
+    # the box step, the high-order test and the shared Taylor parts are internals
     "a_priori_enclosure",
-    "taylor_step_parts",
     "mean_value_step",
     "lohner_step",
     "doubleton_step",
-    "box_step",
-    "high_order_enclosure",
     "OK",
     "ENCLOSURE_FAILED",
     "INVALID_TIME_GRID",
@@ -664,7 +663,7 @@ def normalised_rhs(f: Callable, n: int, uncertain_p: bool) -> Callable:
 
 
 def integrate_boxes(
-    f: Callable, x0: Interval, t, *, p=None, u=None, config: IntegratorConfig = IntegratorConfig()
+    f: Callable, x0: Interval, t, *, p=None, u=None, config: IntegratorConfig | None = None, **integrator_options
 ) -> ODEResult:
     """The batched, jit-safe integration core: one compiled program for a whole batch.
 
@@ -677,7 +676,8 @@ def integrate_boxes(
         p: ``None``; point parameters ``(m,)`` shared by the batch; or an
             ``Interval`` ``(m,)`` / ``(B, m)`` of uncertain parameters (extra states).
         u: ``None`` or piecewise-constant inputs ``(T-1, q)``, row ``j`` on ``[t_j, t_{j+1}]``.
-        config: :class:`IntegratorConfig` (static).
+        config: :class:`IntegratorConfig` (static); or, instead, its fields as keywords
+            (``order=4``), as for :func:`integrate`.
 
     Returns:
         :class:`ODEResult` with ``boxes (B, T, n)``, ``tube (B, T-1, n)`` and
@@ -689,6 +689,7 @@ def integrate_boxes(
     ``jax.jit(..., compiler_options=ivjax.compiler_options(B))`` compiles a small batch
     about twice as fast (what :func:`integrate` and the estimators do).
     """
+    config = configured("ivjax.integrate_boxes", config, integrator_options)
     x0 = as_interval(x0)
     B, n = x0.shape
     config = resolved_for_batch(config, B)
@@ -742,6 +743,26 @@ def _compiled_core(f, config: IntegratorConfig, has_p: bool, uncertain_p: bool, 
     return jax.jit(run, compiler_options=options)
 
 
+def configured(who: str, config, options: dict) -> IntegratorConfig:
+    """The one configuration vocabulary of :func:`integrate` and the estimators: either an
+    :class:`IntegratorConfig` as ``config=``, or its fields as keywords (``order=4,
+    method="qr"``), not both. Unknown keywords are refused by name."""
+    fields = tuple(IntegratorConfig.__dataclass_fields__)
+    if config is not None:
+        if not isinstance(config, IntegratorConfig):
+            raise TypeError(f"{who}: config must be an ivjax.IntegratorConfig, got {type(config).__name__}")
+        if options:
+            raise TypeError(
+                f"{who}: give the integrator's options either as config= or as keywords, not both "
+                f"(got config and {sorted(options)}); e.g. config=dataclasses.replace(config, order=4)"
+            )
+        return config
+    unknown = sorted(set(options) - set(fields))
+    if unknown:
+        raise TypeError(f"{who}: unknown option(s) {unknown}; the integrator's options are {list(fields)}")
+    return IntegratorConfig(**options)
+
+
 def integrate(
     f: Callable,
     x0,
@@ -749,13 +770,9 @@ def integrate(
     *,
     p=None,
     u=None,
-    order: int = 8,
-    method: str = "doubleton",
-    min_step: float = 1e-8,
-    max_substeps: int = 64,
-    iterations: int = 8,
-    enclosure: str = "first_order",
-    raise_on_failure: bool = True,
+    config: IntegratorConfig | None = None,
+    raise_on_failure: bool | None = None,
+    **integrator_options,
 ) -> ODEResult:
     """Guaranteed enclosures of the solutions of ``x' = f(x[, p][, u])`` from a box.
 
@@ -767,19 +784,23 @@ def integrate(
         p: parameters: an array (exact) or an ``Interval`` (uncertain: extra
             states with ``p' = 0``).
         u: piecewise-constant inputs ``(T-1, m)``: ``u[j]`` holds on ``[t_j, t_{j+1}]``.
-        order: Taylor order ``k``.
-        method: ``"doubleton"`` (default: the initial box carried by an exact
-            point matrix, local errors by QR; tightest on small boxes),
-            ``"hybrid"`` (Lohner's QR set and the parallelepiped set side by
-            side, their boxes intersected), ``"qr"`` (Lohner with QR),
-            ``"parallelepiped"``, ``"mean_value"`` or ``"box"`` (naive, wraps).
-        min_step: below this step without an a priori enclosure, fail.
-        enclosure: ``"first_order"`` (``[x] + [0,h] f([x~]) ⊆ [x~]``) or
-            ``"taylor"`` (the high-order test: longer steps, more work per try).
-        max_substeps: sub-steps allowed inside one output interval.
-        raise_on_failure: raise :class:`EnclosureError` (or ``ValueError`` for an
-            invalid time grid) when the result is concrete; else only flag it in
-            ``status`` (the boxes after a failure are the whole line).
+        config: an :class:`IntegratorConfig`; or, instead, its fields as keywords:
+        **integrator_options: ``order`` (Taylor order ``k``, default 8), ``method``
+            (``"doubleton"``, the default: the initial box carried by an exact point
+            matrix, local errors by QR, tightest on small boxes; ``"hybrid"``: Lohner's QR
+            set and the parallelepiped set side by side, their boxes intersected;
+            ``"qr"``: Lohner with QR; ``"parallelepiped"``, ``"mean_value"`` or ``"box"``:
+            naive, wraps), ``min_step``, ``max_substeps``, ``iterations``, ``enclosure``
+            (``"first_order"``: ``[x] + [0,h] f([x~]) ⊆ [x~]``, or ``"taylor"``),
+            ``remainder_tol``, ``accuracy_halvings``, ``unroll``: see
+            :class:`IntegratorConfig`. The same options, by the same names, as the
+            estimators'.
+        raise_on_failure: ``None`` (default): raise :class:`EnclosureError` (or
+            ``ValueError`` for an invalid time grid) when called eagerly, and under
+            ``jax.jit`` return the status (it is not known while tracing); ``True``: raise,
+            and refuse (``TypeError``) to run under ``jax.jit``, where it could not;
+            ``False``: never raise, only flag failures in ``status`` (the boxes after a
+            failure are the whole line).
 
     Returns:
         :class:`ODEResult`: ``boxes`` ``(T, n)`` (or ``(B, T, n)``) enclosing every solution
@@ -802,14 +823,9 @@ def integrate(
     :func:`cached_build`); later calls with the same ``f`` and options reuse it. Under ``jax.jit``
     nothing can be raised: read ``status``.
     """
-    config = IntegratorConfig(
-        order=order,
-        method=method,
-        enclosure=enclosure,
-        min_step=min_step,
-        max_substeps=max_substeps,
-        iterations=iterations,
-    )
+    config = configured("ivjax.integrate", config, integrator_options)
+    if raise_on_failure not in (None, True, False):
+        raise ValueError(f"ivjax.integrate: raise_on_failure must be None, True or False, got {raise_on_failure!r}")
     x0 = as_interval(x0)
     t = jnp.asarray(t, dtype=jnp.float64)
     if not isinstance(t, jax.core.Tracer):
@@ -841,8 +857,14 @@ def integrate(
     if single:
         res = jax.tree_util.tree_map(lambda a: a[0], res)
         res.t = t
-    if raise_on_failure and not isinstance(res.status, jax.core.Tracer):
-        _raise_on_status(res, min_step)
+    traced = isinstance(res.status, jax.core.Tracer)
+    if raise_on_failure and traced:
+        raise TypeError(
+            "ivjax.integrate: raise_on_failure=True cannot raise under jax.jit/vmap (the status is known only "
+            "when the program runs): leave it None or False there and read res.status"
+        )
+    if raise_on_failure is not False and not traced:
+        _raise_on_status(res, config.min_step)
     return res
 
 
