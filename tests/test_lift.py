@@ -418,3 +418,72 @@ def test_callable_modules_document_their_function():
     assert "eps: precision" in pydoc.render_doc(iv.sivia, renderer=pydoc.plaintext)
     assert S is iv.sivia and S.sivia_test is _sivia.sivia_test and S.image_sp is _sivia.image_sp
     assert S.__wrapped__ is _sivia.sivia
+
+
+# --- the primitive table is keyed by Primitive objects, not names ----------------------
+
+
+def _third_party_exp():
+    """A primitive of someone else's that happens to be named ``exp`` (it doubles)."""
+    from jax.extend.core import Primitive
+
+    p = Primitive("exp")
+    p.def_impl(lambda x: 2.0 * x)
+    p.def_abstract_eval(lambda x: x)
+    return p
+
+
+def test_a_third_party_primitive_named_exp_does_not_get_the_exponentials_rule():
+    from ivjax.errors import TaylorError
+    from ivjax.taylor import taylor_coefficients
+
+    fake_exp = _third_party_exp()
+    assert fake_exp.name == lax.exp_p.name and fake_exp is not lax.exp_p
+    assert iv.rules.entry(fake_exp).interval is None and iv.rules.entry(lax.exp_p).interval is not None
+    box = Interval(np.array([0.5, 1.0]), np.array([0.75, 1.5]))
+    with pytest.raises(LiftError, match="no interval rule for primitive 'exp'.*ivjax.rules.definterval"):
+        iv.lift(lambda x: fake_exp.bind(x) + 1.0)(box)
+    with pytest.raises(TaylorError, match="no series rule for primitive 'exp' on the state"):
+        taylor_coefficients(lambda x: fake_exp.bind(x), box, 3)
+    # JAX's own exp still has its rules
+    same(iv.lift(jnp.exp)(box), iv.exp(box))
+
+    @iv.rules.definterval(fake_exp)
+    def _double(eqn, invals):
+        x = iv.as_interval(invals[0])
+        return [Interval(2.0 * x.lo, 2.0 * x.hi)]  # doubling is exact
+
+    iv.rules.deflinear(fake_exp)  # coefficient i of 2 x is 2 x_i
+    try:
+        same(iv.lift(lambda x: fake_exp.bind(x))(box), Interval(np.array([1.0, 2.0]), np.array([1.5, 3.0])))
+        coefs = taylor_coefficients(lambda x: fake_exp.bind(x), box, 3)
+        lo, hi = np.asarray(coefs.lo), np.asarray(coefs.hi)
+        # x' = 2 x: x_1 = 2 x_0, x_2 = 2 x_1 / 2 = 2 x_0: doubling, not the exponential's series
+        assert np.all(lo[1] <= 2 * np.array([0.5, 1.0])) and np.all(2 * np.array([0.75, 1.5]) <= hi[1])
+        assert iv.rules.entry(lax.exp_p).interval is not _double
+    finally:
+        del iv.rules.PRIMITIVES[fake_exp]
+
+
+def test_rules_are_registered_for_primitive_objects_and_jax_names_resolve_once():
+    from jax.extend.core import Primitive
+
+    mine = Primitive("ivjax_test_unregistered")
+    with pytest.raises(TypeError, match="pass the Primitive object itself"):
+        iv.rules.definterval("ivjax_test_unregistered")
+    with pytest.raises(TypeError, match="pass the Primitive object itself"):
+        iv.rules.defjump("ivjax_test_unregistered")
+    assert mine not in iv.rules.PRIMITIVES
+    # a name JAX exports stands for its object, resolved at registration
+    assert iv.rules.resolve("sin") is lax.sin_p and iv.rules.entry("sin") is iv.rules.entry(lax.sin_p)
+    assert iv.rules.resolve(mine) is mine
+    # ivjax.lift.register is the same registration
+    assert iv.lift.register is iv.rules.definterval
+
+
+def test_a_checkpointed_function_is_inlined():
+    def g(x):
+        return jnp.sin(x) * x + jnp.exp(x)
+
+    box = Interval(0.1, 0.2)
+    same(iv.lift(jax.checkpoint(g))(box), iv.lift(g)(box))

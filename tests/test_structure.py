@@ -83,7 +83,7 @@ def test_a_rule_registered_through_ivjax_rules_is_used_by_lift_and_named_when_mi
     with pytest.raises(iv.LiftError, match="ivjax_test_clip01.*ivjax.rules.definterval"):
         iv.lift(f)(iv.Interval(-0.5, 0.3))
 
-    @iv.rules.definterval("ivjax_test_clip01")
+    @iv.rules.definterval(clip)
     def _clip_rule(eqn, invals):
         x = iv.as_interval(invals[0])
         return [iv.Interval(jnp.clip(x.lo, 0, 1), jnp.clip(x.hi, 0, 1))]
@@ -92,12 +92,26 @@ def test_a_rule_registered_through_ivjax_rules_is_used_by_lift_and_named_when_mi
         r = iv.lift(f)(iv.Interval(-0.5, 0.3))
         assert float(r.lo) == 0.0 and 0.6 <= float(r.hi) <= 0.6 + 1e-15
         # a jump declared in the table makes centered fall back to the natural form
-        iv.rules.defjump("ivjax_test_clip01")
+        iv.rules.defjump(clip)
         box = iv.Interval(np.array([-0.5]), np.array([0.3]))
         np.testing.assert_array_equal(np.asarray(iv.centered(f)(box).hi), np.asarray(iv.lift(f)(box).hi))
-        assert iv.rules.entry("ivjax_test_clip01").jump
+        assert iv.rules.entry(clip).jump
     finally:
-        del iv.rules.PRIMITIVES["ivjax_test_clip01"]
+        del iv.rules.PRIMITIVES[clip]
+
+
+def test_the_rule_table_is_keyed_by_primitive_objects():
+    # as jax.experimental.jet's jet_rules[lax.exp_p]: no name strings, no alias lists
+    from jax import lax
+
+    assert iv.rules.PRIMITIVES and all(isinstance(p, Primitive) for p in iv.rules.PRIMITIVES)
+    assert lax.exp_p in iv.rules.PRIMITIVES and "exp" not in iv.rules.PRIMITIVES
+    # the interpreters look an equation's rule up by its primitive object, never by its name
+    for path in (SRC / "lift.py", SRC / "taylor.py", SRC / "rules.py"):
+        text = path.read_text()
+        assert "entry(eqn.primitive.name)" not in text and "entry(name)" not in text, path
+    with pytest.raises(TypeError, match="pass the Primitive object itself"):
+        iv.rules.defexact("ivjax_test_no_such_primitive")
 
 
 def test_the_two_interpreters_read_one_table():

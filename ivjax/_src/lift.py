@@ -102,61 +102,77 @@ register = rules.definterval
 # Structural primitives: the same map on lo and hi (exact on points, and for intervals
 # it is the primitive applied to both bounds, see _structural below).
 _STRUCTURAL = (
-    "broadcast_in_dim",
-    "reshape",
-    "squeeze",
-    "expand_dims",
-    "concatenate",
-    "slice",
-    "transpose",
-    "rev",
-    "copy",
-    "copy_p",
-    "stack",
-    "split",
-    "pad",
+    lax.broadcast_in_dim_p,
+    lax.reshape_p,
+    lax.squeeze_p,
+    lax.concatenate_p,
+    lax.slice_p,
+    lax.transpose_p,
+    lax.rev_p,
+    lax.pad_p,
+    # objects that some JAX versions lack or keep elsewhere ("expand_dims" is no primitive now)
+    *rules.jax_primitives("expand_dims_p", "copy_p", "stack_p", "split_p"),
 )
+# add_any: the sum of tangents JAX's autodiff writes (ad_util.add_jaxvals_p)
+_ADD_ANY = rules.jax_primitives("add_any_p", "add_jaxvals_p")
+_STOP_GRADIENT = rules.jax_primitives("stop_gradient_p")
+_SQUARE = rules.jax_primitives("square_p")
+# the primitives that call a sub-jaxpr (ivjax._src.rules registers them as calls)
+_CALLS = rules.jax_primitives("jit_p", "pjit_p", "closed_call_p", "core_call_p", "remat_p")
+_CUSTOM_JVP = rules.jax_primitives("custom_jvp_call_p")
+_CUSTOM_VJP = rules.jax_primitives("custom_vjp_call_p", "custom_vjp_call_jaxpr_p")
 rules.defexact(
     *_STRUCTURAL,
-    "dynamic_slice",
-    "dynamic_update_slice",
-    "gather",
-    "scatter",
-    "select_n",
-    "lt",
-    "le",
-    "gt",
-    "ge",
-    "eq",
-    "ne",
-    "and",
-    "or",
-    "not",
-    "xor",
-    "iota",
-    "max",
-    "min",
-    "neg",
-    "abs",
-    "sign",
-    "floor",
-    "ceil",
-    "round",
-    "reduce_max",
-    "reduce_min",
-    "argmax",
-    "argmin",
-    "is_finite",
-    "clamp",
-    "sort",
-    "stop_gradient",
-    "reduce_and",
-    "reduce_or",
+    lax.dynamic_slice_p,
+    lax.dynamic_update_slice_p,
+    lax.gather_p,
+    lax.scatter_p,
+    lax.select_n_p,
+    lax.lt_p,
+    lax.le_p,
+    lax.gt_p,
+    lax.ge_p,
+    lax.eq_p,
+    lax.ne_p,
+    lax.and_p,
+    lax.or_p,
+    lax.not_p,
+    lax.xor_p,
+    lax.iota_p,
+    lax.max_p,
+    lax.min_p,
+    lax.neg_p,
+    lax.abs_p,
+    lax.sign_p,
+    lax.floor_p,
+    lax.ceil_p,
+    lax.round_p,
+    lax.reduce_max_p,
+    lax.reduce_min_p,
+    lax.argmax_p,
+    lax.argmin_p,
+    lax.is_finite_p,
+    lax.clamp_p,
+    lax.sort_p,
+    *_STOP_GRADIENT,
+    lax.reduce_and_p,
+    lax.reduce_or_p,
 )
 # Primitives at which a function of the state can jump: a mean-value form through them
 # would use a derivative (zero, from jacfwd) that says nothing about the jump.
 rules.defjump(
-    "floor", "ceil", "round", "sign", "rem", "nextafter", "is_finite", "argmax", "argmin", "while", "scan", "sort"
+    lax.floor_p,
+    lax.ceil_p,
+    lax.round_p,
+    lax.sign_p,
+    lax.rem_p,
+    lax.nextafter_p,
+    lax.is_finite_p,
+    lax.argmax_p,
+    lax.argmin_p,
+    lax.while_p,
+    lax.scan_p,
+    lax.sort_p,
 )
 
 
@@ -240,7 +256,7 @@ def eval_jaxpr(jaxpr, consts, *args):
 def _eval_with_partner(eqn, key, invals, seen):
     """Evaluate ``eqn``; for a primitive with a partner in the table (``sin`` / ``cos``) on
     an interval, evaluate both jointly and file the partner's result under its own key."""
-    partner = rules.entry(eqn.primitive.name).partner
+    partner = rules.entry(eqn.primitive).partner
     if partner is None or not isinstance(invals[0], Interval):
         return eval_eqn(eqn, invals)
     other, joint, index = partner
@@ -252,8 +268,7 @@ def _eval_with_partner(eqn, key, invals, seen):
 def eval_eqn(eqn, invals):
     """One equation on points/intervals: exact point primitives bind, the rest use their
     interval rule from the primitive table."""
-    name = eqn.primitive.name
-    info = rules.entry(name)
+    info = rules.entry(eqn.primitive)
     all_points = all(_is_point(v) for v in invals)
     if (
         all_points
@@ -270,10 +285,12 @@ def eval_eqn(eqn, invals):
         or info.interval
     )
     if rule is None:
+        name = eqn.primitive.name
         raise LiftError(
             f"ivjax.lift: no interval rule for primitive '{name}' "
             f"(equation: {eqn}). Rewrite that part of the model with supported operations, "
-            f"or register a rule with @ivjax.rules.definterval('{name}') (see ivjax.rules)."
+            f"or register a rule for that Primitive object with @ivjax.rules.definterval(<the primitive '{name}'>) "
+            "(the table is keyed by Primitive objects, not names: see ivjax.rules)."
         )
     outs = rule(eqn, invals)
     return list(outs) if isinstance(outs, (list, tuple)) else [outs]
@@ -412,7 +429,7 @@ def _out_of_range(idx, size, extent) -> bool:
     return bool(np.any(idx < 0) or np.any(idx + size > extent))
 
 
-@rules.defindexcheck("dynamic_slice")
+@rules.defindexcheck(lax.dynamic_slice_p)
 def _dynamic_slice_check(eqn, vals, fail):
     if all(x is not None for x in vals[1:]):
         shape, sizes = eqn.invars[0].aval.shape, eqn.params["slice_sizes"]
@@ -421,7 +438,7 @@ def _dynamic_slice_check(eqn, vals, fail):
             fail("dynamic_slice", shape, idx)
 
 
-@rules.defindexcheck("dynamic_update_slice")
+@rules.defindexcheck(lax.dynamic_update_slice_p)
 def _dynamic_update_slice_check(eqn, vals, fail):
     if all(x is not None for x in vals[2:]):
         shape, upd = eqn.invars[0].aval.shape, eqn.invars[1].aval.shape
@@ -439,24 +456,14 @@ def _check_index_rows(name, shape, index, axes, sizes, fail):
             fail(name, shape, idx[:, k])
 
 
-@rules.defindexcheck("gather")
+@rules.defindexcheck(lax.gather_p)
 def _gather_check(eqn, vals, fail):
     dn, sizes = eqn.params["dimension_numbers"], eqn.params["slice_sizes"]
     axes = dn.start_index_map
     _check_index_rows("gather", eqn.invars[0].aval.shape, vals[1], axes, [sizes[a] for a in axes], fail)
 
 
-@rules.defindexcheck(
-    "scatter",
-    "scatter-add",
-    "scatter_add",
-    "scatter-mul",
-    "scatter_mul",
-    "scatter-min",
-    "scatter_min",
-    "scatter-max",
-    "scatter_max",
-)
+@rules.defindexcheck(lax.scatter_p, lax.scatter_add_p, lax.scatter_mul_p, lax.scatter_min_p, lax.scatter_max_p)
 def _scatter_check(eqn, vals, fail):
     axes = eqn.params["dimension_numbers"].scatter_dims_to_operand_dims
     _check_index_rows(eqn.primitive.name, eqn.invars[0].aval.shape, vals[1], axes, [1] * len(axes), fail)
@@ -502,7 +509,7 @@ def check_static_indices(jaxpr, consts=(), known=None) -> None:
         return env.get(v)
 
     for eqn in jaxpr.eqns:
-        info = rules.entry(eqn.primitive.name)
+        info = rules.entry(eqn.primitive)
         vals = [value(v) for v in eqn.invars]
         if info.index_check is not None:
             info.index_check(eqn, vals, _index_error)
@@ -529,16 +536,16 @@ def discontinuities(jaxpr, depends) -> list[str]:
 
     for eqn in jaxpr.eqns:
         ins = [is_dep(v) for v in eqn.invars]
-        name = eqn.primitive.name
-        if rules.entry(name).call:
+        prim = eqn.primitive
+        if rules.entry(prim).call:
             inner = eqn.params.get("jaxpr", eqn.params.get("call_jaxpr", eqn.params.get("fun_jaxpr")))
             found += discontinuities(getattr(inner, "jaxpr", inner), ins)
-        elif name in ("select_n", "cond") and ins[0]:
-            found.append(name)
-        elif name == "convert_element_type" and ins[0] and not _is_float_dtype(eqn.params["new_dtype"]):
-            found.append(name)
-        elif rules.entry(name).jump and any(ins):
-            found.append(name)
+        elif prim in (lax.select_n_p, lax.cond_p) and ins[0]:
+            found.append(prim.name)
+        elif prim is lax.convert_element_type_p and ins[0] and not _is_float_dtype(eqn.params["new_dtype"]):
+            found.append(prim.name)
+        elif rules.entry(prim).jump and any(ins):
+            found.append(prim.name)
         if any(ins):
             dep.update(eqn.outvars)
     return found
@@ -624,38 +631,43 @@ def _unary(fn):
 
 _LN2 = Interval._raw(np.float64(el.LN2[0]), np.float64(el.LN2[1]))  # ln 2, enclosed (numpy: no device work at import)
 _BINARY = {
-    "add": ivm.add,
-    "add_any": ivm.add,
-    "sub": ivm.sub,
-    "mul": ivm.mul,
-    "div": ivm.div,
+    lax.add_p: ivm.add,
+    **dict.fromkeys(_ADD_ANY, ivm.add),
+    lax.sub_p: ivm.sub,
+    lax.mul_p: ivm.mul,
+    lax.div_p: ivm.div,
 }
 # Proof-free variants for lift(f, tight=False). Not for div: with div_fast (quotients
 # widened without the exactness test) XLA CPU fuses the flight model's divisions into a
 # program that runs 400x slower (5.6 s against 14 ms for 4096 boxes, measured); the tight
 # division keeps its speed there.
-_BINARY_FAST = {"add": ivm.add_fast, "add_any": ivm.add_fast, "sub": ivm.sub_fast, "mul": ivm.mul_fast}
+_BINARY_FAST = {
+    lax.add_p: ivm.add_fast,
+    **dict.fromkeys(_ADD_ANY, ivm.add_fast),
+    lax.sub_p: ivm.sub_fast,
+    lax.mul_p: ivm.mul_fast,
+}
 _UNARY = {
-    "neg": lambda x: -x,
-    "abs": el.abs,
-    "sqrt": el.sqrt,
-    "rsqrt": el.rsqrt,
-    "exp": el.exp,
-    "expm1": el.expm1,
-    "log": el.log,
-    "log1p": el.log1p,
-    "sin": el.sin,
-    "cos": el.cos,
-    "tan": el.tan,
-    "atan": el.atan,
-    "tanh": el.tanh,
-    "sinh": el.sinh,
-    "cosh": el.cosh,
-    "asin": el.asin,
-    "acos": el.acos,
-    "square": el.sqr,
-    "logistic": lambda x: ivm.div(1.0, ivm.add(1.0, el.exp(-x))),
-    "exp2": lambda x: el.exp(ivm.mul(x, _LN2)),
+    lax.neg_p: lambda x: -x,
+    lax.abs_p: el.abs,
+    lax.sqrt_p: el.sqrt,
+    lax.rsqrt_p: el.rsqrt,
+    lax.exp_p: el.exp,
+    lax.expm1_p: el.expm1,
+    lax.log_p: el.log,
+    lax.log1p_p: el.log1p,
+    lax.sin_p: el.sin,
+    lax.cos_p: el.cos,
+    lax.tan_p: el.tan,
+    lax.atan_p: el.atan,
+    lax.tanh_p: el.tanh,
+    lax.sinh_p: el.sinh,
+    lax.cosh_p: el.cosh,
+    lax.asin_p: el.asin,
+    lax.acos_p: el.acos,
+    **dict.fromkeys(_SQUARE, el.sqr),
+    lax.logistic_p: lambda x: ivm.div(1.0, ivm.add(1.0, el.exp(-x))),
+    lax.exp2_p: lambda x: el.exp(ivm.mul(x, _LN2)),
 }
 
 
@@ -676,24 +688,24 @@ def _nan_guarded(rule):
 
 
 _BINARY_BULK = {
-    "add": _binary(ivm.add_bulk),
-    "add_any": _binary(ivm.add_bulk),
-    "sub": _binary(ivm.sub_bulk),
-    "mul": _bulk_product_rule,
-    "div": _binary(ivm.div_bulk),
+    lax.add_p: _binary(ivm.add_bulk),
+    **dict.fromkeys(_ADD_ANY, _binary(ivm.add_bulk)),
+    lax.sub_p: _binary(ivm.sub_bulk),
+    lax.mul_p: _bulk_product_rule,
+    lax.div_p: _binary(ivm.div_bulk),
 }
-_UNARY_FAST = {"sin": lambda x: el.sincos(x, tight=False)[0], "cos": lambda x: el.sincos(x, tight=False)[1]}
+_UNARY_FAST = {lax.sin_p: lambda x: el.sincos(x, tight=False)[0], lax.cos_p: lambda x: el.sincos(x, tight=False)[1]}
 for _table, _wrap, _fast in (
     (_BINARY, _binary, False),
     (_BINARY_FAST, _binary, True),
     (_UNARY, _unary, False),
     (_UNARY_FAST, _unary, True),
 ):
-    for _name, _fn in _table.items():
-        rules.definterval(_name, fast=_fast)(_wrap(_fn))
-for _name, _rule in _BINARY_BULK.items():
-    rules.definterval(_name, bulk=True)(_nan_guarded(_rule))
-rules.defpartners("sin", "cos", el.sincos)
+    for _prim, _fn in _table.items():
+        rules.definterval(_prim, fast=_fast)(_wrap(_fn))
+for _prim, _rule in _BINARY_BULK.items():
+    rules.definterval(_prim, bulk=True)(_nan_guarded(_rule))
+rules.defpartners(lax.sin_p, lax.cos_p, el.sincos)
 
 
 def _order(name: str, eqn, a, b) -> Interval:
@@ -722,18 +734,18 @@ def _order(name: str, eqn, a, b) -> Interval:
     return (el.maximum if name == "max" else el.minimum)(_to_iv(a), _to_iv(b))
 
 
-@rules.definterval("max", "min")
+@rules.definterval(lax.max_p, lax.min_p)
 def _order_rule(eqn, invals):
-    return [_order(eqn.primitive.name, eqn, *invals)]
+    return [_order("max" if eqn.primitive is lax.max_p else "min", eqn, *invals)]
 
 
-@rules.definterval("stop_gradient")
+@rules.definterval(*_STOP_GRADIENT)
 def _stop_gradient_rule(eqn, invals):
     """The identity on values (it only stops derivatives)."""
     return [invals[0]]
 
 
-@rules.definterval("is_finite")
+@rules.definterval(lax.is_finite_p)
 def _is_finite_rule(eqn, invals):
     """Certainly true where both bounds are finite (the value is a real of bounded size,
     whose computation did not overflow), possibly true everywhere: an infinite bound means
@@ -743,12 +755,12 @@ def _is_finite_rule(eqn, invals):
     return [BoolInterval(jnp.isfinite(x.lo) & jnp.isfinite(x.hi), jnp.ones(x.shape, bool))]
 
 
-@rules.definterval("integer_pow")
+@rules.definterval(lax.integer_pow_p)
 def _integer_pow_rule(eqn, invals):
     return [el.pown(_to_iv(invals[0]), eqn.params["y"])]
 
 
-@rules.definterval("pow")
+@rules.definterval(lax.pow_p)
 def _pow_rule(eqn, invals):
     x, y = invals
     if _is_point(y) and not isinstance(y, jax.core.Tracer):
@@ -758,23 +770,23 @@ def _pow_rule(eqn, invals):
     return [el.pow(_to_iv(x), _to_iv(y))]
 
 
-@rules.definterval("sign", "floor", "ceil", "round")
+@rules.definterval(lax.sign_p, lax.floor_p, lax.ceil_p, lax.round_p)
 def _monotone_exact_rule(eqn, invals):
     return [_bounds_apply(lambda v: eqn.primitive.bind(v, **eqn.params), invals[0])]
 
 
-@rules.definterval("clamp")
+@rules.definterval(lax.clamp_p)
 def _clamp_rule(eqn, invals):
     lo, x, hi = invals
     return [_order("min", eqn, _order("max", eqn, _to_iv(x), lo), hi)]
 
 
-@rules.definterval("reduce_sum")
+@rules.definterval(lax.reduce_sum_p)
 def _reduce_sum_rule(eqn, invals):
     return [interval_sum(_to_iv(invals[0]), eqn.params["axes"])]
 
 
-@rules.definterval("reduce_max", "reduce_min", "cummax", "cummin")
+@rules.definterval(lax.reduce_max_p, lax.reduce_min_p, lax.cummax_p, lax.cummin_p)
 def _reduce_order_rule(eqn, invals):
     x = _to_iv(invals[0])
     return [_bounds_apply(lambda v: eqn.primitive.bind(v, **eqn.params), x)]
@@ -804,12 +816,12 @@ def dot_general_intervals(eqn, a: Interval, b: Interval, mul: Callable = None) -
     return interval_sum(prod, axes) if nc else prod
 
 
-@rules.definterval("dot_general")
+@rules.definterval(lax.dot_general_p)
 def _dot_general_rule(eqn, invals):
     return [dot_general_intervals(eqn, _to_iv(invals[0]), _to_iv(invals[1]))]
 
 
-@rules.definterval("dot_general", fast=True)
+@rules.definterval(lax.dot_general_p, fast=True)
 def _dot_general_fast_rule(eqn, invals):
     return [dot_general_intervals(eqn, _to_iv(invals[0]), _to_iv(invals[1]), mul=ivm.mul_fast)]
 
@@ -856,8 +868,7 @@ def _structural_index_checked(eqn, invals, data_positions):
     return _structural(eqn, invals)
 
 
-for _name in (*_STRUCTURAL, "reduce_precision"):
-    rules.definterval(_name)(_structural)
+rules.definterval(*_STRUCTURAL, lax.reduce_precision_p)(_structural)
 
 
 def _indexed_rule(data_positions):
@@ -872,12 +883,12 @@ def _indexed_rule(data_positions):
     return rule
 
 
-rules.definterval("dynamic_slice", "gather")(_indexed_rule({0}))
-rules.definterval("dynamic_update_slice")(_indexed_rule({0, 1}))
-rules.definterval("scatter")(_indexed_rule({0, 2}))
+rules.definterval(lax.dynamic_slice_p, lax.gather_p)(_indexed_rule({0}))
+rules.definterval(lax.dynamic_update_slice_p)(_indexed_rule({0, 1}))
+rules.definterval(lax.scatter_p)(_indexed_rule({0, 2}))
 
 
-@rules.definterval("scatter-add", "scatter_add")
+@rules.definterval(lax.scatter_add_p)
 def _scatter_add_rule(eqn, invals):
     """Scatter-add rounds like a sum: bound it by the count of terms per slot."""
     op, idx, upd = invals
@@ -897,7 +908,7 @@ def _scatter_add_rule(eqn, invals):
     return [Interval._raw(select(exact, slo, lo), select(exact, shi, hi))]
 
 
-@rules.definterval("convert_element_type")
+@rules.definterval(lax.convert_element_type_p)
 def _convert_rule(eqn, invals):
     (x,) = invals
     new = eqn.params["new_dtype"]
@@ -952,8 +963,15 @@ def _cmp(kind):
     return rule
 
 
-for _k in ("lt", "le", "gt", "ge", "eq", "ne"):
-    rules.definterval(_k)(_cmp(_k))
+for _k, _prim in (
+    ("lt", lax.lt_p),
+    ("le", lax.le_p),
+    ("gt", lax.gt_p),
+    ("ge", lax.ge_p),
+    ("eq", lax.eq_p),
+    ("ne", lax.ne_p),
+):
+    rules.definterval(_prim)(_cmp(_k))
 
 
 def _as_bool_iv(v) -> BoolInterval:
@@ -963,7 +981,7 @@ def _as_bool_iv(v) -> BoolInterval:
     return BoolInterval(v, v)
 
 
-@rules.definterval("not")
+@rules.definterval(lax.not_p)
 def _not_rule(eqn, invals):
     b = invals[0]
     if isinstance(b, BoolInterval):
@@ -971,13 +989,13 @@ def _not_rule(eqn, invals):
     raise LiftError("ivjax.lift: 'not' on uncertain integers is not supported")
 
 
-@rules.definterval("and")
+@rules.definterval(lax.and_p)
 def _and_rule(eqn, invals):
     a, b = (_as_bool_iv(v) for v in invals)
     return [BoolInterval(a.certain & b.certain, a.possible & b.possible)]
 
 
-@rules.definterval("or")
+@rules.definterval(lax.or_p)
 def _or_rule(eqn, invals):
     a, b = (_as_bool_iv(v) for v in invals)
     return [BoolInterval(a.certain | b.certain, a.possible | b.possible)]
@@ -1021,7 +1039,7 @@ def _select_by_range(lo_idx, hi_idx, cases):
     return Interval._raw(lo, hi)
 
 
-@rules.definterval("select_n")
+@rules.definterval(lax.select_n_p)
 def _select_n_rule(eqn, invals):
     pred, *cases = invals
     if _is_point(pred):
@@ -1057,24 +1075,24 @@ def _closed(j):
     return j if hasattr(j, "consts") else jax.extend.core.ClosedJaxpr(j, ())
 
 
-@rules.definterval("pjit", "jit", "closed_call", "core_call", "remat", "checkpoint")
+@rules.definterval(*_CALLS)
 def _call_rule(eqn, invals):
     j = eqn.params.get("jaxpr", eqn.params.get("call_jaxpr"))
     return _eval_closed(_closed(j), *invals)
 
 
-@rules.definterval("custom_jvp_call")
+@rules.definterval(*_CUSTOM_JVP)
 def _custom_jvp_rule(eqn, invals):
     return _eval_closed(_closed(eqn.params["call_jaxpr"]), *invals)
 
 
-@rules.definterval("custom_vjp_call", "custom_vjp_call_jaxpr")
+@rules.definterval(*_CUSTOM_VJP)
 def _custom_vjp_rule(eqn, invals):
     j = eqn.params.get("call_jaxpr", eqn.params.get("fun_jaxpr"))
     return _eval_closed(_closed(j), *invals)
 
 
-@rules.definterval("cond")
+@rules.definterval(lax.cond_p)
 def _cond_rule(eqn, invals):
     idx, *ops = invals
     branches = eqn.params["branches"]
@@ -1096,7 +1114,7 @@ def _cond_rule(eqn, invals):
     return results
 
 
-@rules.definterval("while", "scan")
+@rules.definterval(lax.while_p, lax.scan_p)
 def _loop_rule(eqn, invals):
     if all(_is_point(v) for v in invals) and not any(
         _is_float_dtype(v.aval.dtype) for v in list(eqn.invars) + list(eqn.outvars)
@@ -1108,4 +1126,4 @@ def _loop_rule(eqn, invals):
     )
 
 
-del _name, _k
+del _prim, _k

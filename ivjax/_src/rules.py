@@ -39,18 +39,34 @@ joint)``               evaluation ``joint(x, tight) -> (p(x), q(x))`` (``sin``, 
                        pair of series.
 =====================  ============================================================
 
+The table is keyed by :class:`jax.extend.core.Primitive` objects (as ``jet_rules[lax.exp_p]``
+in :mod:`jax.experimental.jet`), and an equation's rule is found by its ``eqn.primitive``
+object, never by name: a third-party primitive that happens to be named ``exp`` does not
+get the exponential's rule. Each registration function takes primitive objects
+(``lax.exp_p``; a primitive of your own, ``Primitive("my_clip01")``); a string is accepted
+only as the name of a primitive that JAX itself exports (``"sin"`` for ``lax.sin_p``),
+resolved to that object once, at registration, and any other string is refused. Primitives
+whose Python object moved between JAX versions (``jit_p`` / ``pjit_p``) are found once, at
+import, by :func:`jax_primitives`, which skips those the running JAX does not have.
+
 The public registration functions are re-exported by :mod:`ivjax.rules`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import importlib
 from collections.abc import Callable
+
+from jax.extend.core import Primitive
 
 __all__ = [
     "PRIMITIVES",
     "PrimitiveEntry",
     "entry",
+    "resolve",
+    "jax_primitives",
     "definterval",
     "defexact",
     "defcall",
@@ -86,33 +102,111 @@ class PrimitiveEntry:
         return self.call or self.control
 
 
-PRIMITIVES: dict[str, PrimitiveEntry] = {}
-"""Primitive name -> :class:`PrimitiveEntry`."""
+PRIMITIVES: dict[Primitive, PrimitiveEntry] = {}
+"""Primitive object -> :class:`PrimitiveEntry`."""
 
 _EMPTY = PrimitiveEntry()
 
+# Where JAX keeps its primitive objects (public modules first); the private ones hold the
+# primitives that moved between versions (``pjit_p``, ``remat_p``, ``custom_vjp_call_jaxpr_p``).
+_JAX_MODULES = (
+    "jax.lax",
+    "jax.extend.core.primitives",
+    "jax._src.lax.lax",
+    "jax._src.lax.slicing",
+    "jax._src.pjit",
+    "jax._src.core",
+    "jax._src.ad_util",
+    "jax._src.custom_derivatives",
+    "jax._src.ad_checkpoint",
+)
 
-def entry(name: str) -> PrimitiveEntry:
-    """The entry of primitive ``name`` (an empty one, not stored, if none is registered)."""
-    return PRIMITIVES.get(name, _EMPTY)
+
+@functools.cache
+def _jax_module(name: str):
+    try:
+        return importlib.import_module(name)
+    except ImportError:
+        return None
 
 
-def _entry_for_update(name: str) -> PrimitiveEntry:
-    return PRIMITIVES.setdefault(name, PrimitiveEntry())
+def jax_primitives(*attributes: str) -> tuple[Primitive, ...]:
+    """JAX's primitive objects found under the attribute names ``attributes`` (``"jit_p"``,
+    ``"pjit_p"``...) in the modules where JAX keeps them, each once; a name the running JAX
+    does not have is skipped. For registering, once at import, primitives whose object
+    moved between JAX versions."""
+    found: dict[int, Primitive] = {}
+    for attr in attributes:
+        for name in _JAX_MODULES:
+            obj = getattr(_jax_module(name), attr, None)
+            if isinstance(obj, Primitive):
+                found.setdefault(id(obj), obj)
+                break
+    return tuple(found.values())
 
 
-def _set_flag(field: str, names) -> None:
-    for n in names:
-        setattr(_entry_for_update(n), field, True)
+@functools.cache
+def _exported_by_name() -> dict[str, Primitive | None]:
+    """Primitive name -> the primitive object JAX exports under it (``None`` where two
+    different objects share the name)."""
+    table: dict[str, Primitive | None] = {}
+    for name in _JAX_MODULES:
+        mod = _jax_module(name)
+        for obj in vars(mod).values() if mod is not None else ():
+            if isinstance(obj, Primitive):
+                table[obj.name] = obj if table.get(obj.name, obj) is obj else None
+    return table
 
 
-def _rule_decorator(field: str, names, **extra):
-    if not names or not all(isinstance(n, str) for n in names):
-        raise TypeError(f"ivjax.rules: give the primitive names as strings, e.g. def{field}('sin')")
+def resolve(primitive: Primitive | str) -> Primitive:
+    """The primitive object that ``primitive`` stands for: itself, or for a string the
+    primitive of that name that JAX exports (``"sin"`` -> ``lax.sin_p``)."""
+    if isinstance(primitive, Primitive):
+        return primitive
+    if isinstance(primitive, str):
+        found = _exported_by_name().get(primitive)
+        if found is None:
+            raise TypeError(
+                f"ivjax.rules: {primitive!r} is not the name of a primitive that JAX exports (or it names several); "
+                f"the table is keyed by Primitive objects: pass the Primitive object itself, e.g. "
+                f"my_p = jax.extend.core.Primitive({primitive!r}); @ivjax.rules.definterval(my_p)"
+            )
+        return found
+    raise TypeError(
+        f"ivjax.rules: give the primitives as jax.extend.core.Primitive objects, e.g. definterval(lax.sin_p) "
+        f"(JAX's own primitive names, such as 'sin', are accepted too), not {primitive!r}"
+    )
+
+
+def entry(primitive: Primitive | str) -> PrimitiveEntry:
+    """The entry of ``primitive`` (an equation's ``eqn.primitive``; a string is resolved by
+    :func:`resolve`), an empty one, not stored, if none is registered."""
+    if not isinstance(primitive, Primitive):
+        primitive = resolve(primitive)
+    return PRIMITIVES.get(primitive, _EMPTY)
+
+
+def _entry_for_update(primitive: Primitive) -> PrimitiveEntry:
+    return PRIMITIVES.setdefault(primitive, PrimitiveEntry())
+
+
+def _resolve_all(field: str, primitives) -> list[Primitive]:
+    if not primitives:
+        raise TypeError(f"ivjax.rules: give the primitives as Primitive objects, e.g. def{field}(lax.sin_p)")
+    return [resolve(p) for p in primitives]
+
+
+def _set_flag(field: str, primitives) -> None:
+    for p in _resolve_all(field, primitives):
+        setattr(_entry_for_update(p), field, True)
+
+
+def _rule_decorator(field: str, primitives, **extra):
+    resolved = _resolve_all(field, primitives)
 
     def deco(fn):
-        for n in names:
-            e = _entry_for_update(n)
+        for p in resolved:
+            e = _entry_for_update(p)
             setattr(e, field, fn)
             for k, v in extra.items():
                 setattr(e, k, v)
@@ -121,9 +215,9 @@ def _rule_decorator(field: str, names, **extra):
     return deco
 
 
-def definterval(*names: str, fast: bool = False, bulk: bool = False):
+def definterval(*primitives: Primitive | str, fast: bool = False, bulk: bool = False):
     """Decorator: ``rule(eqn, invals) -> list of outvals`` is the interval rule of the
-    primitives ``names``. ``invals`` are points (arrays), :class:`~ivjax.Interval`\\ s or
+    ``primitives``. ``invals`` are points (arrays), :class:`~ivjax.Interval`\\ s or
     the uncertain booleans/integers of :mod:`ivjax.lift`; the outputs must enclose the
     primitive's value at every point of the inputs, rounding included. ``fast=True``
     registers the variant that ``lift(f, tight=False)`` uses (as rigorous, possibly an
@@ -131,53 +225,54 @@ def definterval(*names: str, fast: bool = False, bulk: bool = False):
     ``bulk=True`` registers the variant of ``lift(f, bulk=True)`` (finite-operand
     kernels whose NaN bounds are made infinite: an enclosure for any operands); without
     one, that mode uses the fast rule."""
-    return _rule_decorator("interval_bulk" if bulk else "interval_fast" if fast else "interval", names)
+    return _rule_decorator("interval_bulk" if bulk else "interval_fast" if fast else "interval", primitives)
 
 
-def defseries(*names: str, hidden: Callable | None = None, reads: Callable | None = None):
+def defseries(*primitives: Primitive | str, hidden: Callable | None = None, reads: Callable | None = None):
     """Decorator: ``rule(ctx, eqn, ins, outs, i)`` returns coefficient ``i`` of the output
-    series of the primitives ``names`` (see :mod:`ivjax.taylor`); ``hidden(eqn)`` returns
+    series of the ``primitives`` (see :mod:`ivjax.taylor`); ``hidden(eqn)`` returns
     ``{tag: shape}``, the auxiliary series the rule reads and writes through ``ctx``;
     ``reads(ins, outs, is_const)`` returns the keys among ``ins`` and ``outs`` whose whole
     series (other coefficients than ``i``) the rule reads, ``None`` for all of them."""
-    return _rule_decorator("series", names, hidden=hidden, series_reads=reads)
+    return _rule_decorator("series", primitives, hidden=hidden, series_reads=reads)
 
 
-def defindexcheck(*names: str):
+def defindexcheck(*primitives: Primitive | str):
     """Decorator: ``check(eqn, values, fail)``, where ``values`` holds the operands known
     before running (``None`` otherwise), calls ``fail(what, shape, index)`` on an index out
     of range."""
-    return _rule_decorator("index_check", names)
+    return _rule_decorator("index_check", primitives)
 
 
-def defexact(*names: str) -> None:
-    """The primitives ``names`` are exact on points of any dtype."""
-    _set_flag("exact_on_points", names)
+def defexact(*primitives: Primitive | str) -> None:
+    """The ``primitives`` are exact on points of any dtype."""
+    _set_flag("exact_on_points", primitives)
 
 
-def defcall(*names: str) -> None:
-    """The primitives ``names`` call a sub-jaxpr; both interpreters inline it."""
-    _set_flag("call", names)
+def defcall(*primitives: Primitive | str) -> None:
+    """The ``primitives`` call a sub-jaxpr; both interpreters inline it."""
+    _set_flag("call", primitives)
 
 
-def defcontrol(*names: str) -> None:
-    """The primitives ``names`` are higher-order control flow, interpreted by their rule."""
-    _set_flag("control", names)
+def defcontrol(*primitives: Primitive | str) -> None:
+    """The ``primitives`` are higher-order control flow, interpreted by their rule."""
+    _set_flag("control", primitives)
 
 
-def defjump(*names: str) -> None:
-    """The outputs of the primitives ``names`` may jump as a float input varies."""
-    _set_flag("jump", names)
+def defjump(*primitives: Primitive | str) -> None:
+    """The outputs of the ``primitives`` may jump as a float input varies."""
+    _set_flag("jump", primitives)
 
 
-def deflinear(*names: str) -> None:
-    """The primitives ``names`` act on Taylor coefficients one order at a time."""
-    _set_flag("linear", names)
+def deflinear(*primitives: Primitive | str) -> None:
+    """The ``primitives`` act on Taylor coefficients one order at a time."""
+    _set_flag("linear", primitives)
 
 
-def defpartners(first: str, second: str, joint: Callable) -> None:
+def defpartners(first: Primitive | str, second: Primitive | str, joint: Callable) -> None:
     """``first(u)`` and ``second(u)`` are computed together by ``joint(x, tight)``, which
     returns them in that order (each exactly as the primitive's own rule would)."""
+    first, second = resolve(first), resolve(second)
     _entry_for_update(first).partner = (second, joint, 0)
     _entry_for_update(second).partner = (first, joint, 1)
 
@@ -192,10 +287,10 @@ def equation_key(eqn, in_keys):
     """A hashable key of an equation's primitive, parameters and (canonical) inputs, or
     ``None`` where it cannot be common-subexpression-eliminated (effects, unhashable or
     sub-jaxpr parameters)."""
-    if eqn.effects or entry(eqn.primitive.name).higher_order:
+    if eqn.effects or entry(eqn.primitive).higher_order:
         return None
     try:
-        key = (eqn.primitive.name, tuple(in_keys), tuple(sorted(eqn.params.items())))
+        key = (eqn.primitive, tuple(in_keys), tuple(sorted(eqn.params.items())))
         hash(key)
     except TypeError:
         return None
@@ -203,14 +298,15 @@ def equation_key(eqn, in_keys):
 
 
 defcall(
-    "pjit",
-    "jit",
-    "closed_call",
-    "core_call",
-    "remat",
-    "checkpoint",
-    "custom_jvp_call",
-    "custom_vjp_call",
-    "custom_vjp_call_jaxpr",
+    *jax_primitives(
+        "jit_p",
+        "pjit_p",
+        "closed_call_p",
+        "core_call_p",
+        "remat_p",
+        "custom_jvp_call_p",
+        "custom_vjp_call_p",
+        "custom_vjp_call_jaxpr_p",
+    )
 )
-defcontrol("cond", "while", "scan")
+defcontrol(*jax_primitives("cond_p", "while_p", "scan_p"))

@@ -87,25 +87,24 @@ from .errors import TaylorError  # noqa: E402  (re-exported here, where it is ra
 # Coefficient i of these depends only on the inputs' coefficients i (structure, sums,
 # selections with point predicates): lift's rule is applied coefficient by coefficient.
 rules.deflinear(
-    "broadcast_in_dim",
-    "reshape",
-    "squeeze",
-    "expand_dims",
-    "slice",
-    "concatenate",
-    "stack",
-    "transpose",
-    "reduce_sum",
-    "convert_element_type",
-    "copy",
-    "copy_p",
-    "dynamic_slice",
-    "gather",
-    "rev",
-    "pad",
-    "select_n",
-    "split",
+    lax.broadcast_in_dim_p,
+    lax.reshape_p,
+    lax.squeeze_p,
+    lax.slice_p,
+    lax.concatenate_p,
+    lax.transpose_p,
+    lax.reduce_sum_p,
+    lax.convert_element_type_p,
+    lax.dynamic_slice_p,
+    lax.gather_p,
+    lax.rev_p,
+    lax.pad_p,
+    lax.select_n_p,
+    # objects that some JAX versions lack or keep elsewhere ("expand_dims" is no primitive now)
+    *rules.jax_primitives("expand_dims_p", "stack_p", "copy_p", "split_p"),
 )
+_ADD_ANY = rules.jax_primitives("add_any_p", "add_jaxvals_p")
+_SQUARE = rules.jax_primitives("square_p")
 
 
 def _flatten(jaxpr, consts, in_keys, ops, counter, const_env, seen=None):
@@ -132,9 +131,8 @@ def _flatten(jaxpr, consts, in_keys, ops, counter, const_env, seen=None):
 
     for eqn in jaxpr.eqns:
         ins = [key_of(v) for v in eqn.invars]
-        name = eqn.primitive.name
         key = rules.equation_key(eqn, ins)
-        if rules.entry(name).call:
+        if rules.entry(eqn.primitive).call:
             inner, inner_consts = rules.sub_jaxpr(eqn)
             outs = _flatten(inner, inner_consts, ins, ops, counter, const_env, seen)
         elif key is not None and key in seen:
@@ -602,11 +600,10 @@ class _Program:
         self.tc = _dependents(self.ops, "q", self.dep) if n_const else {}
         self.partners = {**_partner_pairs(self.ops, self.dep), **_partner_pairs(self.ops, self.tc)}
         for eqn, ins, _outs in self.ops:
-            name = eqn.primitive.name
-            if any(k in self.dep or k in self.tc for k in ins) and not _has_series_rule(name):
+            if any(k in self.dep or k in self.tc for k in ins) and not _has_series_rule(eqn.primitive):
                 raise TaylorError(
-                    f"ivjax.taylor: no series rule for primitive '{name}' on the state (equation: {eqn}); "
-                    f"Taylor coefficients need smooth operations{_NON_SMOOTH_HINTS.get(name, '')}"
+                    f"ivjax.taylor: no series rule for primitive '{eqn.primitive.name}' on the state (equation: "
+                    f"{eqn}); Taylor coefficients need smooth operations{_NON_SMOOTH_HINTS.get(eqn.primitive, '')}"
                 )
 
     def fold_constants(self):
@@ -643,12 +640,12 @@ def _partner_pairs(ops, dep) -> dict:
     equation, the earlier of the two, computes both)``."""
     by_input: dict = {}
     for pos, (eqn, ins, outs) in enumerate(ops):
-        if rules.entry(eqn.primitive.name).partner is not None and ins[0] in dep:
-            by_input.setdefault(ins[0], {}).setdefault(eqn.primitive.name, (pos, eqn, outs[0]))
+        if rules.entry(eqn.primitive).partner is not None and ins[0] in dep:
+            by_input.setdefault(ins[0], {}).setdefault(eqn.primitive, (pos, eqn, outs[0]))
     pairs = {}
     for d in by_input.values():
-        for name, (pos, eqn, _) in d.items():
-            other = d.get(rules.entry(name).partner[0])
+        for prim, (pos, eqn, _) in d.items():
+            other = d.get(rules.entry(prim).partner[0])
             if other is not None:
                 pairs[id(eqn)] = (other[2], pos < other[0])
     return pairs
@@ -669,15 +666,15 @@ def _const_at(c, i):
 
 # what users most often write that reaches a primitive without a series, and the smooth form
 _NON_SMOOTH_HINTS = {
-    "reduce_max": " (jax.nn.logsumexp and softmax subtract a max for float safety: write "
+    lax.reduce_max_p: " (jax.nn.logsumexp and softmax subtract a max for float safety: write "
     "jnp.log(jnp.sum(jnp.exp(x))) and jnp.exp(x) / jnp.sum(jnp.exp(x)) instead)",
-    "max": " (max/min/relu/clip/abs switch between branches: the Taylor series of a step needs one smooth "
+    lax.max_p: " (max/min/relu/clip/abs switch between branches: the Taylor series of a step needs one smooth "
     "branch on the whole a priori enclosure)",
 }
 
 
-def _has_series_rule(name: str) -> bool:
-    info = rules.entry(name)
+def _has_series_rule(primitive) -> bool:
+    info = rules.entry(primitive)
     return info.series is not None or info.linear
 
 
@@ -707,18 +704,18 @@ def _reads_quotient(ins, outs, is_const):
     return () if is_const(ins[1]) else (outs[0], ins[1])
 
 
-@rules.defseries("add", "add_any", "sub", reads=_reads_nothing)
+@rules.defseries(lax.add_p, *_ADD_ANY, lax.sub_p, reads=_reads_nothing)
 def _add_series(ctx, eqn, ins, outs, i):
     a, b = (_coef_or_const(ctx, k, i) for k in ins)
-    return [_sub(a, b) if eqn.primitive.name == "sub" else _add(a, b)]
+    return [_sub(a, b) if eqn.primitive is lax.sub_p else _add(a, b)]
 
 
-@rules.defseries("neg", reads=_reads_nothing)
+@rules.defseries(lax.neg_p, reads=_reads_nothing)
 def _neg_series(ctx, eqn, ins, outs, i):
     return [_neg(ctx.coef(ins[0], i))]
 
 
-@rules.defseries("mul", reads=_reads_operands_unless_constant)
+@rules.defseries(lax.mul_p, reads=_reads_operands_unless_constant)
 def _mul_series(ctx, eqn, ins, outs, i):
     a, b = ins
     if ctx.is_const(a) or ctx.is_const(b):
@@ -757,7 +754,7 @@ def _dot(eqn, a, b, batched: bool):
     return Dual.from_values(v, d) if stacked else Dual(v, d)
 
 
-@rules.defseries("dot_general", reads=_reads_operands_unless_constant)
+@rules.defseries(lax.dot_general_p, reads=_reads_operands_unless_constant)
 def _dot_series(ctx, eqn, ins, outs, i):
     a, b = ins
     if ctx.is_const(a) or ctx.is_const(b):
@@ -773,7 +770,7 @@ def _dot_series(ctx, eqn, ins, outs, i):
     return [_sum0(_map(lambda x: _masked(keep, x), terms))]
 
 
-@rules.defseries("div", reads=_reads_quotient)
+@rules.defseries(lax.div_p, reads=_reads_quotient)
 def _div_series(ctx, eqn, ins, outs, i):
     a, b = ins
     (q,) = outs
@@ -825,21 +822,21 @@ def _index_over_i(i):
     return jnp.maximum(i, 1).astype(jnp.float64)
 
 
-@rules.defseries("exp")
+@rules.defseries(lax.exp_p)
 def _exp_series(ctx, eqn, ins, outs, i):
     U, V, _, zero = _unary_parts(ctx, ins, outs, i, el.exp, lambda v0, u0: v0)
     rec = _div_index(_conv(U, V, i, 1, 0, "j"), _index_over_i(i))
     return [_where(i == 0, zero, rec)]
 
 
-@rules.defseries("sin", "cos", hidden=lambda eqn: {"sincos": _shape_of(eqn)})
+@rules.defseries(lax.sin_p, lax.cos_p, hidden=lambda eqn: {"sincos": _shape_of(eqn)})
 def _sincos_series(ctx, eqn, ins, outs, i):
     (u,), (v,) = ins, outs
     pair = ctx.prog.partners.get(id(eqn))
     if pair is not None and not pair[1]:  # its partner, earlier, computed this coefficient
         return [ctx.coef(v, i)]
     other = pair[0] if pair is not None else ctx.hidden_key(eqn, "sincos")
-    is_sin = eqn.primitive.name == "sin"
+    is_sin = eqn.primitive is lax.sin_p
     s_key, c_key = (v, other) if is_sin else (other, v)
     U = ctx.series[u]
     u0 = _coef(U, 0)
@@ -881,7 +878,7 @@ def _atan_factor(v0, u0):
     return ivm.div_bulk(as_interval(1.0), ivm.add_bulk(as_interval(1.0), el.sqr(u0)))
 
 
-@rules.defseries("log")
+@rules.defseries(lax.log_p)
 def _log_series(ctx, eqn, ins, outs, i):
     U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.log, _log_factor)
     ii = _index_over_i(i)
@@ -890,7 +887,7 @@ def _log_series(ctx, eqn, ins, outs, i):
     return [_where(i == 0, zero, rec)]
 
 
-@rules.defseries("sqrt")
+@rules.defseries(lax.sqrt_p)
 def _sqrt_series(ctx, eqn, ins, outs, i):
     U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.sqrt, _sqrt_factor)
     acc = _conv(V, V, i, 1, 1)
@@ -898,7 +895,7 @@ def _sqrt_series(ctx, eqn, ins, outs, i):
     return [_where(i == 0, zero, rec)]
 
 
-@rules.defseries("atan", hidden=lambda eqn: {"atan_g": _shape_of(eqn)})
+@rules.defseries(lax.atan_p, hidden=lambda eqn: {"atan_g": _shape_of(eqn)})
 def _atan_series(ctx, eqn, ins, outs, i):
     U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.atan, _atan_factor)
     g = ctx.hidden_key(eqn, "atan_g")  # g = 1 + u^2, coefficient i computed first
@@ -910,7 +907,7 @@ def _atan_series(ctx, eqn, ins, outs, i):
     return [_where(i == 0, zero, rec)]
 
 
-@rules.defseries("tanh", hidden=lambda eqn: {"tanh_g": _shape_of(eqn)})
+@rules.defseries(lax.tanh_p, hidden=lambda eqn: {"tanh_g": _shape_of(eqn)})
 def _tanh_series(ctx, eqn, ins, outs, i):
     U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.tanh, lambda v0, u0: ivm.sub_fast(1.0, el.sqr(v0)))
     g = ctx.hidden_key(eqn, "tanh_g")  # g = 1 - v^2, coefficients < i available
@@ -925,14 +922,14 @@ def _tanh_series(ctx, eqn, ins, outs, i):
 
 def _power_hidden(eqn):
     """``u^m`` is built by a chain of hidden series ``u^2, ..., u^m``."""
-    m = 2 if eqn.primitive.name == "square" else abs(int(eqn.params["y"]))
+    m = 2 if eqn.primitive in _SQUARE else abs(int(eqn.params["y"]))
     return {f"pow{e}": eqn.invars[0].aval.shape for e in range(2, m + 1)}
 
 
-@rules.defseries("integer_pow", "square", hidden=_power_hidden)
+@rules.defseries(lax.integer_pow_p, *_SQUARE, hidden=_power_hidden)
 def _pow_series(ctx, eqn, ins, outs, i):
     (u,) = ins
-    n = 2 if eqn.primitive.name == "square" else int(eqn.params["y"])
+    n = 2 if eqn.primitive in _SQUARE else int(eqn.params["y"])
     U = ctx.series[u]
     if n == 0:
         return [_const_at(1.0, i)]
@@ -1002,7 +999,7 @@ def _hidden_specs(prog, keys):
     ``keys`` declare."""
     specs = {}
     for eqn, _ins, outs in prog.ops:
-        hidden = rules.entry(eqn.primitive.name).hidden
+        hidden = rules.entry(eqn.primitive).hidden
         if hidden is not None and _runs_on(outs, keys) and id(eqn) not in prog.partners:
             specs.update({(id(eqn), tag): shape for tag, shape in hidden(eqn).items()})
     return specs
@@ -1240,7 +1237,7 @@ def _series_order(prog, consts, hidden_keys, cur: dict, i, keys, fresh=None) -> 
     for eqn, ins, outs in prog.ops:
         if not _runs_on(outs, keys):
             continue
-        series_rule = rules.entry(eqn.primitive.name).series
+        series_rule = rules.entry(eqn.primitive).series
         if series_rule is not None:
             res = series_rule(ctx, eqn, ins, outs, i)
         else:  # linear / structural: lift's rule on the coefficients
@@ -1275,7 +1272,7 @@ def _series_keys(prog, keys) -> dict:
     out = {"x": None} if "x" in keys else {}
     is_const = lambda k: k not in keys  # noqa: E731
     for eqn, ins, outs in prog.ops:
-        info = rules.entry(eqn.primitive.name)
+        info = rules.entry(eqn.primitive)
         if not _runs_on(outs, keys) or info.series is None:
             continue
         read = list(ins) + list(outs) if info.series_reads is None else info.series_reads(ins, outs, is_const)
