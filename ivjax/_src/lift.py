@@ -110,13 +110,11 @@ _STRUCTURAL = (
     lax.transpose_p,
     lax.rev_p,
     lax.pad_p,
-    # objects that some JAX versions lack or keep elsewhere ("expand_dims" is no primitive now)
-    *rules.jax_primitives("expand_dims_p", "copy_p", "stack_p", "split_p"),
+    *rules.MOVED_STRUCTURAL,
 )
-# add_any: the sum of tangents JAX's autodiff writes (ad_util.add_jaxvals_p)
-_ADD_ANY = rules.jax_primitives("add_any_p", "add_jaxvals_p")
+_ADD_ANY = rules.ADD_ANY
 _STOP_GRADIENT = rules.jax_primitives("stop_gradient_p")
-_SQUARE = rules.jax_primitives("square_p")
+_SQUARE = rules.SQUARE
 # the primitives that call a sub-jaxpr (ivjax._src.rules registers them as calls)
 _CALLS = rules.jax_primitives("jit_p", "pjit_p", "closed_call_p", "core_call_p", "remat_p")
 _CUSTOM_JVP = rules.jax_primitives("custom_jvp_call_p")

@@ -145,6 +145,16 @@ def jax_primitives(*attributes: str) -> tuple[Primitive, ...]:
     return tuple(found.values())
 
 
+# groups that both interpreters name, whose objects moved between JAX versions
+#: the sum of tangents JAX's autodiff writes (``ad_util.add_jaxvals_p`` in older JAX)
+ADD_ANY = jax_primitives("add_any_p", "add_jaxvals_p")
+#: ``x * x`` as one primitive (newer JAX)
+SQUARE = jax_primitives("square_p")
+#: structural primitives some JAX versions lack or keep elsewhere ("expand_dims" is no
+#: primitive now)
+MOVED_STRUCTURAL = jax_primitives("expand_dims_p", "copy_p", "stack_p", "split_p")
+
+
 @functools.cache
 def _exported_by_name() -> dict[str, Primitive | None]:
     """Primitive name -> the primitive object JAX exports under it (``None`` where two

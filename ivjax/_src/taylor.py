@@ -100,11 +100,10 @@ rules.deflinear(
     lax.rev_p,
     lax.pad_p,
     lax.select_n_p,
-    # objects that some JAX versions lack or keep elsewhere ("expand_dims" is no primitive now)
-    *rules.jax_primitives("expand_dims_p", "stack_p", "copy_p", "split_p"),
+    *rules.MOVED_STRUCTURAL,
 )
-_ADD_ANY = rules.jax_primitives("add_any_p", "add_jaxvals_p")
-_SQUARE = rules.jax_primitives("square_p")
+_ADD_ANY = rules.ADD_ANY
+_SQUARE = rules.SQUARE
 
 
 def _flatten(jaxpr, consts, in_keys, ops, counter, const_env, seen=None):
