@@ -328,7 +328,7 @@ def test_hybrid_keeps_its_qr_set_when_the_parallelepiped_set_bounds_nothing():
     F = lift(van_der_pol, tight=False)
     enc, ok = jax.jit(lambda b: a_priori_enclosure(F, b, 0.05))(x)
     assert bool(ok)
-    (qr_rep,), _ = initial_set(x, "qr")
+    (qr_rep,) = initial_set(x, "qr").reps
     nan = jnp.full(2, jnp.nan)
     broken = (qr_rep[0], jnp.zeros((2, 2)), Interval._raw(nan, nan))
     # compiled, not run op by op: one program per wrapping instead of thousands of dispatches

@@ -5,6 +5,7 @@ import pathlib
 import subprocess
 import sys
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -138,9 +139,21 @@ def test_the_estimators_use_only_the_integrators_package_interface():
             assert not private, f"estimation imports private names of ode: {private}"
 
 
-def test_every_integration_method_has_a_set_contraction():
-    from ivjax._src.ode import METHODS, SET_CONTRACTIONS, contract_set
+def test_every_integration_method_has_a_set_with_its_step_and_contraction():
+    from ivjax._src.ode import METHODS, SET_CONTRACTIONS, SET_TYPES, IntegratorSet, contract_set
 
-    assert set(SET_CONTRACTIONS) == set(METHODS)
+    assert set(SET_CONTRACTIONS) == set(METHODS) == set(SET_TYPES)
+    box = iv.Interval(np.array([0.0, 1.0]), np.array([0.5, 2.0]))
+    for method, cls in SET_TYPES.items():
+        assert cls.method == method and cls.step is not IntegratorSet.step, method
+        s = cls.initial(box)
+        assert np.array_equal(s.hull().lo, box.lo) and np.array_equal(s.hull().hi, box.hi)
+        # a frozen pytree: flattened and rebuilt as the same representation
+        leaves, tree = jax.tree_util.tree_flatten(s)
+        assert type(jax.tree_util.tree_unflatten(tree, leaves)) is cls
+        with pytest.raises(AttributeError, match="frozen"):
+            s.box = box
+        met, gone = s.contract(iv.Interval(np.array([0.1, 1.0]), np.array([0.2, 1.5])))
+        assert type(met) is cls and not bool(gone) and float(met.box.hi[0]) <= 0.2
     with pytest.raises(ValueError, match="no contraction for the set of method 'tripleton'"):
         contract_set("tripleton", ((), iv.Interval(0.0, 1.0)), iv.Interval(0.0, 1.0))

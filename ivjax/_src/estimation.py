@@ -104,7 +104,6 @@ from .ode import (
     cached_build,
     check_rhs_shape,
     configured,
-    contract_set,
     failed,
     initial_set,
     normalised_rhs,
@@ -278,21 +277,21 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
                 proved = stat2 == OK
                 # An unproved prediction knows nothing of the states; the parameters (extended
                 # states with p' = 0) keep their box, which holds at every time.
-                pbox = iv_where(proved, pbox, _parameters_kept(state[1], n))
+                pbox = iv_where(proved, pbox, _parameters_kept(state.box, n))
                 not_inner = has_y[j] & ~(proved & jnp.all(subset(output(pbox, gconsts), Y)))
                 cbox = _correct(G, depth, nz, pbox, pr[j], ylo[j], yhi[j], has_y[j], gconsts)
                 # The set is contracted only after a proved prediction: after a failed one, ``st``
                 # describes the state at the last proved sub-step, not at this time, and meeting it
                 # with this time's box could come out empty for a consistent trajectory ("could not
                 # prove" must never become "proved impossible").
-                st_c, gone = contract_set(config.method, (st[0], cbox), cbox)
-                st_c = jax.tree_util.tree_map(lambda a, b: select(contract, a, b), st_c, (st[0], cbox))
+                st_c, gone = st.contract(cbox)
+                st_c = jax.tree_util.tree_map(lambda a, b: select(contract, a, b), st_c, st.with_box(cbox))
                 gone = (proved & select(contract, gone, False)) | jnp.any(is_empty(cbox))
-                cbox = iv_where(proved, st_c[1], cbox)
+                cbox = iv_where(proved, st_c.box, cbox)
                 # After a failed prediction the filter restarts from the corrected box when it is
                 # bounded (a valid enclosure of the state at this time); otherwise it stays failed.
                 restart = ~proved & jnp.all(jnp.isfinite(cbox.lo) & jnp.isfinite(cbox.hi)) & ~gone
-                fresh = initial_set(iv_where(restart, cbox, state[1]), config.method)
+                fresh = initial_set(iv_where(restart, cbox, state.box), config.method)
                 new_state = jax.tree_util.tree_map(lambda a, b: select(restart, a, b), fresh, st)
                 new_state = jax.tree_util.tree_map(lambda a, b: select(proved, a, b), st_c, new_state)
                 consistent2 = consistent & ~gone
@@ -304,7 +303,7 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
                 return carry, (pbox, cbox, code, not_inner & consistent, unproved)
 
             c, (pred, corr, codes, not_inner, unproved) = batched_scan(
-                body, c, jnp.arange(s.shape[0] - 1), like=c[0][1].lo
+                body, c, jnp.arange(s.shape[0] - 1), like=c[0].box.lo
             )
             return c, pred, corr, codes, ~c[4], jnp.any(not_inner), jnp.any(unproved)
 

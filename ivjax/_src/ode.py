@@ -458,8 +458,8 @@ class ODEResult:
         return cls(*ch)
 
 
-def initial_set(x0: Interval, method: str):
-    """The integrator's set for ``method`` enclosing the box ``x0``: ``(reps, x0)`` with
+def _initial_parts(x0: Interval, method: str):
+    """The parts of the set for ``method`` enclosing the box ``x0``: ``(reps, x0)`` with
     ``reps`` the doubleton ``(x̂, C, [r0], B, [r])``, a tuple of Lohner sets ``(x̂, A, [r])``
     (one per wrapping of :data:`WRAPPINGS`), or ``()`` for the box methods."""
     n = x0.shape[-1]
@@ -550,6 +550,116 @@ def contract_set(method: str, state, box: Interval):
     return (reps, box), gone
 
 
+class IntegratorSet:
+    """The integrator's set: a frozen pytree of its representation's parts ``reps`` and the
+    box ``box`` enclosing it (the interface DESIGN §5's representations share).
+
+    One subclass per representation (:data:`SET_TYPES`, keyed by the method name):
+
+    - :meth:`initial` (classmethod): the set enclosing a box;
+    - :meth:`step`: one Taylor step from the set, given the step's a priori enclosure;
+    - :meth:`contract`: the set met with a box of the same time (the estimators'
+      correction), with whether it is proved empty;
+    - :meth:`hull` and :meth:`with_box`.
+
+    The integrator and the estimators use only this interface; a new representation is one
+    subclass with its step and its contraction (:data:`SET_CONTRACTIONS`)."""
+
+    method: str = ""
+
+    def __init__(self, reps, box: Interval):
+        object.__setattr__(self, "reps", reps)
+        object.__setattr__(self, "box", box)
+
+    def __setattr__(self, name, value):
+        raise AttributeError(f"{type(self).__name__} is frozen: use with_box or build a new set")
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        jax.tree_util.register_pytree_node(cls, lambda s: ((s.reps, s.box), None), lambda _, ch: cls(*ch))
+
+    def __repr__(self):
+        return f"{type(self).__name__}(box={self.box!r})"
+
+    @classmethod
+    def initial(cls, x0: Interval) -> IntegratorSet:
+        return cls(*_initial_parts(x0, cls.method))
+
+    def hull(self) -> Interval:
+        return self.box
+
+    def with_box(self, box: Interval) -> IntegratorSet:
+        return type(self)(self.reps, box)
+
+    def contract(self, box: Interval) -> tuple[IntegratorSet, jax.Array]:
+        """``(set met with box, gone)``: :func:`contract_set` on this representation."""
+        (reps, met), gone = contract_set(self.method, (self.reps, box), box)
+        return type(self)(reps, met), gone
+
+    def step(self, rhs, enc: Interval, h, order: int, args, unroll: bool) -> tuple[IntegratorSet, Interval]:
+        """``(set after h, Lagrange remainder)``."""
+        raise NotImplementedError
+
+
+class BoxSet(IntegratorSet):
+    """The box alone, stepped by the naive interval Taylor series (Alg. III.1; wraps)."""
+
+    method = "box"
+
+    def step(self, rhs, enc, h, order, args, unroll):
+        box, rem = box_step(rhs, self.box, enc, h, order, args, unroll=unroll)
+        return self.with_box(box), rem
+
+
+class MeanValueSet(IntegratorSet):
+    """The box alone, stepped by the mean-value form (Alg. III.2)."""
+
+    method = "mean_value"
+
+    def step(self, rhs, enc, h, order, args, unroll):
+        box, rem = mean_value_step(rhs, self.box, enc, h, order, args, unroll=unroll)
+        return self.with_box(box), rem
+
+
+class LohnerSet(IntegratorSet):
+    """Lohner sets ``x̂ + A[r]``, one per wrapping of :data:`WRAPPINGS` (Alg. III.3)."""
+
+    def step(self, rhs, enc, h, order, args, unroll):
+        new, rem = lohner_step(rhs, (self.reps, self.box), enc, h, order, args, wrapping=self.method, unroll=unroll)
+        return type(self)(*new), rem
+
+
+class QRSet(LohnerSet):
+    method = "qr"
+
+
+class ParallelepipedSet(LohnerSet):
+    method = "parallelepiped"
+
+
+class HybridSet(LohnerSet):
+    method = "hybrid"
+
+
+class DoubletonSet(IntegratorSet):
+    """The doubleton ``x̂ + C[r0] + B[r]`` (CAPD's C⁰ doubleton)."""
+
+    method = "doubleton"
+
+    def step(self, rhs, enc, h, order, args, unroll):
+        new, rem = doubleton_step(rhs, (self.reps, self.box), enc, h, order, args, unroll=unroll)
+        return type(self)(*new), rem
+
+
+#: The set representation of each integration method.
+SET_TYPES = {c.method: c for c in (DoubletonSet, HybridSet, QRSet, ParallelepipedSet, MeanValueSet, BoxSet)}
+
+
+def initial_set(x0: Interval, method: str) -> IntegratorSet:
+    """The :class:`IntegratorSet` of ``method`` enclosing the box ``x0``."""
+    return SET_TYPES[method].initial(x0)
+
+
 def _advance(rhs, F, state, h, args, cfg: IntegratorConfig):
     """One Taylor step of length ``h`` from ``state``: ``(new state, [x~], proved, accurate)``.
 
@@ -557,32 +667,25 @@ def _advance(rhs, F, state, h, args, cfg: IntegratorConfig):
     is at most ``remainder_tol`` times the width of the new box (componentwise);
     where it is not, a shorter step gives a tighter enclosure (the remainder
     shrinks like ``h^k``, the rest like ``h``)."""
-    x = state[1]
+    x = state.box
     unroll = bool(cfg.unroll)  # None (not resolved for a batch: a direct caller) is the loop
     if cfg.enclosure == "taylor":
         enc, ok = high_order_enclosure(rhs, x, h, cfg.order, args, iterations=cfg.iterations, unroll=unroll)
     else:
         enc, ok = a_priori_enclosure(lambda b: F(b, *args), x, h, iterations=cfg.iterations)
-    if cfg.method in ("box", "mean_value"):
-        step = box_step if cfg.method == "box" else mean_value_step
-        box, rem = step(rhs, x, enc, h, cfg.order, args, unroll=unroll)
-        new = (state[0], box)
-    elif cfg.method == "doubleton":
-        new, rem = doubleton_step(rhs, state, enc, h, cfg.order, args, unroll=unroll)
-    else:
-        new, rem = lohner_step(rhs, state, enc, h, cfg.order, args, wrapping=cfg.method, unroll=unroll)
-    w_new = new[1].hi - new[1].lo
+    new, rem = state.step(rhs, enc, h, cfg.order, args, unroll)
+    w_new = new.box.hi - new.box.lo
     accurate = jnp.all((rem.hi - rem.lo) <= cfg.remainder_tol * w_new)
     # the bulk kernels are rigorous for finite operands only: a non-finite bound anywhere
     # in the step reaches the new box (NaN and inf propagate), and such a step is not proved
-    finite = jnp.all(jnp.isfinite(new[1].lo) & jnp.isfinite(new[1].hi))
+    finite = jnp.all(jnp.isfinite(new.box.lo) & jnp.isfinite(new.box.hi))
     return new, enc, ok & finite, accurate
 
 
 def output_interval(rhs, F, cfg: IntegratorConfig, carry, t0, dt, args):
     """Integrate one box across one output interval ``[t0, t0 + dt]`` with step halving."""
     state, status, fail_t, steps = carry
-    n = state[1].shape[-1]
+    n = state.box.shape[-1]
 
     def cond(c):
         st, remaining, h_try, stat, nsub, tube, _ = c
@@ -614,13 +717,13 @@ def output_interval(rhs, F, cfg: IntegratorConfig, carry, t0, dt, args):
 
     empty_tube = Interval._raw(jnp.full((n,), jnp.inf), jnp.full((n,), -jnp.inf))
     c0 = (state, dt, dt, status, jnp.array(0), empty_tube, fail_t)
-    st, remaining, _, stat, nsub, tube, ft = batched_while_loop(cond, body, c0, like=state[1].lo)
+    st, remaining, _, stat, nsub, tube, ft = batched_while_loop(cond, body, c0, like=state.box.lo)
     unfinished = (remaining > 0) & (stat == OK)
     ft = select(unfinished, t0 + (dt - remaining), ft)
     stat = select(unfinished, SUBSTEPS_EXHAUSTED, stat)
     bad = stat != OK
     whole = entire((n,))
-    box = ivm.where(bad, whole, st[1])
+    box = ivm.where(bad, whole, st.box)
     tube = ivm.where(bad, whole, tube)
     return (st, stat, ft, steps + nsub), (box, tube)
 
