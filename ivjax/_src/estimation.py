@@ -513,7 +513,7 @@ def _pad_rows(tree, size):
     return jax.tree_util.tree_map(pad, tree)
 
 
-@dataclass
+@dataclass(frozen=True)
 class StateEstimate:
     """Result of :func:`estimate_state` (host arrays).
 
@@ -1033,7 +1033,7 @@ class ParameterStatus:
         return f"{text} ({counts})"
 
 
-@dataclass(repr=False)
+@dataclass(frozen=True, repr=False)
 class ParameterEstimate(SiviaResult):
     """Result of :func:`estimate_parameters`: a :class:`ivjax.SiviaResult` (the paving over
     the parameters, its levels and counters) and its :class:`ParameterStatus`."""

@@ -413,7 +413,7 @@ def doubleton_step(f, state, enc: Interval, h, order: int, args, unroll: bool = 
 
 
 @jax.tree_util.register_pytree_node_class
-@dataclass
+@dataclass(frozen=True)
 class ODEResult:
     """Result of :func:`integrate` / :func:`integrate_boxes` (a pytree).
 
@@ -958,8 +958,7 @@ def integrate(
     )
     res = run(xb, t, pp if p is not None else 0.0, uu if u is not None else 0.0)
     if single:
-        res = jax.tree_util.tree_map(lambda a: a[0], res)
-        res.t = t
+        res = replace(jax.tree_util.tree_map(lambda a: a[0], res), t=t)
     traced = isinstance(res.status, jax.core.Tracer)
     if raise_on_failure and traced:
         raise TypeError(

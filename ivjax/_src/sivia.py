@@ -84,7 +84,7 @@ REJECTED, INNER, UNDETERMINED = 0, 1, 2
 FAILED = 3
 
 
-@dataclass
+@dataclass(frozen=True)
 class SiviaResult:
     """Result of :func:`sivia` / :func:`sivia_test`.
 
