@@ -72,6 +72,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 import time
 import warnings
 from collections.abc import Callable
@@ -836,6 +837,11 @@ def _devices(devices, chunk_size, who) -> int:
     return nd
 
 
+def _own_keywords(fn) -> tuple:
+    """The keyword arguments of an estimator (for suggestions on a misspelled one)."""
+    return tuple(k for k, v in inspect.signature(fn).parameters.items() if v.kind is inspect.Parameter.KEYWORD_ONLY)
+
+
 def _check_options(who, **opts):
     for name, v in opts.items():
         if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1):
@@ -912,7 +918,7 @@ def estimate_state(
         ValueError: malformed arguments (naming the argument).
     """
     who = "ivjax.estimate_state"
-    config = configured(who, config, integrator_options)
+    config = configured(who, config, integrator_options, _own_keywords(estimate_state))
     if chunk_size is None:  # the one box, on each device
         chunk_size = _device_count(devices, who)
     _check_options(who, max_sweeps=max_sweeps, contractor_depth=contractor_depth, chunk_size=chunk_size, block=block)
@@ -1173,7 +1179,7 @@ def estimate_parameters(
     least as much as comparing predictions with ``Y_j``.
     """
     who = "ivjax.estimate_parameters"
-    config = configured(who, config, integrator_options)
+    config = configured(who, config, integrator_options, _own_keywords(estimate_parameters))
     _check_options(who, contractor_depth=contractor_depth, chunk_size=chunk_size, block=block)
     p0 = _one_dimensional(_box_arg("p0", p0, "of shape (m,)", point=False))
     if p0.ndim != 1:

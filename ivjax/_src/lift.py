@@ -600,7 +600,18 @@ def centered(f: Callable) -> Callable:
             return lf(x, *args, **kwargs)
         m = ivm.mid(x)
         fm = lf(Interval._raw(m, m), *args, **kwargs)
-        J = lj(x, *args, **kwargs)
+        try:
+            J = lj(x, *args, **kwargs)
+        except NotImplementedError as exc:
+            if isinstance(exc, LiftError):
+                raise
+            # JAX's own "Differentiation rule for 'p' not implemented": a user primitive
+            # with an interval rule but no JVP
+            raise LiftError(
+                f"centered: the mean-value form needs the derivative of f, and JAX could not differentiate it "
+                f"({exc}); give the primitive a JVP rule (jax.interpreters.ad.primitive_jvps), or register it with "
+                "ivjax.rules.defjump so that centered() falls back to the natural form, or use ivjax.lift"
+            ) from exc
         d = ivm.sub(x, m)
         nd = len(x.shape)
         # sum over the input axes of J (the trailing nd axes)

@@ -50,6 +50,7 @@ exact constants. Decreasing ``t`` integrates ``s = -t`` with right-hand side
 
 from __future__ import annotations
 
+import difflib
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -99,8 +100,8 @@ STATUS_MESSAGES = {
     INVALID_TIME_GRID: "the time grid is not finite and strictly monotone",
     INCONSISTENT: "the data are inconsistent with the model (empty intersection of valid enclosures): no "
     "trajectory from the initial box explains the measurements up to this time",
-    SUBSTEPS_EXHAUSTED: "max_substeps sub-steps were not enough to cross the output interval (raise max_substeps, "
-    "or give more output times)",
+    SUBSTEPS_EXHAUSTED: "max_substeps sub-steps were not enough to cross the output interval (the steps shrink "
+    "towards a blow-up or in a stiff transient; else raise max_substeps, or give more output times)",
 }
 
 
@@ -170,13 +171,18 @@ class IntegratorConfig:
             self.enclosure in ("first_order", "taylor"),
             f"enclosure must be 'first_order' or 'taylor', got {self.enclosure!r}",
         )
+
+        def number(v):  # a Python or NumPy real scalar (the configuration is static: no JAX arrays)
+            return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
         check(
-            isinstance(self.min_step, (int, float)) and np.isfinite(self.min_step) and self.min_step > 0,
-            f"min_step must be a finite number > 0, got {self.min_step!r}",
+            number(self.min_step) and np.isfinite(self.min_step) and self.min_step > 0,
+            f"min_step must be a finite Python or NumPy number > 0, got {self.min_step!r}",
         )
         check(
-            isinstance(self.remainder_tol, (int, float)) and self.remainder_tol > 0,
-            f"remainder_tol must be a number > 0 (inf disables the step control), got {self.remainder_tol!r}",
+            number(self.remainder_tol) and self.remainder_tol > 0,
+            "remainder_tol must be a Python or NumPy number > 0 (inf disables the step control), "
+            f"got {self.remainder_tol!r}",
         )
         for name in ("max_substeps", "iterations", "accuracy_halvings"):
             v = getattr(self, name)
@@ -846,11 +852,17 @@ def _compiled_core(f, config: IntegratorConfig, has_p: bool, uncertain_p: bool, 
     return jax.jit(run, compiler_options=options)
 
 
-def configured(who: str, config, options: dict) -> IntegratorConfig:
+def configured(who: str, config, options: dict, own: tuple = ()) -> IntegratorConfig:
     """The one configuration vocabulary of :func:`integrate` and the estimators: either an
     :class:`IntegratorConfig` as ``config=``, or its fields as keywords (``order=4,
-    method="qr"``), not both. Unknown keywords are refused by name."""
+    method="qr"``), not both. Unknown keywords are refused by name, with the closest of
+    the integrator's options and the function's ``own`` keywords."""
     fields = tuple(IntegratorConfig.__dataclass_fields__)
+    if jax.config.jax_disable_jit:
+        raise RuntimeError(
+            f"{who} does not run under jax.disable_jit(): its validated kernels are compiled ahead of time "
+            "(and their loops need traced counters); call it outside the disable_jit context"
+        )
     if config is not None:
         if not isinstance(config, IntegratorConfig):
             raise TypeError(f"{who}: config must be an ivjax.IntegratorConfig, got {type(config).__name__}")
@@ -862,7 +874,12 @@ def configured(who: str, config, options: dict) -> IntegratorConfig:
         return config
     unknown = sorted(set(options) - set(fields))
     if unknown:
-        raise TypeError(f"{who}: unknown option(s) {unknown}; the integrator's options are {list(fields)}")
+        close = {u: difflib.get_close_matches(u, fields + tuple(own), n=1) for u in unknown}
+        hint = "".join(f" ({u!r}: did you mean {c[0]!r}?)" for u, c in close.items() if c)
+        raise TypeError(
+            f"{who}: unknown option(s) {unknown}{hint}; the integrator's options are {list(fields)}"
+            + (f", and {who}'s own keywords {sorted(own)}" if own else "")
+        )
     return IntegratorConfig(**options)
 
 
@@ -926,9 +943,10 @@ def integrate(
     :func:`cached_build`); later calls with the same ``f`` and options reuse it. Under ``jax.jit``
     nothing can be raised: read ``status``.
     """
-    config = configured("ivjax.integrate", config, integrator_options)
-    if raise_on_failure not in (None, True, False):
+    config = configured("ivjax.integrate", config, integrator_options, ("p", "u", "config", "raise_on_failure"))
+    if not (raise_on_failure is None or isinstance(raise_on_failure, (bool, np.bool_))):
         raise ValueError(f"ivjax.integrate: raise_on_failure must be None, True or False, got {raise_on_failure!r}")
+    raise_on_failure = None if raise_on_failure is None else bool(raise_on_failure)
     x0 = as_interval(x0)
     t = jnp.asarray(t, dtype=jnp.float64)
     if not isinstance(t, jax.core.Tracer):
@@ -1073,8 +1091,9 @@ def _raise_on_status(res: ODEResult, min_step: float):
     ft = float(np.atleast_1d(np.asarray(res.fail_time))[k])
     if st[k] == SUBSTEPS_EXHAUSTED:
         cause = (
-            "max_substeps sub-steps did not reach the next output time (each step was proved; raise "
-            "max_substeps or give more output times)"
+            "max_substeps sub-steps did not reach the next output time: every step taken was proved, but they "
+            "got too short, which they do towards a blow-up or in a stiff transient (then no setting helps); "
+            "otherwise raise max_substeps or give more output times"
         )
     else:
         cause = (
@@ -1083,6 +1102,6 @@ def _raise_on_status(res: ODEResult, min_step: float):
             "order, or smaller boxes)"
         )
     raise EnclosureError(
-        f"ivjax.integrate: the enclosure could not be proved at t = {ft:.6g} for box {k} "
+        f"ivjax.integrate: integration stopped at t = {ft:.6g} for box {k} "
         f"({int(np.sum(st != OK))} of {st.size} boxes failed): {cause}"
     )
