@@ -31,10 +31,6 @@ def box_volumes(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 _FORMAT = "ivjax-paving-1"
 
 
-def _empty(n: int) -> np.ndarray:
-    return np.zeros((0, n))
-
-
 def _hits(lo: np.ndarray, hi: np.ndarray, pts: np.ndarray, budget: int = 1 << 22) -> np.ndarray:
     """Which points lie in at least one of the boxes ``[lo, hi]`` (closed)."""
     hit = np.zeros(pts.shape[0], bool)
