@@ -146,3 +146,29 @@ def test_a_parameter_estimate_says_what_it_proved():
     assert any(a <= W * W <= b for a, b in inner) or any(
         lo[0] <= W * W <= hi[0] for lo, hi in zip(res.paving.boundary_lo, res.paving.boundary_hi)
     )
+
+
+def decay(x, p):
+    return -p[0] * x
+
+
+def abs_of_state(x, p):
+    return jnp.abs(x)
+
+
+def test_n_equals_one_with_a_non_smooth_observation_where_integration_fails():
+    # x' = -p x, x(0) = 1, observed through |x|; the 29 s gap cannot be crossed in 4 sub-steps
+    t = np.array([0.5, 1.0, 30.0, 30.5])
+    with mp.workdps(30):
+        truth = [(mp.exp(-mp.mpf(0.5) * mp.mpf(s)),) for s in np.concatenate([[0.0], t])]
+    y = np.array([[float(v[0])] for v in truth[1:]])
+    e, x0 = (-0.01, 0.01), iv.Interval(np.array([1.0]), np.array([1.0]))
+    kw = dict(g=abs_of_state, t0=0.0, order=4, max_substeps=4)
+    for method in ("doubleton", "box"):
+        for causal in (True, False):
+            est = iv.estimate_state(decay, x0, t, y, e, p=np.array([0.5]), method=method, causal=causal, **kw)
+            assert est.inconsistent_time is None and np.any(np.isin(est.status, UNPROVED)), (method, causal)
+            assert contains_truth(est.boxes, truth)
+    res = iv.estimate_parameters(decay, x0, (np.array([0.4]), np.array([0.6])), t, y, e, 0.05, **kw)
+    assert res.status.code != "inconsistent" and res.status.failed_boundary > 0
+    assert res.paving.contains(np.array([[0.5]]))[0] > 0  # the truth: inner or boundary, never rejected
