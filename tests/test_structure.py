@@ -1,6 +1,7 @@
 """Package structure: public modules vs functions, the primitive table, layer order."""
 
 import ast
+import inspect
 import pathlib
 import subprocess
 import sys
@@ -140,12 +141,14 @@ def test_the_estimators_use_only_the_integrators_package_interface():
 
 
 def test_every_integration_method_has_a_set_with_its_step_and_contraction():
-    from ivjax._src.ode import METHODS, SET_CONTRACTIONS, SET_TYPES, IntegratorSet, contract_set
+    from ivjax._src.ode import METHODS, SET_TYPES, IntegratorSet, contract_set
 
-    assert set(SET_CONTRACTIONS) == set(METHODS) == set(SET_TYPES)
+    assert set(METHODS) == set(SET_TYPES)
     box = iv.Interval(np.array([0.0, 1.0]), np.array([0.5, 2.0]))
     for method, cls in SET_TYPES.items():
-        assert cls.method == method and cls.step is not IntegratorSet.step, method
+        assert cls.method == method
+        for part in ("step", "initial", "contraction"):  # each its own, none the abstract base's
+            assert inspect.getattr_static(cls, part) is not inspect.getattr_static(IntegratorSet, part), (method, part)
         s = cls.initial(box)
         assert np.array_equal(s.hull().lo, box.lo) and np.array_equal(s.hull().hi, box.hi)
         # a frozen pytree: flattened and rebuilt as the same representation

@@ -464,22 +464,6 @@ class ODEResult:
         return cls(*ch)
 
 
-def _initial_parts(x0: Interval, method: str):
-    """The parts of the set for ``method`` enclosing the box ``x0``: ``(reps, x0)`` with
-    ``reps`` the doubleton ``(x̂, C, [r0], B, [r])``, a tuple of Lohner sets ``(x̂, A, [r])``
-    (one per wrapping of :data:`WRAPPINGS`), or ``()`` for the box methods."""
-    n = x0.shape[-1]
-    xh = mid(x0)
-    eye = jnp.eye(n)
-    zero = Interval._raw(jnp.zeros(n), jnp.zeros(n))
-    if method == "doubleton":
-        return ((xh, eye, ivm.sub_fast(x0, xh), eye, zero), x0)
-    if method in WRAPPINGS:
-        rep = (xh, eye, ivm.sub_fast(x0, xh))
-        return (tuple(rep for _ in WRAPPINGS[method]), x0)
-    return ((), x0)
-
-
 def _meet(a: Interval, b: Interval) -> Interval:
     """``a ∩ b``, or ``a`` where ``b`` has a NaN bound (from arithmetic on an empty or
     unbounded set: then ``b`` carries no information)."""
@@ -487,68 +471,21 @@ def _meet(a: Interval, b: Interval) -> Interval:
     return ivm.intersect(a, Interval._raw(select(nan, -jnp.inf, b.lo), select(nan, jnp.inf, b.hi)))
 
 
-def _contract_doubleton(reps, box: Interval):
-    """``x = x̂ + C a + B b`` (``a ∈ [r0]``, ``b ∈ [r]``):
-    ``[r] ∩= [B^{-1}]([x] - x̂ - C[r0])``, ``[r0] ∩= [C^{-1}]([x] - x̂ - B[r])``."""
-    xh, C, r0, Bm, r = reps
-    centre = Interval._raw(xh, xh)
-    d = ivm.sub_bulk(box, centre)
-    RB, dB = set_inverse_parts(Bm, "qr")  # B: QR-wrapped
-    r = _meet(r, inverse_product(RB, dB, ivm.sub_bulk(d, matvec_bulk(C, r0))))
-    RC, dC = verified_inverse_parts(C)
-    r0 = _meet(r0, inverse_product(RC, dC, ivm.sub_bulk(d, matvec_bulk(Bm, r))))
-    hull_set = ivm.add_bulk(ivm.add_bulk(centre, matvec_bulk(C, r0)), matvec_bulk(Bm, r))
-    return (xh, C, r0, Bm, r), _meet(box, hull_set), (r0, r)
-
-
-def _lohner_contraction(method: str):
-    """``x̂ + A[r]`` for each wrapping of ``method``: ``[r] ∩= [A^{-1}]([x] - x̂)``, then the box
-    meets the contracted set."""
-
-    def contract(reps, box: Interval):
-        new, pieces = [], []
-        for (xh, A, r), kind in zip(reps, WRAPPINGS[method]):
-            R, delta = set_inverse_parts(A, kind)
-            centre = Interval._raw(xh, xh)
-            r = _meet(r, inverse_product(R, delta, ivm.sub_bulk(box, centre)))
-            box = _meet(box, ivm.add_bulk(centre, matvec_bulk(A, r)))
-            new.append((xh, A, r))
-            pieces.append(r)
-        return tuple(new), box, tuple(pieces)
-
-    return contract
-
-
-def _box_only(reps, box: Interval):
-    """The box methods carry no set beyond the box: nothing to contract."""
-    return reps, box, ()
-
-
-#: One contraction per set representation (every method of :data:`METHODS`; a new
-#: representation without one is refused by :func:`contract_set`, never left uncontracted).
-SET_CONTRACTIONS = {
-    "doubleton": _contract_doubleton,
-    **{m: _lohner_contraction(m) for m in WRAPPINGS},
-    "mean_value": _box_only,
-    "box": _box_only,
-}
-
-
 def contract_set(method: str, state, box: Interval):
-    """Contract the integrator's set ``state = (reps, [x])`` (:func:`initial_set`) to a
-    corrected box ``box`` of the same time: every point of the set that lies in ``box``
-    stays. Returns ``((reps', box'), gone)`` with ``box' ⊆ box`` the box met with the
-    contracted set and ``gone`` whether it is proved empty.
+    """Contract the integrator's set ``state = (reps, [x])`` of ``method`` to a corrected
+    box ``box`` of the same time: every point of the set that lies in ``box`` stays.
+    Returns ``((reps', box'), gone)`` with ``box' ⊆ box`` the box met with the contracted
+    set and ``gone`` whether it is proved empty (:meth:`IntegratorSet.contract` on parts).
 
     In the bulk kernels the verified inverses are ``R ± δ`` (:func:`inverse_product`): every
     bound they give is a bound, an infinite one on the right side, or NaN (an infinite or
     empty operand), and a NaN piece is taken as no information, so a set is never declared
     empty on arithmetic that was not done."""
     try:
-        contract = SET_CONTRACTIONS[method]
+        kind = SET_TYPES[method]
     except KeyError:
         raise ValueError(f"contract_set: no contraction for the set of method {method!r}") from None
-    reps, box, pieces = contract(state[0], box)
+    reps, box, pieces = kind.contraction(state[0], box)
     gone = jnp.any(ivm.is_empty(box))
     for piece in pieces:
         gone = gone | jnp.any(ivm.is_empty(piece))
@@ -560,16 +497,17 @@ class IntegratorSet:
     """The integrator's set: a frozen pytree of its representation's parts ``reps`` and the
     box ``box`` enclosing it (the interface DESIGN §5's representations share).
 
-    One subclass per representation (:data:`SET_TYPES`, keyed by the method name):
+    One subclass per representation (:data:`SET_TYPES`, keyed by the method name), which
+    defines:
 
     - :meth:`initial` (classmethod): the set enclosing a box;
     - :meth:`step`: one Taylor step from the set, given the step's a priori enclosure;
-    - :meth:`contract`: the set met with a box of the same time (the estimators'
-      correction), with whether it is proved empty;
-    - :meth:`hull` and :meth:`with_box`.
+    - :meth:`contraction` (classmethod, on parts): ``(reps', box', pieces)``, the set met
+      with a box of the same time; :meth:`contract` adds the emptiness test (the
+      estimators' correction).
 
-    The integrator and the estimators use only this interface; a new representation is one
-    subclass with its step and its contraction (:data:`SET_CONTRACTIONS`)."""
+    :meth:`hull` and :meth:`with_box` are shared. The integrator and the estimators use
+    only this interface; a new representation is one subclass."""
 
     method: str = ""
 
@@ -589,7 +527,15 @@ class IntegratorSet:
 
     @classmethod
     def initial(cls, x0: Interval) -> IntegratorSet:
-        return cls(*_initial_parts(x0, cls.method))
+        raise NotImplementedError
+
+    @classmethod
+    def contraction(cls, reps, box: Interval):
+        raise NotImplementedError
+
+    def step(self, rhs, enc: Interval, h, order: int, args, unroll: bool) -> tuple[IntegratorSet, Interval]:
+        """``(set after h, Lagrange remainder)``."""
+        raise NotImplementedError
 
     def hull(self) -> Interval:
         return self.box
@@ -602,33 +548,54 @@ class IntegratorSet:
         (reps, met), gone = contract_set(self.method, (self.reps, box), box)
         return type(self)(reps, met), gone
 
-    def step(self, rhs, enc: Interval, h, order: int, args, unroll: bool) -> tuple[IntegratorSet, Interval]:
-        """``(set after h, Lagrange remainder)``."""
-        raise NotImplementedError
-
 
 class BoxSet(IntegratorSet):
     """The box alone, stepped by the naive interval Taylor series (Alg. III.1; wraps)."""
 
     method = "box"
+    _step = staticmethod(box_step)
+
+    @classmethod
+    def initial(cls, x0):
+        return cls((), x0)
+
+    @classmethod
+    def contraction(cls, reps, box):
+        return reps, box, ()  # no set beyond the box: nothing to contract
 
     def step(self, rhs, enc, h, order, args, unroll):
-        box, rem = box_step(rhs, self.box, enc, h, order, args, unroll=unroll)
+        box, rem = self._step(rhs, self.box, enc, h, order, args, unroll=unroll)
         return self.with_box(box), rem
 
 
-class MeanValueSet(IntegratorSet):
+class MeanValueSet(BoxSet):
     """The box alone, stepped by the mean-value form (Alg. III.2)."""
 
     method = "mean_value"
-
-    def step(self, rhs, enc, h, order, args, unroll):
-        box, rem = mean_value_step(rhs, self.box, enc, h, order, args, unroll=unroll)
-        return self.with_box(box), rem
+    _step = staticmethod(mean_value_step)
 
 
 class LohnerSet(IntegratorSet):
     """Lohner sets ``x̂ + A[r]``, one per wrapping of :data:`WRAPPINGS` (Alg. III.3)."""
+
+    @classmethod
+    def initial(cls, x0):
+        xh = mid(x0)
+        rep = (xh, jnp.eye(x0.shape[-1]), ivm.sub_fast(x0, xh))
+        return cls(tuple(rep for _ in WRAPPINGS[cls.method]), x0)
+
+    @classmethod
+    def contraction(cls, reps, box):
+        """``[r] ∩= [A^{-1}]([x] - x̂)`` for each set, then the box meets the contracted set."""
+        new, pieces = [], []
+        for (xh, A, r), kind in zip(reps, WRAPPINGS[cls.method]):
+            R, delta = set_inverse_parts(A, kind)
+            centre = Interval._raw(xh, xh)
+            r = _meet(r, inverse_product(R, delta, ivm.sub_bulk(box, centre)))
+            box = _meet(box, ivm.add_bulk(centre, matvec_bulk(A, r)))
+            new.append((xh, A, r))
+            pieces.append(r)
+        return tuple(new), box, tuple(pieces)
 
     def step(self, rhs, enc, h, order, args, unroll):
         new, rem = lohner_step(rhs, (self.reps, self.box), enc, h, order, args, wrapping=self.method, unroll=unroll)
@@ -651,6 +618,26 @@ class DoubletonSet(IntegratorSet):
     """The doubleton ``x̂ + C[r0] + B[r]`` (CAPD's C⁰ doubleton)."""
 
     method = "doubleton"
+
+    @classmethod
+    def initial(cls, x0):
+        n = x0.shape[-1]
+        xh, eye = mid(x0), jnp.eye(n)
+        return cls((xh, eye, ivm.sub_fast(x0, xh), eye, Interval._raw(jnp.zeros(n), jnp.zeros(n))), x0)
+
+    @classmethod
+    def contraction(cls, reps, box):
+        """``x = x̂ + C a + B b`` (``a ∈ [r0]``, ``b ∈ [r]``):
+        ``[r] ∩= [B^{-1}]([x] - x̂ - C[r0])``, ``[r0] ∩= [C^{-1}]([x] - x̂ - B[r])``."""
+        xh, C, r0, Bm, r = reps
+        centre = Interval._raw(xh, xh)
+        d = ivm.sub_bulk(box, centre)
+        RB, dB = set_inverse_parts(Bm, "qr")  # B: QR-wrapped
+        r = _meet(r, inverse_product(RB, dB, ivm.sub_bulk(d, matvec_bulk(C, r0))))
+        RC, dC = verified_inverse_parts(C)
+        r0 = _meet(r0, inverse_product(RC, dC, ivm.sub_bulk(d, matvec_bulk(Bm, r))))
+        hull_set = ivm.add_bulk(ivm.add_bulk(centre, matvec_bulk(C, r0)), matvec_bulk(Bm, r))
+        return (xh, C, r0, Bm, r), _meet(box, hull_set), (r0, r)
 
     def step(self, rhs, enc, h, order, args, unroll):
         new, rem = doubleton_step(rhs, (self.reps, self.box), enc, h, order, args, unroll=unroll)
