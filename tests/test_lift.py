@@ -487,3 +487,13 @@ def test_a_checkpointed_function_is_inlined():
 
     box = Interval(0.1, 0.2)
     same(iv.lift(jax.checkpoint(g))(box), iv.lift(g)(box))
+
+
+def test_centered_falls_back_where_jacfwd_takes_a_zero_derivative():
+    # stop_gradient's derivative is zero for jax, not for the function: a mean-value form
+    # through it would claim [0.5, 0.5] for stop_gradient(x) on [0, 1]
+    box = iv.Interval(np.array([0.0]), np.array([1.0]))
+    for f, truth in ((lambda x: jax.lax.stop_gradient(x) + 0 * x, (0.0, 1.0)),
+                     (lambda x: jax.lax.stop_gradient(x * x) + x, (0.0, 2.0))):  # fmt: skip
+        out = iv.centered(f)(box)
+        assert float(out.lo[0]) <= truth[0] and truth[1] <= float(out.hi[0])

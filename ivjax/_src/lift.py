@@ -157,8 +157,10 @@ rules.defexact(
     lax.reduce_or_p,
 )
 # Primitives at which a function of the state can jump: a mean-value form through them
-# would use a derivative (zero, from jacfwd) that says nothing about the jump.
+# would use a derivative (zero, from jacfwd) that says nothing about the jump. stop_gradient
+# is smooth, but jacfwd takes its derivative as zero: the same false mean-value form.
 rules.defjump(
+    *_STOP_GRADIENT,
     lax.floor_p,
     lax.ceil_p,
     lax.round_p,
