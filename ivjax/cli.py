@@ -452,9 +452,28 @@ def _read_csv(path: str, time_col: str, outputs: list, inputs: list):
     return t, y, u
 
 
-def _sha_file(path: str) -> str:
-    with open(path, "rb") as fh:
-        return hashlib.sha256(fh.read()).hexdigest()
+def _problem_fingerprint(raw: dict, data_file: str, f, g, n: int, n_par: int, u) -> str:
+    """What a finished sweep case is bound to (:class:`ivjax._src.fingerprint.Fingerprint`):
+    the parsed problem file, the data file's bytes, the traced programs of ``f`` and ``g``
+    with the constants they capture (so an edit in a module the model imports counts too)
+    and the ivjax version (a library fix recomputes old cases)."""
+    import jax
+    import jax.numpy as jnp
+
+    from . import __version__
+    from ._src.fingerprint import Fingerprint
+
+    with open(data_file, "rb") as fh:
+        fp = Fingerprint().add("problem", raw).add("data.file", np.frombuffer(fh.read(), np.uint8))
+    fp.add("ivjax", __version__)
+    x = jax.ShapeDtypeStruct((n,), jnp.float64)
+    p = (jax.ShapeDtypeStruct((n_par,), jnp.float64),) if n_par else ()
+    uu = () if u is None else (jax.ShapeDtypeStruct(u.shape[1:], jnp.float64),)
+    try:
+        fp.add_program("model.function", f, x, *p, *uu).add_program("model.observation", g, x, *p)
+    except Exception:  # noqa: BLE001 - a model that does not trace: the run names the error, before any result
+        fp.add("model.untraceable", repr((f, g)))
+    return fp.hexdigest()
 
 
 def _canonical(v) -> str:
@@ -527,11 +546,7 @@ def load_problem(path: str, overrides: dict | None = None) -> dict:
     if names is not None and len(names) != n_par:
         raise ProblemError(f"[prior] names: {len(names)} names for {n_par} parameters: give one per parameter")
     _check_settings(settings, kind)
-    files = {"data.file": _sha_file(file)}
-    for role, fpath in (("model.function", f_file), ("model.observation", g_file)):
-        if fpath and os.path.exists(fpath):
-            files[role] = _sha_file(fpath)
-    fingerprint = hashlib.sha256(_canonical({"problem": raw, "files": files}).encode()).hexdigest()
+    fingerprint = _problem_fingerprint(raw, file, f, g, x0[0].shape[0], n_par, u)
     out = {
         "kind": kind,
         "f": f,
@@ -878,7 +893,9 @@ def _saved_case(folder: str, fingerprint: str, overrides: dict) -> dict | None:
     except (OSError, ValueError):
         return None
     case = summary.get("case", {})
-    if case.get("fingerprint") != fingerprint or _canonical(case.get("overrides")) != _canonical(overrides):
+    # the id hashes the fingerprint and the overrides as given (the saved overrides hold null
+    # for an infinite value, so they are not compared themselves)
+    if case.get("fingerprint") != fingerprint or case.get("id") != f"case-{case_id(fingerprint, overrides)}":
         return None
     return summary
 

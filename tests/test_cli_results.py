@@ -248,3 +248,31 @@ def test_an_output_path_that_is_a_file_is_refused_before_the_run(tmp_path, capsy
     out.write_text("x")
     assert main(["estimate", str(path), "--out", str(out), "--quiet"]) == 2
     assert "--out" in capsys.readouterr().err
+
+
+def test_a_sweep_case_is_bound_to_the_code_its_model_imports_and_survives_an_infinite_value(
+    tmp_path, capsys, monkeypatch
+):
+    import subprocess
+    import sys
+
+    (tmp_path / "rates.py").write_text("RATE = 1.0\n")
+    body = "    return jnp.stack([-p[0] * x[0] * rates.RATE + p[1]])\n"
+    (tmp_path / "model.py").write_text("import jax.numpy as jnp\nimport rates\n\n\ndef rhs(x, p):\n" + body)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    _problem(tmp_path, lambda s: s.replace(repr(DECAY), '"model.py:rhs"'))
+    sweep = _sweep(tmp_path, '"settings.remainder_tol" = [inf]')
+    out = tmp_path / "out"
+    assert main(["sweep", sweep, "--out", str(out), "--quiet"]) == 0
+    # an infinite grid value (saved as null) still names the same finished case
+    assert main(["sweep", sweep, "--out", str(out)]) == 0
+    assert capsys.readouterr().err.count("done before") == 1
+    # the model file is unchanged, the module it imports is not: recomputed (a fresh process,
+    # as a user's next run: this one keeps the imported module)
+    (tmp_path / "rates.py").write_text("RATE = 1.5\n")
+    env = dict(os.environ, PYTHONPATH=str(tmp_path))
+    run = subprocess.run([sys.executable, "-m", "ivjax.cli", "sweep", sweep, "--out", str(out)], capture_output=True,
+                         text=True, env=env, cwd=str(tmp_path))  # fmt: skip
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "done before" not in run.stderr
+    assert len(_table(out)) == 1
