@@ -332,10 +332,24 @@ def test_a_checkpoint_in_a_missing_folder_is_refused_before_any_work(tmp_path):
 
 
 def test_totals_must_be_a_flat_dict_of_numbers(tmp_path):
+    calls = {"calls": 0, "boxes": 0}
     with pytest.raises(ValueError, match="totals"):
         frontier_sivia(
-            ring_classifier(), X0, 0.05, checkpoint=str(tmp_path / "ck.npz"), checkpoint_every=0, totals=lambda: [1]
-        )
+            counting(ring_classifier(), calls), X0, 0.05, checkpoint=str(tmp_path / "ck.npz"), checkpoint_every=60,
+            totals=lambda: [1],
+        )  # fmt: skip
+    assert calls["calls"] == 0  # refused before any work
+
+
+def test_a_checkpoint_without_its_rejected_boxes_is_not_resumed_asking_for_them(tmp_path):
+    ck = str(tmp_path / "ck.npz")
+    with pytest.raises(Killed):
+        frontier_sivia(interrupted_after(ring_classifier(), 3), X0, 0.05, checkpoint=ck, checkpoint_every=0)
+    with pytest.raises(iv.CheckpointMismatchError, match="keep_rejected"):
+        frontier_sivia(ring_classifier(), X0, 0.05, checkpoint=ck, keep_rejected=True)
+    # the other way round is fine: the rejected boxes kept are simply not asked for
+    done = frontier_sivia(ring_classifier(), X0, 0.05, checkpoint=ck)
+    assert done.paving.meta["resumed"] is True
 
 
 # -- image_sp ---------------------------------------------------------------------------

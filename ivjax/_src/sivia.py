@@ -546,6 +546,7 @@ class _FrontierState:
             lo0=self.lo0,
             hi0=self.hi0,
             eps=np.array(self.eps),
+            keep_rejected=np.array(bool(self.keep_rejected)),
             stack_depth=np.array([d for d, _, _ in self.stack], np.int64),
             rejected_volume=np.array(self.rejected_volume),
             levels=np.array(json.dumps(self.levels)),
@@ -588,6 +589,8 @@ class _FrontierState:
                 differ.append("prior box")
             if float(d["eps"]) != self.eps:
                 differ.append(f"eps ({float(d['eps'])!r} != {self.eps!r})")
+            if self.keep_rejected and not bool(d["keep_rejected"]):  # its rejected boxes were not kept
+                differ.append("keep_rejected (False when saved)")
             if differ:
                 raise CheckpointMismatchError(
                     f"{label}: checkpoint {path!r} was made by another problem: its {', '.join(differ)} differ "
@@ -767,6 +770,8 @@ def frontier_sivia(
     checkpoint = _checkpoint_path(checkpoint, label)
     if totals is not None and not callable(totals):
         raise TypeError(f"{label}: totals must be a function returning a dict of numbers, or None; got {totals!r}")
+    if totals is not None:
+        _flat_numbers(totals(), label)  # refused now, not at the first save after the work it keeps
     if fingerprint is not None and not isinstance(fingerprint, str):
         raise TypeError(f"{label}: fingerprint must be a string (a hex digest of the problem) or None")
     t0 = time.perf_counter()
