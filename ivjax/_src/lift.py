@@ -112,9 +112,7 @@ _STRUCTURAL = (
     lax.pad_p,
     *rules.MOVED_STRUCTURAL,
 )
-_ADD_ANY = rules.ADD_ANY
 _STOP_GRADIENT = rules.jax_primitives("stop_gradient_p")
-_SQUARE = rules.SQUARE
 # the primitives that call a sub-jaxpr (ivjax._src.rules registers them as calls)
 _CALLS = rules.jax_primitives("jit_p", "pjit_p", "closed_call_p", "core_call_p", "remat_p")
 _CUSTOM_JVP = rules.jax_primitives("custom_jvp_call_p")
@@ -643,7 +641,7 @@ def _unary(fn):
 _LN2 = Interval._raw(np.float64(el.LN2[0]), np.float64(el.LN2[1]))  # ln 2, enclosed (numpy: no device work at import)
 _BINARY = {
     lax.add_p: ivm.add,
-    **dict.fromkeys(_ADD_ANY, ivm.add),
+    **dict.fromkeys(rules.ADD_ANY, ivm.add),
     lax.sub_p: ivm.sub,
     lax.mul_p: ivm.mul,
     lax.div_p: ivm.div,
@@ -654,7 +652,7 @@ _BINARY = {
 # division keeps its speed there.
 _BINARY_FAST = {
     lax.add_p: ivm.add_fast,
-    **dict.fromkeys(_ADD_ANY, ivm.add_fast),
+    **dict.fromkeys(rules.ADD_ANY, ivm.add_fast),
     lax.sub_p: ivm.sub_fast,
     lax.mul_p: ivm.mul_fast,
 }
@@ -676,7 +674,7 @@ _UNARY = {
     lax.cosh_p: el.cosh,
     lax.asin_p: el.asin,
     lax.acos_p: el.acos,
-    **dict.fromkeys(_SQUARE, el.sqr),
+    **dict.fromkeys(rules.SQUARE, el.sqr),
     lax.logistic_p: lambda x: ivm.div(1.0, ivm.add(1.0, el.exp(-x))),
     lax.exp2_p: lambda x: el.exp(ivm.mul(x, _LN2)),
 }
@@ -700,7 +698,7 @@ def _nan_guarded(rule):
 
 _BINARY_BULK = {
     lax.add_p: _binary(ivm.add_bulk),
-    **dict.fromkeys(_ADD_ANY, _binary(ivm.add_bulk)),
+    **dict.fromkeys(rules.ADD_ANY, _binary(ivm.add_bulk)),
     lax.sub_p: _binary(ivm.sub_bulk),
     lax.mul_p: _bulk_product_rule,
     lax.div_p: _binary(ivm.div_bulk),

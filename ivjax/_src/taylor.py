@@ -102,8 +102,6 @@ rules.deflinear(
     lax.select_n_p,
     *rules.MOVED_STRUCTURAL,
 )
-_ADD_ANY = rules.ADD_ANY
-_SQUARE = rules.SQUARE
 
 
 def _flatten(jaxpr, consts, in_keys, ops, counter, const_env, seen=None):
@@ -667,8 +665,11 @@ def _const_at(c, i):
 _NON_SMOOTH_HINTS = {
     lax.reduce_max_p: " (jax.nn.logsumexp and softmax subtract a max for float safety: write "
     "jnp.log(jnp.sum(jnp.exp(x))) and jnp.exp(x) / jnp.sum(jnp.exp(x)) instead)",
-    lax.max_p: " (max/min/relu/clip/abs switch between branches: the Taylor series of a step needs one smooth "
-    "branch on the whole a priori enclosure)",
+    **dict.fromkeys(
+        (lax.max_p, lax.min_p, lax.abs_p, lax.clamp_p, lax.sign_p, lax.select_n_p),
+        " (max/min/relu/clip/abs/sign/where switch between branches: the Taylor series of a step needs one "
+        "smooth branch on the whole a priori enclosure)",
+    ),
 }
 
 
@@ -703,7 +704,7 @@ def _reads_quotient(ins, outs, is_const):
     return () if is_const(ins[1]) else (outs[0], ins[1])
 
 
-@rules.defseries(lax.add_p, *_ADD_ANY, lax.sub_p, reads=_reads_nothing)
+@rules.defseries(lax.add_p, *rules.ADD_ANY, lax.sub_p, reads=_reads_nothing)
 def _add_series(ctx, eqn, ins, outs, i):
     a, b = (_coef_or_const(ctx, k, i) for k in ins)
     return [_sub(a, b) if eqn.primitive is lax.sub_p else _add(a, b)]
@@ -921,14 +922,14 @@ def _tanh_series(ctx, eqn, ins, outs, i):
 
 def _power_hidden(eqn):
     """``u^m`` is built by a chain of hidden series ``u^2, ..., u^m``."""
-    m = 2 if eqn.primitive in _SQUARE else abs(int(eqn.params["y"]))
+    m = 2 if eqn.primitive in rules.SQUARE else abs(int(eqn.params["y"]))
     return {f"pow{e}": eqn.invars[0].aval.shape for e in range(2, m + 1)}
 
 
-@rules.defseries(lax.integer_pow_p, *_SQUARE, hidden=_power_hidden)
+@rules.defseries(lax.integer_pow_p, *rules.SQUARE, hidden=_power_hidden)
 def _pow_series(ctx, eqn, ins, outs, i):
     (u,) = ins
-    n = 2 if eqn.primitive in _SQUARE else int(eqn.params["y"])
+    n = 2 if eqn.primitive in rules.SQUARE else int(eqn.params["y"])
     U = ctx.series[u]
     if n == 0:
         return [_const_at(1.0, i)]
