@@ -497,3 +497,44 @@ def test_centered_falls_back_where_jacfwd_takes_a_zero_derivative():
                      (lambda x: jax.lax.stop_gradient(x * x) + x, (0.0, 2.0))):  # fmt: skip
         out = iv.centered(f)(box)
         assert float(out.lo[0]) <= truth[0] and truth[1] <= float(out.hi[0])
+
+
+def test_the_arithmetic_is_a_value_passed_to_every_rule_and_through_sub_jaxprs():
+    from jax.extend.core import Primitive
+
+    Arithmetic = iv.rules.Arithmetic
+    seen = []
+    scaled = Primitive("ivjax_test_scaled")
+    scaled.def_impl(lambda x: 3.0 * x)
+    scaled.def_abstract_eval(lambda x: x)
+
+    @iv.rules.definterval(scaled)
+    def _scaled(eqn, invals, mode):
+        seen.append(mode)
+        x = iv.as_interval(invals[0])
+        return [Interval(3.0 * x.lo, 3.0 * x.hi)]  # scaling by 3 is exact below overflow
+
+    try:
+        box = Interval(np.array([0.5, 1.0]), np.array([0.75, 1.5]))
+        inner = jax.jit(lambda x: jnp.where(x[0] > 10.0, x, scaled.bind(x)))  # a call and a select
+        modes = [({}, Arithmetic.TIGHT), ({"tight": False}, Arithmetic.FAST), ({"bulk": True}, Arithmetic.BULK)]
+        for flags, mode in modes:
+            seen.clear()
+            same(iv.lift(inner, **flags)(box), Interval(np.array([1.5, 3.0]), np.array([2.25, 4.5])))
+            assert seen == [mode], (flags, seen)
+            seen.clear()
+            jax.jit(iv.lift(inner, **flags))(box)  # under jit the rule sees the same mode
+            assert seen == [mode], (flags, seen)
+        # a rule without the mode parameter is the same in every mode; a rule of any other
+        # arity is refused at registration, naming the contract
+        assert Arithmetic.of(tight=False) is Arithmetic.FAST and Arithmetic.of(bulk=True) is Arithmetic.BULK
+        with pytest.raises(TypeError, match=r"must take \(eqn, invals, mode\) or \(eqn, invals\)"):
+            iv.rules.definterval(scaled)(lambda eqn: None)
+    finally:
+        del iv.rules.PRIMITIVES[scaled]
+    # the interpreter keeps no mode of its own between calls: a tight evaluation after a
+    # bulk one is tight again
+    f = lambda x: x[0] + x[1]  # noqa: E731
+    exact = Interval(np.array([1.0, 3.0]), np.array([2.0, 4.0]))
+    iv.lift(f, bulk=True)(exact)
+    same(iv.lift(f)(exact), Interval(4.0, 6.0))

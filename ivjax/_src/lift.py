@@ -25,8 +25,6 @@ sub-expressions. Booleans of uncertain value are :class:`BoolInterval`\ s
 
 from __future__ import annotations
 
-import contextlib
-import contextvars
 import functools
 from collections.abc import Callable
 from typing import Any
@@ -43,6 +41,7 @@ from . import interval as ivm
 from . import rules
 from .interval import Interval, as_interval, interval_sum
 from .rounding import INF, TINY, down, select, up
+from .rules import Arithmetic
 
 __all__ = ["lift", "centered", "register", "BoolInterval", "IntInterval", "LiftError"]
 
@@ -209,8 +208,9 @@ def _literal_key(v):
     return ("literal", str(a.dtype), a.shape, a.tobytes())  # bytes: 0.0 and -0.0 differ
 
 
-def eval_jaxpr(jaxpr, consts, *args):
-    """Evaluate ``jaxpr`` on points and intervals; returns the list of outputs.
+def eval_jaxpr(jaxpr, consts, *args, mode: Arithmetic = Arithmetic.TIGHT):
+    """Evaluate ``jaxpr`` on points and intervals in the arithmetic ``mode``; returns the
+    list of outputs.
 
     Repeated pure equations (same primitive, parameters and inputs) are evaluated once,
     and ``sin`` and ``cos`` of one interval share their argument reduction
@@ -235,7 +235,7 @@ def eval_jaxpr(jaxpr, consts, *args):
     for eqn in jaxpr.eqns:
         key = rules.equation_key(eqn, [ident(v) for v in eqn.invars])
         if key is None:
-            outs = eval_eqn(eqn, [read(v) for v in eqn.invars])
+            outs = eval_eqn(eqn, [read(v) for v in eqn.invars], mode)
         elif key in seen:
             outs, first = seen[key]
             if first is None:  # computed by its partner: this equation's vars are the first
@@ -243,7 +243,7 @@ def eval_jaxpr(jaxpr, consts, *args):
             else:
                 canonical.update({v: f for v, f in zip(eqn.outvars, first)})
         else:
-            outs = _eval_with_partner(eqn, key, [read(v) for v in eqn.invars], seen)
+            outs = _eval_with_partner(eqn, key, [read(v) for v in eqn.invars], seen, mode)
             seen[key] = (outs, list(eqn.outvars))
         for v, val in zip(eqn.outvars, outs):
             if not isinstance(v, _DropVar):
@@ -251,21 +251,21 @@ def eval_jaxpr(jaxpr, consts, *args):
     return [read(v) for v in jaxpr.outvars]
 
 
-def _eval_with_partner(eqn, key, invals, seen):
+def _eval_with_partner(eqn, key, invals, seen, mode):
     """Evaluate ``eqn``; for a primitive with a partner in the table (``sin`` / ``cos``) on
     an interval, evaluate both jointly and file the partner's result under its own key."""
     partner = rules.entry(eqn.primitive).partner
     if partner is None or not isinstance(invals[0], Interval):
-        return eval_eqn(eqn, invals)
+        return eval_eqn(eqn, invals, mode)
     other, joint, index = partner
-    both = joint(invals[0], _MODE.get() == "tight")
+    both = joint(invals[0], mode)
     seen.setdefault((other,) + key[1:], ([both[1 - index]], None))
     return [both[index]]
 
 
-def eval_eqn(eqn, invals):
+def eval_eqn(eqn, invals, mode: Arithmetic = Arithmetic.TIGHT):
     """One equation on points/intervals: exact point primitives bind, the rest use their
-    interval rule from the primitive table."""
+    interval rule for the arithmetic ``mode`` from the primitive table."""
     info = rules.entry(eqn.primitive)
     all_points = all(_is_point(v) for v in invals)
     if (
@@ -276,12 +276,7 @@ def eval_eqn(eqn, invals):
         )
     ):
         return _bind(eqn, invals)
-    mode = _MODE.get()
-    rule = (
-        (info.interval_bulk if mode == "bulk" else None)
-        or (info.interval_fast if mode != "tight" else None)
-        or info.interval
-    )
+    rule = info.interval_rule(mode)
     if rule is None:
         name = eqn.primitive.name
         raise LiftError(
@@ -290,12 +285,12 @@ def eval_eqn(eqn, invals):
             f"or register a rule for that Primitive object with @ivjax.rules.definterval(<the primitive '{name}'>) "
             "(the table is keyed by Primitive objects, not names: see ivjax.rules)."
         )
-    outs = rule(eqn, invals)
+    outs = rule(eqn, invals, mode)
     return list(outs) if isinstance(outs, (list, tuple)) else [outs]
 
 
-def _eval_closed(closed, *args):
-    return eval_jaxpr(closed.jaxpr, closed.consts, *args)
+def _eval_closed(closed, *args, mode: Arithmetic):
+    return eval_jaxpr(closed.jaxpr, closed.consts, *args, mode=mode)
 
 
 # --- lift / centered ---------------------------------------------------------------
@@ -306,25 +301,6 @@ def _is_array_leaf(x) -> bool:
 
 
 _TRACE_CACHE_SIZE = 64  # traced jaxprs kept per lifted function (least recently used dropped)
-
-
-# The arithmetic of the evaluation in progress: "tight" proves exact results exact
-# (``lift(f)``), "fast" widens every result (``lift(f, tight=False)``), "bulk" uses the
-# finite-operand kernels (``lift(f, bulk=True)``). A context variable, set only while a
-# lifted function is evaluated, so the rules (and the sub-jaxprs they evaluate) need no
-# argument.
-_MODE: contextvars.ContextVar[str] = contextvars.ContextVar("ivjax_lift_arithmetic", default="tight")
-
-
-@contextlib.contextmanager
-def arithmetic(tight: bool = True, bulk: bool = False):
-    """Evaluate lifted rules in tight (proved exact), fast (widened) or bulk
-    (finite-operand kernels, see :func:`lift`) arithmetic."""
-    token = _MODE.set("bulk" if bulk else "tight" if tight else "fast")
-    try:
-        yield
-    finally:
-        _MODE.reset(token)
 
 
 def lift(f: Callable, *, tight: bool = True, bulk: bool = False) -> Callable:
@@ -339,8 +315,7 @@ def lift(f: Callable, *, tight: bool = True, bulk: bool = False) -> Callable:
             (``[4 - ulp, 6 + ulp]``), equally rigorous, with fewer operations: for
             compiled kernels that evaluate ``f`` many times, where compile time and
             throughput matter more than an ulp (the integrator's a priori enclosure and
-            the estimators' corrections use it). Measured on the flight model (4096
-            boxes, 2 cores): 3.1 ms per evaluation against 11.1 ms.
+            the estimators' corrections use it). :attr:`Arithmetic.FAST`.
         bulk: ``True``: ``+ - * /`` by the finite-operand kernels of
             :mod:`ivjax.interval` (the extreme round-to-nearest results, widened by an
             ulp: two or four floating operations a bound), each bound that comes out NaN
@@ -350,12 +325,9 @@ def lift(f: Callable, *, tight: bool = True, bulk: bool = False) -> Callable:
             empty set). A divisor containing 0 gives the whole line. As rigorous as
             ``tight=False``, never tighter on finite boxes: the smallest programs, for
             kernels that evaluate ``f`` on finite boxes and reject a non-finite result
-            anyway (the integrators' a priori enclosure test).
-            Measured on the flight model (4096 boxes, 2 cores): trace and compile 1.7 s
-            against 5.1 s with ``tight=False``, 1.3 ms per evaluation against 2.6-3.0 ms,
-            the same widths; the flight filter kernel, which evaluates it in every
-            step's a priori test, compiles in 8.9-10.0 s against 11.1-12.4 s. Implies
-            ``tight=False`` for the other primitives.
+            anyway (the integrators' a priori enclosure test). Implies
+            ``tight=False`` for the other primitives. :attr:`Arithmetic.BULK`.
+            (Measured sizes and speeds of the three modes: ``docs/HISTORY.md``.)
 
     Returns:
         ``F`` with the same signature, where any array argument may be an
@@ -368,6 +340,7 @@ def lift(f: Callable, *, tight: bool = True, bulk: bool = False) -> Callable:
     Raises:
         LiftError: naming the first primitive without an interval rule.
     """
+    mode = Arithmetic.of(tight, bulk)
     cache: dict = {}
 
     @functools.wraps(f)
@@ -409,8 +382,7 @@ def lift(f: Callable, *, tight: bool = True, bulk: bool = False) -> Callable:
                 cache[key] = (closed, out_tree)
                 if len(cache) > _TRACE_CACHE_SIZE:  # bounded: one entry per static-argument value
                     cache.pop(next(iter(cache)))
-        with arithmetic(tight, bulk):
-            outs = _eval_closed(closed, *dyn_vals)
+        outs = _eval_closed(closed, *dyn_vals, mode=mode)
         outs = [_finish_output(o, v.aval) for o, v in zip(outs, closed.jaxpr.outvars)]
         return jax.tree_util.tree_unflatten(out_tree, outs)
 
@@ -714,7 +686,7 @@ for _table, _wrap, _fast in (
         rules.definterval(_prim, fast=_fast)(_wrap(_fn))
 for _prim, _rule in _BINARY_BULK.items():
     rules.definterval(_prim, bulk=True)(_nan_guarded(_rule))
-rules.defpartners(lax.sin_p, lax.cos_p, el.sincos)
+rules.defpartners(lax.sin_p, lax.cos_p, lambda x, mode: el.sincos(x, tight=mode is Arithmetic.TIGHT))
 
 
 def _order(name: str, eqn, a, b) -> Interval:
@@ -1085,27 +1057,27 @@ def _closed(j):
 
 
 @rules.definterval(*_CALLS)
-def _call_rule(eqn, invals):
+def _call_rule(eqn, invals, mode):
     j = eqn.params.get("jaxpr", eqn.params.get("call_jaxpr"))
-    return _eval_closed(_closed(j), *invals)
+    return _eval_closed(_closed(j), *invals, mode=mode)
 
 
 @rules.definterval(*_CUSTOM_JVP)
-def _custom_jvp_rule(eqn, invals):
-    return _eval_closed(_closed(eqn.params["call_jaxpr"]), *invals)
+def _custom_jvp_rule(eqn, invals, mode):
+    return _eval_closed(_closed(eqn.params["call_jaxpr"]), *invals, mode=mode)
 
 
 @rules.definterval(*_CUSTOM_VJP)
-def _custom_vjp_rule(eqn, invals):
+def _custom_vjp_rule(eqn, invals, mode):
     j = eqn.params.get("call_jaxpr", eqn.params.get("fun_jaxpr"))
-    return _eval_closed(_closed(j), *invals)
+    return _eval_closed(_closed(j), *invals, mode=mode)
 
 
 @rules.definterval(lax.cond_p)
-def _cond_rule(eqn, invals):
+def _cond_rule(eqn, invals, mode):
     idx, *ops = invals
     branches = eqn.params["branches"]
-    outs = [_eval_closed(b, *ops) for b in branches]
+    outs = [_eval_closed(b, *ops, mode=mode) for b in branches]
     nb = len(branches)
     if _is_point(idx):
         lo_idx = hi_idx = jnp.clip(idx, 0, nb - 1)

@@ -8,12 +8,16 @@ entry:
 =====================  ============================================================
 registration           meaning
 =====================  ============================================================
-``definterval(p)``     ``rule(eqn, invals) -> outvals``: the natural interval
-                       extension of ``p`` (``lift``).
-``definterval(p,       the same without proving exact results exact (every result
-fast=True)``           widened by one ulp): what ``lift(f, tight=False)`` uses.
-``definterval(p,       finite-operand kernels, a NaN bound (from an infinite or empty
-bulk=True)``           operand) made infinite: what ``lift(f, bulk=True)`` uses.
+``definterval(p)``     ``rule(eqn, invals, mode) -> outvals``: the natural interval
+                       extension of ``p`` (``lift``) in the arithmetic ``mode``
+                       (an :class:`Arithmetic`; a rule of two parameters,
+                       ``rule(eqn, invals)``, is the same in every mode).
+``definterval(p,       the rule of ``p`` in :attr:`Arithmetic.FAST`, without proving
+fast=True)``           exact results exact (every result widened by one ulp): what
+                       ``lift(f, tight=False)`` uses.
+``definterval(p,       the rule in :attr:`Arithmetic.BULK`: finite-operand kernels, a
+bulk=True)``           NaN bound (from an infinite or empty operand) made infinite:
+                       what ``lift(f, bulk=True)`` uses.
 ``defexact(p)``        ``p`` is exact on points of any dtype (structure, comparisons,
                        ``floor``...): on point inputs ``lift`` binds it as it is.
 ``defcall(p)``         ``p`` calls a sub-jaxpr (``pjit``, ``custom_jvp_call``...):
@@ -34,7 +38,7 @@ bulk=True)``           operand) made infinite: what ``lift(f, bulk=True)`` uses.
 ``defindexcheck(p)``   ``check(eqn, values, fail)``: refuse out-of-range indices that
                        are known before running (JAX would clamp them).
 ``defpartners(p, q,    ``p(u)`` and ``q(u)`` of one argument come from one joint
-joint)``               evaluation ``joint(x, tight) -> (p(x), q(x))`` (``sin``, ``cos``):
+joint)``               evaluation ``joint(x, mode) -> (p(x), q(x))`` (``sin``, ``cos``):
                        ``lift`` evaluates the pair once; the Taylor interpreter keeps one
                        pair of series.
 =====================  ============================================================
@@ -49,19 +53,26 @@ resolved to that object once, at registration, and any other string is refused. 
 whose Python object moved between JAX versions (``jit_p`` / ``pjit_p``) are found once, at
 import, by :func:`jax_primitives`, which skips those the running JAX does not have.
 
+The arithmetic is a value, :class:`Arithmetic`, passed to every interval rule (as
+IntervalArithmetic.jl passes its rounding type), so a rule that evaluates a sub-jaxpr
+(``cond``, a call) evaluates it in its caller's arithmetic: no global or context state.
+
 The public registration functions are re-exported by :mod:`ivjax.rules`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import enum
 import functools
 import importlib
+import inspect
 from collections.abc import Callable
 
 from jax.extend.core import Primitive
 
 __all__ = [
+    "Arithmetic",
     "PRIMITIVES",
     "PrimitiveEntry",
     "entry",
@@ -79,13 +90,43 @@ __all__ = [
 ]
 
 
+class Arithmetic(enum.Enum):
+    """The interval arithmetic a lifted evaluation runs in (:func:`ivjax.lift`).
+
+    ``TIGHT`` proves exact results exact (``[1, 2] + [3, 4] = [4, 6]``, IEEE 1788's
+    tightness); ``FAST`` widens every ``+ - *`` result by one ulp instead (as rigorous,
+    fewer operations); ``BULK`` uses the finite-operand kernels of :mod:`ivjax.interval`,
+    a NaN bound made infinite (the smallest programs, for kernels that reject non-finite
+    results anyway). A rule registered for one mode serves the wider ones that have none:
+    ``BULK`` falls back to ``FAST``, ``FAST`` to ``TIGHT``.
+    """
+
+    TIGHT = "tight"
+    FAST = "fast"
+    BULK = "bulk"
+
+    @classmethod
+    def of(cls, tight: bool = True, bulk: bool = False) -> Arithmetic:
+        """The mode of ``lift``'s flags ``tight`` and ``bulk``."""
+        return cls.BULK if bulk else cls.TIGHT if tight else cls.FAST
+
+
+# the modes whose rule serves a mode without its own, the mode itself first
+_FALLBACK = {
+    Arithmetic.TIGHT: (Arithmetic.TIGHT,),
+    Arithmetic.FAST: (Arithmetic.FAST, Arithmetic.TIGHT),
+    Arithmetic.BULK: (Arithmetic.BULK, Arithmetic.FAST, Arithmetic.TIGHT),
+}
+
+
 @dataclasses.dataclass
 class PrimitiveEntry:
-    """What ivjax knows about one primitive (see the module docstring for each field)."""
+    """What ivjax knows about one primitive (see the module docstring for each field).
 
-    interval: Callable | None = None
-    interval_fast: Callable | None = None
-    interval_bulk: Callable | None = None
+    ``intervals`` maps an :class:`Arithmetic` to the interval rule registered for it,
+    each taking ``(eqn, invals, mode)``; :meth:`interval_rule` picks the one a mode uses."""
+
+    intervals: dict = dataclasses.field(default_factory=dict)
     exact_on_points: bool = False
     call: bool = False
     control: bool = False
@@ -100,6 +141,20 @@ class PrimitiveEntry:
     @property
     def higher_order(self) -> bool:
         return self.call or self.control
+
+    @property
+    def interval(self) -> Callable | None:
+        """The tight interval rule (the one every mode falls back to), or ``None``."""
+        return self.intervals.get(Arithmetic.TIGHT)
+
+    def interval_rule(self, mode: Arithmetic) -> Callable | None:
+        """The rule ``rule(eqn, invals, mode)`` that evaluates the primitive in ``mode``:
+        the one registered for ``mode``, else for the nearest tighter mode, else ``None``."""
+        for m in _FALLBACK[mode]:
+            rule = self.intervals.get(m)
+            if rule is not None:
+                return rule
+        return None
 
 
 PRIMITIVES: dict[Primitive, PrimitiveEntry] = {}
@@ -225,17 +280,50 @@ def _rule_decorator(field: str, primitives, **extra):
     return deco
 
 
+def _takes_mode(fn: Callable) -> bool:
+    """Whether ``fn`` accepts ``(eqn, invals, mode)``; ``False`` for ``(eqn, invals)``."""
+    try:
+        sig = inspect.signature(fn)
+    except (TypeError, ValueError):  # a builtin or C callable: assume the full contract
+        return True
+    try:
+        sig.bind(None, None, None)
+        return True
+    except TypeError:
+        pass
+    try:
+        sig.bind(None, None)
+    except TypeError:
+        raise TypeError(
+            f"ivjax.rules.definterval: the rule {fn!r} must take (eqn, invals, mode) or (eqn, invals); "
+            f"its signature is {sig}"
+        ) from None
+    return False
+
+
 def definterval(*primitives: Primitive | str, fast: bool = False, bulk: bool = False):
-    """Decorator: ``rule(eqn, invals) -> list of outvals`` is the interval rule of the
+    """Decorator: ``rule(eqn, invals, mode) -> list of outvals`` is the interval rule of the
     ``primitives``. ``invals`` are points (arrays), :class:`~ivjax.Interval`\\ s or
-    the uncertain booleans/integers of :mod:`ivjax.lift`; the outputs must enclose the
-    primitive's value at every point of the inputs, rounding included. ``fast=True``
-    registers the variant that ``lift(f, tight=False)`` uses (as rigorous, possibly an
-    ulp wider, a smaller program); without one, that mode uses the tight rule.
-    ``bulk=True`` registers the variant of ``lift(f, bulk=True)`` (finite-operand
-    kernels whose NaN bounds are made infinite: an enclosure for any operands); without
-    one, that mode uses the fast rule."""
-    return _rule_decorator("interval_bulk" if bulk else "interval_fast" if fast else "interval", primitives)
+    the uncertain booleans/integers of :mod:`ivjax.lift`; ``mode`` is the
+    :class:`Arithmetic` of the evaluation (a rule that evaluates a sub-jaxpr passes it
+    on). A rule may omit ``mode``, ``rule(eqn, invals)``: it is then the same in every
+    mode. The outputs must enclose the primitive's value at every point of the inputs,
+    rounding included. ``fast=True`` registers the rule of :attr:`Arithmetic.FAST`
+    (``lift(f, tight=False)``: as rigorous, possibly an ulp wider, a smaller program);
+    without one, that mode uses the tight rule. ``bulk=True`` registers the rule of
+    :attr:`Arithmetic.BULK` (``lift(f, bulk=True)``: finite-operand kernels whose NaN
+    bounds are made infinite, an enclosure for any operands); without one, that mode
+    uses the fast rule."""
+    mode = Arithmetic.BULK if bulk else Arithmetic.FAST if fast else Arithmetic.TIGHT
+    resolved = _resolve_all("interval", primitives)
+
+    def deco(fn):
+        rule = fn if _takes_mode(fn) else functools.wraps(fn)(lambda eqn, invals, mode: fn(eqn, invals))
+        for p in resolved:
+            _entry_for_update(p).intervals[mode] = rule
+        return fn
+
+    return deco
 
 
 def defseries(*primitives: Primitive | str, hidden: Callable | None = None, reads: Callable | None = None):
@@ -280,8 +368,9 @@ def deflinear(*primitives: Primitive | str) -> None:
 
 
 def defpartners(first: Primitive | str, second: Primitive | str, joint: Callable) -> None:
-    """``first(u)`` and ``second(u)`` are computed together by ``joint(x, tight)``, which
-    returns them in that order (each exactly as the primitive's own rule would)."""
+    """``first(u)`` and ``second(u)`` are computed together by ``joint(x, mode)`` (``mode``
+    an :class:`Arithmetic`), which returns them in that order (each exactly as the
+    primitive's own rule would in that mode)."""
     first, second = resolve(first), resolve(second)
     _entry_for_update(first).partner = (second, joint, 0)
     _entry_for_update(second).partner = (first, joint, 1)

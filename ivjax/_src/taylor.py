@@ -67,7 +67,8 @@ from . import interval as ivm
 from . import rules
 from .cache import compiled_when_eager
 from .interval import Interval, as_interval, interval_sum_bulk
-from .lift import BoolInterval, IntInterval, arithmetic, dot_general_intervals, eval_eqn
+from .lift import BoolInterval, IntInterval, dot_general_intervals, eval_eqn
+from .rules import Arithmetic
 from .loops import batched_fori_loop, read_row, read_window, update_row
 from .rounding import select
 
@@ -613,12 +614,11 @@ class _Program:
         vals = dict(self.consts)
         for k, a in enumerate(self.const_args):
             vals[f"p{k}"] = a
-        with arithmetic(bulk=True):
-            for eqn, ins, outs in self.ops:
-                if all(k not in self.dep and k not in self.tc for k in ins):
-                    res = eval_eqn(eqn, [vals[k] for k in ins])
-                    for o, r in zip(outs, res):
-                        vals[o] = r
+        for eqn, ins, outs in self.ops:
+            if all(k not in self.dep and k not in self.tc for k in ins):
+                res = eval_eqn(eqn, [vals[k] for k in ins], Arithmetic.BULK)
+                for o, r in zip(outs, res):
+                    vals[o] = r
         return vals
 
 
