@@ -126,6 +126,24 @@ def test_series_contain_jet_at_degenerate_boxes_and_cover_boxes():
         assert np.all(np.asarray(cb.lo)[1:] <= r + 1e-12) and np.all(r - 1e-12 <= np.asarray(cb.hi)[1:])
 
 
+_helper = jax.jit(lambda u: jnp.sin(u) + jnp.exp(u) * jnp.tanh(u) - u**3)
+
+
+def rhs_calling_one_helper_twice(x):
+    # one jitted helper, inlined twice: the same equation objects with different operands;
+    # each copy needs its own hidden series (cos beside sin, 1 - v^2, u^2)
+    return jnp.stack([_helper(x[0]), _helper(0.5 * x[1]) + x[0]])
+
+
+def test_a_helper_called_twice_gets_its_own_hidden_series_each_time():
+    x0 = np.array([0.3, 0.7])
+    ref = np.asarray(jet_coefficients(rhs_calling_one_helper_twice, jnp.asarray(x0), 5))
+    c = taylor_coefficients(rhs_calling_one_helper_twice, Interval(x0, x0), 5)
+    lo, hi = np.asarray(c.lo)[1:], np.asarray(c.hi)[1:]
+    tol = 1e-14 * (1 + np.abs(ref))
+    assert np.all(lo <= ref + tol) and np.all(ref - tol <= hi)  # they once shared one, and missed
+
+
 @pytest.mark.slow  # the cross-check system; the tangent Jacobians are what the integrator uses
 def test_jacobians_from_the_variational_equation():
     box = Interval(np.array([0.6, -0.4]), np.array([0.8, -0.2]))

@@ -19,8 +19,8 @@ SRC = pathlib.Path(iv.__file__).parent / "_src"
 # DESIGN §1, bottom to top: a module may only import modules of a lower layer
 LAYERS = {
     "rounding": 0, "errors": 0, "modules": 0, "rules": 0, "files": 0, "loops": 0, "fingerprint": 0,
-    "cache": 1,
-    "interval": 2, "elementary": 3, "lift": 4, "linalg": 5, "taylor": 6, "ode": 7,
+    "cache": 1, "program": 1,
+    "interval": 2, "elementary": 3, "arguments": 3, "lift": 4, "linalg": 5, "taylor": 6, "ode": 7,
     "paving": 8, "sivia": 9, "estimation": 10,
 }  # fmt: skip
 

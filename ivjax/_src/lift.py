@@ -33,13 +33,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
-from jax.extend.core import DropVar as _DropVar
-from jax.extend.core import Literal as _Literal
 
 from . import elementary as el
 from . import interval as ivm
 from . import rules
 from .interval import Interval, as_interval, interval_sum
+from .program import Program, check_static_indices, discontinuities, flatten, partner_pairs
 from .rounding import INF, TINY, down, select, up
 from .rules import Arithmetic
 
@@ -112,10 +111,6 @@ _STRUCTURAL = (
     *rules.MOVED_STRUCTURAL,
 )
 _STOP_GRADIENT = rules.jax_primitives("stop_gradient_p")
-# the primitives that call a sub-jaxpr (ivjax._src.rules registers them as calls)
-_CALLS = rules.jax_primitives("jit_p", "pjit_p", "closed_call_p", "core_call_p", "remat_p")
-_CUSTOM_JVP = rules.jax_primitives("custom_jvp_call_p")
-_CUSTOM_VJP = rules.jax_primitives("custom_vjp_call_p", "custom_vjp_call_jaxpr_p")
 rules.defexact(
     *_STRUCTURAL,
     lax.dynamic_slice_p,
@@ -203,64 +198,38 @@ def _bounds_apply(fn, v):
 # --- evaluation ---------------------------------------------------------------------
 
 
-def _literal_key(v):
-    a = np.asarray(v.val)
-    return ("literal", str(a.dtype), a.shape, a.tobytes())  # bytes: 0.0 and -0.0 differ
-
-
 def eval_jaxpr(jaxpr, consts, *args, mode: Arithmetic = Arithmetic.TIGHT):
     """Evaluate ``jaxpr`` on points and intervals in the arithmetic ``mode``; returns the
-    list of outputs.
+    list of outputs. (Flattens it first: :func:`eval_program` of :func:`program.flatten`.)"""
+    return eval_program(flatten(jaxpr, consts, [f"a{k}" for k in range(len(jaxpr.invars))]), *args, mode=mode)
 
-    Repeated pure equations (same primitive, parameters and inputs) are evaluated once,
-    and ``sin`` and ``cos`` of one interval share their argument reduction
-    (:func:`ivjax.elementary.sincos`): models write ``sin(th - a)`` and ``cos(th - a)``,
-    and each rigorous sine is a few thousand operations in every compiled kernel."""
-    env: dict[Any, Any] = {}
-    canonical: dict[Any, Any] = {}  # var -> the var of the first equal subexpression
-    seen: dict[Any, tuple] = {}  # equation key -> (output values, its output vars or None)
 
-    def read(v):
-        if isinstance(v, _Literal):
-            return v.val
-        return env[v]
+def eval_program(prog: Program, *args, mode: Arithmetic = Arithmetic.TIGHT):
+    """Evaluate the flat program ``prog`` (:mod:`ivjax._src.program`: calls inlined, equal
+    subexpressions merged) on points and intervals in the arithmetic ``mode``.
 
-    def ident(v):
-        return _literal_key(v) if isinstance(v, _Literal) else canonical.get(v, v)
-
-    for v, val in zip(jaxpr.constvars, consts):
-        env[v] = val
-    for v, val in zip(jaxpr.invars, args):
-        env[v] = val
-    for eqn in jaxpr.eqns:
-        key = rules.equation_key(eqn, [ident(v) for v in eqn.invars])
-        if key is None:
-            outs = eval_eqn(eqn, [read(v) for v in eqn.invars], mode)
-        elif key in seen:
-            outs, first = seen[key]
-            if first is None:  # computed by its partner: this equation's vars are the first
-                seen[key] = (outs, list(eqn.outvars))
-            else:
-                canonical.update({v: f for v, f in zip(eqn.outvars, first)})
+    ``sin`` and ``cos`` of one interval share their argument reduction
+    (:func:`ivjax.elementary.sincos`, ``rules.defpartners``): models write ``sin(th - a)``
+    and ``cos(th - a)``, and each rigorous sine is a few thousand operations in every
+    compiled kernel."""
+    env: dict[str, Any] = dict(prog.consts)
+    env.update(zip(prog.in_keys, args))
+    partners = partner_pairs(prog.ops)
+    computed: dict[str, Any] = {}  # a partner's output, computed with the earlier equation of its pair
+    for eqn, ins, outs in prog.ops:
+        invals = [env[k] for k in ins]
+        pair = partners.get(outs[0])
+        if pair is not None and outs[0] in computed:
+            results = [computed.pop(outs[0])]
+        elif pair is not None and pair[1] and isinstance(invals[0], Interval):
+            other, joint, index = rules.entry(eqn.primitive).partner
+            both = joint(invals[0], mode)
+            computed[pair[0]] = both[1 - index]
+            results = [both[index]]
         else:
-            outs = _eval_with_partner(eqn, key, [read(v) for v in eqn.invars], seen, mode)
-            seen[key] = (outs, list(eqn.outvars))
-        for v, val in zip(eqn.outvars, outs):
-            if not isinstance(v, _DropVar):
-                env[v] = val
-    return [read(v) for v in jaxpr.outvars]
-
-
-def _eval_with_partner(eqn, key, invals, seen, mode):
-    """Evaluate ``eqn``; for a primitive with a partner in the table (``sin`` / ``cos``) on
-    an interval, evaluate both jointly and file the partner's result under its own key."""
-    partner = rules.entry(eqn.primitive).partner
-    if partner is None or not isinstance(invals[0], Interval):
-        return eval_eqn(eqn, invals, mode)
-    other, joint, index = partner
-    both = joint(invals[0], mode)
-    seen.setdefault((other,) + key[1:], ([both[1 - index]], None))
-    return [both[index]]
+            results = eval_eqn(eqn, invals, mode)
+        env.update(zip(outs, results))
+    return [env[k] for k in prog.out_keys]
 
 
 def eval_eqn(eqn, invals, mode: Arithmetic = Arithmetic.TIGHT):
@@ -287,10 +256,6 @@ def eval_eqn(eqn, invals, mode: Arithmetic = Arithmetic.TIGHT):
         )
     outs = rule(eqn, invals, mode)
     return list(outs) if isinstance(outs, (list, tuple)) else [outs]
-
-
-def _eval_closed(closed, *args, mode: Arithmetic):
-    return eval_jaxpr(closed.jaxpr, closed.consts, *args, mode=mode)
 
 
 # --- lift / centered ---------------------------------------------------------------
@@ -372,18 +337,20 @@ def lift(f: Callable, *, tight: bool = True, bulk: bool = False) -> Callable:
             return f(*a, **kw)
 
         if key is not None and key in cache:
-            closed, out_tree = cache.pop(key)
-            cache[key] = (closed, out_tree)  # most recently used last
+            traced = cache.pop(key)
+            cache[key] = traced  # most recently used last
         else:
             closed, out_shape = jax.make_jaxpr(flat_f, return_shape=True)(*standins)
             check_static_indices(closed.jaxpr, closed.consts)
-            out_tree = jax.tree_util.tree_structure(out_shape)
+            prog = flatten(closed, None, [f"a{k}" for k in range(len(standins))])
+            traced = (prog, [v.aval for v in closed.jaxpr.outvars], jax.tree_util.tree_structure(out_shape))
             if key is not None:
-                cache[key] = (closed, out_tree)
+                cache[key] = traced
                 if len(cache) > _TRACE_CACHE_SIZE:  # bounded: one entry per static-argument value
                     cache.pop(next(iter(cache)))
-        outs = _eval_closed(closed, *dyn_vals, mode=mode)
-        outs = [_finish_output(o, v.aval) for o, v in zip(outs, closed.jaxpr.outvars)]
+        prog, out_avals, out_tree = traced
+        outs = eval_program(prog, *dyn_vals, mode=mode)
+        outs = [_finish_output(o, aval) for o, aval in zip(outs, out_avals)]
         return jax.tree_util.tree_unflatten(out_tree, outs)
 
     return lifted
@@ -393,132 +360,6 @@ def _finish_output(o, aval):
     if _is_float_dtype(aval.dtype):
         return _to_iv(o)
     return o
-
-
-def _out_of_range(idx, size, extent) -> bool:
-    return bool(np.any(idx < 0) or np.any(idx + size > extent))
-
-
-@rules.defindexcheck(lax.dynamic_slice_p)
-def _dynamic_slice_check(eqn, vals, fail):
-    if all(x is not None for x in vals[1:]):
-        shape, sizes = eqn.invars[0].aval.shape, eqn.params["slice_sizes"]
-        idx = np.array([int(x) for x in vals[1:]])
-        if _out_of_range(idx, np.array(sizes), np.array(shape)):
-            fail("dynamic_slice", shape, idx)
-
-
-@rules.defindexcheck(lax.dynamic_update_slice_p)
-def _dynamic_update_slice_check(eqn, vals, fail):
-    if all(x is not None for x in vals[2:]):
-        shape, upd = eqn.invars[0].aval.shape, eqn.invars[1].aval.shape
-        idx = np.array([int(x) for x in vals[2:]])
-        if _out_of_range(idx, np.array(upd), np.array(shape)):
-            fail("dynamic_update_slice", shape, idx)
-
-
-def _check_index_rows(name, shape, index, axes, sizes, fail):
-    if index is None or not len(axes):
-        return
-    idx = np.asarray(index).reshape(-1, len(axes))
-    for k, axis in enumerate(axes):
-        if _out_of_range(idx[:, k], sizes[k], shape[axis]):
-            fail(name, shape, idx[:, k])
-
-
-@rules.defindexcheck(lax.gather_p)
-def _gather_check(eqn, vals, fail):
-    dn, sizes = eqn.params["dimension_numbers"], eqn.params["slice_sizes"]
-    axes = dn.start_index_map
-    _check_index_rows("gather", eqn.invars[0].aval.shape, vals[1], axes, [sizes[a] for a in axes], fail)
-
-
-@rules.defindexcheck(lax.scatter_p, lax.scatter_add_p, lax.scatter_mul_p, lax.scatter_min_p, lax.scatter_max_p)
-def _scatter_check(eqn, vals, fail):
-    axes = eqn.params["dimension_numbers"].scatter_dims_to_operand_dims
-    _check_index_rows(eqn.primitive.name, eqn.invars[0].aval.shape, vals[1], axes, [1] * len(axes), fail)
-
-
-def _index_error(what, shape, idx):
-    raise IndexError(
-        f"ivjax.lift: the function indexes out of range: {what} of an array of shape {tuple(shape)} "
-        f"at index {np.asarray(idx).tolist()}. JAX clamps out-of-range indices, so the result would "
-        "bound a different function; check the dimension of the box (e.g. x[2] needs n >= 3)."
-    )
-
-
-def _fold_constant(eqn, vals):
-    """The outputs of ``eqn`` when all its inputs are known, else ``None``."""
-    if any(x is None for x in vals) or any(k in eqn.params for k in ("jaxpr", "branches", "body_jaxpr")):
-        return None
-    try:
-        with jax.ensure_compile_time_eval():
-            out = eqn.primitive.bind(*[jnp.asarray(x) for x in vals], **eqn.params)
-    except Exception:  # noqa: BLE001 - a constant we cannot fold is simply not known
-        return None
-    return out if eqn.primitive.multiple_results else [out]
-
-
-def check_static_indices(jaxpr, consts=(), known=None) -> None:
-    """Raise ``IndexError`` where ``jaxpr`` indexes out of range at an index known before
-    running (a Python integer or a constant): JAX clamps such indices (``x[2]`` of a
-    2-vector reads ``x[1]``), so the lifted function would bound a different function.
-
-    A small constant propagation: equations whose inputs are all literals or constants
-    are evaluated eagerly, and each primitive with an index check in the primitive table
-    (``dynamic_slice``, ``dynamic_update_slice``, ``gather``, ``scatter*``) checks the
-    indices it knows against the operand's shape.
-    """
-    env: dict = dict(known or {})
-    for v, c in zip(jaxpr.constvars, consts):
-        env[v] = np.asarray(c)
-
-    def value(v):
-        if isinstance(v, _Literal):
-            return np.asarray(v.val)
-        return env.get(v)
-
-    for eqn in jaxpr.eqns:
-        info = rules.entry(eqn.primitive)
-        vals = [value(v) for v in eqn.invars]
-        if info.index_check is not None:
-            info.index_check(eqn, vals, _index_error)
-        if info.call:
-            inner, inner_consts = rules.sub_jaxpr(eqn)
-            if inner is not None:
-                check_static_indices(inner, inner_consts, {iv: x for iv, x in zip(inner.invars, vals) if x is not None})
-            continue
-        outs = _fold_constant(eqn, vals)
-        for v, o in zip(eqn.outvars, outs or ()):
-            env[v] = np.asarray(o)
-
-
-def discontinuities(jaxpr, depends) -> list[str]:
-    """Names of the primitives of ``jaxpr`` through which its outputs may jump as the
-    inputs flagged in ``depends`` (one bool per invar) vary: rounding functions, branch
-    selections and conversions to integers whose operand depends on those inputs.
-    ``abs``, ``max``, ``min``, ``clamp`` are continuous (piecewise smooth) and are not listed."""
-    dep = {v for v, d in zip(jaxpr.invars, depends) if d}
-    found: list[str] = []
-
-    def is_dep(v):
-        return not isinstance(v, _Literal) and v in dep
-
-    for eqn in jaxpr.eqns:
-        ins = [is_dep(v) for v in eqn.invars]
-        prim = eqn.primitive
-        if rules.entry(prim).call:
-            inner = eqn.params.get("jaxpr", eqn.params.get("call_jaxpr", eqn.params.get("fun_jaxpr")))
-            found += discontinuities(getattr(inner, "jaxpr", inner), ins)
-        elif prim in (lax.select_n_p, lax.cond_p) and ins[0]:
-            found.append(prim.name)
-        elif prim is lax.convert_element_type_p and ins[0] and not _is_float_dtype(eqn.params["new_dtype"]):
-            found.append(prim.name)
-        elif rules.entry(prim).jump and any(ins):
-            found.append(prim.name)
-        if any(ins):
-            dep.update(eqn.outvars)
-    return found
 
 
 def centered(f: Callable) -> Callable:
@@ -1052,32 +893,17 @@ def _select_n_rule(eqn, invals):
 # --- higher-order primitives -----------------------------------------------------------
 
 
-def _closed(j):
-    return j if hasattr(j, "consts") else jax.extend.core.ClosedJaxpr(j, ())
-
-
-@rules.definterval(*_CALLS)
+@rules.definterval(*rules.CALLS)
 def _call_rule(eqn, invals, mode):
-    j = eqn.params.get("jaxpr", eqn.params.get("call_jaxpr"))
-    return _eval_closed(_closed(j), *invals, mode=mode)
-
-
-@rules.definterval(*_CUSTOM_JVP)
-def _custom_jvp_rule(eqn, invals, mode):
-    return _eval_closed(_closed(eqn.params["call_jaxpr"]), *invals, mode=mode)
-
-
-@rules.definterval(*_CUSTOM_VJP)
-def _custom_vjp_rule(eqn, invals, mode):
-    j = eqn.params.get("call_jaxpr", eqn.params.get("fun_jaxpr"))
-    return _eval_closed(_closed(j), *invals, mode=mode)
+    # reached only by an equation evaluated alone (eval_eqn): programs have their calls inlined
+    return eval_jaxpr(*rules.sub_jaxpr(eqn), *invals, mode=mode)
 
 
 @rules.definterval(lax.cond_p)
 def _cond_rule(eqn, invals, mode):
     idx, *ops = invals
     branches = eqn.params["branches"]
-    outs = [_eval_closed(b, *ops, mode=mode) for b in branches]
+    outs = [eval_jaxpr(b.jaxpr, b.consts, *ops, mode=mode) for b in branches]
     nb = len(branches)
     if _is_point(idx):
         lo_idx = hi_idx = jnp.clip(idx, 0, nb - 1)

@@ -41,6 +41,9 @@ bulk=True)``           NaN bound (from an infinite or empty operand) made infini
 joint)``               evaluation ``joint(x, mode) -> (p(x), q(x))`` (``sin``, ``cos``):
                        ``lift`` evaluates the pair once; the Taylor interpreter keeps one
                        pair of series.
+``defbackward(p)``     ``rule(eqn, invals, outvals, mode) -> new invals``: the backward
+                       (projection) rule of ``p`` for the contractors (:mod:`ivjax.contractor`):
+                       enclosures of the inputs' values whose image lies in ``outvals``.
 =====================  ============================================================
 
 The table is keyed by :class:`jax.extend.core.Primitive` objects (as ``jet_rules[lax.exp_p]``
@@ -87,6 +90,7 @@ __all__ = [
     "defseries",
     "defindexcheck",
     "defpartners",
+    "defbackward",
 ]
 
 
@@ -137,6 +141,7 @@ class PrimitiveEntry:
     series_reads: Callable | None = None
     index_check: Callable | None = None
     partner: tuple | None = None
+    backward: Callable | None = None
 
     @property
     def higher_order(self) -> bool:
@@ -376,36 +381,36 @@ def defpartners(first: Primitive | str, second: Primitive | str, joint: Callable
     _entry_for_update(second).partner = (first, joint, 1)
 
 
+def defbackward(*primitives: Primitive | str):
+    """Decorator: ``rule(eqn, invals, outvals, mode) -> new invals`` is the backward
+    (projection) rule of the ``primitives``, what the forward-backward contractors of
+    :mod:`ivjax.contractor` use. ``invals`` are enclosures of the inputs (intervals, points,
+    uncertain booleans/integers, as :mod:`ivjax.lift` holds them), ``outvals`` contracted
+    enclosures of the outputs, ``mode`` the :class:`Arithmetic` of the contraction. The
+    rule returns one entry per input: an :class:`~ivjax.Interval` enclosing every value of
+    that input, within its enclosure, for which some choice of the other inputs within
+    theirs gives outputs within ``outvals`` (rounding included; it may have the outputs'
+    broadcast shape, and need not be intersected with the input), or ``None`` for no
+    contraction. A primitive without one contracts nothing."""
+    return _rule_decorator("backward", primitives)
+
+
 def sub_jaxpr(eqn):
     """``(jaxpr, consts)`` of the sub-jaxpr a call primitive's equation calls."""
     inner = eqn.params.get("jaxpr", eqn.params.get("call_jaxpr", eqn.params.get("fun_jaxpr")))
     return getattr(inner, "jaxpr", inner), getattr(inner, "consts", ())
 
 
-def equation_key(eqn, in_keys):
-    """A hashable key of an equation's primitive, parameters and (canonical) inputs, or
-    ``None`` where it cannot be common-subexpression-eliminated (effects, unhashable or
-    sub-jaxpr parameters)."""
-    if eqn.effects or entry(eqn.primitive).higher_order:
-        return None
-    try:
-        key = (eqn.primitive, tuple(in_keys), tuple(sorted(eqn.params.items())))
-        hash(key)
-    except TypeError:
-        return None
-    return key
-
-
-defcall(
-    *jax_primitives(
-        "jit_p",
-        "pjit_p",
-        "closed_call_p",
-        "core_call_p",
-        "remat_p",
-        "custom_jvp_call_p",
-        "custom_vjp_call_p",
-        "custom_vjp_call_jaxpr_p",
-    )
+#: the primitives that call a sub-jaxpr, inlined by both interpreters
+CALLS = jax_primitives(
+    "jit_p",
+    "pjit_p",
+    "closed_call_p",
+    "core_call_p",
+    "remat_p",
+    "custom_jvp_call_p",
+    "custom_vjp_call_p",
+    "custom_vjp_call_jaxpr_p",
 )
+defcall(*CALLS)
 defcontrol(*jax_primitives("cond_p", "while_p", "scan_p"))

@@ -50,9 +50,6 @@ series at degenerate boxes contain jet's point series.
 
 from __future__ import annotations
 
-import contextlib
-import contextvars
-import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -60,7 +57,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
-from jax.extend.core import Literal
 
 from . import elementary as el
 from . import interval as ivm
@@ -68,9 +64,10 @@ from . import rules
 from .cache import compiled_when_eager
 from .interval import Interval, as_interval, interval_sum_bulk
 from .lift import BoolInterval, IntInterval, dot_general_intervals, eval_eqn
-from .rules import Arithmetic
 from .loops import batched_fori_loop, read_row, read_window, update_row
+from .program import dependents, flatten, partner_pairs
 from .rounding import select
+from .rules import Arithmetic
 
 __all__ = [
     "taylor_coefficients",
@@ -105,46 +102,6 @@ rules.deflinear(
 )
 
 
-def _flatten(jaxpr, consts, in_keys, ops, counter, const_env, seen=None):
-    """Inline nested calls: a flat list of (eqn, in_keys, out_keys); literals become constants.
-
-    Common subexpressions are merged (``seen``: equation key -> output keys): models
-    repeat pure subexpressions (``sin(th - a)`` and ``cos(th - a)`` trace two ``sub``),
-    and every repeated equation is a repeated series in every Taylor order."""
-    seen = {} if seen is None else seen
-    env = {}
-    for v, c in zip(jaxpr.constvars, consts):
-        key = f"c{next(counter)}"
-        const_env[key] = c
-        env[v] = key
-    for v, k in zip(jaxpr.invars, in_keys):
-        env[v] = k
-
-    def key_of(v):
-        if isinstance(v, Literal):
-            key = f"c{next(counter)}"
-            const_env[key] = v.val
-            return key
-        return env[v]
-
-    for eqn in jaxpr.eqns:
-        ins = [key_of(v) for v in eqn.invars]
-        key = rules.equation_key(eqn, ins)
-        if rules.entry(eqn.primitive).call:
-            inner, inner_consts = rules.sub_jaxpr(eqn)
-            outs = _flatten(inner, inner_consts, ins, ops, counter, const_env, seen)
-        elif key is not None and key in seen:
-            outs = seen[key]
-        else:
-            outs = [f"v{next(counter)}" for _ in eqn.outvars]
-            ops.append((eqn, ins, outs))
-            if key is not None:
-                seen[key] = outs
-        for v, k in zip(eqn.outvars, outs):
-            env[v] = k
-    return [key_of(v) for v in jaxpr.outvars]
-
-
 # --- series algebra: intervals, optionally with first-order tangents -----------------------
 
 
@@ -161,39 +118,42 @@ class Dual:
     ``n`` directions through each primitive instead of ``n²`` series through
     ``J_f`` — the same enclosure of ``∂x[i]/∂x(0)``, at a fraction of the work.
 
-    In the looped orders (:func:`taylor_coefficients` without ``unroll``) it is stored
-    as one interval array ``s`` of shape ``v.shape + (V + n,)``: the value in slot 0,
-    the values of the same expression over ``V - 1`` other boxes in slots ``1..V-1``
-    (``V = 1`` unless the run evaluates other boxes beside the tangents' one, see
-    :func:`coefficients_with_jacobians_and_values`), then the tangents. A sum, a row
-    read or write, a window, a mask, a product with a point or with an interval without
-    tangents, a selection, a linear primitive is then one operation on ``s`` for values
-    and tangents together (one copy in the program instead of two). The tangents'
-    rules read slot 0 only (``v``). Otherwise ``v`` and ``d`` are kept apart (``V = 1``).
-    Both layouts give ``v``, ``vals`` (the ``V`` values, trailing axis), ``d`` and ``s``;
-    the operations take the one-array path when every operand is stacked.
+    Two layouts, both giving ``v``, ``vals`` (the ``V`` values, trailing axis), ``d``
+    and ``s``:
+
+    - *apart* (``Dual(v, d)``): ``v`` and ``d`` kept as two arrays, ``V = 1``;
+    - *stacked* (``Dual.stacked(s, nv)``): one interval array ``s`` of shape
+      ``v.shape + (V + n,)`` with ``V = nv >= 1``: the value in slot 0, the values of
+      the same expression over ``V - 1`` other boxes in slots ``1..V-1`` (``V = 1``
+      unless the run evaluates other boxes beside the tangents' one, see
+      :func:`coefficients_with_jacobians_and_values`), then the tangents. A sum, a row
+      read or write, a window, a mask, a product with a point or with an interval
+      without tangents, a selection, a linear primitive is then one operation on ``s``
+      for values and tangents together (one copy in the program instead of two). The
+      tangents' rules read slot 0 only (``v``).
+
+    The operations take the one-array path when every operand is stacked, and give a
+    result in their operands' layout (a constant joining a Dual takes that Dual's
+    :attr:`layout`). A Dual built from scratch (the initial state, zero series) takes
+    the run's :class:`DualLayout`, an explicit value chosen by :func:`taylor_coefficients`
+    (stacked in the looped orders, apart in the unrolled ones) or
+    :func:`coefficients_with_jacobians_and_values` (stacked, ``V = 1 + E``).
     """
 
     __slots__ = ("_v", "_d", "_s", "_nv")
 
     def __init__(self, v: Interval, d: Interval):
-        nv = _VALUES.get()
-        if nv > 1:  # v would be one value for V slots: only a constant's (_constant_dual)
-            raise TaylorError("ivjax.taylor (internal): Dual(v, d) in a run of several values")
-        self._nv = 1
-        if nv:
-            self._v = self._d = None
-            self._s = _stack(v, d)
-        else:
-            self._v, self._d, self._s = v, d, None
+        """The apart layout: value ``v`` (any shape) and tangents ``d`` (``v.shape + (n,)``)."""
+        self._v, self._d, self._s, self._nv = v, d, None, 1
 
     @classmethod
-    def stacked(cls, s: Interval, nv: int | None = None) -> Dual:
-        """The :class:`Dual` whose stacked array is ``s`` (``nv`` values first: the run's)."""
+    def stacked(cls, s: Interval, nv: int) -> Dual:
+        """The stacked layout: ``s`` of shape ``v.shape + (nv + n,)``, ``nv >= 1`` values
+        first (slot 0 the tangents' box), then the ``n`` tangents."""
         obj = object.__new__(cls)
         obj._v = obj._d = None
         obj._s = s
-        obj._nv = max(_VALUES.get(), 1) if nv is None else nv
+        obj._nv = nv
         return obj
 
     @classmethod
@@ -204,6 +164,11 @@ class Dual:
     @property
     def is_stacked(self) -> bool:
         return self._s is not None
+
+    @property
+    def layout(self) -> DualLayout:
+        """This Dual's layout: the one a constant joining it takes."""
+        return DualLayout(self._nv if self._s is not None else 0)
 
     @property
     def nv(self) -> int:
@@ -236,7 +201,7 @@ class Dual:
     def tree_unflatten(cls, aux, ch):
         stacked, nv = aux
         if stacked:
-            return cls.stacked(*ch, nv=nv)
+            return cls.stacked(*ch, nv)
         obj = object.__new__(cls)
         obj._v, obj._d, obj._s, obj._nv = ch[0], ch[1], None, 1
         return obj
@@ -246,21 +211,52 @@ class Dual:
         return self._v.shape if self._s is None else self._s.shape[:-1]
 
 
-# How the Duals built now are laid out (:class:`Dual`): 0 apart, else stacked with this
-# many values. Set by taylor_coefficients for the run it traces (a context variable, as
-# lift's arithmetic mode): the looped orders stack them; the unrolled ones keep value and
-# tangents apart, which measured faster on large batches (4,096 boxes, XLA's default
-# emitters: 78k-84k box-steps/s stacked against 92k-100k)
-_VALUES = contextvars.ContextVar("ivjax_dual_values", default=0)
+@dataclass(frozen=True)
+class DualLayout:
+    """How the :class:`Dual` s that a run builds from scratch are laid out.
 
+    ``values = 0``: apart, ``v`` (shape ``lead``) and ``d`` (``lead + (n,)``) two arrays;
+    ``values = V >= 1``: stacked, one array ``s`` of shape ``lead + (V + n,)``, the ``V``
+    values (slot 0 the tangents' box) then the ``n`` tangents. A static value of the
+    traced program (chosen by :func:`taylor_coefficients` and
+    :func:`coefficients_with_jacobians_and_values`, passed down to what builds the
+    initial state and the zero series); the arithmetic on Duals keeps its operands' layout.
+    """
 
-@contextlib.contextmanager
-def _dual_layout(values: int):
-    token = _VALUES.set(values)
-    try:
-        yield
-    finally:
-        _VALUES.reset(token)
+    values: int = 0
+
+    def __post_init__(self):
+        if self.values < 0:
+            raise ValueError(f"DualLayout: values must be >= 0, got {self.values}")
+
+    def dual(self, v: Interval, d: Interval) -> Dual:
+        """Value ``v`` (``lead``) with tangents ``d`` (``lead + (n,)``) in this layout: apart,
+        or stacked as ``lead + (1 + n,)``. A run of several values (``V > 1``) has no single
+        value for its ``V`` slots: :meth:`constant` or :meth:`Dual.from_values` there."""
+        if self.values > 1:
+            raise TaylorError("ivjax.taylor (internal): DualLayout.dual(v, d) in a run of several values")
+        return Dual.stacked(_stack(v, d), 1) if self.values else Dual(v, d)
+
+    def constant(self, c: Interval, n: int) -> Dual:
+        """A value ``c`` (``lead``) that does not depend on the state, with ``n`` zero
+        tangents (``lead + (n,)``), in this layout: ``c`` in every one of the ``V`` value
+        slots of a stacked layout (``lead + (V + n,)``)."""
+        if self.values <= 1:
+            return self.dual(c, _zero_tangent(c, n))
+        return Dual.from_values(
+            Interval._raw(*(jnp.broadcast_to(a[..., None], c.shape + (self.values,)) for a in (c.lo, c.hi))),
+            _zero_tangent(c, n),
+        )
+
+    def zeros(self, shape: tuple, n: int) -> Dual:
+        """Exact zeros of shape ``shape`` with ``n`` zero tangents in this layout (apart:
+        ``shape`` and ``shape + (n,)``; stacked: ``shape + (V + n,)``)."""
+        if self.values:
+            zt = jnp.zeros(tuple(shape) + (self.values + n,))
+            return Dual.stacked(Interval._raw(zt, zt), self.values)
+        z = jnp.zeros(tuple(shape))
+        zt = jnp.zeros(tuple(shape) + (n,))
+        return Dual(Interval._raw(z, z), Interval._raw(zt, zt))
 
 
 def _join_slots(vals: Interval, d: Interval) -> Interval:
@@ -294,17 +290,6 @@ def _first_slot(vals: Interval) -> Interval:
     return Interval._raw(vals.lo[..., 0], vals.hi[..., 0])
 
 
-def _constant_dual(c: Interval, n: int) -> Dual:
-    """A value that does not depend on the state as a :class:`Dual` with ``n`` zero
-    tangents (in every value slot of a run of several values)."""
-    nv = _VALUES.get()
-    if nv <= 1:
-        return Dual(c, _zero_tangent(c, n))
-    return Dual.from_values(
-        Interval._raw(*(jnp.broadcast_to(a[..., None], c.shape + (nv,)) for a in (c.lo, c.hi))), _zero_tangent(c, n)
-    )
-
-
 def _stacked(*xs) -> bool:
     """Whether every one of ``xs`` is a stacked :class:`Dual`."""
     return all(isinstance(x, Dual) and x.is_stacked for x in xs)
@@ -330,7 +315,7 @@ def _iv(a) -> Interval:
 
 def _add(a, b):
     if _stacked(a, b):
-        return Dual.stacked(ivm.add_bulk(a.s, b.s))
+        return Dual.stacked(ivm.add_bulk(a.s, b.s), a.nv)
     if _stacked(a) or _stacked(b):  # a constant adds to the values, not to the tangents
         x, c = (a, b) if _stacked(a) else (b, a)
         return Dual.from_values(ivm.add_bulk(x.vals, _tan(_iv(c))), x.d)
@@ -345,7 +330,7 @@ def _add(a, b):
 
 def _neg(a):
     if isinstance(a, Dual):
-        return Dual.stacked(-a.s) if a.is_stacked else Dual(-a.v, -a.d)
+        return Dual.stacked(-a.s, a.nv) if a.is_stacked else Dual(-a.v, -a.d)
     return -a
 
 
@@ -364,7 +349,7 @@ def _mul(a, b):
     if _is_point(b):
         c = jnp.asarray(b, jnp.float64)
         if _stacked(a):
-            return Dual.stacked(ivm.scale_bulk(a.s, c[..., None]))
+            return Dual.stacked(ivm.scale_bulk(a.s, c[..., None]), a.nv)
         if isinstance(a, Dual):
             return Dual(ivm.scale_bulk(a.v, c), ivm.scale_bulk(a.d, c[..., None]))
         return ivm.scale_bulk(_iv(a), c)
@@ -374,7 +359,7 @@ def _mul(a, b):
     if isinstance(a, Dual) or isinstance(b, Dual):
         x, c = (a, b) if isinstance(a, Dual) else (b, a)
         if x.is_stacked:
-            return Dual.stacked(ivm.mul_bulk(x.s, _tan(c)))
+            return Dual.stacked(ivm.mul_bulk(x.s, _tan(c)), x.nv)
         return Dual(ivm.mul_bulk(x.v, c), ivm.mul_bulk(x.d, _tan(c)))
     return ivm.mul_bulk(a, b)
 
@@ -389,7 +374,7 @@ def _div(a, b):
     if not isinstance(b, Dual):  # values and tangents by the same divisor
         c = _iv(b)
         if _stacked(a):
-            return Dual.stacked(ivm.div_bulk(a.s, _tan(c)))
+            return Dual.stacked(ivm.div_bulk(a.s, _tan(c)), a.nv)
         if isinstance(a, Dual):
             return Dual(ivm.div_bulk(a.v, c), ivm.div_bulk(a.d, _tan(c)))
         return ivm.div_bulk(_iv(a), c)
@@ -402,10 +387,10 @@ def _div(a, b):
 
 def _where(pred, a, b):
     if _stacked(a) != _stacked(b):
-        n = (a if _stacked(a) else b).d.shape[-1]
-        a, b = (x if isinstance(x, Dual) else _constant_dual(_iv(x), n) for x in (a, b))
+        u = a if _stacked(a) else b
+        a, b = (x if isinstance(x, Dual) else u.layout.constant(_iv(x), u.d.shape[-1]) for x in (a, b))
     if _stacked(a, b):
-        return Dual.stacked(ivm.where(jnp.asarray(pred)[..., None], a.s, b.s))
+        return Dual.stacked(ivm.where(jnp.asarray(pred)[..., None], a.s, b.s), a.nv)
     if isinstance(a, Dual) or isinstance(b, Dual):
         n = (a if isinstance(a, Dual) else b).d.shape[-1]
         da = a.d if isinstance(a, Dual) else _zero_tangent(a, n)
@@ -434,7 +419,7 @@ def _map(fn, *xs):
     their stacked arrays when every one of ``xs`` is stacked (``fn`` acts on the leading,
     coefficient axes or elementwise)."""
     if _stacked(*xs):  # value and tangents in one call on the stacked arrays
-        return Dual.stacked(fn(*[x.s for x in xs]))
+        return Dual.stacked(fn(*[x.s for x in xs]), xs[0].nv)
     if isinstance(xs[0], Dual):
         return Dual(fn(*[x.v for x in xs]), fn(*[x.d for x in xs]))
     return fn(*xs)
@@ -459,9 +444,9 @@ def _set(S, i, v):
     tangent-carrying series gets zero tangents)."""
     if isinstance(S, Dual):
         if not isinstance(v, Dual):
-            v = _constant_dual(as_interval(v), S.d.shape[-1])
+            v = S.layout.constant(as_interval(v), S.d.shape[-1])
         if S.is_stacked:
-            return Dual.stacked(_set_iv(S.s, i, v.s))
+            return Dual.stacked(_set_iv(S.s, i, v.s), S.nv)
         return Dual(_set_iv(S.v, i, v.v), _set_iv(S.d, i, v.d))
     return _set_iv(S, i, _val(v))
 
@@ -477,7 +462,7 @@ def _align(S: Interval, nd: int) -> Interval:
 
 def _align_series(S, nd: int):
     if _stacked(S):
-        return Dual.stacked(_align(S.s, nd + 1))
+        return Dual.stacked(_align(S.s, nd + 1), S.nv)
     if isinstance(S, Dual):
         return Dual(_align(S.v, nd), _align(S.d, nd + 1))
     return _align(S, nd)
@@ -582,11 +567,9 @@ class _Program:
             *states,
             *[jax.ShapeDtypeStruct(jnp.shape(a.lo if isinstance(a, Interval) else a), jnp.float64) for a in const_args],
         )
-        counter = itertools.count()
-        self.ops = []
-        self.consts = {}
         in_keys = ["x"] + (["q"] if n_const else []) + [f"p{k}" for k in range(len(const_args))]
-        self.out_keys = _flatten(closed.jaxpr, closed.consts, in_keys, self.ops, counter, self.consts)
+        prog = flatten(closed, None, in_keys)
+        self.ops, self.consts, self.out_keys = list(prog.ops), dict(prog.consts), list(prog.out_keys)
         self.const_args = const_args
         self.state_sizes = {"x": n_state, "q": n_const}
         # which keys depend on the state, in program order: a dict, not a set, so that the
@@ -594,9 +577,9 @@ class _Program:
         # process (a set of strings iterates in an order that changes with PYTHONHASHSEED).
         # ``tc``: keys that depend on the constant states ``q`` only, whose series are
         # ``(c, 0, 0, ...)``: their coefficient 0 is computed once, before the order loop
-        self.dep = _dependents(self.ops, "x", {})
-        self.tc = _dependents(self.ops, "q", self.dep) if n_const else {}
-        self.partners = {**_partner_pairs(self.ops, self.dep), **_partner_pairs(self.ops, self.tc)}
+        self.dep = dependents(self.ops, ["x"])
+        self.tc = dependents(self.ops, ["q"], self.dep) if n_const else {}
+        self.partners = {**partner_pairs(self.ops, self.dep), **partner_pairs(self.ops, self.tc)}
         for eqn, ins, _outs in self.ops:
             if any(k in self.dep or k in self.tc for k in ins) and not _has_series_rule(eqn.primitive):
                 raise TaylorError(
@@ -622,38 +605,12 @@ class _Program:
         return vals
 
 
-def _dependents(ops, root: str, exclude) -> dict:
-    """Keys computed from ``root`` (itself included) and not from any key of ``exclude``."""
-    dep = {root: None}
-    for _eqn, ins, outs in ops:
-        if any(k in dep for k in ins) and not any(k in exclude for k in ins):
-            dep.update(dict.fromkeys(outs))
-    return dep
-
-
-def _partner_pairs(ops, dep) -> dict:
-    """Primitives with a partner in the table (``sin(u)`` and ``cos(u)``) on one series
-    ``u`` are each other's hidden series: ``id(eqn) -> (partner's output key, whether this
-    equation, the earlier of the two, computes both)``."""
-    by_input: dict = {}
-    for pos, (eqn, ins, outs) in enumerate(ops):
-        if rules.entry(eqn.primitive).partner is not None and ins[0] in dep:
-            by_input.setdefault(ins[0], {}).setdefault(eqn.primitive, (pos, eqn, outs[0]))
-    pairs = {}
-    for d in by_input.values():
-        for prim, (pos, eqn, _) in d.items():
-            other = d.get(rules.entry(prim).partner[0])
-            if other is not None:
-                pairs[id(eqn)] = (other[2], pos < other[0])
-    return pairs
-
-
 def _const_at(c, i):
     """Series coefficient ``i`` of a constant: ``c`` at ``i = 0``, else 0 (the series
     algebra broadcasts it against the other operand); a time-constant :class:`Dual`'s
     tangents likewise."""
     if _stacked(c):
-        return Dual.stacked(_const_at(c.s, i))
+        return Dual.stacked(_const_at(c.s, i), c.nv)
     if isinstance(c, Dual):
         return Dual(_const_at(c.v, i), _const_at(c.d, i))
     c = as_interval(c)
@@ -832,10 +789,10 @@ def _exp_series(ctx, eqn, ins, outs, i):
 @rules.defseries(lax.sin_p, lax.cos_p, hidden=lambda eqn: {"sincos": _shape_of(eqn)})
 def _sincos_series(ctx, eqn, ins, outs, i):
     (u,), (v,) = ins, outs
-    pair = ctx.prog.partners.get(id(eqn))
+    pair = ctx.prog.partners.get(outs[0])
     if pair is not None and not pair[1]:  # its partner, earlier, computed this coefficient
         return [ctx.coef(v, i)]
-    other = pair[0] if pair is not None else ctx.hidden_key(eqn, "sincos")
+    other = pair[0] if pair is not None else ctx.hidden_key(outs[0], "sincos")
     is_sin = eqn.primitive is lax.sin_p
     s_key, c_key = (v, other) if is_sin else (other, v)
     U = ctx.series[u]
@@ -898,7 +855,7 @@ def _sqrt_series(ctx, eqn, ins, outs, i):
 @rules.defseries(lax.atan_p, hidden=lambda eqn: {"atan_g": _shape_of(eqn)})
 def _atan_series(ctx, eqn, ins, outs, i):
     U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.atan, _atan_factor)
-    g = ctx.hidden_key(eqn, "atan_g")  # g = 1 + u^2, coefficient i computed first
+    g = ctx.hidden_key(outs[0], "atan_g")  # g = 1 + u^2, coefficient i computed first
     ctx.write(g, i, _add(_const_at(1.0, i), _conv(U, U, i, 0, 0)))
     G = ctx.series[g]
     ii = _index_over_i(i)
@@ -910,7 +867,7 @@ def _atan_series(ctx, eqn, ins, outs, i):
 @rules.defseries(lax.tanh_p, hidden=lambda eqn: {"tanh_g": _shape_of(eqn)})
 def _tanh_series(ctx, eqn, ins, outs, i):
     U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.tanh, lambda v0, u0: ivm.sub_fast(1.0, el.sqr(v0)))
-    g = ctx.hidden_key(eqn, "tanh_g")  # g = 1 - v^2, coefficients < i available
+    g = ctx.hidden_key(outs[0], "tanh_g")  # g = 1 - v^2, coefficients < i available
     G = ctx.series[g]
     ii = _index_over_i(i)
     (v,) = outs
@@ -937,7 +894,7 @@ def _pow_series(ctx, eqn, ins, outs, i):
     # u^m by a chain of hidden series u^2, u^3, ..., u^m (small m in models)
     prev = U
     for e in range(2, m + 1):
-        key = ctx.hidden_key(eqn, f"pow{e}")
+        key = ctx.hidden_key(outs[0], f"pow{e}")
         ctx.write(key, i, _conv(prev, U, i, 0, 0))
         prev = ctx.series[key]
     if n > 0:
@@ -990,18 +947,21 @@ class _Ctx:
     def val(self, k):
         return self.consts[k]
 
-    def hidden_key(self, eqn, tag):
-        return self.hidden_keys[(id(eqn), tag)]
+    def hidden_key(self, out, tag):
+        """The key of the hidden series ``tag`` of the equation whose output key is ``out``
+        (output keys are unique per equation of the program; equation objects are not: a
+        helper called twice is inlined twice)."""
+        return self.hidden_keys[(out, tag)]
 
 
 def _hidden_specs(prog, keys):
-    """``{(id(eqn), tag): shape}``: the hidden series the series rules of the equations on
+    """``{(output key, tag): shape}``: the hidden series the series rules of the equations on
     ``keys`` declare."""
     specs = {}
     for eqn, _ins, outs in prog.ops:
         hidden = rules.entry(eqn.primitive).hidden
-        if hidden is not None and _runs_on(outs, keys) and id(eqn) not in prog.partners:
-            specs.update({(id(eqn), tag): shape for tag, shape in hidden(eqn).items()})
+        if hidden is not None and _runs_on(outs, keys) and outs[0] not in prog.partners:
+            specs.update({(outs[0], tag): shape for tag, shape in hidden(eqn).items()})
     return specs
 
 
@@ -1027,15 +987,15 @@ def _linear_eqn(eqn, coefs):
         # values and tangents as one vmapped rule over the stacked arrays' last axis: a
         # float constant as a Dual (its value in every slot, zero tangents), indices and
         # predicates shared
-        n = duals[0].d.shape[-1]
-        coefs = [_constant_dual(_iv(c), n) if not isinstance(c, Dual) and _is_float_operand(c) else c for c in coefs]
+        layout, n = duals[0].layout, duals[0].d.shape[-1]
+        coefs = [layout.constant(_iv(c), n) if not isinstance(c, Dual) and _is_float_operand(c) else c for c in coefs]
         outs = jax.vmap(
             lambda *a: [_to_interval(r) for r in eval_eqn(eqn, list(a))],
             in_axes=[-1 if isinstance(c, Dual) else None for c in coefs],
             out_axes=-1,
             axis_size=duals[0].s.shape[-1],
         )(*[c.s if isinstance(c, Dual) else c for c in coefs])
-        return [Dual.stacked(o) for o in outs]
+        return [Dual.stacked(o, duals[0].nv) for o in outs]
     vals = [_val(c) for c in coefs]
     res = [_to_interval(r) for r in eval_eqn(eqn, vals)]
     if not duals:
@@ -1105,8 +1065,11 @@ def taylor_coefficients(f: Callable, x: Interval, order: int, *params, jacobians
         ``jit``/``vmap``-able; called eagerly, one compiled program per signature
         (``f``, ``order`` and the flags are static).
     """
-    with _dual_layout(1 if jacobians and not unroll else 0):
-        return _taylor_coefficients(f, as_interval(x), order, params, jacobians, unroll)
+    # the looped orders stack value and tangents; the unrolled ones keep them apart, which
+    # measured faster on large batches (4,096 boxes, XLA's default emitters: 78k-84k
+    # box-steps/s stacked against 92k-100k)
+    layout = DualLayout(0 if unroll else 1) if jacobians else None
+    return _taylor_coefficients(f, as_interval(x), order, params, layout, unroll)
 
 
 def coefficients_with_jacobians_and_values(f: Callable, x: Interval, others: Interval, order: int, *params):
@@ -1130,11 +1093,14 @@ def coefficients_with_jacobians_and_values(f: Callable, x: Interval, others: Int
         the joined program may change).
     """
     x, others = as_interval(x), as_interval(others)
-    with _dual_layout(1 + others.shape[0]):
-        return _taylor_coefficients(f, x, order, params, True, False, others=others)
+    return _taylor_coefficients(f, x, order, params, DualLayout(1 + others.shape[0]), False, others=others)
 
 
-def _taylor_coefficients(f, x: Interval, order: int, params, jacobians: bool, unroll: bool, others=None):
+def _taylor_coefficients(f, x: Interval, order: int, params, layout: DualLayout | None, unroll: bool, others=None):
+    """The series run. ``layout``: the :class:`DualLayout` of the tangent-carrying series
+    (``None``: no tangents, the series are :class:`Interval` s); with ``others``
+    (``Interval (E, n)``) it is stacked with ``V = 1 + E`` values, ``x``'s in slot 0."""
+    jacobians = layout is not None
     n = x.shape[-1]
     m = n - f.n_states if isinstance(f, ConstantStates) else 0
     prog = _Program(f.f if m else f, n - m, params, n_const=m)
@@ -1152,7 +1118,7 @@ def _taylor_coefficients(f, x: Interval, order: int, params, jacobians: bool, un
             return box
         tangents = Interval._raw(eye[rows], eye[rows])
         if others is None:
-            return Dual(box, tangents)
+            return layout.dual(box, tangents)
         vals = [
             jnp.concatenate([a[rows][:, None], b[:, rows].T], axis=-1)
             for a, b in ((x.lo, others.lo), (x.hi, others.hi))
@@ -1164,13 +1130,13 @@ def _taylor_coefficients(f, x: Interval, order: int, params, jacobians: bool, un
         q = seed(slice(n - m, n))
         tc_specs = _hidden_specs(prog, prog.tc)
         tc_hidden = {spec: f"g{idx}" for idx, spec in enumerate(tc_specs)}
-        tc_series = _zero_series(prog, prog.tc, tc_specs, tc_hidden, 1, n, jacobians)
+        tc_series = _zero_series(prog, prog.tc, tc_specs, tc_hidden, 1, n, layout)
         tc_series["q"] = _set(tc_series["q"], 0, q)
         tc_series = _series_order(prog, consts, tc_hidden, tc_series, 0, prog.tc).series
         consts.update({k: _coef(tc_series[k], 0) for k in prog.tc})
     specs = _hidden_specs(prog, prog.dep)
     hidden_keys = {spec: f"h{idx}" for idx, spec in enumerate(specs)}
-    series = _zero_series(prog, _series_keys(prog, prog.dep), specs, hidden_keys, order + 1, n, jacobians)
+    series = _zero_series(prog, _series_keys(prog, prog.dep), specs, hidden_keys, order + 1, n, layout)
     series["x"] = _set(series["x"], 0, xs)
 
     # x[i] rides in the carry beside the series: the state's reads then come from it, not
@@ -1181,7 +1147,9 @@ def _taylor_coefficients(f, x: Interval, order: int, params, jacobians: bool, un
         ctx = _series_order(prog, consts, hidden_keys, series, i, prog.dep, fresh={"x": x_i})
         # x[i+1] = f[i] / (i + 1)
         f_i = _div_index(_coef_or_const(ctx, out_key, i), (i + 1).astype(jnp.float64))
-        x_next = _to_row(f_i, x_i.shape, n if jacobians else None)
+        if jacobians and not isinstance(f_i, Dual):  # the carry's structure, whatever f depends on
+            f_i = layout.constant(_iv(f_i), n)
+        x_next = _to_row(f_i, x_i.shape)
         cur = dict(ctx.series)
         cur["x"] = _set(cur["x"], i + 1, x_next)
         return cur, x_next
@@ -1194,7 +1162,7 @@ def _taylor_coefficients(f, x: Interval, order: int, params, jacobians: bool, un
         series, _ = batched_fori_loop(0, order, body, (series, xs), like=x.lo)
     xs = series["x"]
     if m:  # the constant states' series: (q, 0, ...), tangents (e_q, 0, ...)
-        qs = _zero_series(prog, {"q": None}, {}, {}, order + 1, n, jacobians)["q"]
+        qs = _zero_series(prog, {"q": None}, {}, {}, order + 1, n, layout)["q"]
         join = lambda a, b: Interval._raw(jnp.concatenate([a.lo, b.lo], 1), jnp.concatenate([a.hi, b.hi], 1))  # noqa: E731
         xs = _map(join, xs, _set(qs, 0, q))
     if others is not None:
@@ -1203,9 +1171,10 @@ def _taylor_coefficients(f, x: Interval, order: int, params, jacobians: bool, un
     return (xs.v, xs.d) if jacobians else xs
 
 
-def _zero_series(prog, keys, specs, hidden_keys, K1: int, n: int, jacobians: bool) -> dict:
-    """Zero series (``K1`` coefficients; with ``n`` tangents if ``jacobians``) for ``keys``
-    (``"x"``, ``"q"`` and keys of ``prog``) and the hidden series ``hidden_keys``."""
+def _zero_series(prog, keys, specs, hidden_keys, K1: int, n: int, layout: DualLayout | None) -> dict:
+    """Zero series (``K1`` coefficients, the leading axis) for ``keys`` (``"x"``, ``"q"``
+    and keys of ``prog``) and the hidden series ``hidden_keys``: :class:`Interval` s
+    without ``layout``, else :class:`Dual` s with ``n`` tangents in ``layout``."""
     shapes = {}
     for eqn, _ins, outs in prog.ops:
         for o, ov in zip(outs, eqn.outvars):
@@ -1214,15 +1183,10 @@ def _zero_series(prog, keys, specs, hidden_keys, K1: int, n: int, jacobians: boo
     shapes.update({k: (prog.state_sizes[k],) for k in ("x", "q") if k in keys})
 
     def zeros(shape):
+        if layout is not None:
+            return layout.zeros((K1,) + tuple(shape), n)
         z = jnp.zeros((K1,) + tuple(shape))
-        s = Interval._raw(z, z)
-        if not jacobians:
-            return s
-        if _VALUES.get():
-            zt = jnp.zeros((K1,) + tuple(shape) + (_VALUES.get() + n,))
-            return Dual.stacked(Interval._raw(zt, zt))
-        zt = jnp.zeros((K1,) + tuple(shape) + (n,))
-        return Dual(s, Interval._raw(zt, zt))
+        return Interval._raw(z, z)
 
     return {k: zeros(shapes[k]) for k in list(keys) + list(hidden_keys.values())}
 
@@ -1248,12 +1212,8 @@ def _series_order(prog, consts, hidden_keys, cur: dict, i, keys, fresh=None) -> 
     return ctx
 
 
-def _to_row(r, shape, tangents: int | None = None):
-    """A coefficient broadcast to its key's shape (tangents, if any, likewise); with
-    ``tangents``, a coefficient without them gets that many zero tangents (the carry's
-    structure, whatever the model's output depends on)."""
-    if tangents is not None and not isinstance(r, Dual):
-        r = _constant_dual(_iv(r), tangents)
+def _to_row(r, shape):
+    """A coefficient broadcast to its key's shape (tangents, if any, likewise)."""
     if tuple(r.shape) == tuple(shape):
         return r
     if _stacked(r):
