@@ -351,8 +351,9 @@ def test_logsumexp_encloses_mpmath_at_points_of_the_box(kind):
 
 def test_max_and_min_with_an_infinite_point_operand():
     """``max(x, -inf)`` and ``min(x, +inf)`` are ``x`` exactly (empty stays empty);
-    ``jnp.clip`` with an infinite side too. ``max(x, +inf)`` is no real number: refused,
-    naming ``max`` and its equation."""
+    ``jnp.clip`` with an infinite side too. ``max(x, +inf)`` and ``min(x, nan)`` are no
+    real number: those elements are the whole line, the same eagerly, under ``jit`` and
+    with the operand a traced argument (one traced decision, no host check)."""
     box = Interval(np.array([-1.0, 0.0]), np.array([2.0, 1.0]))
     same(iv.lift(lambda x: jnp.maximum(x, -jnp.inf))(box), box)
     same(iv.lift(lambda x: jnp.minimum(jnp.inf, x))(box), box)
@@ -361,10 +362,37 @@ def test_max_and_min_with_an_infinite_point_operand():
     mixed = iv.lift(lambda x: jnp.maximum(x, jnp.array([-jnp.inf, 0.5])))(box)
     same(mixed, Interval(np.array([-1.0, 0.5]), np.array([2.0, 1.0])))
     assert bool(np.all(iv.is_empty(iv.lift(lambda x: jnp.maximum(x, jnp.array([-jnp.inf, 0.5])))(iv.empty((2,))))))
-    with pytest.raises(LiftError, match=r"point operand of 'max' is \+inf or NaN \(equation: .*max"):
-        iv.lift(lambda x: jnp.maximum(x, jnp.inf))(box)
-    with pytest.raises(LiftError, match=r"point operand of 'min' is -inf or NaN"):
-        iv.lift(lambda x: jnp.minimum(x, jnp.nan))(box)
+    for order, c, second in ((jnp.maximum, [np.inf, -1.0], (0.0, 1.0)), (jnp.minimum, [np.nan, 2.0], (0.0, 1.0))):
+        lifted = iv.lift(lambda x, c: order(x, c))
+        eager, traced = lifted(box, np.array(c)), jax.jit(lifted)(box, jnp.asarray(c))
+        same(eager, traced)
+        same(iv.lift(lambda x: order(x, jnp.asarray(c)))(box), eager)  # a constant: the same
+        assert float(eager.lo[0]) == -np.inf and float(eager.hi[0]) == np.inf  # no real: the whole line
+        assert (float(eager.lo[1]), float(eager.hi[1])) == second  # a finite operand: exact on the bounds
+    # max(x, -inf) with -inf traced: still exactly x
+    same(jax.jit(iv.lift(lambda x, c: jnp.maximum(x, c)))(box, jnp.array(-jnp.inf)), box)
+
+
+def test_power_with_a_negative_base_and_an_integer_exponent_traced_array_or_uncertain():
+    """``lax.pow(x, y)`` is real for ``x < 0`` at integer ``y`` (C and XLA): its enclosure
+    holds those values whether ``y`` is a constant, a traced argument, an array or an
+    interval containing integers (it once came out empty under ``jit``)."""
+    lifted = iv.lift(lambda x, y: x**y)
+    X = Interval(-3.0, -2.0)
+    xs = np.linspace(-3.0, -2.0, 7)
+    for y in (2.0, 3.0, -1.0, -2.0, 0.0):
+        truth = xs**y
+        for out in (lifted(X, jnp.array(y)), jax.jit(lifted)(X, jnp.array(y)), lifted(X, jnp.array([y, y]))):
+            assert np.all(np.asarray(out.lo)[..., None] <= truth) and np.all(truth <= np.asarray(out.hi)[..., None])
+    # an uncertain exponent: the integer y in [y] give real values for x < 0
+    for Y, ints in ((Interval(1.5, 2.5), [2]), (Interval(0.5, 3.5), [1, 2, 3]), (Interval(-1.5, -0.5), [-1])):
+        out = lifted(Interval(-3.0, 1.0), Y)
+        for k in ints:
+            truth = np.linspace(-3.0, -0.1, 9) ** k
+            assert np.all(float(out.lo) <= truth) and np.all(truth <= float(out.hi)), (Y, k)
+    # no integer in [y]: only the nonnegative part of x has real powers
+    same(lifted(Interval(-3.0, 4.0), Interval(0.25, 0.75)), iv.pow(Interval(0.0, 4.0), Interval(0.25, 0.75)))
+    assert bool(iv.is_empty(jax.jit(lifted)(X, jnp.array(2.5))))  # NaN everywhere: nothing to enclose
 
 
 def test_is_finite_is_uncertain_where_a_bound_is_infinite():

@@ -530,35 +530,34 @@ for _prim, _rule in _BINARY_BULK.items():
 rules.defpartners(lax.sin_p, lax.cos_p, lambda x, mode: el.sincos(x, tight=mode is Arithmetic.TIGHT))
 
 
-def _order(name: str, eqn, a, b) -> Interval:
-    """``max`` / ``min`` of two operands, exact on bounds. A point operand at the identity
-    of the operation (``-inf`` for ``max``, ``+inf`` for ``min``; ``jax.nn.logsumexp``
-    writes ``max(-inf, m)``, ``jnp.clip(x, 0, jnp.inf)`` a ``min`` with ``+inf``) is no real
-    number to enclose in an interval, but the result is the other operand, which is: the
-    operation is done on the bounds. A point operand at the other infinity, or NaN, would
-    make a result that is no real number, and is refused."""
+def _order(name: str, a, b) -> Interval:
+    """``max`` / ``min`` of two operands, exact on bounds.
+
+    A float point operand ``c`` may hold values that are no real number. At the identity of
+    the operation (``-inf`` for ``max``, ``+inf`` for ``min``: ``jax.nn.logsumexp`` writes
+    ``max(-inf, m)``, ``jnp.clip(x, 0, jnp.inf)`` a ``min`` with ``+inf``) the result is the
+    other operand, which is a real: the operation is done on its bounds. At the other
+    infinity, or NaN, the result is no real number, and that element is the whole line (as
+    the bulk rules make a NaN bound, and as ``select_n`` treats such a case). One traced
+    decision per element, so the rule gives the same enclosure eagerly and under ``jit``,
+    whether ``c`` is a constant or a traced argument."""
     fn, identity = (jnp.maximum, -INF) if name == "max" else (jnp.minimum, INF)
+    order = el.maximum if name == "max" else el.minimum
     for c, v in ((a, b), (b, a)):
-        if not (_is_point(c) and isinstance(v, Interval)) or isinstance(c, jax.core.Tracer):
-            continue
-        if not _is_float_dtype(jnp.result_type(c)):
-            continue
-        cn = np.asarray(c, np.float64)
-        if np.any(np.isnan(cn) | (cn == -identity)):
-            raise LiftError(
-                f"ivjax.lift: a point operand of '{name}' is {-identity:+} or NaN (equation: {eqn}), so the "
-                f"result is not a real number and has no interval enclosure; give '{name}' finite operands "
-                f"(or {identity:+}, its identity)."
-            )
-        if np.any(cn == identity):
-            # fn(bound, identity) = bound; elsewhere the exact max / min of the bounds and a real
-            return ivm._with_empty(Interval._raw(fn(v.lo, cn), fn(v.hi, cn)), v)
-    return (el.maximum if name == "max" else el.minimum)(_to_iv(a), _to_iv(b))
+        if _is_point(c) and isinstance(v, Interval) and _is_float_dtype(jnp.result_type(c)):
+            c = jnp.asarray(c, jnp.float64)
+            real = jnp.isfinite(c)
+            finite = order(v, as_interval(jnp.where(real, c, 0.0)))
+            at_identity = c == identity
+            lo = select(real, finite.lo, select(at_identity, fn(v.lo, c), -INF))
+            hi = select(real, finite.hi, select(at_identity, fn(v.hi, c), INF))
+            return ivm._with_empty(Interval._raw(lo, hi), v)
+    return order(_to_iv(a), _to_iv(b))
 
 
 @rules.definterval(lax.max_p, lax.min_p)
 def _order_rule(eqn, invals):
-    return [_order("max" if eqn.primitive is lax.max_p else "min", eqn, *invals)]
+    return [_order("max" if eqn.primitive is lax.max_p else "min", *invals)]
 
 
 @rules.definterval(*_STOP_GRADIENT)
@@ -584,12 +583,34 @@ def _integer_pow_rule(eqn, invals):
 
 @rules.definterval(lax.pow_p)
 def _pow_rule(eqn, invals):
+    """``lax.pow(x, y)``: real for ``x >= 0`` (IEEE 1788 ``pow``, :func:`ivjax.pow`) and, as
+    in C and XLA, for ``x < 0`` at the integer ``y``, where ``x^y = ±|x|^y`` (``+`` for even
+    ``y``). A concrete scalar integer ``y`` is :func:`ivjax.pown`. Otherwise (a traced, an
+    array or an uncertain exponent) the negative part of ``x`` adds ``|x|^y`` with the sign
+    of ``(-1)^y`` where ``y`` is one known integer, and ``[-M, M]`` (``M`` the largest
+    ``|x|^y``) where ``[y]`` contains several integers; a ``[y]`` without an integer adds
+    nothing (``x^y`` is NaN there: no real number to enclose)."""
     x, y = invals
     if _is_point(y) and not isinstance(y, jax.core.Tracer):
         ya = np.asarray(y)
         if ya.ndim == 0 and float(ya).is_integer() and abs(float(ya)) < 2**31:
             return [el.pown(_to_iv(x), int(ya))]
-    return [el.pow(_to_iv(x), _to_iv(y))]
+    X, Y = _to_iv(x), _to_iv(y)
+    X, Y = ivm._broadcast(X, Y)
+    nonnegative = el.pow(X, Y)
+    # magnitudes of the negative part of X, and the powers they give
+    magnitude = Interval._raw(jnp.maximum(-X.hi, 0.0), -X.lo)
+    power = el.pow(magnitude, Y)
+    first, last = jnp.ceil(Y.lo), jnp.floor(Y.hi)
+    one_integer = first == last
+    odd = one_integer & (jnp.floor(first / 2) * 2 != first)
+    signed = Interval._raw(
+        select(one_integer, select(odd, -power.hi, power.lo), -power.hi), select(odd, -power.lo, power.hi)
+    )
+    has_negative = (X.lo < 0) & (first <= last) & ~ivm.is_empty(Y)
+    negative = ivm._with_empty(signed, power)
+    out = ivm.hull(nonnegative, negative)
+    return [Interval._raw(select(has_negative, out.lo, nonnegative.lo), select(has_negative, out.hi, nonnegative.hi))]
 
 
 @rules.definterval(lax.sign_p, lax.floor_p, lax.ceil_p, lax.round_p)
@@ -600,7 +621,7 @@ def _monotone_exact_rule(eqn, invals):
 @rules.definterval(lax.clamp_p)
 def _clamp_rule(eqn, invals):
     lo, x, hi = invals
-    return [_order("min", eqn, _order("max", eqn, _to_iv(x), lo), hi)]
+    return [_order("min", _order("max", _to_iv(x), lo), hi)]
 
 
 @rules.definterval(lax.reduce_sum_p)
@@ -837,11 +858,10 @@ def _case_iv(c) -> Interval:
     those elements are the whole line, as the bulk rules make a NaN bound (an enclosure
     of anything a float can hold), so the case is never refused, and only matters where it
     may be taken."""
-    if _is_point(c) and not isinstance(c, jax.core.Tracer) and _is_float_dtype(jnp.result_type(c)):
-        a = np.asarray(c, np.float64)
-        if not np.all(np.isfinite(a)):
-            ok = np.isfinite(a)
-            return Interval._raw(jnp.asarray(np.where(ok, a, -np.inf)), jnp.asarray(np.where(ok, a, np.inf)))
+    if _is_point(c) and _is_float_dtype(jnp.result_type(c)):
+        a = jnp.asarray(c, jnp.float64)
+        ok = jnp.isfinite(a)
+        return Interval._raw(select(ok, a, -INF), select(ok, a, INF))  # traced or not: one rule
     return _to_iv(c)
 
 
