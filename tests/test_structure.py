@@ -20,7 +20,8 @@ SRC = pathlib.Path(iv.__file__).parent / "_src"
 LAYERS = {
     "rounding": 0, "errors": 0, "modules": 0, "rules": 0, "files": 0, "loops": 0, "fingerprint": 0,
     "cache": 1, "program": 1,
-    "interval": 2, "elementary": 3, "arguments": 3, "lift": 4, "linalg": 5, "taylor": 6, "ode": 7,
+    "interval": 2, "elementary": 3, "arguments": 3, "uncertain": 3, "interval_rules": 4,
+    "lift": 5, "linalg": 5, "contractor": 6, "taylor": 6, "ode": 7,
     "paving": 8, "sivia": 9, "estimation": 10,
 }  # fmt: skip
 

@@ -63,11 +63,13 @@ from . import interval as ivm
 from . import rules
 from .cache import compiled_when_eager
 from .interval import Interval, as_interval, interval_sum_bulk
-from .lift import BoolInterval, IntInterval, dot_general_intervals, eval_eqn
+from .interval_rules import dot_general_intervals
+from .lift import eval_eqn
 from .loops import batched_fori_loop, read_row, read_window, update_row
 from .program import dependents, flatten, partner_pairs
 from .rounding import select
 from .rules import Arithmetic
+from .uncertain import BoolInterval, IntInterval
 
 __all__ = [
     "taylor_coefficients",
