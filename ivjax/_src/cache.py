@@ -1,14 +1,18 @@
 """Compiling kernels: an opt-in persistent cache (JAX's compilation cache), the XLA
 options of every kernel: the one XLA's NaN semantics need (:data:`SEMANTICS`), a speed one
-(:data:`VECTORS`), and the emitters chosen by batch size; and the notices that a long
-compile has begun (:data:`compile_log`)."""
+(:data:`VECTORS`), and the emitters chosen by batch size; the notices that a long
+compile has begun (:data:`compile_log`); and the one cache of kernels built per user
+function (:func:`kernel_cache`)."""
 
 from __future__ import annotations
 
+import collections
+import dataclasses
 import functools
 import logging
 import os
 import sys
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -300,3 +304,135 @@ def compiled_when_eager(fn=None, *, prepare=None):
         return program(*(x for x, d in zip(leaves, dynamic) if d))
 
     return call
+
+
+# --- kernels built per user function ----------------------------------------------------------
+
+CacheInfo = collections.namedtuple("CacheInfo", ["hits", "misses", "maxsize", "currsize"])
+
+
+class _Same:
+    """A part of a cache key that is not hashable, keyed by identity: equal only to a key
+    part holding the same object. It keeps the object alive, so its ``id`` cannot be given
+    to another object while the entry lives."""
+
+    __slots__ = ("obj",)
+
+    def __init__(self, obj):
+        self.obj = obj
+
+    def __hash__(self):
+        return id(self.obj)
+
+    def __eq__(self, other):
+        return isinstance(other, _Same) and other.obj is self.obj
+
+
+class _Parts:
+    """An unhashable tuple, list or ivjax dataclass of the key, taken apart: its type and
+    the keys of its items (e.g. a ``FilterSpec`` holding an unhashable observation function)."""
+
+    __slots__ = ("kind", "items", "_hash")
+
+    def __init__(self, kind, items):
+        self.kind, self.items = kind, items
+        self._hash = hash((kind, items))
+
+    def __hash__(self):
+        return self._hash
+
+    def __eq__(self, other):
+        return isinstance(other, _Parts) and other.kind is self.kind and other.items == self.items
+
+
+def _key_part(x):
+    """``x`` as part of a cache key: itself when hashable (sameness is ``==``, Python's
+    contract for hashable objects, as for ``jax.jit``'s static arguments); else, for
+    ivjax's own containers (tuples, lists, ivjax's dataclasses such as a ``FilterSpec``),
+    taken apart down to the unhashable objects; an unhashable object of the user's is keyed
+    by identity (:class:`_Same`), never by its fields or its ``__eq__``."""
+    try:
+        hash(x)
+    except TypeError:
+        pass
+    else:
+        return x
+    if type(x) in (tuple, list):
+        return _Parts(type(x), tuple(_key_part(v) for v in x))
+    if dataclasses.is_dataclass(x) and not isinstance(x, type) and type(x).__module__.startswith("ivjax."):
+        fields = tuple((f.name, _key_part(getattr(x, f.name))) for f in dataclasses.fields(x))
+        return _Parts(type(x), fields)
+    return _Same(x)
+
+
+class KernelCache:
+    """``builder(f, *key)``, built once per key and kept (least recently used dropped
+    beyond ``maxsize``): the one cache of the kernels ivjax compiles per user function
+    (:func:`ivjax.integrate`, :func:`ivjax.sivia`, :func:`ivjax.sivia_test`,
+    :func:`ivjax.image_sp`, both estimators).
+
+    Contract:
+
+    - **Hashable key parts** (a function, a bound method, a ``functools.partial``, a
+      configuration) are the same when ``==`` (Python's contract for hashable objects,
+      and ``jax.jit``'s for static arguments).
+    - **Unhashable key parts** (a model object that defines ``__eq__`` without
+      ``__hash__``, such as an ``equinox.Module`` with array fields, or a frozen dataclass
+      key holding one) are keyed by *identity*: the entry holds a strong reference to the
+      object, so its ``id`` cannot be reused by another object while the entry lives, and a
+      lookup matches only the same object (``is``). Another object, even an equal one, gets
+      a kernel of its own: a kernel is never used for a function other than the one it was
+      built from.
+    - A kernel is the trace of ``f`` as it was when it was built, as with ``jax.jit``: a
+      model mutated in place afterwards is not seen. Change a model by making a new object
+      (``dataclasses.replace``, ``equinox.tree_at``): it gets its own kernel.
+    - Thread-safe; ``maxsize`` bounds the kernels (and the user objects) kept alive.
+
+    ``cache(f, *key)`` returns the kernel; :meth:`lookup` also says whether it was built by
+    this call (for a compile notice); :meth:`cache_info` and :meth:`cache_clear` as for
+    ``functools.lru_cache``; ``__wrapped__`` is the builder.
+    """
+
+    def __init__(self, builder, maxsize: int):
+        self.__wrapped__ = builder
+        functools.update_wrapper(self, builder)
+        self.maxsize = int(maxsize)
+        self._entries: collections.OrderedDict = collections.OrderedDict()
+        self._lock = threading.Lock()
+        self._hits = self._misses = 0
+
+    def lookup(self, *args):
+        """``(kernel, built)``: the kernel for ``args`` (``f`` first), and whether this call
+        built it."""
+        key = tuple(_key_part(a) for a in args)
+        with self._lock:
+            if key in self._entries:
+                self._entries.move_to_end(key)
+                self._hits += 1
+                return self._entries[key], False
+        kernel = self.__wrapped__(*args)  # outside the lock: a builder may take a while
+        with self._lock:
+            self._misses += 1
+            self._entries[key] = kernel
+            self._entries.move_to_end(key)
+            while len(self._entries) > self.maxsize:
+                self._entries.popitem(last=False)
+        return kernel, True
+
+    def __call__(self, *args):
+        return self.lookup(*args)[0]
+
+    def cache_info(self) -> CacheInfo:
+        with self._lock:
+            return CacheInfo(self._hits, self._misses, self.maxsize, len(self._entries))
+
+    def cache_clear(self) -> None:
+        with self._lock:
+            self._entries.clear()
+            self._hits = self._misses = 0
+
+
+def kernel_cache(maxsize: int):
+    """Decorator: ``builder(f, *key)`` cached as a :class:`KernelCache` of ``maxsize``
+    kernels."""
+    return functools.partial(KernelCache, maxsize=maxsize)
