@@ -572,8 +572,8 @@ def load_problem(path: str, overrides: dict | None = None) -> dict:
 
 def _check_settings(settings: dict, kind: str) -> None:
     """The checks of the library that need no compile, run here with the key's name."""
+    from ._src.arguments import check_devices
     from ._src.ode import IntegratorConfig
-    from ._src.sivia import check_devices
 
     fields = IntegratorConfig.__dataclass_fields__
     try:

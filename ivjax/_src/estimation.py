@@ -71,10 +71,8 @@ proved sub-step, not at the measurement time (meeting the two was the cause of a
 from __future__ import annotations
 
 import dataclasses
-import functools
 import inspect
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -82,12 +80,26 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .cache import compiler_options
+from .arguments import (
+    HostBox,
+    check_eps,
+    check_model_shapes,
+    check_positive_integers,
+    check_tolerance,
+    devices_for_chunk,
+    estimator_devices,
+    inputs,
+    measurement_boxes,
+    measurement_times,
+    parameters,
+    refuse_traced,
+    vector_box,
+)
+from .cache import compiler_options, kernel_cache
 from .fingerprint import Fingerprint
 from .interval import (
     Interval,
     bisect,
-    check_box_bounds,
     disjoint,
     empty,
     intersect,
@@ -103,7 +115,6 @@ from .ode import (
     STATUS_MESSAGES,
     IntegratorConfig,
     cached_build,
-    check_rhs_shape,
     configured,
     failed,
     initial_set,
@@ -111,8 +122,8 @@ from .ode import (
     output_interval,
     resolved_for_batch,
 )
-from .rounding import sanitize_hi, sanitize_lo, select
-from .sivia import FAILED, INNER, REJECTED, UNDETERMINED, SiviaResult, check_devices, frontier_sivia
+from .rounding import select
+from .sivia import FAILED, INNER, REJECTED, UNDETERMINED, SiviaResult, frontier_sivia
 
 #: Boxes filtered per kernel call by :func:`estimate_parameters` by default (and so per
 #: device by default). :func:`estimate_state` shares that compiled kernel when given
@@ -218,9 +229,11 @@ class FilterSpec:
     boxes_per_device: int = CHUNK_SIZE
 
 
-@functools.lru_cache(maxsize=16)
+@kernel_cache(16)
 def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
-    """``(start, block)``: the compiled batched filter for one model and configuration.
+    """``(start, block)``: the compiled batched filter for one model and configuration
+    (cached: :class:`ivjax._src.cache.KernelCache`, an unhashable ``f`` or ``g`` keyed by
+    identity).
 
     Both estimators run in it (so a state estimation and a parameter estimation of the
     same model compile once): ``start`` corrects a chunk of initial boxes and builds
@@ -321,10 +334,10 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
     return jax.jit(start, compiler_options=options), jax.jit(block, compiler_options=options)
 
 
-def _build_filter(who, f, g, config, prob, consts, contractor_depth, devices, chunk_size, block) -> _Filter:
+def _build_filter(who, f, g, config, prob, consts, contractor_depth, nd, chunk_size, block) -> _Filter:
     """The filter of one estimation: its compiled kernels (cached on ``f``, ``config``
-    and :class:`FilterSpec`) over the problem's data."""
-    nd = _devices(devices, chunk_size, who)
+    and :class:`FilterSpec`) over the problem's data, each chunk split over ``nd`` devices
+    (checked: :func:`ivjax._src.arguments.devices_for_chunk`)."""
     spec = FilterSpec(g, prob.n, prob.p_kind, prob.u is not None, int(contractor_depth), nd, chunk_size // nd)
     return _Filter(cached_build(_filter_kernels, who, f, config, spec), prob, consts, chunk_size, block)
 
@@ -590,62 +603,7 @@ class StateEstimate:
         )
 
 
-# --- argument checks ------------------------------------------------------------------
-
-
-def _short_float(a) -> bool:
-    a = np.asarray(a)
-    return np.issubdtype(a.dtype, np.floating) and a.dtype.itemsize < 8
-
-
-def _widened_to_double(lo, hi):
-    """Bounds given in float32 / float16 stand for decimals the user wrote
-    (``np.float32(0.9)`` is 0.89999998): each bound moves out by one ulp of its own
-    format, which encloses every decimal that rounds to it, then is read exactly in
-    float64."""
-    lo, hi = np.asarray(lo), np.asarray(hi)
-    if _short_float(lo):
-        lo = np.nextafter(lo, np.array(-np.inf, lo.dtype))
-    if _short_float(hi):
-        hi = np.nextafter(hi, np.array(np.inf, hi.dtype))
-    return lo.astype(np.float64), hi.astype(np.float64)
-
-
-def _box_arg(name: str, x, shape_hint: str, finite: bool = True, point: bool = True) -> Interval:
-    """An ``Interval``, a ``(lo, hi)`` pair of arrays, or (if ``point``) a point array,
-    checked. Bounds in a shorter float format are widened outward (:func:`_widened_to_double`)."""
-    if isinstance(x, Interval):
-        lo, hi = np.asarray(x.lo), np.asarray(x.hi)
-    elif isinstance(x, tuple) and len(x) == 2:
-        try:
-            lo, hi = _widened_to_double(np.asarray(x[0]), np.asarray(x[1]))
-        except Exception as exc:  # noqa: BLE001 - re-raised with the argument's name
-            raise TypeError(f"{name}: the (lo, hi) pair must hold numbers or arrays of numbers") from exc
-        if lo.shape != hi.shape:
-            raise ValueError(f"{name}: lo and hi have different shapes {lo.shape} and {hi.shape}")
-    elif not point:
-        advice = (
-            f"for errors of at most ±b write {name}=(-b, b) or ivjax.Interval(-b, b)"
-            if name == "e"
-            else f"write {name}=(lo, hi) with lo and hi arrays {shape_hint}, or ivjax.Interval(lo, hi) (a known "
-            "component has lo = hi)"
-        )
-        raise TypeError(
-            f"{name} must be an ivjax.Interval {shape_hint} or a (lo, hi) pair, not a plain array or list: it "
-            f"would be read as a box of zero width, which is almost never meant; {advice}"
-        )
-    else:
-        try:
-            lo, hi = _widened_to_double(np.asarray(x), np.asarray(x))
-        except Exception as exc:  # noqa: BLE001 - re-raised with the argument's name
-            raise TypeError(f"{name} must be an ivjax.Interval {shape_hint} or a (lo, hi) pair") from exc
-    check_box_bounds(name, lo, hi, bounded=finite)
-    return Interval._raw(jnp.asarray(lo), jnp.asarray(hi))
-
-
-def _one_dimensional(box: Interval) -> Interval:
-    """A scalar box (``(0.1, 1.0)``, ``Interval(0.1, 1.0)``) is the box of one component."""
-    return Interval._raw(box.lo.reshape(1), box.hi.reshape(1)) if box.ndim == 0 else box
+# --- the problem (its arguments checked by ivjax._src.arguments) -------------------------------
 
 
 @dataclass
@@ -675,141 +633,21 @@ class _Problem:
         return self.ylo.shape[1]
 
 
-def _refuse_traced(who, *args):
-    if any(isinstance(v, jax.core.Tracer) for v in jax.tree_util.tree_leaves(args)):
-        raise TypeError(
-            f"{who} runs on the host (the frontier's size and the number of sweeps depend on the "
-            "data), so it cannot be called under jax.jit/vmap with traced arguments; call it "
-            "outside jit: its filter kernel is what is compiled"
-        )
-
-
-def _time_grid(t, t0, who):
-    t = np.asarray(t, dtype=np.float64)
-    if t.ndim != 1 or t.size < 1:
-        raise ValueError(f"{who}: t must be a 1-D array of measurement times, got shape {t.shape}")
-    grid = t if t0 is None else np.concatenate([[float(t0)], t])
-    if grid.size < 2:
-        raise ValueError(
-            f"{who}: at least two times are needed (t0 and one measurement, or two measurements); got grid {grid!r}"
-        )
-    if not np.all(np.isfinite(grid)) or not np.all(np.diff(grid) > 0):
-        raise ValueError(f"{who}: t (after t0) must be finite and strictly increasing; got grid {grid!r}")
-    return t, grid
-
-
-def _measurement_boxes(y, e, t, has_t0, n, full_state, who):
-    """``(ylo, yhi, has_y)``: the outward-rounded boxes ``y - E`` per time."""
-    y = np.asarray(y)
-    if not (np.issubdtype(y.dtype, np.floating) or np.issubdtype(y.dtype, np.integer)):
-        raise TypeError(f"{who}: y must be an array of real numbers, got dtype {y.dtype}")
-    y_lo, y_hi = _widened_to_double(y, y)  # float32 data: the decimals they stand for
-    if y_lo.ndim == 1:
-        y_lo, y_hi = y_lo[:, None], y_hi[:, None]
-    y = y_lo
-    if y.ndim != 2 or y.shape[0] != t.size:
-        raise ValueError(f"{who}: y must have shape (N, m) with N = len(t) = {t.size}; got {y.shape}")
-    if not np.all(np.isfinite(y) & np.isfinite(y_hi)):
-        bad = np.argwhere(~(np.isfinite(y) & np.isfinite(y_hi)))[:5].tolist()
-        raise ValueError(f"{who}: y has NaN or infinite entries at (time, output) {bad}")
-    m = y.shape[1]
-    if full_state and m != n:
-        raise ValueError(f"{who}: without g the measurements are the full state: y needs {n} columns, got {m}")
-    e = _box_arg("e", e, f"of shape ({m},) or ({t.size}, {m})", point=False)
-    if e.ndim == 0:  # e = (-b, b) with scalars: the same bound on every output
-        e = Interval._raw(jnp.full((m,), e.lo), jnp.full((m,), e.hi))
-    if e.shape not in ((m,), (t.size, m)):
-        raise ValueError(f"{who}: e must have shape ({m},) or ({t.size}, {m}) to match y; got {e.shape}")
-    elo = np.broadcast_to(np.asarray(e.lo), y.shape)
-    ehi = np.broadcast_to(np.asarray(e.hi), y.shape)
-    # y = g(x) + e with e in E  =>  g(x) in y - E: one correctly rounded subtraction, widened
-    # by one ulp, then subnormals rounded outward (XLA would read them as zero)
-    ylo = sanitize_lo(np.nextafter(y_lo - ehi, -np.inf))
-    yhi = sanitize_hi(np.nextafter(y_hi - elo, np.inf))
-    has_y = np.ones(t.size, bool)
-    if has_t0:
-        ylo = np.concatenate([np.full((1, m), -np.inf), ylo])
-        yhi = np.concatenate([np.full((1, m), np.inf), yhi])
-        has_y = np.concatenate([[False], has_y])
-    return ylo, yhi, has_y
-
-
-def _parameters(p, who):
-    """``(p, kind)``: an interval box, an exact point array, or ``None``."""
-    if isinstance(p, Interval):
-        p = _one_dimensional(_box_arg("p", p, "of shape (m,)"))
-        if p.ndim != 1:
-            raise ValueError(f"{who}: p must have shape (m,), got {p.shape}")
-        return p, "interval"
-    if p is None:
-        return None, "none"
-    _warn_short_point("p", p, who)
-    p = np.atleast_1d(np.asarray(p, dtype=np.float64))
-    if not np.all(np.isfinite(p)):
-        raise ValueError(f"{who}: p has NaN or infinite entries")
-    return p, "point"
-
-
-def _warn_short_point(name, x, who):
-    """A point argument in float32 is used at its float32 values (a point has no width
-    to widen into): say so, since ``np.float32(0.9)`` is not 0.9."""
-    if _short_float(x):
-        hint = ", or an ivjax.Interval to cover the decimals' rounding" if name == "p" else ""
-        warnings.warn(
-            f"{who}: {name} is {np.asarray(x).dtype}: it is used at its {np.asarray(x).dtype} values exactly "
-            f"(np.float32(0.9) is 0.8999999761...), not at the decimals they were rounded from; pass float64 "
-            f"values{hint}",
-            stacklevel=4,
-        )
-
-
-def _inputs(u, n_intervals, who):
-    if u is None:
-        return None
-    _warn_short_point("u", u, who)
-    u = np.asarray(u, dtype=np.float64)
-    if u.ndim == 1:
-        u = u[:, None]
-    if u.shape[0] != n_intervals:
-        raise ValueError(
-            f"{who}: u needs one row per time interval, {n_intervals} rows "
-            f"(piecewise constant on the measurement grid); got {u.shape[0]}"
-        )
-    if not np.all(np.isfinite(u)):
-        raise ValueError(f"{who}: u has NaN or infinite entries")
-    return u
-
-
 def _problem(g, x0, t, y, e, p, u, t0, who) -> _Problem:
     """The checked arrays of a problem (every malformed argument raises, naming it)."""
-    _refuse_traced(who, x0, t, y, e, p, u, t0)
-    x0 = _one_dimensional(_box_arg("x0", x0, "of shape (n,)"))
-    if x0.ndim != 1:
-        raise ValueError(f"{who}: x0 must be a box of shape (n,), got shape {x0.shape}")
-    t, grid = _time_grid(t, t0, who)
-    ylo, yhi, has_y = _measurement_boxes(y, e, t, t0 is not None, x0.shape[0], g is None, who)
-    p, p_kind = _parameters(p, who)
-    return _Problem(x0, grid, ylo, yhi, has_y, p, p_kind, _inputs(u, grid.size - 1, who))
+    refuse_traced(who, x0, t, y, e, p, u, t0)
+    return _concrete_problem(g, x0, t, y, e, p, u, t0, who)
 
 
-def _check_model_shapes(f, g, n, p, p_kind, u, m, who):
-    p_shape = None if p_kind == "none" else np.shape(p.lo if isinstance(p, Interval) else p)
-    check_rhs_shape(f, n, p_shape, None if u is None else u.shape[1:], who)
-    if g is not None:
-        gargs = [jax.ShapeDtypeStruct(p_shape, jnp.float64)] if p_shape is not None else []
-        try:
-            out = jax.eval_shape(lambda *a: jnp.atleast_1d(g(*a)), jax.ShapeDtypeStruct((n,), jnp.float64), *gargs)
-        except Exception as exc:  # noqa: BLE001 - re-raised with what was tried
-            call = "g(x, p)" if p_shape is not None else "g(x)"
-            raise ValueError(
-                f"{who}: calling {call} with x of shape ({n},)"
-                f"{f' and p of shape {p_shape}' if p_shape is not None else ''} failed: {exc} (with parameters, "
-                "g takes them too: g(x, p))"
-            ) from exc
-        if not jnp.issubdtype(out.dtype, jnp.floating):
-            raise ValueError(f"{who}: g must return real floating-point values; got dtype {out.dtype}")
-        if out.shape != (m,):
-            raise ValueError(f"{who}: g must return shape ({m},) like a row of y; got {out.shape}")
+def _concrete_problem(g, x0, t, y, e, p, u, t0, who, p_kind=None) -> _Problem:
+    """:func:`_problem` of untraced arguments; with ``p_kind``, ``p`` is already checked
+    (:func:`estimate_parameters`' prior ``p0``) and is not checked again."""
+    x0 = vector_box("x0", x0, who)
+    t, grid = measurement_times(t, t0, who)
+    ylo, yhi, has_y = measurement_boxes(y, e, t, t0 is not None, x0.shape[0], g is None, who)
+    if p_kind is None:
+        p, p_kind = parameters(p, who)
+    return _Problem(x0, grid, ylo, yhi, has_y, p, p_kind, inputs(u, grid.size - 1, who))
 
 
 # --- the state estimator -----------------------------------------------------------------
@@ -822,30 +660,9 @@ def _rel_shrink(old_lo, old_hi, new_lo, new_hi) -> float:
         return float(np.max(np.where(ok, (wo - wn) / np.where(ok, wo, 1.0), 0.0), initial=0.0))
 
 
-def _device_count(devices, who) -> int:
-    """The estimators' ``devices``, checked: ``None`` is one device."""
-    check_devices(devices, who)
-    return 1 if devices is None else int(devices)
-
-
-def _devices(devices, chunk_size, who) -> int:
-    nd = _device_count(devices, who)
-    if chunk_size % nd:
-        if devices is not None:
-            raise ValueError(f"{who}: chunk_size={chunk_size} must be a multiple of devices={nd}")
-        nd = 1  # a chunk that does not split evenly runs on one device
-    return nd
-
-
 def _own_keywords(fn) -> tuple:
     """The keyword arguments of an estimator (for suggestions on a misspelled one)."""
     return tuple(k for k, v in inspect.signature(fn).parameters.items() if v.kind is inspect.Parameter.KEYWORD_ONLY)
-
-
-def _check_options(who, **opts):
-    for name, v in opts.items():
-        if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1):
-            raise ValueError(f"{who}: {name} must be an integer >= 1, got {v!r}")
 
 
 def estimate_state(
@@ -919,19 +736,22 @@ def estimate_state(
     """
     who = "ivjax.estimate_state"
     config = configured(who, config, integrator_options, _own_keywords(estimate_state))
+    count = estimator_devices(devices, who)
     if chunk_size is None:  # the one box, on each device
-        chunk_size = _device_count(devices, who)
-    _check_options(who, max_sweeps=max_sweeps, contractor_depth=contractor_depth, chunk_size=chunk_size, block=block)
-    if not (tol >= 0):
-        raise ValueError(f"{who}: tol must be >= 0, got {tol!r}")
+        chunk_size = count
+    check_positive_integers(
+        who, max_sweeps=max_sweeps, contractor_depth=contractor_depth, chunk_size=chunk_size, block=block
+    )
+    nd = devices_for_chunk(devices, count, chunk_size, who)
+    check_tolerance(tol, who)
     prob = _problem(g, x0, t, y, e, p, u, t0, who)
     x0, grid, p, p_kind, n = prob.x0, prob.grid, prob.p, prob.p_kind, prob.n
-    _check_model_shapes(f, g, n, p, p_kind, prob.u, prob.m, who)
+    check_model_shapes(f, g, n, p, p_kind, prob.u, prob.m, who)
     zlo, zhi = np.asarray(x0.lo), np.asarray(x0.hi)
     if p_kind == "interval":
         zlo, zhi = np.concatenate([zlo, np.asarray(p.lo)]), np.concatenate([zhi, np.asarray(p.hi)])
     consts = (np.asarray(p),) if p_kind == "point" else ()
-    flt = _build_filter(who, f, g, config, prob, consts, contractor_depth, devices, chunk_size, block)
+    flt = _build_filter(who, f, g, config, prob, consts, contractor_depth, nd, chunk_size, block)
     tic = time.perf_counter()
     plo, phi, clo, chi, codes = flt.run(zlo[None], zhi[None], contract=contract_set, keep_boxes=True).boxes
     first_pass = time.perf_counter() - tic
@@ -1180,21 +1000,28 @@ def estimate_parameters(
     """
     who = "ivjax.estimate_parameters"
     config = configured(who, config, integrator_options, _own_keywords(estimate_parameters))
-    _check_options(who, contractor_depth=contractor_depth, chunk_size=chunk_size, block=block)
-    p0 = _one_dimensional(_box_arg("p0", p0, "of shape (m,)", point=False))
-    if p0.ndim != 1:
-        raise ValueError(f"{who}: p0 must be a box of shape (m,), got shape {p0.shape}")
-    prob = _problem(g, x0, t, y, e, p0, u, t0, who)
+    check_positive_integers(who, contractor_depth=contractor_depth, chunk_size=chunk_size, block=block)
+    nd = devices_for_chunk(devices, estimator_devices(devices, who), chunk_size, who)
+    check_eps(eps, "estimate_parameters")
+    refuse_traced(who, x0, p0, t, y, e, u, t0)
+    # the prior, checked once: the filter's uncertain parameters and SIVIA's search box
+    p0 = vector_box("p0", p0, who, point=False)
+    prob = _concrete_problem(g, x0, t, y, e, p0, u, t0, who, p_kind="interval")
     x0, n = prob.x0, prob.n
-    _check_model_shapes(f, g, n, p0, "interval", prob.u, prob.m, who)
+    check_model_shapes(f, g, n, p0, "interval", prob.u, prob.m, who)
     fingerprint = None
     if checkpoint is not None:
         fingerprint = _problem_fingerprint(
             f, g, config, prob, p0, eps, bisect_x0=bisect_x0, contractor_depth=int(contractor_depth)
         )
-    flt = _build_filter(who, f, g, config, prob, (), contractor_depth, devices, chunk_size, block)
+    flt = _build_filter(who, f, g, config, prob, (), contractor_depth, nd, chunk_size, block)
     test = _ParameterTest(flt, x0, n, bisect_x0)
-    search = p0 if not bisect_x0 else Interval._raw(jnp.concatenate([x0.lo, p0.lo]), jnp.concatenate([x0.hi, p0.hi]))
+    # checked boxes (bounded, non-empty): SIVIA does not check them again
+    parts = (p0,) if not bisect_x0 else (x0, p0)
+    search = HostBox(
+        np.concatenate([np.asarray(b.lo, float).reshape(-1) for b in parts]),
+        np.concatenate([np.asarray(b.hi, float).reshape(-1) for b in parts]),
+    )
     res = frontier_sivia(
         test,
         search,

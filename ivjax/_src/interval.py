@@ -704,26 +704,6 @@ def rad(x) -> jax.Array:
     return select(is_empty(x), jnp.nan, r)
 
 
-def check_box_bounds(name: str, lo, hi, *, who: str = "", bounded: bool = True, why: str = "") -> None:
-    """Raise ``ValueError`` naming the argument ``name`` (after ``who: ``) when the concrete
-    box ``[lo, hi]`` has NaN bounds, empty components or, if ``bounded``, infinite bounds
-    (``why`` says why those are refused). The one check of boxes given by users."""
-    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
-    at = f"{who}: " if who else ""
-
-    def where(mask):
-        return np.argwhere(mask).tolist()
-
-    nan = np.isnan(lo) | np.isnan(hi)
-    if nan.any():
-        raise ValueError(f"{at}{name} has NaN bounds in components {where(nan)}")
-    if np.any(lo > hi):
-        raise ValueError(f"{at}{name} has lo > hi: {name} is empty in components {where(lo > hi)}")
-    infinite = ~(np.isfinite(lo) & np.isfinite(hi))
-    if bounded and infinite.any():
-        raise ValueError(f"{at}{name} has infinite bounds in components {where(infinite)}{why}")
-
-
 def mig_mag_bounds(lo, hi):
     """``(mig, mag)`` of the interval ``[lo, hi]`` (arrays; no empty-set handling): the
     smallest and largest ``|x|`` over it."""

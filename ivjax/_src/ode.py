@@ -51,7 +51,6 @@ exact constants. Decreasing ``t`` integrates ``s = -t`` with right-hand side
 from __future__ import annotations
 
 import difflib
-import functools
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -61,8 +60,9 @@ import numpy as np
 
 from . import elementary as el
 from . import interval as ivm
-from .cache import SMALL_BATCH, at_top_level, compile_log, compiler_options
-from .interval import Interval, as_interval, check_box_bounds, entire, hull, mid, subset
+from .arguments import check_input_rows, check_integration, output_times
+from .cache import SMALL_BATCH, at_top_level, compile_log, compiler_options, kernel_cache
+from .interval import Interval, as_interval, entire, hull, mid, subset
 from .lift import lift
 from .linalg import householder_q, inverse_product, matmul_bulk, matvec_bulk, verified_inverse_parts
 from .loops import batched_fori_loop, batched_scan, batched_while_loop, read_row
@@ -786,6 +786,13 @@ def integrate_boxes(
     about twice as fast (what :func:`integrate` and the estimators do).
     """
     config = configured("ivjax.integrate_boxes", config, integrator_options)
+    if u is not None:  # static shapes: checked under jit too
+        check_input_rows(np.shape(u), np.shape(t)[0], "ivjax.integrate_boxes")
+    return _integrate_batch(f, x0, t, p, u, config)
+
+
+def _integrate_batch(f: Callable, x0, t, p, u, config: IntegratorConfig) -> ODEResult:
+    """:func:`integrate_boxes` on checked arguments (:func:`integrate`'s compiled core)."""
     x0 = as_interval(x0)
     B, n = x0.shape
     config = resolved_for_batch(config, B)
@@ -798,11 +805,6 @@ def integrate_boxes(
     elif p is not None:
         consts = (jnp.asarray(p, jnp.float64),)
     uu = None if u is None else jnp.asarray(u, jnp.float64)
-    if uu is not None and (uu.ndim != 2 or uu.shape[0] != t.shape[0] - 1):  # static shapes: checked under jit too
-        raise ValueError(
-            f"ivjax.integrate_boxes: u needs one row per time interval, shape ({t.shape[0] - 1}, q); "
-            f"got shape {uu.shape}"
-        )
     rhs = normalised_rhs(f, n, uncertain_p)
     sgn = select(t[-1] < t[0], -1.0, 1.0)
     s = sgn * t
@@ -825,15 +827,17 @@ def resolved_for_batch(config: IntegratorConfig, boxes_per_device: int) -> Integ
     return replace(config, unroll=boxes_per_device > SMALL_BATCH)
 
 
-@functools.lru_cache(maxsize=32)
+@kernel_cache(32)
 def _compiled_core(f, config: IntegratorConfig, has_p: bool, uncertain_p: bool, has_u: bool, boxes: int | None):
-    """One jitted core per ``(f, config, argument kinds, boxes)``; bounded, so it keeps at
-    most 32 of them alive. ``boxes``: the batch size, called outside any JAX
+    """One jitted core per ``(f, config, argument kinds, boxes)``
+    (:class:`ivjax._src.cache.KernelCache`: an unhashable ``f`` by identity); bounded, so
+    it keeps at most 32 of them alive. ``boxes``: the batch size, called outside any JAX
     transformation (:func:`ivjax.compiler_options` for that batch), or ``None`` under a
-    transformation, which refuses options (the outermost ``jit``'s apply)."""
+    transformation, which refuses options (the outermost ``jit``'s apply). The arguments
+    are :func:`integrate`'s, checked."""
 
     def run(x0, t, p, u):
-        return integrate_boxes(f, x0, t, p=p if has_p else None, u=u if has_u else None, config=config)
+        return _integrate_batch(f, x0, t, p if has_p else None, u if has_u else None, config)
 
     options = None if boxes is None else compiler_options(boxes)
     return jax.jit(run, compiler_options=options)
@@ -935,22 +939,12 @@ def integrate(
         raise ValueError(f"ivjax.integrate: raise_on_failure must be None, True or False, got {raise_on_failure!r}")
     raise_on_failure = None if raise_on_failure is None else bool(raise_on_failure)
     x0 = as_interval(x0)
-    t = jnp.asarray(t, dtype=jnp.float64)
-    if not isinstance(t, jax.core.Tracer):
-        tn = np.asarray(t)
-        d = np.diff(tn) if tn.ndim == 1 else np.zeros(0)
-        if tn.ndim != 1 or tn.size < 2 or not np.all(np.isfinite(tn)) or not (np.all(d > 0) or np.all(d < 0)):
-            raise ValueError(
-                "ivjax.integrate: t must be a 1-D array of at least 2 finite times, "
-                f"strictly increasing or strictly decreasing; got {tn!r}"
-            )
-    _check_arguments(f, x0, t, p, u)
+    t = output_times(t, "ivjax.integrate")
+    check_integration(f, x0, t, p, u, "ivjax.integrate")
     single = x0.ndim == 1
     xb = Interval._raw(x0.lo[None], x0.hi[None]) if single else x0
     uu = None if u is None else jnp.asarray(u, jnp.float64)
     pp = p if (p is None or isinstance(p, Interval)) else jnp.asarray(p, jnp.float64)
-    if isinstance(pp, Interval) and pp.ndim == 2 and single:
-        raise ValueError("ivjax.integrate: a batch of parameter boxes needs a batch of initial boxes")
     run = cached_build(
         _compiled_core,
         "ivjax.integrate",
@@ -976,9 +970,10 @@ def integrate(
 
 
 def cached_build(builder, who: str, f, config: IntegratorConfig, *key):
-    """``builder(f, config, *key)`` from its ``lru_cache`` (built for this call only when
-    ``f`` is unhashable), with a notice when a new validated integrator will be compiled:
-    that takes seconds to minutes and would otherwise look like a hang.
+    """``builder(f, config, *key)`` from its :class:`ivjax._src.cache.KernelCache` (an
+    unhashable ``f`` keyed by identity, never shared with another object), with a notice
+    when a new validated integrator will be compiled: that takes seconds to minutes and
+    would otherwise look like a hang.
 
     The notice is one INFO record on the ``"ivjax.compile"`` logger (standard
     :mod:`logging`), ``"<who>: compiling the validated integrator for <f> (order <k>,
@@ -988,12 +983,8 @@ def cached_build(builder, who: str, f, config: IntegratorConfig, *key):
     (:func:`ivjax._src.cache.install_notice_handler`). ``logging.getLogger("ivjax")
     .setLevel(logging.WARNING)`` (or ``"ivjax.compile"``) silences it; an application's
     own logging configuration receives it like any other record."""
-    misses = builder.cache_info().misses
-    try:
-        built = builder(f, config, *key)
-    except TypeError:  # an unhashable f
-        built, misses = builder.__wrapped__(f, config, *key), -1
-    if builder.cache_info().misses != misses:
+    built, new = builder.lookup(f, config, *key)
+    if new:
         name = getattr(f, "__qualname__", type(f).__name__)
         compile_log.info(
             "%s: compiling the validated integrator for %s (order %d, %s); first call only, this takes 5-60 s",
@@ -1003,69 +994,6 @@ def cached_build(builder, who: str, f, config: IntegratorConfig, *key):
             config.method,
         )
     return built
-
-
-def _check_arguments(f, x0: Interval, t, p, u) -> None:
-    """The checks of :func:`integrate` made before compiling (each names the argument)."""
-    who = "ivjax.integrate"
-    if x0.ndim not in (1, 2) or x0.shape[-1] == 0:
-        raise ValueError(f"{who}: x0 must be a box of shape (n,) or a batch (B, n); got shape {x0.shape}")
-    if not isinstance(x0.lo, jax.core.Tracer):
-        why = ": an unbounded initial set has no validated flow; give a bounded box"
-        check_box_bounds("x0", x0.lo, x0.hi, who=who, why=why)
-    n = x0.shape[-1]
-    if u is not None:
-        ushape = np.shape(u)
-        if len(ushape) != 2 or ushape[0] != t.shape[0] - 1:
-            raise ValueError(
-                f"{who}: u needs one row per time interval, shape ({t.shape[0] - 1}, q) for "
-                f"{t.shape[0]} output times; got shape {ushape}"
-            )
-    pshape = None if p is None else (p.shape[-1:] if isinstance(p, Interval) else np.shape(p))
-    check_rhs_shape(f, n, pshape, None if u is None else np.shape(u)[1:], who)
-
-
-def check_rhs_shape(f, n: int, p_shape, u_shape, who: str) -> None:
-    """``f(x[, p][, u])`` must accept ``x`` of shape ``(n,)`` and return a real float64
-    array of shape ``(n,)``: checked on shapes and dtypes only (``jax.eval_shape``), before
-    anything is compiled.
-
-    Any other output dtype is refused, integers included: with float64 ``x`` (and ``p``,
-    ``u``) an integer or boolean output is a constant or comes from a rounding or a
-    comparison of the state, with no Taylor series, and casting it to float would not
-    make it one; a complex output has no interval enclosure; float32 would round."""
-    args = [jax.ShapeDtypeStruct(tuple(sh), jnp.float64) for sh in (p_shape, u_shape) if sh is not None]
-    try:
-        out = jax.eval_shape(f, jax.ShapeDtypeStruct((n,), jnp.float64), *args)
-    except IndexError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - re-raised with what was tried
-        raise ValueError(
-            f"{who}: calling f(x{', p' if p_shape is not None else ''}"
-            f"{', u' if u_shape is not None else ''}) with x of shape ({n},) failed: {exc}"
-        ) from exc
-    if getattr(out, "shape", None) != (n,):
-        raise ValueError(
-            f"{who}: f must return an array of shape ({n},) like x0; got {getattr(out, 'shape', type(out).__name__)}"
-        )
-    dtype = jnp.dtype(out.dtype)
-    if dtype != jnp.float64:
-        kinds = (
-            (jnp.complexfloating, "complex", "write the real and imaginary parts as separate real states"),
-            (jnp.floating, "lower-precision float", "do not cast to a lower precision (it rounds): compute in float64"),
-            (jnp.integer, "integer", "an integer output is a constant or a rounding of the state, without a Taylor "
-             "series: compute dx/dt in float64 from x with jax.numpy"),
-            (jnp.bool_, "boolean", "a boolean output is a comparison of the state, without a Taylor series: "
-             "compute dx/dt in float64 from x with jax.numpy"),
-        )  # fmt: skip
-        kind, hint = next(
-            ((k, h) for t, k, h in kinds if jnp.issubdtype(dtype, t)),
-            ("non-numeric", "compute dx/dt in float64 from x with jax.numpy"),
-        )
-        raise ValueError(
-            f"{who}: f must return real float64 values (the right-hand side dx/dt of a real ODE); it returns "
-            f"{kind} dtype {dtype}: {hint}."
-        )
 
 
 def _raise_on_status(res: ODEResult, min_step: float):

@@ -56,10 +56,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .cache import compiler_options
+from .arguments import (
+    HostBox,
+    check_devices,
+    check_eps,
+    check_map_shape,
+    check_positive_integers,
+    host_box,
+    target_box,
+)
+from .cache import compiler_options, kernel_cache
 from .errors import CheckpointMismatchError, SiviaLimitError
 from .files import atomic_write
-from .interval import Interval, check_box_bounds, disjoint, intersect, subset
+from .interval import Interval, disjoint, intersect, subset
 from .lift import centered, lift
 from .paving import Paving, box_volumes
 from .rounding import select
@@ -129,26 +138,6 @@ def bisect_boxes(lo: np.ndarray, hi: np.ndarray):
     return out_lo, out_hi
 
 
-def _validate_prior(
-    X0, name: str = "X0", who: str = "", why: str = ": SIVIA bisects X0, give a bounded box"
-) -> tuple[np.ndarray, np.ndarray]:
-    """The concrete bounds of the box argument ``name`` (of ``who``), refusing what is
-    not a bounded, non-empty, concrete :class:`Interval` with a message naming it."""
-    at = f"{who}: " if who else ""
-    if not isinstance(X0, Interval):
-        raise TypeError(f"{at}{name} must be an ivjax.Interval box of shape (n,), got {type(X0).__name__}")
-    if isinstance(X0.lo, jax.core.Tracer) or isinstance(X0.hi, jax.core.Tracer):
-        raise TypeError(
-            f"{who or 'SIVIA'} runs on the host (it decides on the host how many boxes come next), so it cannot "
-            f"be called under jax.jit/vmap with a traced {name}; call it outside jit: the inclusion "
-            "test is what is compiled"
-        )
-    lo = np.asarray(X0.lo, dtype=float).reshape(-1)
-    hi = np.asarray(X0.hi, dtype=float).reshape(-1)
-    check_box_bounds(name, lo, hi, who=who, why=why)
-    return lo, hi
-
-
 def _checked_codes(out, size: int) -> np.ndarray:
     """The classifier's output as int8 codes, refusing what is not one integer per box
     (a float or wrong-shaped result would otherwise be silently cast)."""
@@ -163,25 +152,13 @@ def _checked_codes(out, size: int) -> np.ndarray:
     return a.astype(np.int8)
 
 
-def check_devices(devices, who: str) -> list:
-    """Raise a ``ValueError`` naming ``devices`` unless it is ``None`` or a count of local
-    devices (an integer, not a bool, in ``1..len(jax.local_devices())``). Returns the local
-    devices it checked against (what ``None`` means is the caller's)."""
-    available = jax.local_devices()
-    if devices is not None and (
-        isinstance(devices, bool) or not (isinstance(devices, (int, np.integer)) and 1 <= devices <= len(available))
-    ):
-        raise ValueError(f"{who}: devices must be an integer in 1..{len(available)} (local devices), got {devices!r}")
-    return available
-
-
 class _ChunkRunner:
     """Runs a batched test on arrays of boxes in fixed-size padded chunks."""
 
     def __init__(self, test: Callable, chunk_size: int, args: tuple = (), devices: int | None = None):
         self.chunk_size = int(chunk_size)
         self.args = tuple(args)
-        available = check_devices(devices, "sivia")
+        available = jax.local_devices()  # ``devices`` checked by the public entry point
         devices = available if devices is None else available[:devices]
         self.n_dev = len(devices)
         if self.n_dev > 1:
@@ -189,10 +166,10 @@ class _ChunkRunner:
             self.sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("b", None))
         else:
             self.sharding = None
-        # jit of the user's own function object: JAX reuses the compiled kernel when the
-        # same test is run again (benchmarks, repeated estimation sweeps); an already
+        # the user's test compiled once per test (:func:`_test_kernel`): the same test run
+        # again reuses its kernel (benchmarks, repeated estimation sweeps); an already
         # jitted test (``sivia``'s cached kernels) is used as it is.
-        self.kernel = test if hasattr(test, "lower") else jax.jit(test, compiler_options=compiler_options())
+        self.kernel = test if hasattr(test, "lower") else _test_kernel(test)
 
     def _size_for(self, n: int) -> int:
         # chunk sizes 256 * 4^k: few distinct shapes, so few compilations
@@ -260,10 +237,51 @@ def sivia_test(
         devices: how many local devices each chunk is sharded over (default: all of them;
             with ``XLA_FLAGS=--xla_force_host_platform_device_count=2`` both CPU cores).
     """
+    box = _checked_run("sivia", X0, eps, chunk_size, max_frontier, devices)
+    return _run_test(
+        test,
+        box,
+        eps,
+        chunk_size=chunk_size,
+        max_frontier=max_frontier,
+        keep_rejected=keep_rejected,
+        max_boxes=max_boxes,
+        max_memory=max_memory,
+        progress=progress,
+        test_args=test_args,
+        devices=devices,
+    )
+
+
+def _checked_run(label: str, X0, eps, chunk_size, max_frontier, devices) -> HostBox:
+    """The arguments :func:`sivia` and :func:`sivia_test` share, checked once: ``X0`` as
+    a :class:`~ivjax._src.arguments.HostBox`."""
+    check_eps(eps, label)
+    box = host_box(X0)
+    check_positive_integers(label, chunk_size=chunk_size, max_frontier=max_frontier)
+    check_devices(devices, label)
+    return box
+
+
+def _run_test(
+    test,
+    box: HostBox,
+    eps,
+    *,
+    chunk_size,
+    max_frontier,
+    keep_rejected,
+    max_boxes,
+    max_memory,
+    progress,
+    test_args,
+    devices,
+) -> SiviaResult:
+    """:func:`sivia_test` on checked arguments."""
     run = _ChunkRunner(test, chunk_size, test_args, devices)
     return frontier_sivia(
         run,
-        X0,
+        box,
         eps,
         max_frontier=max_frontier,
         keep_rejected=keep_rejected,
@@ -612,16 +630,6 @@ class _FrontierState:
             self.resumed = True
 
 
-def _check_eps(eps, label):
-    if (
-        isinstance(eps, bool)
-        or not isinstance(eps, (int, float, np.integer, np.floating))
-        or not (eps > 0)
-        or not np.isfinite(eps)
-    ):
-        raise ValueError(f"{label}: eps must be a finite number > 0, got {eps!r}")
-
-
 def _valid_codes(codes, size, label):
     codes = _checked_codes(codes, size)
     bad = (codes != REJECTED) & (codes != INNER) & (codes != UNDETERMINED) & (codes != FAILED)
@@ -718,7 +726,11 @@ def frontier_sivia(
     :data:`FAILED` when the test could not be evaluated on the box, e.g. a validated
     integration that failed; a FAILED box is treated as an UNDETERMINED one: bisected
     while wider than ``eps``, else boundary); it sees a whole level (or a piece of at
-    most ``max_frontier`` boxes) at once. Other arguments as in :func:`sivia_test`, and:
+    most ``max_frontier`` boxes) at once. ``X0``: an :class:`Interval`, checked here with
+    ``eps``, or a :class:`~ivjax._src.arguments.HostBox`, the prior box a public entry
+    point (:func:`sivia`, :func:`sivia_test`, :func:`ivjax.estimate_parameters`) checked
+    with ``eps`` and hands on, not checked again. Other arguments as in
+    :func:`sivia_test`, and:
 
     - ``max_memory``: a budget in bytes for what the run keeps: the stack of frontiers
       still to classify and the boxes found so far (at a fine ``eps``, millions of
@@ -764,8 +776,10 @@ def frontier_sivia(
     ``meta["lookahead"]`` are totals over the resumed runs (up to their last checkpoint:
     work after it was done again).
     """
-    _check_eps(eps, label)
-    lo0, hi0 = _validate_prior(X0)
+    if not isinstance(X0, HostBox):  # not checked by a public entry point
+        check_eps(eps, label)
+        X0 = host_box(X0)
+    lo0, hi0 = X0.lo, X0.hi
     budget = _memory_budget(max_memory, label)
     checkpoint = _checkpoint_path(checkpoint, label)
     if totals is not None and not callable(totals):
@@ -935,46 +949,32 @@ def sivia(
     possibly negative arguments) the interval functions ignore points outside the
     domain (IEEE 1788), so an inner box may contain points where ``f`` is undefined.
     """
-    kwargs = dict(
+    Yb = target_box(Y)
+    box = _checked_run("sivia", X0, eps, chunk_size, max_frontier, devices)
+    check_map_shape(f, box.n, Yb, "sivia")
+    _check_form(form)
+    kernel = _inclusion_kernel(f, form)
+    return _run_test(
+        kernel,
+        box,
+        eps,
         chunk_size=chunk_size,
         max_frontier=max_frontier,
         keep_rejected=keep_rejected,
         max_boxes=max_boxes,
         max_memory=max_memory,
         progress=progress,
+        test_args=(Yb.lo, Yb.hi),
         devices=devices,
     )
-    Y = Y if isinstance(Y, Interval) else Interval(*Y)
-    lo0, _ = _validate_prior(X0)
-    n = lo0.shape[0]
-
-    def g(x):
-        return jnp.atleast_1d(f(x))
-
-    try:
-        out = jax.eval_shape(g, jax.ShapeDtypeStruct((n,), jnp.float64))
-    except Exception as e:  # noqa: BLE001 - report what the user function did
-        raise ValueError(f"sivia: f cannot be evaluated on a vector of shape ({n},): {e}") from e
-    if not jnp.issubdtype(out.dtype, jnp.floating):
-        raise ValueError(
-            f"sivia: f must return floats, got dtype {out.dtype} (cast its result, e.g. "
-            "jnp.asarray(y, float), if an integer-valued function is meant)"
-        )
-    out_shape = out.shape
-    Yb = Interval._raw(jnp.reshape(Y.lo, (-1,)), jnp.reshape(Y.hi, (-1,)))
-    if out_shape != Yb.shape:
-        raise ValueError(f"sivia: f returns shape {out_shape} but Y has shape {Yb.shape}")
-    _check_form(form)
-    try:
-        kernel = _inclusion_kernel(f, form)
-    except TypeError:  # unhashable f: compile for this call only
-        kernel = _inclusion_kernel.__wrapped__(f, form)
-    return sivia_test(kernel, X0, eps, test_args=(Yb.lo, Yb.hi), **kwargs)
 
 
 def _check_form(form):
     if form not in ("natural", "centered", "both"):
-        raise ValueError(f"form must be 'natural', 'centered' or 'both', got {form!r}")
+        raise ValueError(
+            f"form must be 'natural', 'centered' or 'both', got {form!r} (natural: lift(f); centered: the "
+            "mean-value form; both: their intersection)"
+        )
 
 
 def _batched_inclusion(f: Callable, form: str) -> Callable:
@@ -992,10 +992,11 @@ def _batched_inclusion(f: Callable, form: str) -> Callable:
     return lambda b: intersect(nat(b), cen(b))
 
 
-@functools.lru_cache(maxsize=32)
+@kernel_cache(32)
 def _inclusion_kernel(f: Callable, form: str):
     """One compiled classifier per ``(f, form)``, the target box a runtime argument:
-    repeated ``sivia`` calls with the same ``f`` do not recompile (bounded: 32 entries)."""
+    repeated ``sivia`` calls with the same ``f`` do not recompile (bounded: 32 entries; an
+    unhashable ``f`` keyed by identity, :class:`ivjax._src.cache.KernelCache`)."""
     F = _batched_inclusion(f, form)
 
     def kernel(boxes: Interval, ylo, yhi):
@@ -1004,11 +1005,29 @@ def _inclusion_kernel(f: Callable, form: str):
     return jax.jit(kernel, compiler_options=compiler_options())
 
 
-@functools.lru_cache(maxsize=32)
+@kernel_cache(32)
 def _image_kernel(f: Callable, form: str):
     """One compiled enclosure of ``f`` per ``(f, form)`` for :func:`image_sp`: a second
-    call with the same ``f`` does not recompile (bounded: 32 entries)."""
+    call with the same ``f`` does not recompile (bounded: 32 entries; an unhashable ``f``
+    keyed by identity, :class:`ivjax._src.cache.KernelCache`)."""
     return jax.jit(_batched_inclusion(f, form), compiler_options=compiler_options())
+
+
+@kernel_cache(32)
+def _test_kernel(test: Callable):
+    """:func:`sivia_test`'s classifier compiled, one per test (bounded: 32 entries; an
+    unhashable test keyed by identity and jitted through a closure, since ``jax.jit``
+    refuses an unhashable callable)."""
+    try:
+        hash(test)
+    except TypeError:
+
+        def fn(boxes, *args):
+            return test(boxes, *args)
+
+    else:
+        fn = test
+    return jax.jit(fn, compiler_options=compiler_options())
 
 
 def _grid_counts(lo: np.ndarray, hi: np.ndarray, eps: float) -> np.ndarray:
@@ -1078,24 +1097,22 @@ def image_sp(
 
     With ``progress=True`` one line per chunk of hashed boxes goes to stderr.
     """
-    if isinstance(eps, bool) or not (
-        isinstance(eps, (int, float, np.floating, np.integer)) and np.isfinite(eps) and eps > 0
-    ):
-        raise ValueError(f"image_sp: eps must be a finite number > 0, got {eps!r}")
+    check_eps(eps, "image_sp")
     _check_form(form)
+    check_positive_integers("image_sp", chunk_size=chunk_size)
     t0 = time.perf_counter()
     if isinstance(X, Paving):
         xlo = np.concatenate([X.inner_lo, X.boundary_lo])
         xhi = np.concatenate([X.inner_hi, X.boundary_hi])
     else:
-        l0, h0 = _validate_prior(
+        box = host_box(
             X,
             "X",
             "image_sp",
             why=": image_sp cuts X into a regular grid of boxes with sides <= eps, so X must be bounded; "
             "give a bounded box (intersect it with the region of interest) or a Paving",
         )
-        xlo, xhi = l0[None], h0[None]
+        xlo, xhi = box.lo[None], box.hi[None]
     F = _image_kernel(f, form)
     whole = F(Interval._raw(jnp.asarray(xlo), jnp.asarray(xhi)))  # [f] on each box of X contains its images
     glo, ghi = np.min(np.asarray(whole.lo), 0), np.max(np.asarray(whole.hi), 0)
