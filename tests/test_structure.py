@@ -21,8 +21,8 @@ LAYERS = {
     "rounding": 0, "errors": 0, "modules": 0, "rules": 0, "files": 0, "loops": 0, "fingerprint": 0,
     "cache": 1, "program": 1,
     "interval": 2, "elementary": 3, "arguments": 3, "uncertain": 3, "interval_rules": 4,
-    "lift": 5, "linalg": 5, "contractor": 6, "taylor": 6, "ode": 7,
-    "paving": 8, "sivia": 9, "estimation": 10,
+    "lift": 5, "linalg": 5, "tangents": 5, "contractor": 6, "series_rules": 6, "taylor": 7, "ode": 8,
+    "paving": 9, "sivia": 10, "estimation": 11,
 }  # fmt: skip
 
 

@@ -1,0 +1,449 @@
+r"""The series rules of :mod:`ivjax.taylor`: coefficient ``i`` of each primitive's output
+from coefficients ``<= i`` of its inputs, ``jax.experimental.jet``'s recurrences in interval
+arithmetic, registered in the primitive table (:func:`ivjax.rules.defseries`,
+:func:`ivjax.rules.deflinear`); the table of recurrences is in :mod:`ivjax.taylor`'s
+docstring (DESIGN §4).
+
+A rule is ``rule(ctx, eqn, ins, outs, i)``: ``ins`` and ``outs`` are the equation's keys in
+the flat program, ``ctx`` the order's context (the series so far, the constants, the hidden
+series a rule declared with ``hidden=``), ``i`` the order (traced in the looped orders,
+static in the unrolled ones).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from . import elementary as el
+from . import interval as ivm
+from . import rules
+from .errors import TaylorError
+from .interval import Interval, as_interval
+from .interval_rules import dot_general_intervals
+from .lift import eval_eqn
+from .rounding import select
+from .tangents import (
+    Dual,
+    add,
+    all_stacked,
+    as_iv,
+    coef,
+    coef_rows,
+    conv,
+    div,
+    div_index,
+    first_slot,
+    laid_out_as,
+    loop_terms,
+    map_parts,
+    masked,
+    mul,
+    neg,
+    reversed_window,
+    slot_axis,
+    static_order,
+    sub,
+    sum0,
+    unrolled_operands,
+    value_of,
+    where,
+    zero_like,
+)
+from .uncertain import BoolInterval, IntInterval
+
+__all__ = [
+    "as_series_interval",
+    "is_float_key",
+    "coef_or_const",
+    "const_at",
+    "is_float_operand",
+    "has_series_rule",
+    "linear_eqn",
+    "NON_SMOOTH_HINTS",
+]
+
+
+# Coefficient i of these depends only on the inputs' coefficients i (structure, sums,
+# selections with point predicates): lift's rule is applied coefficient by coefficient.
+rules.deflinear(
+    lax.broadcast_in_dim_p,
+    lax.reshape_p,
+    lax.squeeze_p,
+    lax.slice_p,
+    lax.concatenate_p,
+    lax.transpose_p,
+    lax.reduce_sum_p,
+    lax.convert_element_type_p,
+    lax.dynamic_slice_p,
+    lax.gather_p,
+    lax.rev_p,
+    lax.pad_p,
+    lax.select_n_p,
+    *rules.MOVED_STRUCTURAL,
+)
+
+
+def const_at(c, i):
+    """Series coefficient ``i`` of a constant: ``c`` at ``i = 0``, else 0 (the series
+    algebra broadcasts it against the other operand); a time-constant :class:`Dual`'s
+    tangents likewise."""
+    if all_stacked(c):
+        return Dual.stacked(const_at(c.s, i), c.nv)
+    if isinstance(c, Dual):
+        return Dual(const_at(c.v, i), const_at(c.d, i))
+    c = as_interval(c)
+    z = jnp.zeros(c.shape)
+    return Interval._raw(select(i == 0, c.lo, z), select(i == 0, c.hi, z))
+
+
+# what users most often write that reaches a primitive without a series, and the smooth form
+NON_SMOOTH_HINTS = {
+    lax.reduce_max_p: " (jax.nn.logsumexp and softmax subtract a max for float safety: write "
+    "jnp.log(jnp.sum(jnp.exp(x))) and jnp.exp(x) / jnp.sum(jnp.exp(x)) instead)",
+    **dict.fromkeys(
+        (lax.max_p, lax.min_p, lax.abs_p, lax.clamp_p, lax.sign_p, lax.select_n_p),
+        " (max/min/relu/clip/abs/sign/where switch between branches: the Taylor series of a step needs one "
+        "smooth branch on the whole a priori enclosure)",
+    ),
+}
+
+
+def has_series_rule(primitive) -> bool:
+    info = rules.entry(primitive)
+    return info.series is not None or info.linear
+
+
+def _shape_of(eqn):
+    return eqn.outvars[0].aval.shape
+
+
+def coef_or_const(ctx, k, i):
+    """Coefficient ``i`` of key ``k``: its series'; a float constant's (``c`` at order 0,
+    else 0); an integer or boolean constant (index, predicate) as it is."""
+    if not ctx.is_const(k):
+        return ctx.coef(k, i)
+    return const_at(ctx.val(k), i) if is_float_key(ctx.consts, k) else ctx.val(k)
+
+
+def _reads_nothing(ins, outs, is_const):
+    return ()
+
+
+def _reads_operands_unless_constant(ins, outs, is_const):
+    """A product's Cauchy sum reads both series; a product with a constant, one term."""
+    return () if any(is_const(k) for k in ins) else ins
+
+
+def _reads_quotient(ins, outs, is_const):
+    """``q_i = (a_i - Σ_{j<i} q_j b_{i-j}) / b_0``: the quotient's and divisor's series."""
+    return () if is_const(ins[1]) else (outs[0], ins[1])
+
+
+@rules.defseries(lax.add_p, *rules.ADD_ANY, lax.sub_p, reads=_reads_nothing)
+def _add_series(ctx, eqn, ins, outs, i):
+    a, b = (coef_or_const(ctx, k, i) for k in ins)
+    return [sub(a, b) if eqn.primitive is lax.sub_p else add(a, b)]
+
+
+@rules.defseries(lax.neg_p, reads=_reads_nothing)
+def _neg_series(ctx, eqn, ins, outs, i):
+    return [neg(ctx.coef(ins[0], i))]
+
+
+@rules.defseries(lax.mul_p, reads=_reads_operands_unless_constant)
+def _mul_series(ctx, eqn, ins, outs, i):
+    a, b = ins
+    if ctx.is_const(a) or ctx.is_const(b):
+        c, s = (a, b) if ctx.is_const(a) else (b, a)
+        return [mul(ctx.coef(s, i), ctx.val(c))]
+    return [conv(ctx.series[a], ctx.series[b], i, 0, 0)]
+
+
+def _const_operand(c):
+    """A constant as an operand of the series algebra: a time-constant :class:`Dual` as it is."""
+    return c if isinstance(c, Dual) else as_interval(c)
+
+
+def _dot_one(eqn, x: Interval, y: Interval) -> Interval:
+    return dot_general_intervals(eqn, as_iv(x), as_iv(y), mul=ivm.mul_bulk)
+
+
+def _dot(eqn, a, b, batched: bool):
+    """``dot_general`` of coefficients with the product rule on tangents (leading axis
+    of ``a``, ``b`` mapped when ``batched``; tangents are the trailing axis)."""
+    base = jax.vmap(lambda x, y: _dot_one(eqn, x, y)) if batched else (lambda x, y: _dot_one(eqn, x, y))
+    stacked = all_stacked(a) or all_stacked(b)
+    if stacked:  # every value slot, the constant operand shared
+        axes = [-1 if isinstance(x, Dual) else None for x in (a, b)]
+        v = jax.vmap(base, in_axes=axes, out_axes=-1)(*[x.vals if isinstance(x, Dual) else x for x in (a, b)])
+    else:
+        v = base(value_of(a), value_of(b))
+    parts = []
+    if isinstance(a, Dual):
+        parts.append(jax.vmap(lambda da: base(da, value_of(b)), in_axes=-1, out_axes=-1)(a.d))
+    if isinstance(b, Dual):
+        parts.append(jax.vmap(lambda db: base(value_of(a), db), in_axes=-1, out_axes=-1)(b.d))
+    if not parts:
+        return v
+    d = parts[0] if len(parts) == 1 else ivm.add_bulk(parts[0], parts[1])
+    return Dual.from_values(v, d) if stacked else Dual(v, d)
+
+
+@rules.defseries(lax.dot_general_p, reads=_reads_operands_unless_constant)
+def _dot_series(ctx, eqn, ins, outs, i):
+    a, b = ins
+    if ctx.is_const(a) or ctx.is_const(b):
+        av = _const_operand(ctx.val(a)) if ctx.is_const(a) else ctx.coef(a, i)
+        bv = _const_operand(ctx.val(b)) if ctx.is_const(b) else ctx.coef(b, i)
+        return [_dot(eqn, av, bv, False)]
+    A, B = unrolled_operands(i, ctx.series[a], ctx.series[b])
+    K1 = value_of(A).shape[0]
+    L = K1 if static_order(i) is not None else loop_terms(K1)
+    terms = _dot(eqn, coef_rows(A, 0, L), reversed_window(B, i, L), True)
+    # the bulk products of the window's zero rows are not exact zeros: mask them
+    keep = jnp.arange(L) <= i
+    return [sum0(map_parts(lambda x: masked(keep, x), terms))]
+
+
+@rules.defseries(lax.div_p, reads=_reads_quotient)
+def _div_series(ctx, eqn, ins, outs, i):
+    a, b = ins
+    (q,) = outs
+    num = coef_or_const(ctx, a, i)
+    if ctx.is_const(b):
+        return [div(num, _const_operand(ctx.val(b)))]
+    Q, B = ctx.series[q], ctx.series[b]
+    acc = conv(Q, B, i, 0, 1)  # Σ_{j<i} q_j b_{i-j}
+    return [div(sub(num, acc), coef(B, 0))]
+
+
+def _order_zero(i, u0, value, tangent_factor):
+    """Order-0 coefficient ``v_0 = fn(u_0)`` (zeros at other orders): the elementary
+    function runs once per series (``lax.cond`` on the unbatched loop index stays a
+    real branch under vmap). ``tangent_factor(v_0, u_0)`` encloses ``fn'(u_0)``; the
+    chain rule gives ``d v_0 = fn'(u_0) d u_0``."""
+
+    def at_zero():
+        if not isinstance(u0, Dual):
+            return value(u0)
+        v0 = value(u0.vals)  # every value slot in one call
+        return laid_out_as(u0, v0, ivm.mul_fast(slot_axis(tangent_factor(first_slot(v0), u0.v)), u0.d))
+
+    def elsewhere():
+        return zero_like(u0)
+
+    return _at_order_zero(i, at_zero, elsewhere)
+
+
+def _at_order_zero(i, at_zero, elsewhere):
+    """``at_zero()`` at order 0, else ``elsewhere()``: a branch under the traced loop
+    index, the one branch itself for an unrolled (static) order."""
+    k = static_order(i)
+    if k is not None:
+        return at_zero() if k == 0 else elsewhere()
+    return lax.cond(i == 0, at_zero, elsewhere)
+
+
+def _unary_parts(ctx, ins, outs, i, fn, tangent_factor):
+    """``(U, V, u0, fn(u0) at order 0)`` for a unary series rule ``v = fn(u)``."""
+    (u,), (v,) = ins, outs
+    U, V = ctx.series[u], ctx.series[v]
+    u0 = coef(U, 0)
+    return U, V, u0, _order_zero(i, u0, fn, tangent_factor)
+
+
+def _index_over_i(i):
+    """``i`` as an exact float divisor (1 at ``i = 0``, where the recurrence is not used)."""
+    return jnp.maximum(i, 1).astype(jnp.float64)
+
+
+@rules.defseries(lax.exp_p)
+def _exp_series(ctx, eqn, ins, outs, i):
+    U, V, _, zero = _unary_parts(ctx, ins, outs, i, el.exp, lambda v0, u0: v0)
+    rec = div_index(conv(U, V, i, 1, 0, "j"), _index_over_i(i))
+    return [where(i == 0, zero, rec)]
+
+
+@rules.defseries(lax.sin_p, lax.cos_p, hidden=lambda eqn: {"sincos": _shape_of(eqn)})
+def _sincos_series(ctx, eqn, ins, outs, i):
+    (u,), (v,) = ins, outs
+    pair = ctx.prog.partners.get(outs[0])
+    if pair is not None and not pair[1]:  # its partner, earlier, computed this coefficient
+        return [ctx.coef(v, i)]
+    other = pair[0] if pair is not None else ctx.hidden_key(outs[0], "sincos")
+    is_sin = eqn.primitive is lax.sin_p
+    s_key, c_key = (v, other) if is_sin else (other, v)
+    U = ctx.series[u]
+    u0 = coef(U, 0)
+
+    def at_zero():
+        if not isinstance(u0, Dual):
+            return el.sincos(u0, tight=False)  # bulk, like the rest of the series
+        s0, c0 = el.sincos(u0.vals, tight=False)  # every value slot in one call
+        ds = ivm.mul_fast(slot_axis(first_slot(c0)), u0.d)
+        dc = -ivm.mul_fast(slot_axis(first_slot(s0)), u0.d)
+        return laid_out_as(u0, s0, ds), laid_out_as(u0, c0, dc)
+
+    def elsewhere():
+        z = zero_like(u0)
+        return z, z
+
+    z0 = _at_order_zero(i, at_zero, elsewhere)
+    ii = _index_over_i(i)
+    # c_i reads s_{<i} from the series s_i has been written to, so that every read of a
+    # carried series comes before its row update in the data flow (else XLA copies it)
+    ctx.write(s_key, i, where(i == 0, z0[0], div_index(conv(U, ctx.series[c_key], i, 1, 0, "j"), ii)))
+    ctx.write(c_key, i, where(i == 0, z0[1], neg(div_index(conv(U, ctx.series[s_key], i, 1, 0, "j"), ii))))
+    return [ctx.coef(v, i)]
+
+
+# ``fn'(u_0)`` of the unary rules below, from ``v_0 = fn(u_0)`` and ``u_0``, in the bulk
+# kernels (a derivative unbounded over the box, 1/[u] with 0 in [u], is the whole line)
+
+
+def _log_factor(v0, u0):
+    return ivm.div_bulk(as_interval(1.0), u0)
+
+
+def _sqrt_factor(v0, u0):
+    return ivm.div_bulk(as_interval(1.0), ivm.scale_bulk(v0, 2.0))
+
+
+def _atan_factor(v0, u0):
+    return ivm.div_bulk(as_interval(1.0), ivm.add_bulk(as_interval(1.0), el.sqr(u0)))
+
+
+@rules.defseries(lax.log_p)
+def _log_series(ctx, eqn, ins, outs, i):
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.log, _log_factor)
+    ii = _index_over_i(i)
+    acc = div_index(conv(V, U, i, 1, 1, "j"), ii)
+    rec = div(sub(ctx.coef(ins[0], i), acc), u0)
+    return [where(i == 0, zero, rec)]
+
+
+@rules.defseries(lax.sqrt_p)
+def _sqrt_series(ctx, eqn, ins, outs, i):
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.sqrt, _sqrt_factor)
+    acc = conv(V, V, i, 1, 1)
+    rec = div(sub(ctx.coef(ins[0], i), acc), mul(coef(V, 0), 2.0))
+    return [where(i == 0, zero, rec)]
+
+
+@rules.defseries(lax.atan_p, hidden=lambda eqn: {"atan_g": _shape_of(eqn)})
+def _atan_series(ctx, eqn, ins, outs, i):
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.atan, _atan_factor)
+    g = ctx.hidden_key(outs[0], "atan_g")  # g = 1 + u^2, coefficient i computed first
+    ctx.write(g, i, add(const_at(1.0, i), conv(U, U, i, 0, 0)))
+    G = ctx.series[g]
+    ii = _index_over_i(i)
+    num = sub(mul(ctx.coef(ins[0], i), ii), conv(V, G, i, 1, 1, "j"))
+    rec = div(num, mul(coef(G, 0), ii))
+    return [where(i == 0, zero, rec)]
+
+
+@rules.defseries(lax.tanh_p, hidden=lambda eqn: {"tanh_g": _shape_of(eqn)})
+def _tanh_series(ctx, eqn, ins, outs, i):
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.tanh, lambda v0, u0: ivm.sub_fast(1.0, el.sqr(v0)))
+    g = ctx.hidden_key(outs[0], "tanh_g")  # g = 1 - v^2, coefficients < i available
+    G = ctx.series[g]
+    ii = _index_over_i(i)
+    (v,) = outs
+    ctx.write(v, i, where(i == 0, zero, div_index(conv(U, G, i, 1, 0, "j"), ii)))
+    V2 = ctx.series[v]
+    ctx.write(g, i, sub(const_at(1.0, i), conv(V2, V2, i, 0, 0)))
+    return [ctx.coef(v, i)]
+
+
+def _power_hidden(eqn):
+    """``u^m`` is built by a chain of hidden series ``u^2, ..., u^m``."""
+    m = 2 if eqn.primitive in rules.SQUARE else abs(int(eqn.params["y"]))
+    return {f"pow{e}": eqn.invars[0].aval.shape for e in range(2, m + 1)}
+
+
+@rules.defseries(lax.integer_pow_p, *rules.SQUARE, hidden=_power_hidden)
+def _pow_series(ctx, eqn, ins, outs, i):
+    (u,) = ins
+    n = 2 if eqn.primitive in rules.SQUARE else int(eqn.params["y"])
+    U = ctx.series[u]
+    if n == 0:
+        return [const_at(1.0, i)]
+    m = abs(n)
+    # u^m by a chain of hidden series u^2, u^3, ..., u^m (small m in models)
+    prev = U
+    for e in range(2, m + 1):
+        key = ctx.hidden_key(outs[0], f"pow{e}")
+        ctx.write(key, i, conv(prev, U, i, 0, 0))
+        prev = ctx.series[key]
+    if n > 0:
+        return [ctx.coef(key, i)]
+    (q,) = outs
+    num = const_at(1.0, i)
+    acc = conv(ctx.series[q], prev, i, 0, 1)
+    return [div(sub(num, acc), coef(prev, 0))]
+
+
+def is_float_operand(c) -> bool:
+    """An interval or float point operand (tangent zero), as opposed to an index or predicate."""
+    return isinstance(c, Interval) or (
+        not isinstance(c, (BoolInterval, IntInterval)) and jnp.issubdtype(jnp.result_type(c), jnp.floating)
+    )
+
+
+def linear_eqn(eqn, coefs):
+    """A linear/structural primitive on coefficients: ``lift``'s rule on the values and,
+    vmapped over the trailing axis, on the tangents (float constants have zero tangent;
+    integer and boolean operands — indices, predicates — are shared)."""
+    duals = [c for c in coefs if isinstance(c, Dual)]
+    if duals and all_stacked(*duals):
+        # values and tangents as one vmapped rule over the stacked arrays' last axis: a
+        # float constant as a Dual (its value in every slot, zero tangents), indices and
+        # predicates shared
+        layout, n = duals[0].layout, duals[0].d.shape[-1]
+        coefs = [layout.constant(as_iv(c), n) if not isinstance(c, Dual) and is_float_operand(c) else c for c in coefs]
+        outs = jax.vmap(
+            lambda *a: [as_series_interval(r) for r in eval_eqn(eqn, list(a))],
+            in_axes=[-1 if isinstance(c, Dual) else None for c in coefs],
+            out_axes=-1,
+            axis_size=duals[0].s.shape[-1],
+        )(*[c.s if isinstance(c, Dual) else c for c in coefs])
+        return [Dual.stacked(o, duals[0].nv) for o in outs]
+    vals = [value_of(c) for c in coefs]
+    res = [as_series_interval(r) for r in eval_eqn(eqn, vals)]
+    if not duals:
+        return res
+    n = duals[0].d.shape[-1]
+    axes, targs = [], []
+    for c in coefs:
+        if isinstance(c, Dual):
+            axes.append(-1)
+            targs.append(c.d)
+        elif is_float_operand(c):
+            axes.append(None)
+            targs.append(zero_like(as_interval(c)))
+        else:
+            axes.append(None)
+            targs.append(c)
+    tans = jax.vmap(
+        lambda *a: [as_series_interval(r) for r in eval_eqn(eqn, list(a))], in_axes=axes, out_axes=-1, axis_size=n
+    )(*targs)
+    return [Dual(v, d) for v, d in zip(res, tans)]
+
+
+def is_float_key(consts, k):
+    v = consts[k]
+    if isinstance(v, (Interval, Dual)):
+        return True
+    if isinstance(v, (BoolInterval, IntInterval)):
+        return False
+    return jnp.issubdtype(jnp.result_type(v), jnp.floating)
+
+
+def as_series_interval(r):
+    if isinstance(r, Interval):
+        return r
+    if isinstance(r, (BoolInterval, IntInterval)):
+        raise TaylorError("ivjax.taylor: uncertain boolean/integer values on the state are not supported")
+    return as_interval(r)
