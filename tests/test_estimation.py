@@ -256,14 +256,14 @@ def test_parameter_estimation_encloses_the_truth_and_inner_boxes_explain_the_dat
         assert np.all((elo <= err) & (err <= ehi)), f"a parameter from an inner box, {p}, misfits the data"
 
 
-def test_lookahead_leaves_the_paving_box_for_box_and_saves_kernel_calls(compartment_estimate):
-    """The default fills each 64-box kernel call with descendants of the level's boxes;
-    without it the first levels (1, 2, 4, ... boxes) each cost a padded call. The filter
-    classifies a box alike in any batch, so both searches file the same boxes."""
-    plain = iv.estimate_parameters(
-        cm.rhs, CM_X0, CM_P0, CM["t"], CM["y"], CM["e"], 0.01, t0=0.0, keep_rejected=True, lookahead=False
-    )
-    ahead = compartment_estimate
+def test_lookahead_leaves_the_paving_box_for_box_and_saves_kernel_calls():
+    """Without domain reduction, lookahead (the default) fills each 64-box kernel call with
+    descendants of the level's boxes; without it the first levels (1, 2, 4, ... boxes) each
+    cost a padded call. The filter classifies a box alike in any batch, so both searches
+    file the same boxes."""
+    args = (cm.rhs, CM_X0, CM_P0, CM["t"], CM["y"], CM["e"], 0.01)
+    plain = iv.estimate_parameters(*args, t0=0.0, keep_rejected=True, lookahead=False, domain_reduction=False)
+    ahead = iv.estimate_parameters(*args, t0=0.0, keep_rejected=True, domain_reduction=False)
     for k in ("inner_lo", "inner_hi", "boundary_lo", "boundary_hi", "rejected_lo", "rejected_hi"):
         np.testing.assert_array_equal(getattr(plain.paving, k), getattr(ahead.paving, k))
     assert plain.boxes_evaluated == ahead.boxes_evaluated

@@ -112,7 +112,8 @@ def test_a_prior_must_be_a_box_and_a_scalar_pair_is_one_component():
     with pytest.raises(TypeError, match=r"p0 must be an ivjax.Interval.*not a plain array or list.*p0=\(lo, hi\)"):
         iv.estimate_parameters(decay_p, x0, [0.1, 1.0], t, y, e, 0.1, t0=0.0, order=4)
     res = iv.estimate_parameters(decay_p, x0, (0.1, 1.0), t, y, e, 0.1, t0=0.0, order=4)
-    assert res.paving.dim == 1 and res.status.code != "inconsistent" and res.status.rejected > 0
+    assert res.paving.dim == 1 and res.status.code != "inconsistent"
+    assert res.paving.meta["rejected_volume"] > 0.5  # the prior's width is 0.9: most of it is ruled out
     assert res.paving.contains(np.array([[0.5]]))[0] > 0
 
 

@@ -123,7 +123,7 @@ from .ode import (
     resolved_for_batch,
 )
 from .rounding import select
-from .sivia import FAILED, INNER, REJECTED, UNDETERMINED, SiviaResult, frontier_sivia
+from .sivia import FAILED, INNER, REJECTED, UNDETERMINED, Contracted, SiviaResult, frontier_sivia
 
 #: Boxes filtered per kernel call by :func:`estimate_parameters` by default (and so per
 #: device by default). :func:`estimate_state` shares that compiled kernel when given
@@ -372,6 +372,7 @@ class _Filter:
                     _flip(fhi, T), _flip(fhas, T))  # fmt: skip
         self.data = {False: forward, True: backward}
         self.consts = consts
+        self.n = prob.n
         self.box_steps = 0
         self.seconds = 0.0
 
@@ -389,14 +390,17 @@ class _Filter:
         sgn = np.float64(-1.0 if backward else 1.0)
         plo, phi = self._priors(k, nz, prior_lo, prior_hi, backward)
         record = _BoxRecord(k, self.T + self.pad, nz) if keep_boxes else None
-        carry, rejected, not_inner = self._start_all(zlo, zhi, plo, phi, data, record)
+        # the parameters (extended states with p' = 0) are the same at every time: every
+        # corrected box's parameter part encloses them, and so does the intersection of all
+        params = [zlo[:, self.n :].copy(), zhi[:, self.n :].copy()]
+        carry, rejected, not_inner = self._start_all(zlo, zhi, plo, phi, data, record, params)
         unproved = np.zeros(k, bool)
         alive = np.arange(k) if keep_boxes else np.nonzero(~rejected)[0]
         carry = carry if keep_boxes else _take(carry, alive)
         for j in range(self.blocks):
             if alive.size == 0:
                 break
-            carry, rej, noti, unp = self._block_all(j, alive, carry, plo, phi, data, sgn, contract, record)
+            carry, rej, noti, unp = self._block_all(j, alive, carry, plo, phi, data, sgn, contract, record, params)
             rejected[alive] |= rej
             not_inner[alive] |= noti
             unproved[alive] |= unp
@@ -404,7 +408,19 @@ class _Filter:
                 alive, carry = alive[~rej], _take(carry, ~rej)
         self.seconds += time.perf_counter() - tic
         out = record.result(self.T, backward) if keep_boxes else None
-        return FilterOutcome(rejected, not_inner, unproved & ~rejected, out)
+        # an empty intersection of valid enclosures proves the box inconsistent
+        rejected |= np.any(params[0] > params[1], axis=1)
+        return FilterOutcome(rejected, not_inner, unproved & ~rejected, out, (params[0], params[1]))
+
+    def _meet_parameters(self, params, idx, corr_lo, corr_hi):
+        """Intersect the running parameter boxes of the boxes ``idx`` with the parameter
+        parts of their corrected boxes ``(k, [L,] nz)``."""
+        n = self.n
+        lo, hi = corr_lo[..., n:], corr_hi[..., n:]
+        if lo.ndim == 3:  # fmax / fmin: a NaN bound is no information, never a contraction
+            lo, hi = np.fmax.reduce(lo, axis=1), np.fmin.reduce(hi, axis=1)
+        params[0][idx] = np.fmax(params[0][idx], lo)
+        params[1][idx] = np.fmin(params[1][idx], hi)
 
     def _priors(self, k, nz, prior_lo, prior_hi, backward):
         """Prior boxes ``(k, T + pad, nz)`` in the pass's time order (unbounded if none)."""
@@ -416,7 +432,7 @@ class _Filter:
         pad_lo, pad_hi = np.full((k, self.pad, nz), -np.inf), np.full((k, self.pad, nz), np.inf)
         return np.concatenate([prior_lo, pad_lo], 1), np.concatenate([prior_hi, pad_hi], 1)
 
-    def _start_all(self, zlo, zhi, plo, phi, data, record):
+    def _start_all(self, zlo, zhi, plo, phi, data, record, params):
         """The kernel's ``start`` on every chunk: the corrected first boxes and the
         integrator's sets. Returns ``(carry, rejected, not_inner)``."""
         k = zlo.shape[0]
@@ -430,12 +446,13 @@ class _Filter:
             carries.append(_take(c, slice(0, b - a)))
             rejected[a:b] = np.asarray(rej)[: b - a]
             not_inner[a:b] = np.asarray(noti)[: b - a]
+            first = _take(first, slice(0, b - a))
+            self._meet_parameters(params, np.arange(a, b), np.asarray(first.lo), np.asarray(first.hi))
             if record is not None:
-                first = _take(first, slice(0, b - a))
                 record.put(np.arange(a, b), 0, (zlo[a:b], zhi[a:b]), (first.lo, first.hi), np.asarray(code)[: b - a])
         return _concat(carries), rejected, not_inner
 
-    def _block_all(self, j, alive, carry, plo, phi, data, sgn, contract, record):
+    def _block_all(self, j, alive, carry, plo, phi, data, sgn, contract, record, params):
         """Block ``j`` (intervals ``jL .. (j+1)L``) for the boxes ``alive``, chunk by chunk.
         Returns ``(carry, rejected, not_inner)`` of those boxes."""
         s, u, ylo, yhi, has_y = data
@@ -459,6 +476,7 @@ class _Filter:
             )
             o = _take(res, slice(0, b - a))
             outs.append(o)
+            self._meet_parameters(params, idx, np.asarray(o[2].lo), np.asarray(o[2].hi))
             self.box_steps += (b - a) * min(L, self.T - 1 - j * L)
             if record is not None:
                 record.put(idx, ts, (o[1].lo, o[1].hi), (o[2].lo, o[2].hi), o[3])
@@ -476,12 +494,17 @@ class FilterOutcome:
             proved (integration failed): undetermined for want of an enclosure.
         boxes: with ``keep_boxes``, predicted and corrected boxes ``(k, T, nz)`` (lo and hi
             each) and codes ``(k, T)`` in the grid's order; else ``None``.
+        parameters: ``(lo, hi)`` ``(k, nz - n)``: the intersection over the pass of the
+            corrected boxes' parameter parts (``p' = 0``: each one encloses the box's
+            parameters consistent with the data so far), inside the box's own; empty
+            (``lo > hi``) only where ``rejected``.
     """
 
     rejected: np.ndarray
     not_inner: np.ndarray
     unproved: np.ndarray
     boxes: tuple | None = None
+    parameters: tuple | None = None
 
 
 class _BoxRecord:
@@ -825,7 +848,9 @@ class ParameterStatus:
             or, for the boxes counted in ``failed_boundary``, an integration that succeeds
             (``max_substeps``, ``min_step``, ``order``, more measurement times).
         inner, boundary: the paving's box counts.
-        rejected: boxes rejected (each level's count added up).
+        rejected: boxes rejected whole (each level's count added up); the parts that domain
+            reduction removes are in ``paving.meta["rejected_volume"]`` (and, with
+            ``keep_rejected``, in the rejected boxes), not counted here.
         failed_boundary: boundary boxes undetermined because a prediction of their filter
             could not be proved (integration failed), not because of their width.
     """
@@ -900,21 +925,55 @@ def _problem_fingerprint(f, g, config, prob: _Problem, p0: Interval, eps, **sett
 
 
 class _ParameterTest:
-    """The frontier classifier of :func:`estimate_parameters` (host side)."""
+    """The frontier classifier of :func:`estimate_parameters` (host side).
 
-    def __init__(self, flt: _Filter, x0: Interval, n: int, bisect_x0: bool):
+    With ``reduce``, a contracting test (:class:`ivjax._src.sivia.Contracted`): each
+    undetermined box is replaced by the parameter part of its filtered extended state
+    (:attr:`FilterOutcome.parameters`, the intersection of the corrected boxes' parameter
+    parts, which encloses every parameter of the box consistent with the data), and is
+    classified again at the next level, as it is, when that shrank its volume by more than
+    :data:`REDUCTION_GAIN` (else it is bisected); the parts removed are proved
+    inconsistent. Inner and rejected boxes are returned whole."""
+
+    def __init__(self, flt: _Filter, x0: Interval, n: int, bisect_x0: bool, reduce: bool = False):
         self.flt = flt
         self.x0lo, self.x0hi = np.asarray(x0.lo), np.asarray(x0.hi)
         self.bisect_x0 = bisect_x0
+        self.n = n
+        self.reduce = reduce
 
     def __call__(self, lo, hi):
         if not self.bisect_x0:
             k = lo.shape[0]
-            lo = np.concatenate([np.repeat(self.x0lo[None], k, 0), lo], 1)
-            hi = np.concatenate([np.repeat(self.x0hi[None], k, 0), hi], 1)
-        out = self.flt.run(lo, hi)
+            zlo = np.concatenate([np.repeat(self.x0lo[None], k, 0), lo], 1)
+            zhi = np.concatenate([np.repeat(self.x0hi[None], k, 0), hi], 1)
+        else:
+            zlo, zhi = lo, hi
+        out = self.flt.run(zlo, zhi)
         undetermined = np.where(out.unproved, FAILED, UNDETERMINED)
-        return np.where(out.rejected, REJECTED, np.where(out.not_inner, undetermined, INNER)).astype(np.int8)
+        codes = np.where(out.rejected, REJECTED, np.where(out.not_inner, undetermined, INNER)).astype(np.int8)
+        if not self.reduce:
+            return codes
+        open_ = ~out.rejected & out.not_inner
+        p = slice(self.n, None) if self.bisect_x0 else slice(None)
+        new_lo, new_hi = lo.copy(), hi.copy()
+        new_lo[:, p] = np.where(open_[:, None], np.maximum(lo[:, p], out.parameters[0]), lo[:, p])
+        new_hi[:, p] = np.where(open_[:, None], np.minimum(hi[:, p], out.parameters[1]), hi[:, p])
+        again = open_ & (_volume_ratio(lo, hi, new_lo, new_hi) < 1.0 - REDUCTION_GAIN)
+        return Contracted(codes, new_lo, new_hi, again)
+
+
+#: A reduced box is classified again (instead of bisected) when its reduction removed more
+#: than this fraction of its volume (issue 32; ``notes/domain-reduction.md``).
+REDUCTION_GAIN = 0.1
+
+
+def _volume_ratio(old_lo, old_hi, new_lo, new_hi) -> np.ndarray:
+    """``vol(new) / vol(old)`` per row over the sides of positive width (a known parameter,
+    of zero width, neither shrinks nor zeroes the ratio)."""
+    w_old, w_new = old_hi - old_lo, new_hi - new_lo
+    ratio = np.where(w_old > 0, w_new / np.where(w_old > 0, w_old, 1.0), 1.0)
+    return np.prod(ratio, axis=1)
 
 
 def estimate_parameters(
@@ -930,6 +989,7 @@ def estimate_parameters(
     u=None,
     t0=None,
     bisect_x0: bool = False,
+    domain_reduction: bool = True,
     contractor_depth: int = 8,
     chunk_size: int = CHUNK_SIZE,
     block: int = 10,
@@ -959,6 +1019,14 @@ def estimate_parameters(
             result's paving is its projection onto ``p`` (boxes may overlap; the joint
             paving is ``result.paving.meta["joint"]``). This changes what an inner box
             means (see Returns).
+        domain_reduction: (default) before an undetermined box is bisected it is replaced
+            by the parameter part of its filtered extended state (the intersection over
+            time of the corrected boxes' parameter parts: ``p' = 0``, so each encloses the
+            box's parameters consistent with the data; DESIGN §7), and classified again as
+            it is while that removes more than 10 % of its volume; the parts removed are
+            proved inconsistent and filed as rejected (volumes still add up). ``False``:
+            plain bisection (and then ``lookahead`` applies; it is off while reducing,
+            since the children of a reduced box are not known ahead).
         contractor_depth: as in :func:`estimate_state` (general ``g`` only).
         chunk_size: boxes per kernel call (one compiled shape); block: measurement
             intervals integrated between two compactions of the batch.
@@ -1012,10 +1080,18 @@ def estimate_parameters(
     fingerprint = None
     if checkpoint is not None:
         fingerprint = _problem_fingerprint(
-            f, g, config, prob, p0, eps, bisect_x0=bisect_x0, contractor_depth=int(contractor_depth)
+            f,
+            g,
+            config,
+            prob,
+            p0,
+            eps,
+            bisect_x0=bisect_x0,
+            contractor_depth=int(contractor_depth),
+            domain_reduction=bool(domain_reduction),
         )
     flt = _build_filter(who, f, g, config, prob, (), contractor_depth, nd, chunk_size, block)
-    test = _ParameterTest(flt, x0, n, bisect_x0)
+    test = _ParameterTest(flt, x0, n, bisect_x0, bool(domain_reduction))
     # checked boxes (bounded, non-empty): SIVIA does not check them again
     parts = (p0,) if not bisect_x0 else (x0, p0)
     search = HostBox(
@@ -1034,7 +1110,7 @@ def estimate_parameters(
         on_level=on_level,
         checkpoint=checkpoint,
         checkpoint_every=checkpoint_every,
-        lookahead=flt.chunk if lookahead else None,
+        lookahead=flt.chunk if lookahead and not domain_reduction else None,
         fingerprint=fingerprint,
         totals=lambda: {"box_steps": flt.box_steps, "kernel_seconds": flt.seconds},
     )

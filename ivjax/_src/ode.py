@@ -464,6 +464,27 @@ class ODEResult:
         return cls(*ch)
 
 
+def gauss_seidel_rows(C: jnp.ndarray, a: Interval, rhs: Interval) -> Interval:
+    r"""Contract ``a ∈ [a]`` by the rows of ``C a ∈ [rhs]`` (``C`` a point ``(n, m)``
+    matrix): one Gauss–Seidel sweep, row ``i`` then offset ``k``,
+
+    ``a_k ∩= ([rhs]_i - Σ_{l≠k} C_il [a]_l) / C_ik``   (where ``C_ik ≠ 0``),
+
+    each row using the offsets the rows before it contracted. Outward rounded (the bulk
+    kernels, finite operands); a NaN bound (an unbounded row) contracts nothing. Every
+    ``a`` of ``[a]`` with ``C a ∈ [rhs]`` stays: the contracted box is empty only if there
+    is none. This is HC4 on each linear row, accumulating along the trajectory the
+    constraints the measurements put on the initial offsets (set-membership estimation)."""
+    n, m = C.shape
+    others = 1.0 - jnp.eye(m)
+    for i in range(n):
+        row = C[i]
+        rest = matvec_bulk(row[None, :] * others, a)  # Σ_{l≠k} C_il a_l, for each k
+        quotient = ivm.div_bulk(ivm.sub_bulk(Interval._raw(rhs.lo[i], rhs.hi[i]), rest), Interval._raw(row, row))
+        a = ivm.where(row != 0.0, _meet(a, quotient), a)
+    return a
+
+
 def _meet(a: Interval, b: Interval) -> Interval:
     """``a ∩ b``, or ``a`` where ``b`` has a NaN bound (from arithmetic on an empty or
     unbounded set: then ``b`` carries no information)."""
@@ -628,14 +649,20 @@ class DoubletonSet(IntegratorSet):
     @classmethod
     def contraction(cls, reps, box):
         """``x = x̂ + C a + B b`` (``a ∈ [r0]``, ``b ∈ [r]``):
-        ``[r] ∩= [B^{-1}]([x] - x̂ - C[r0])``, ``[r0] ∩= [C^{-1}]([x] - x̂ - B[r])``."""
+        ``[r] ∩= [B^{-1}]([x] - x̂ - C[r0])``, ``[r0] ∩= [C^{-1}]([x] - x̂ - B[r])``, then
+        ``[r0]`` row by row (:func:`gauss_seidel_rows`): the inverse mixes the wide rows of
+        the unmeasured states into every offset, a row of a measured state alone bounds
+        them (DESIGN §7: how a parameter box shrinks, ``a`` holding the initial offsets of
+        the parameters)."""
         xh, C, r0, Bm, r = reps
         centre = Interval._raw(xh, xh)
         d = ivm.sub_bulk(box, centre)
         RB, dB = set_inverse_parts(Bm, "qr")  # B: QR-wrapped
         r = _meet(r, inverse_product(RB, dB, ivm.sub_bulk(d, matvec_bulk(C, r0))))
         RC, dC = verified_inverse_parts(C)
-        r0 = _meet(r0, inverse_product(RC, dC, ivm.sub_bulk(d, matvec_bulk(Bm, r))))
+        offsets = ivm.sub_bulk(d, matvec_bulk(Bm, r))  # ∋ C a for every point of the set in box
+        r0 = _meet(r0, inverse_product(RC, dC, offsets))
+        r0 = gauss_seidel_rows(C, r0, offsets)
         hull_set = ivm.add_bulk(ivm.add_bulk(centre, matvec_bulk(C, r0)), matvec_bulk(Bm, r))
         return (xh, C, r0, Bm, r), _meet(box, hull_set), (r0, r)
 

@@ -431,18 +431,21 @@ class _FrontierState:
             self.found[key].append(rows)
             self.held += _nbytes(rows)
 
-    def masks(self, flo, fhi, codes):
-        """``(inner, boundary, rejected, bisected)`` masks of a classified frontier:
-        UNDETERMINED and FAILED boxes are bisected while wider than ``eps``, else boundary."""
+    def masks(self, flo, fhi, codes, again=None):
+        """``(inner, boundary, rejected, bisected, again)`` masks of a classified frontier:
+        UNDETERMINED and FAILED boxes are bisected while wider than ``eps``, else boundary;
+        those of ``again`` (a contracting test's, :class:`Contracted`) wider than ``eps``
+        go to the next level as they are instead of bisected."""
         und = (codes == UNDETERMINED) | (codes == FAILED)
         small = und & (np.max(fhi - flo, axis=1) <= self.eps)
-        return codes == INNER, small, codes == REJECTED, und & ~small
+        redo = und & ~small & (np.zeros_like(und) if again is None else again)
+        return codes == INNER, small, codes == REJECTED, und & ~small & ~redo, redo
 
     def need(self, flo, masks) -> int:
         """Bytes that filing a classified frontier adds (before it is filed): its inner
         and boundary boxes (and rejected, if kept) and the children of the bisected ones."""
-        ins, small, rej, split = (int(m.sum()) for m in masks)
-        rows = ins + small + (rej if self.keep_rejected else 0) + 2 * split
+        ins, small, rej, split, redo = (int(m.sum()) for m in masks)
+        rows = ins + small + (rej if self.keep_rejected else 0) + 2 * split + redo
         headers = 6 if self.keep_rejected else 4
         return 2 * rows * flo.shape[1] * flo.itemsize + (headers + 2) * _ARRAY_OVERHEAD
 
@@ -456,14 +459,27 @@ class _FrontierState:
                 "boundary": 0,
                 "rejected": 0,
                 "bisected": 0,
+                "again": 0,
                 "failed": 0,
                 "seconds": 0.0,
             },
         )
 
+    def remove(self, flo, fhi, clo, chi):
+        """File ``[x] \\ [x']`` of a contracted frontier (:class:`Contracted`) as rejected:
+        its volume, and its slabs when rejected boxes are kept."""
+        if clo is flo and chi is fhi:
+            return
+        self.rejected_volume += float(np.sum(box_volumes(flo, fhi) - box_volumes(clo, chi)))
+        if self.keep_rejected:
+            slo, shi = removed_slabs(flo, fhi, clo, chi)
+            self._file("rej_lo", slo)
+            self._file("rej_hi", shi)
+
     def record(self, depth, flo, fhi, codes, masks):
-        """File the boxes of one classified frontier; push the ones to bisect."""
-        ins, small, rej, split = masks
+        """File the boxes of one classified frontier; push the ones to bisect (their
+        children) and to classify again (themselves) as the next level."""
+        ins, small, rej, split, redo = masks
         failed = codes == FAILED
         self._file("inner_lo", flo[ins])
         self._file("inner_hi", fhi[ins])
@@ -480,14 +496,15 @@ class _FrontierState:
             ("boundary", small),
             ("rejected", rej),
             ("bisected", split),
+            ("again", redo),
             ("failed", failed),
         ):
             st[key] += int(mask.sum())
         st["frontier"] += int(flo.shape[0])
         self.evaluated += int(flo.shape[0])
-        if split.any():
+        if split.any() or redo.any():
             clo, chi = bisect_boxes(flo[split], fhi[split])
-            self.push(depth + 1, clo, chi)
+            self.push(depth + 1, np.concatenate([flo[redo], clo]), np.concatenate([fhi[redo], chi]))
 
     def _compact(self):
         """Each found list as one array, list by list (the copy in flight is one list's,
@@ -521,7 +538,8 @@ class _FrontierState:
         The state is consumed (call it last): each list is freed as soon as the paving's
         array is built from it, so the copy in flight is one array's, not a second copy
         of everything held (a run stopped by ``max_memory`` has no room for that)."""
-        ins, small, rej, split = masks
+        ins, small, rej, split, redo = masks
+        split = split | redo  # not classified down to eps either
         failed = codes == FAILED
         n = self.lo0.shape[0]
         stack = {"lo": [lo for _, lo, _ in self.stack], "hi": [hi for _, _, hi in self.stack]}
@@ -630,6 +648,71 @@ class _FrontierState:
             self.resumed = True
 
 
+@dataclass(frozen=True)
+class Contracted:
+    """A classifier's answer that also shrinks its boxes (domain reduction).
+
+    ``codes`` ``(N,)`` as for a plain classifier; ``lo``, ``hi`` ``(N, n)``: for each box
+    ``[x]`` not REJECTED, a box ``[x'] ⊆ [x]`` that keeps every point of ``[x]`` the test
+    cannot rule out (the points of ``[x] \\ [x']`` are proved outside the solution set),
+    to which ``codes`` apply. :func:`frontier_sivia` files ``[x] \\ [x']`` as rejected
+    (as at most ``2 n`` boxes when rejected boxes are kept; its volume always), and goes on
+    with ``[x']``: volumes still add up to ``vol(X0)``. ``again`` ``(N,)`` (optional): the
+    undetermined boxes to classify again as they are, at the next level, instead of
+    bisecting them (a contraction that paid: the next one may too); the classifier must
+    ask only while each contraction shrinks the box by a fixed fraction, so that a box
+    cannot come back forever."""
+
+    codes: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    again: np.ndarray | None = None
+
+
+def _contracted_frontier(raw, flo, fhi, label):
+    """``(codes, lo, hi, again)`` of a classifier's answer: the frontier itself (and no box
+    to classify again) for plain codes, the contracted boxes (checked: inside their box,
+    not empty unless rejected) for a :class:`Contracted` one."""
+    none = np.zeros(flo.shape[0], bool)
+    if not isinstance(raw, Contracted):
+        return _valid_codes(raw, flo.shape[0], label), flo, fhi, none
+    codes = _valid_codes(raw.codes, flo.shape[0], label)
+    clo, chi = np.asarray(raw.lo, np.float64), np.asarray(raw.hi, np.float64)
+    if clo.shape != flo.shape or chi.shape != fhi.shape:
+        raise ValueError(f"{label}: a contracting test must return boxes of shape {flo.shape}; got {clo.shape}")
+    kept = codes != REJECTED
+    inside = (clo >= flo) & (chi <= fhi) & (clo <= chi)
+    if not np.all(inside[kept]):
+        raise ValueError(f"{label}: a contracting test returned a box that is not a non-empty sub-box of its box")
+    again = none if raw.again is None else np.asarray(raw.again, bool).reshape(-1)
+    if again.shape != none.shape:
+        raise ValueError(f"{label}: a contracting test's 'again' must have one flag per box, shape {none.shape}")
+    again = again & ((codes == UNDETERMINED) | (codes == FAILED))
+    # a rejected box is filed whole
+    return codes, np.where(kept[:, None], clo, flo), np.where(kept[:, None], chi, fhi), again
+
+
+def removed_slabs(lo, hi, clo, chi):
+    """``[x] \\ [x']`` for boxes ``[x'] ⊆ [x]`` (rows of ``(N, n)`` arrays) as disjoint
+    boxes: for each axis ``k``, the parts of ``[x]`` below and above ``[x']`` on axis
+    ``k``, with the axes before ``k`` cut to ``[x']`` (at most ``2 n`` boxes per row; the
+    empty ones dropped). Returns ``(lo, hi)`` of the slabs."""
+    out_lo, out_hi = [], []
+    n = lo.shape[1]
+    for k in range(n):
+        for below in (True, False):
+            slo = np.concatenate([clo[:, :k], lo[:, k:]], axis=1)
+            shi = np.concatenate([chi[:, :k], hi[:, k:]], axis=1)
+            if below:
+                shi[:, k] = clo[:, k]
+            else:
+                slo[:, k] = chi[:, k]
+            keep = slo[:, k] < shi[:, k]
+            out_lo.append(slo[keep])
+            out_hi.append(shi[keep])
+    return np.concatenate(out_lo), np.concatenate(out_hi)
+
+
 def _valid_codes(codes, size, label):
     codes = _checked_codes(codes, size)
     bad = (codes != REJECTED) & (codes != INNER) & (codes != UNDETERMINED) & (codes != FAILED)
@@ -674,7 +757,10 @@ class _Lookahead:
             ahead = self._descendants(depth, flo[miss], fhi[miss], (-miss.size) % self.capacity)
             blo = np.concatenate([flo[miss]] + [lo for _, lo, _ in ahead])
             bhi = np.concatenate([fhi[miss]] + [hi for _, _, hi in ahead])
-            got = _checked_codes(self.classify(blo, bhi), blo.shape[0])
+            raw = self.classify(blo, bhi)
+            if isinstance(raw, Contracted):
+                raise ValueError("sivia: a contracting test (Contracted) cannot be run with lookahead")
+            got = _checked_codes(raw, blo.shape[0])
             codes[miss] = got[: miss.size]
             pos = miss.size
             for d, lo, hi in ahead:
@@ -721,8 +807,9 @@ def frontier_sivia(
     """The breadth-first frontier engine behind :func:`sivia_test` and
     :func:`ivjax.estimate_parameters`.
 
-    ``classify(lo, hi) -> codes`` is a host function on numpy arrays ``(N, n)`` returning
-    one code per box (:data:`REJECTED`, :data:`INNER`, :data:`UNDETERMINED`, or
+    ``classify(lo, hi) -> codes`` (or a :class:`Contracted`: codes and the boxes shrunk,
+    the removed parts filed as rejected) is a host function on numpy arrays ``(N, n)``
+    returning one code per box (:data:`REJECTED`, :data:`INNER`, :data:`UNDETERMINED`, or
     :data:`FAILED` when the test could not be evaluated on the box, e.g. a validated
     integration that failed; a FAILED box is treated as an UNDETERMINED one: bisected
     while wider than ``eps``, else boundary); it sees a whole level (or a piece of at
@@ -834,19 +921,25 @@ def frontier_sivia(
             continue
         tl = time.perf_counter()
         raw = ahead(depth, flo, fhi) if ahead is not None else classify(flo, fhi)
-        codes = _valid_codes(raw, flo.shape[0], label)
-        masks = state.masks(flo, fhi, codes)
+        if isinstance(raw, Contracted) and ahead is not None:
+            raise ValueError(f"{label}: a contracting test (Contracted) cannot be run with lookahead")
+        box_lo, box_hi = flo, fhi
+        codes, flo, fhi, again = _contracted_frontier(raw, flo, fhi, label)
+        masks = state.masks(flo, fhi, codes, again)
         # counted before filing: the state held, this frontier, and what filing it adds
         # (its found boxes and the children of the bisected ones, not yet created)
         held, need = state.held + _nbytes(flo, fhi), state.need(flo, masks)
+        if state.keep_rejected and flo is not box_lo:  # the removed slabs, at most 2 n a box
+            need += 2 * 2 * flo.shape[1] * flo.size * flo.itemsize
         over_boxes = max_boxes is not None and state.evaluated + flo.shape[0] > max_boxes
         if over_boxes or held + need > budget:
             if checkpoint is not None:
                 # the state as before this frontier: a resumed run classifies it again
-                state.push(depth, flo, fhi)
+                state.push(depth, box_lo, box_hi)
                 save()
                 state.pop()
             peak = max(peak, held)
+            state.remove(box_lo, box_hi, flo, fhi)
             partial = result(*state.stop(depth, flo, fhi, codes, masks))
             where = f"depth {depth}, {partial.boxes_evaluated} boxes evaluated, {held} bytes held"
             kept = (
@@ -875,8 +968,9 @@ def frontier_sivia(
             err.partial = partial
             raise err
         peak = max(peak, held + need)
+        state.remove(box_lo, box_hi, flo, fhi)
         state.record(depth, flo, fhi, codes, masks)
-        ins, small, rej, split = masks
+        ins, small, rej, split, redo = masks
         dt = time.perf_counter() - tl
         state.levels[depth]["seconds"] += dt
         if on_level is not None:
