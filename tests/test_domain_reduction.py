@@ -129,8 +129,20 @@ def test_a_contracting_classifier_is_checked():
     X0 = Interval(np.zeros(2), np.ones(2))
     with pytest.raises(ValueError, match="not a non-empty sub-box of its box"):
         frontier_sivia(lambda lo, hi: Contracted(np.full(lo.shape[0], 2, np.int8), lo - 1, hi), X0, 0.1)
-    with pytest.raises(ValueError, match="cannot be run with lookahead"):
-        frontier_sivia(lambda lo, hi: Contracted(*_disc(lo, hi)), X0, 0.1, lookahead=8)
+    with pytest.raises(ValueError, match="'again' must have one flag per box"):
+        frontier_sivia(lambda lo, hi: Contracted(*_disc(lo, hi), again=np.zeros(1, bool)), X0, 0.1)
+
+
+def test_lookahead_with_a_contracting_classifier_files_the_same_boxes():
+    """Lookahead classifies descendants ahead by their boxes; a contracted box's children
+    are other boxes, so those answers go unused, and the paving is the same, box for box."""
+    X0 = Interval(np.array([-3.0, -2.0]), np.array([3.0, 4.0]))
+    test = lambda lo, hi: Contracted(*_disc(lo, hi))  # noqa: E731
+    plain = frontier_sivia(test, X0, 0.05, keep_rejected=True)
+    ahead = frontier_sivia(test, X0, 0.05, keep_rejected=True, lookahead=16)
+    for k in ("inner_lo", "inner_hi", "boundary_lo", "boundary_hi", "rejected_lo", "rejected_hi"):
+        np.testing.assert_array_equal(getattr(plain.paving, k), getattr(ahead.paving, k))
+    assert ahead.paving.meta["lookahead"]["classified_ahead"] > 0
 
 
 # --- parameter estimation ---------------------------------------------------------------
@@ -169,7 +181,6 @@ def test_domain_reduction_keeps_the_truth_and_shrinks_the_search(three_parameter
     # the same guarantee from fewer boxes, with a smaller boundary
     assert reduced.boxes_evaluated < plain.boxes_evaluated
     assert reduced.paving.boundary_volume < plain.paving.boundary_volume
-    assert sum(level["again"] for level in reduced.levels) > 0
 
 
 def test_what_domain_reduction_removes_is_inconsistent(three_parameters):

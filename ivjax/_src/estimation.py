@@ -930,10 +930,9 @@ class _ParameterTest:
     With ``reduce``, a contracting test (:class:`ivjax._src.sivia.Contracted`): each
     undetermined box is replaced by the parameter part of its filtered extended state
     (:attr:`FilterOutcome.parameters`, the intersection of the corrected boxes' parameter
-    parts, which encloses every parameter of the box consistent with the data), and is
-    classified again at the next level, as it is, when that shrank its volume by more than
-    :data:`REDUCTION_GAIN` (else it is bisected); the parts removed are proved
-    inconsistent. Inner and rejected boxes are returned whole."""
+    parts, which encloses every parameter of the box consistent with the data) before it
+    is bisected; the parts removed are proved inconsistent. Inner and rejected boxes are
+    returned whole."""
 
     def __init__(self, flt: _Filter, x0: Interval, n: int, bisect_x0: bool, reduce: bool = False):
         self.flt = flt
@@ -954,26 +953,12 @@ class _ParameterTest:
         codes = np.where(out.rejected, REJECTED, np.where(out.not_inner, undetermined, INNER)).astype(np.int8)
         if not self.reduce:
             return codes
-        open_ = ~out.rejected & out.not_inner
+        open_ = (~out.rejected & out.not_inner)[:, None]
         p = slice(self.n, None) if self.bisect_x0 else slice(None)
         new_lo, new_hi = lo.copy(), hi.copy()
-        new_lo[:, p] = np.where(open_[:, None], np.maximum(lo[:, p], out.parameters[0]), lo[:, p])
-        new_hi[:, p] = np.where(open_[:, None], np.minimum(hi[:, p], out.parameters[1]), hi[:, p])
-        again = open_ & (_volume_ratio(lo, hi, new_lo, new_hi) < 1.0 - REDUCTION_GAIN)
-        return Contracted(codes, new_lo, new_hi, again)
-
-
-#: A reduced box is classified again (instead of bisected) when its reduction removed more
-#: than this fraction of its volume (issue 32; ``notes/domain-reduction.md``).
-REDUCTION_GAIN = 0.1
-
-
-def _volume_ratio(old_lo, old_hi, new_lo, new_hi) -> np.ndarray:
-    """``vol(new) / vol(old)`` per row over the sides of positive width (a known parameter,
-    of zero width, neither shrinks nor zeroes the ratio)."""
-    w_old, w_new = old_hi - old_lo, new_hi - new_lo
-    ratio = np.where(w_old > 0, w_new / np.where(w_old > 0, w_old, 1.0), 1.0)
-    return np.prod(ratio, axis=1)
+        new_lo[:, p] = np.where(open_, np.maximum(lo[:, p], out.parameters[0]), lo[:, p])
+        new_hi[:, p] = np.where(open_, np.minimum(hi[:, p], out.parameters[1]), hi[:, p])
+        return Contracted(codes, new_lo, new_hi)
 
 
 def estimate_parameters(
@@ -1022,11 +1007,9 @@ def estimate_parameters(
         domain_reduction: (default) before an undetermined box is bisected it is replaced
             by the parameter part of its filtered extended state (the intersection over
             time of the corrected boxes' parameter parts: ``p' = 0``, so each encloses the
-            box's parameters consistent with the data; DESIGN §7), and classified again as
-            it is while that removes more than 10 % of its volume; the parts removed are
+            box's parameters consistent with the data; DESIGN §7); the parts removed are
             proved inconsistent and filed as rejected (volumes still add up). ``False``:
-            plain bisection (and then ``lookahead`` applies; it is off while reducing,
-            since the children of a reduced box are not known ahead).
+            plain bisection.
         contractor_depth: as in :func:`estimate_state` (general ``g`` only).
         chunk_size: boxes per kernel call (one compiled shape); block: measurement
             intervals integrated between two compactions of the batch.
@@ -1110,7 +1093,7 @@ def estimate_parameters(
         on_level=on_level,
         checkpoint=checkpoint,
         checkpoint_every=checkpoint_every,
-        lookahead=flt.chunk if lookahead and not domain_reduction else None,
+        lookahead=flt.chunk if lookahead else None,
         fingerprint=fingerprint,
         totals=lambda: {"box_steps": flt.box_steps, "kernel_seconds": flt.seconds},
     )

@@ -743,7 +743,7 @@ class _Lookahead:
         self.speculated = 0  # descendants classified ahead
         self.reused = 0  # of which a level needed
 
-    def __call__(self, depth: int, flo: np.ndarray, fhi: np.ndarray) -> np.ndarray:
+    def __call__(self, depth: int, flo: np.ndarray, fhi: np.ndarray):
         # shallower depths can no longer be reached (a level may come in pieces: this
         # depth's codes are kept for its other pieces)
         for d in [d for d in self.known if d < depth]:
@@ -751,25 +751,42 @@ class _Lookahead:
         here = self.known.get(depth, {})
         found = [here.pop((a.tobytes(), b.tobytes()), None) for a, b in zip(flo, fhi)]
         miss = np.array([i for i, c in enumerate(found) if c is None], dtype=np.int64)
-        codes = np.array([0 if c is None else c for c in found], np.int8)
         self.reused += len(found) - miss.size
+        # an answer per box: (code,) or, from a contracting test, (code, lo, hi, again); a
+        # contracted box's children are not the speculated ones, which then go unused
         if miss.size:
-            ahead = self._descendants(depth, flo[miss], fhi[miss], (-miss.size) % self.capacity)
+            room = (-miss.size) % self.capacity if self._pays() else 0
+            ahead = self._descendants(depth, flo[miss], fhi[miss], room)
             blo = np.concatenate([flo[miss]] + [lo for _, lo, _ in ahead])
             bhi = np.concatenate([fhi[miss]] + [hi for _, _, hi in ahead])
             raw = self.classify(blo, bhi)
             if isinstance(raw, Contracted):
-                raise ValueError("sivia: a contracting test (Contracted) cannot be run with lookahead")
-            got = _checked_codes(raw, blo.shape[0])
-            codes[miss] = got[: miss.size]
+                codes, clo, chi, again = _contracted_frontier(raw, blo, bhi, "sivia")
+                answers = list(zip(codes, clo, chi, again))
+            else:
+                answers = [(c,) for c in _checked_codes(raw, blo.shape[0])]
+            for i, k in enumerate(miss):
+                found[k] = answers[i]
             pos = miss.size
             for d, lo, hi in ahead:
                 store = self.known.setdefault(d, {})
-                for a, b, c in zip(lo, hi, got[pos : pos + lo.shape[0]]):
-                    store[(a.tobytes(), b.tobytes())] = c
+                for a, b, answer in zip(lo, hi, answers[pos : pos + lo.shape[0]]):
+                    store[(a.tobytes(), b.tobytes())] = answer
                 pos += lo.shape[0]
                 self.speculated += lo.shape[0]
-        return codes
+        codes = np.array([a[0] for a in found], np.int8)
+        if all(len(a) == 1 for a in found):
+            return codes
+        full = [a if len(a) == 4 else (a[0], lo, hi, False) for a, lo, hi in zip(found, flo, fhi)]
+        return Contracted(codes, np.stack([a[1] for a in full]), np.stack([a[2] for a in full]),
+                          np.array([a[3] for a in full], bool))  # fmt: skip
+
+    def _pays(self) -> bool:
+        """Whether to go on speculating: a filled call is not free when the boxes classified
+        ahead stay in later batches (a filter keeps them for every interval), and the
+        descendants of a box a contracting test shrinks are never reached. After
+        ``4 capacity`` boxes classified ahead, go on only while a third of them were used."""
+        return self.speculated < 4 * self.capacity or 3 * self.reused >= self.speculated
 
     def _descendants(self, depth, lo, hi, count):
         """Up to ``count`` descendants of the boxes, generation by generation:
@@ -921,8 +938,6 @@ def frontier_sivia(
             continue
         tl = time.perf_counter()
         raw = ahead(depth, flo, fhi) if ahead is not None else classify(flo, fhi)
-        if isinstance(raw, Contracted) and ahead is not None:
-            raise ValueError(f"{label}: a contracting test (Contracted) cannot be run with lookahead")
         box_lo, box_hi = flo, fhi
         codes, flo, fhi, again = _contracted_frontier(raw, flo, fhi, label)
         masks = state.masks(flo, fhi, codes, again)
