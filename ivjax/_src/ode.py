@@ -477,12 +477,15 @@ def gauss_seidel_rows(C: jnp.ndarray, a: Interval, rhs: Interval) -> Interval:
     constraints the measurements put on the initial offsets (set-membership estimation)."""
     n, m = C.shape
     others = 1.0 - jnp.eye(m)
-    for i in range(n):
-        row = C[i]
+
+    # one row a loop iteration: the program holds one row's arithmetic, not n (compile time)
+    def row_step(i, a):
+        row, r = read_row(C, i), Interval._raw(read_row(rhs.lo, i), read_row(rhs.hi, i))
         rest = matvec_bulk(row[None, :] * others, a)  # Σ_{l≠k} C_il a_l, for each k
-        quotient = ivm.div_bulk(ivm.sub_bulk(Interval._raw(rhs.lo[i], rhs.hi[i]), rest), Interval._raw(row, row))
-        a = ivm.where(row != 0.0, _meet(a, quotient), a)
-    return a
+        quotient = ivm.div_bulk(ivm.sub_bulk(r, rest), Interval._raw(row, row))
+        return ivm.where(row != 0.0, _meet(a, quotient), a)
+
+    return batched_fori_loop(0, n, row_step, a, like=C)
 
 
 def _meet(a: Interval, b: Interval) -> Interval:
