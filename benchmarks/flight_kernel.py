@@ -51,7 +51,7 @@ def measure() -> dict:
     truth = fl.STABILITY_TRUE
     p = iv.Interval(np.r_[np.asarray(fl.CZAD.lo), truth[1:]], np.r_[np.asarray(fl.CZAD.hi), truth[1:]])
     defaults = {k: v.default for k, v in inspect.signature(iv.estimate_state).parameters.items()}
-    config = iv.IntegratorConfig(order=defaults["order"], method=defaults["method"])
+    config = iv.IntegratorConfig()  # the estimators' defaults (order 8, doubleton)
     prob = E._problem(None, fl.X0, data["t"], data["y"], fl.ERROR, p, data["u"], data["t0"], "flight_kernel")
     flt = E._build_filter(
         "flight_kernel",
@@ -61,7 +61,7 @@ def measure() -> dict:
         prob,
         (),
         defaults["contractor_depth"],
-        defaults["devices"],
+        1,  # one device
         E.CHUNK_SIZE,  # the kernel both estimators share
         defaults["block"],
     )
