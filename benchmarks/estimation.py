@@ -8,10 +8,14 @@
 - two-compartment model with three parameters;
 - the batched frontier against the report's one-box-at-a-time stack algorithm
   (Alg. IV.3 as corrected: depth-first, one box per kernel call, compiled for one box)
-  on the same problem and eps, in the same run, with a check that both pavings agree.
+  on the same problem and eps, in the same run, with a check that both pavings agree
+  (both without domain reduction);
+- domain reduction (``estimate_parameters(domain_reduction=...)``) on and off, warm calls
+  in the same run: the two-compartment model with three parameters and only x2 measured
+  (15 times, errors ±5e-3, prior [0.01, 1]^3).
 
 Writes ``benchmarks/results/estimation.json``. ``--quick`` runs only the stack comparison
-at one eps (the flight kernel alone takes 90 s to compile).
+and the domain reduction at one eps (the flight kernel alone takes 90 s to compile).
 """
 
 from __future__ import annotations
@@ -109,9 +113,10 @@ def stack_comparison(eps):
     d = cm.simulate(n=6, t_end=6.0, noise=0.05, seed=3)
     x0 = iv.Interval(cm.X0_TRUE, cm.X0_TRUE)
     p0 = iv.Interval(np.array([0.3, 0.05]), np.array([1.0, 0.4]))
-    iv.estimate_parameters(cm.rhs, x0, p0, d["t"], d["y"], d["e"], eps, t0=0.0)  # compile outside the timing
+    plain = dict(t0=0.0, domain_reduction=False)  # the stack algorithm bisects only
+    iv.estimate_parameters(cm.rhs, x0, p0, d["t"], d["y"], d["e"], eps, **plain)  # compile outside the timing
     tic = time.perf_counter()
-    frontier = iv.estimate_parameters(cm.rhs, x0, p0, d["t"], d["y"], d["e"], eps, t0=0.0)
+    frontier = iv.estimate_parameters(cm.rhs, x0, p0, d["t"], d["y"], d["e"], eps, **plain)
     t_frontier = time.perf_counter() - tic
     prob = _problem(None, x0, d["t"], d["y"], d["e"], p0, None, 0.0, "b")
     single = _ParameterTest(
@@ -148,11 +153,50 @@ def stack_comparison(eps):
     return out
 
 
+def reduction_cases(eps_list):
+    """Domain reduction on and off, warm calls, on the three-parameter compartment model
+    with only x2 measured."""
+    d = cm.simulate(p=cm.P3_TRUE, n=15, t_end=15.0, noise=5e-3, seed=3)
+    y, e = d["y"][:, 1:2], iv.Interval(np.array([-5e-3]), np.array([5e-3]))
+    p0, x0 = iv.Interval(np.full(3, 0.01), np.full(3, 1.0)), iv.Interval(cm.X0_TRUE, cm.X0_TRUE)
+    rows = []
+    for eps in eps_list:
+        for reduce in (False, True):
+            kw = dict(g=_measures_x2, t0=0.0, domain_reduction=reduce)
+            iv.estimate_parameters(cm.rhs3, x0, p0, d["t"], y, e, eps, **kw)  # compiled outside the timing
+            tic = time.perf_counter()
+            r = iv.estimate_parameters(cm.rhs3, x0, p0, d["t"], y, e, eps, **kw)
+            wall = time.perf_counter() - tic
+            pav = r.paving
+            row = {
+                "eps": eps,
+                "domain_reduction": reduce,
+                "warm_s": wall,
+                "boxes": r.boxes_evaluated,
+                "boundary_boxes": pav.n_boundary,
+                "boundary_volume": pav.boundary_volume,
+                "box_steps": pav.meta["box_steps"],
+                "truth_kept": bool(pav.contains(cm.P3_TRUE[None])[0] > 0),
+            }
+            rows.append(row)
+            print(
+                f"compartment x2 only, eps {eps}, domain_reduction={reduce!s:5s}: {wall:6.2f} s warm, "
+                f"{r.boxes_evaluated} boxes, boundary {pav.n_boundary} boxes / {pav.boundary_volume:.3e}, "
+                f"truth kept: {row['truth_kept']}",
+                flush=True,
+            )
+    return rows
+
+
+def _measures_x2(x, p):
+    return x[1:2]
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args()
-    res = {"state": [], "parameters": [], "stack": []}
+    res = {"state": [], "parameters": [], "stack": [], "domain_reduction": []}
 
     if not args.quick:
         flight_cases(res)
@@ -165,6 +209,7 @@ def main():
         )
     for eps in (0.005,) if args.quick else (0.02, 0.005):
         res["stack"].append(stack_comparison(eps))
+    res["domain_reduction"] = reduction_cases((0.01,) if args.quick else (0.01, 0.0025))
     print("wrote", write_json("estimation", res))
 
 
