@@ -15,10 +15,26 @@ from ._src.cache import set_semantics_flag_before_jax_starts as _set_semantics_f
 _jax.config.update("jax_enable_x64", True)
 _set_semantics_flag()
 
-# the layer modules (ivjax.interval, ivjax.lift, ivjax.sivia are made callable below)
-from . import elementary, errors, estimation, interval, lift, linalg, models, ode, paving, rules, sivia, taylor
+# the layer modules (ivjax.interval, ivjax.lift, ivjax.sivia and ivjax.contractor are made
+# callable below)
+from . import (
+    contractor,
+    elementary,
+    errors,
+    estimation,
+    interval,
+    lift,
+    linalg,
+    models,
+    ode,
+    paving,
+    rules,
+    sivia,
+    taylor,
+)
 from ._src.cache import compiler_options, enable_compilation_cache
 from ._src.modules import make_callable as _make_callable
+from .contractor import separator
 from .elementary import (
     abs,
     acos,
@@ -83,14 +99,15 @@ from .ode import (
 from .paving import Paving
 from .sivia import FAILED, INNER, REJECTED, UNDETERMINED, SiviaResult, image_sp, sivia_test
 
-# ``ivjax.interval``, ``ivjax.lift`` and ``ivjax.sivia`` are both public modules (``import
-# ivjax.lift as L; L.register``) and the public functions of DESIGN §8 (``iv.lift(f)``): a
-# module and a function cannot share one attribute of the package, so the module calls the
-# function of its name; its docstring (``help(ivjax.sivia)``) is the function's signature and
-# docstring, then the module's.
+# ``ivjax.interval``, ``ivjax.lift``, ``ivjax.sivia`` and ``ivjax.contractor`` are both public
+# modules (``import ivjax.lift as L; L.register``) and the public functions of DESIGN §8
+# (``iv.lift(f)``): a module and a function cannot share one attribute of the package, so the
+# module calls the function of its name; its docstring (``help(ivjax.sivia)``) is the
+# function's signature and docstring, then the module's.
 _make_callable(interval, interval.interval)
 _make_callable(lift, lift.lift)
 _make_callable(sivia, sivia.sivia)
+_make_callable(contractor, contractor.contractor)
 
 __version__ = "0.1.0"
 
@@ -143,6 +160,8 @@ __all__ = [
     # inclusion functions, set inversion, pavings
     "lift",
     "centered",
+    "contractor",
+    "separator",
     "sivia",
     "sivia_test",
     "image_sp",
