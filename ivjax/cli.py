@@ -277,7 +277,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "max_boxes": Key(PAR, _integer(1), "stop (exit code 4) after this many box evaluations", (), "call"),
         "max_memory": Key(PAR, _number(0.0), "bytes the search may keep (default: half the memory)", (), "call"),
         "domain_reduction": Key(PAR, _boolean, "shrink boxes to their filtered parameters (default true)", (), "call"),
-        "lookahead": Key(PAR, _boolean, "fill kernel calls with descendants (if no domain reduction)", (), "call"),
+        "lookahead": Key(PAR, _boolean, "fill kernel calls with descendants (default true)", (), "call"),
         "keep_rejected": Key(PAR, _boolean, "keep the rejected boxes in paving.npz", (), "call"),
         "checkpoint_every": Key(PAR, _number(0.0, strict=False), "seconds between sweep checkpoints (0: every level)"),
         "causal": Key(STA, _boolean, "true (default): causal filter; false: forward-backward sweeps", (), "call"),

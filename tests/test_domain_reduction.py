@@ -195,3 +195,20 @@ def test_what_domain_reduction_removes_is_inconsistent(three_parameters):
         p = pav.rejected_lo[k] + rng.uniform(0.05, 0.95, 3) * (pav.rejected_hi[k] - pav.rejected_lo[k])
         err = Y3[:, 0] - _mp_x2(p, D3["t"])
         assert np.any((err < elo) | (err > ehi)), f"a rejected parameter {p} fits the data"
+
+
+def test_a_box_reduced_below_eps_is_tested_again_before_it_is_filed():
+    """A reduction that takes a box below eps used to file it as boundary on the codes of
+    the larger box: an infeasible [0.94, 1.10] stayed in the outer approximation of
+    x' = -p x, and reduction kept more than plain bisection."""
+    t = np.array([0.5, 1.0, 1.5, 2.0, 3.0])
+    y = np.exp(-0.7 * t)[:, None]  # exact data: the feasible set is about [0.611, 0.803]
+    args = (lambda x, p: -p[0] * x, Interval(np.ones(1), np.ones(1)), Interval(np.array([0.1]), np.array([2.0])))
+    kw = dict(t0=0.0, order=4)
+    reduced = iv.estimate_parameters(*args, t, y, (-0.05, 0.05), 0.2, **kw).paving
+    plain = iv.estimate_parameters(*args, t, y, (-0.05, 0.05), 0.2, domain_reduction=False, **kw).paving
+    assert reduced.outer_volume <= plain.outer_volume
+    assert np.all(reduced.boundary_hi > 0.6) and np.all(reduced.boundary_lo < 0.81)  # each box meets the set
+    assert reduced.contains(np.array([[0.7]]))[0] > 0
+    with pytest.raises(TypeError, match="domain_reduction must be True or False"):
+        iv.estimate_parameters(*args, t, y, (-0.05, 0.05), 0.2, domain_reduction="no", **kw)

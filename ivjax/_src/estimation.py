@@ -934,8 +934,8 @@ class _ParameterTest:
     is bisected; the parts removed are proved inconsistent. Inner and rejected boxes are
     returned whole."""
 
-    def __init__(self, flt: _Filter, x0: Interval, n: int, bisect_x0: bool, reduce: bool = False):
-        self.flt = flt
+    def __init__(self, flt: _Filter, x0: Interval, n: int, bisect_x0: bool, reduce: bool = False, eps: float = 0.0):
+        self.flt, self.eps = flt, float(eps)
         self.x0lo, self.x0hi = np.asarray(x0.lo), np.asarray(x0.hi)
         self.bisect_x0 = bisect_x0
         self.n = n
@@ -958,7 +958,11 @@ class _ParameterTest:
         new_lo, new_hi = lo.copy(), hi.copy()
         new_lo[:, p] = np.where(open_, np.maximum(lo[:, p], out.parameters[0]), lo[:, p])
         new_hi[:, p] = np.where(open_, np.minimum(hi[:, p], out.parameters[1]), hi[:, p])
-        return Contracted(codes, new_lo, new_hi)
+        # a box the reduction takes below eps would be filed as boundary on the codes of
+        # the larger box: it is tested once more, as it is (then its width stops it)
+        below = (np.max(new_hi - new_lo, axis=1) <= self.eps) & (np.max(hi - lo, axis=1) > self.eps)
+        again = open_[:, 0] & below & np.any((new_lo != lo) | (new_hi != hi), axis=1)
+        return Contracted(codes, new_lo, new_hi, again)
 
 
 def estimate_parameters(
@@ -1002,7 +1006,8 @@ def estimate_parameters(
         eps: boxes narrower than this (widest side) are not bisected.
         bisect_x0: bisect the initial state too: the search runs over ``(x0, p)`` and the
             result's paving is its projection onto ``p`` (boxes may overlap; the joint
-            paving is ``result.paving.meta["joint"]``). This changes what an inner box
+            paving is ``result.paving.meta["joint"]``; the volumes in ``meta``, such as
+            ``rejected_volume``, are the joint paving's). This changes what an inner box
             means (see Returns).
         domain_reduction: (default) before an undetermined box is bisected it is replaced
             by the parameter part of its filtered extended state (the intersection over
@@ -1054,6 +1059,9 @@ def estimate_parameters(
     check_positive_integers(who, contractor_depth=contractor_depth, chunk_size=chunk_size, block=block)
     nd = devices_for_chunk(devices, estimator_devices(devices, who), chunk_size, who)
     check_eps(eps, "estimate_parameters")
+    if not isinstance(domain_reduction, (bool, np.bool_)):
+        raise TypeError(f"{who}: domain_reduction must be True or False, got {domain_reduction!r}")
+    domain_reduction = bool(domain_reduction)
     refuse_traced(who, x0, p0, t, y, e, u, t0)
     # the prior, checked once: the filter's uncertain parameters and SIVIA's search box
     p0 = vector_box("p0", p0, who, point=False)
@@ -1074,7 +1082,7 @@ def estimate_parameters(
             domain_reduction=bool(domain_reduction),
         )
     flt = _build_filter(who, f, g, config, prob, (), contractor_depth, nd, chunk_size, block)
-    test = _ParameterTest(flt, x0, n, bisect_x0, bool(domain_reduction))
+    test = _ParameterTest(flt, x0, n, bisect_x0, domain_reduction, eps)
     # checked boxes (bounded, non-empty): SIVIA does not check them again
     parts = (p0,) if not bisect_x0 else (x0, p0)
     search = HostBox(
