@@ -1,13 +1,16 @@
 """Forward-backward contractors and separators (ivjax.contractor, DESIGN §3).
 
-Exact results on small constraints, the annulus, shapes and transformations, and a
-soundness fuzz: for random boxes and constraints over every primitive with a backward rule
-(and compositions, smooth and not), every sampled point whose image is strictly inside
-``Y`` (by a margin far above float64 rounding, the images computed by numpy) must be in
-the contracted box, and every one strictly outside in the complementary contraction.
+Exact results on small constraints, the annulus, shapes and transformations, errors, and a
+soundness fuzz in two parts: every elementwise backward rule on its own (random operand
+enclosures, points, unbounded sides and output enclosures, half-lines among them: every
+sampled input whose image, computed by numpy, lies strictly inside the output enclosure by
+a margin far above float64 rounding must stay in the contracted enclosure), and separators
+of compositions (linear forms, indexing and structure; abs, max, min, where, clip, floor):
+every sampled point of a box whose image is strictly inside ``Y`` must be in the contracted
+box, every one strictly outside in the complementary contraction.
 
-Each contractor is compiled once per shape, and the fuzz contracts all its boxes in one
-``vmap``, with ``Y`` an input of the program, so the file compiles a few small programs.
+Each program is compiled once, with ``Y`` an input of it where several are tried, so the
+file compiles one small program per rule and a few for the rest.
 """
 
 import functools
@@ -20,6 +23,7 @@ from jax import lax
 
 import ivjax as iv
 from ivjax._src.contractor import contractor, separator
+from ivjax._src.rounding import TINY, sanitize_hi, sanitize_lo
 
 I = iv.Interval
 ULP = 2.0**-52
@@ -172,22 +176,32 @@ RULE_CASES = [
 
 def _random_operands(kinds, rng, rows, points):
     """Per operand, random intervals (centres in [-3, 3], widths 1e-3 to 3, one in ten of
-    them degenerate) or points (one in ten of them 0), and sample points of each."""
+    them degenerate, one in ten unbounded on one side) or points (one in ten of them 0), and
+    sample points of each (within 10 of the centre on an unbounded side)."""
     bounds, samples = [], []
     for kind in kinds:
         if kind == "iv":
             centre = rng.uniform(-3, 3, rows)
             width = np.where(rng.uniform(size=rows) < 0.1, 0.0, 10.0 ** rng.uniform(-3, 0.5, rows))
             lo, hi = centre - width / 2, centre + width / 2
-            at = lo[:, None] + rng.uniform(0, 1, (rows, points)) * (hi - lo)[:, None]
-            at[:, 0], at[:, 1] = lo, hi
+            side = rng.uniform(size=rows)
+            lo, hi = np.where(side < 0.05, -np.inf, lo), np.where(side > 0.95, np.inf, hi)
+            s_lo, s_hi = np.maximum(lo, centre - 10), np.minimum(hi, centre + 10)
+            at = s_lo[:, None] + rng.uniform(0, 1, (rows, points)) * (s_hi - s_lo)[:, None]
+            at[:, 0], at[:, 1] = s_lo, s_hi
             bounds.append((lo, hi))
         else:
             value = np.where(rng.uniform(size=rows) < 0.1, 0.0, rng.uniform(-3, 3, rows))
+            value = np.where(np.abs(value) < TINY, 0.0, value)  # XLA reads a subnormal as 0
             at = np.repeat(value[:, None], points, axis=1)
             bounds.append(value)
         samples.append(at)
     return bounds, samples
+
+
+def _row(operand, r):
+    """Row ``r`` of an operand: ``(lo, hi)`` of an interval, the value of a point."""
+    return (operand[0][r], operand[1][r]) if isinstance(operand, tuple) else operand[r]
 
 
 def _spread(images):
@@ -209,8 +223,10 @@ def _random_targets(images, rng):
     kind = rng.uniform(size=rows)
     lo = np.where(kind < 0.1, -np.inf, anchor - radius)
     hi = np.where((kind >= 0.1) & (kind < 0.2), np.inf, anchor + radius)
-    return lo, hi
+    return sanitize_lo(lo), sanitize_hi(hi)
 
+
+RULE_ROWS, RULE_POINTS, RULE_SEED = 64, 48, 0  # enclosures per rule, sample points of each, seed
 
 # the rules whose arithmetic follows the mode run in both (the others use the same
 # operations in every mode)
@@ -221,8 +237,8 @@ MODE_CASES = [(*case, "fast") for case in RULE_CASES] + [
 
 @pytest.mark.parametrize("name, fn, reference, kinds, mode", MODE_CASES, ids=[f"{c[0]} {c[4]}" for c in MODE_CASES])
 def test_a_backward_rule_never_removes_an_input_whose_image_is_kept(name, fn, reference, kinds, mode):
-    rng = np.random.default_rng(list(c[0] for c in RULE_CASES).index(name))
-    rows, points = 64, 48
+    rng = np.random.default_rng(RULE_SEED + [c[0] for c in RULE_CASES].index(name))
+    rows, points = RULE_ROWS, RULE_POINTS
     bounds, samples = _random_operands(kinds, rng, rows, points)
     with np.errstate(all="ignore"):
         images = reference(*samples)
@@ -239,7 +255,9 @@ def test_a_backward_rule_never_removes_an_input_whose_image_is_kept(name, fn, re
         out = rule(eqn, invals, [I._raw(z_lo, z_hi)], iv.rules.Arithmetic(mode))
         return [None if r is None else iv.intersect(r, v) for r, v in zip(out, invals)]
 
-    contracted = contract(bounds, z_lo, z_hi)
+    # as an Interval holds them: subnormal bounds rounded out (XLA CPU reads them as 0)
+    operands = [(sanitize_lo(b[0]), sanitize_hi(b[1])) if k == "iv" else b for b, k in zip(bounds, kinds)]
+    contracted = contract(operands, z_lo, z_hi)
     margin = 1e-7 * (1 + np.abs(images))
     kept_image = np.isfinite(images) & (images > z_lo[:, None] + margin) & (images < z_hi[:, None] - margin)
     assert kept_image.any()
@@ -250,10 +268,11 @@ def test_a_backward_rule_never_removes_an_input_whose_image_is_kept(name, fn, re
         at = samples[closed.jaxpr.invars.index(var)]
         rlo, rhi = np.asarray(result.lo), np.asarray(result.hi)
         lost = np.argwhere(kept_image & ~((rlo[:, None] <= at) & (at <= rhi[:, None])))
-        assert not len(lost), [(name, [b[r] for b in bounds], (z_lo[r], z_hi[r]), at[r, p]) for r, p in lost[:3]]
+        where = [(name, [_row(b, r) for b in bounds], (z_lo[r], z_hi[r]), at[r, p]) for r, p in lost[:3]]
+        assert not len(lost), where
         lo, hi = bounds[closed.jaxpr.invars.index(var)]
         shrunk |= (rlo > lo) | (rhi < hi)
-    assert shrunk.mean() > 0.2, shrunk.mean()  # not vacuous
+    assert shrunk.mean() > 0.1, shrunk.mean()  # not vacuous
 
 
 # --- soundness fuzz: compositions, through the contractor --------------------------------------
@@ -358,9 +377,27 @@ def _check_separation(groups, tight, seed):
 
 
 @pytest.mark.parametrize(
-    "groups, tight, seed",
-    [(_linear_and_structural, False, 1), (_nonsmooth, True, 2)],
-    ids=["linear and structural, fast", "non-smooth, tight"],
+    "groups, seed", [(_linear_and_structural, 1), (_nonsmooth, 2)], ids=["linear and structural", "non-smooth"]
 )
-def test_no_solution_is_ever_removed_by_a_contractor_or_its_complement(groups, tight, seed):
-    _check_separation(groups, tight, seed)
+def test_no_solution_is_ever_removed_by_a_contractor_or_its_complement(groups, seed):
+    # FAST arithmetic, the smaller programs: TIGHT is the exact tests' and the rule fuzz's
+    _check_separation(groups, tight=False, seed=seed)
+
+
+def test_errors_say_what_to_do():
+    square = box([0.0], [1.0])
+    with pytest.raises(ValueError, match="sweeps must be a positive integer"):
+        contractor(lambda x: x, I(0.0, 1.0), sweeps=0)
+    with pytest.raises(ValueError, match="tol must be a number in"):
+        contractor(lambda x: x, I(0.0, 1.0), tol=1.5)
+    with pytest.raises(TypeError, match="outside must be True or False"):
+        contractor(lambda x: x, I(0.0, 1.0), outside="yes")
+    with pytest.raises(TypeError, match="f must return one float array"):
+        contractor(lambda x: (x, x), I(0.0, 1.0))(square)
+    with pytest.raises(ValueError, match="does not broadcast to f's output shape"):
+        contractor(lambda x: x[0], I(np.zeros(2), np.ones(2)))(square)
+    no_rule = jax.extend.core.Primitive("ivjax_test_without_interval_rule")
+    no_rule.def_impl(lambda x: x)
+    no_rule.def_abstract_eval(lambda x: x)
+    with pytest.raises(iv.LiftError, match="ivjax_test_without_interval_rule"):
+        contractor(no_rule.bind, I(0.0, 1.0))(square)

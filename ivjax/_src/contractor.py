@@ -363,7 +363,12 @@ def contractor(
     """
     _check_settings(sweeps, tol, tight, outside)
     contract = _contraction(f, Y, sweeps, tol, tight, ("out",) if outside else ("in",))
-    return lambda box: contract(box)[0]
+
+    def contract_box(box):
+        """The box contracted (see :func:`ivjax.contractor`)."""
+        return contract(box)[0]
+
+    return contract_box
 
 
 def separator(f: Callable, Y, *, sweeps: int = 8, tol: float = 0.01, tight: bool = True) -> Callable:
@@ -372,9 +377,11 @@ def separator(f: Callable, Y, *, sweeps: int = 8, tol: float = 0.01, tight: bool
     program.
 
     ``box_in`` keeps every ``x`` of ``box`` with ``f(x) ∈ Y`` and ``box_out`` every ``x``
-    with ``f(x) ∉ Y``, so ``box \\ box_in`` is proved outside the solution set and
-    ``box \\ box_out`` inside it (Jaulin and Desrochers 2014); ``box_in ∪ box_out`` covers
-    ``box``. Arguments as :func:`contractor`; shapes and batches too."""
+    with ``f(x) ∉ Y``, so every ``x`` of ``box \\ box_in`` is proved outside the solution set
+    and every ``x`` of ``box \\ box_out`` inside it (Jaulin and Desrochers 2014), where ``f``
+    is defined: as for :func:`ivjax.lift`, a point where ``f`` is not real (``log`` of a
+    negative number, a division by zero) is in neither set, so it may be in neither box.
+    Arguments as :func:`contractor`; shapes and batches too."""
     _check_settings(sweeps, tol, tight, False)
     return _contraction(f, Y, sweeps, tol, tight, ("in", "out"))
 
