@@ -262,3 +262,11 @@ def test_measurement_boxes_are_rounded_outward_past_subnormals():
     ylo, yhi = prob.ylo, prob.yhi
     assert ylo[1, 0] == -(2.0**-1022) and yhi[1, 0] == 0.0
     assert ylo[1, 0] <= -1e-310 <= yhi[1, 0]
+
+
+def test_integrate_refuses_a_nan_or_infinite_point_parameter_by_name():
+    # it used to run and fail with "the solution may blow up", which points elsewhere
+    x0 = iv.Interval(np.ones(1), np.ones(1))
+    for bad in (np.nan, np.inf):
+        with pytest.raises(ValueError, match=r"parameters p must be finite numbers .* at \[0\]"):
+            iv.integrate(lambda x, p: -p[0] * x, x0, jnp.array([0.0, 1.0]), p=jnp.array([bad]))

@@ -434,6 +434,13 @@ def check_integration(f, x0: Interval, t, p, u, who: str) -> None:
     n = x0.shape[-1]
     if u is not None:
         check_input_rows(np.shape(u), t.shape[0], who)
+    if p is not None and not isinstance(p, Interval) and not isinstance(p, jax.core.Tracer):
+        bad = ~np.isfinite(np.asarray(p, dtype=np.float64))
+        if np.any(bad):
+            raise ValueError(
+                f"{who}: the parameters p must be finite numbers (a point) or an ivjax.Interval (uncertain); "
+                f"p has a NaN or infinite value at {np.argwhere(bad).ravel().tolist()}"
+            )
     pshape = None if p is None else (p.shape[-1:] if isinstance(p, Interval) else np.shape(p))
     check_rhs_shape(f, n, pshape, None if u is None else np.shape(u)[1:], who)
     if isinstance(p, Interval) and p.ndim == 2 and x0.ndim == 1:
