@@ -42,7 +42,7 @@ from . import rules
 from .errors import LiftError
 from .interval import Interval, as_interval, interval_sum
 from .interval_rules import bind_points, select_by_range
-from .program import Program, check_static_indices, discontinuities, flatten, partner_pairs
+from .program import Program, check_static_indices, discontinuities, flatten
 from .rules import Arithmetic
 from .uncertain import BoolInterval, IntInterval, is_float_dtype, is_point, to_interval
 
@@ -72,7 +72,7 @@ def eval_program(prog: Program, *args, mode: Arithmetic = Arithmetic.TIGHT):
     compiled kernel."""
     env: dict[str, Any] = dict(prog.consts)
     env.update(zip(prog.in_keys, args))
-    partners = partner_pairs(prog.ops)
+    partners = prog.partners
     computed: dict[str, Any] = {}  # a partner's output, computed with the earlier equation of its pair
     for eqn, ins, outs in prog.ops:
         invals = [env[k] for k in ins]

@@ -29,6 +29,7 @@ compilation cache's keys) are the same in every process.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 
 import jax
@@ -60,6 +61,12 @@ class Program:
     consts: dict
     in_keys: tuple
     out_keys: tuple
+
+    @functools.cached_property
+    def partners(self) -> dict:
+        """:func:`partner_pairs` over every operand, computed once per program (a lifted
+        function evaluates its cached program at every trace)."""
+        return partner_pairs(self.ops)
 
 
 def _literal_key(val) -> tuple:

@@ -431,14 +431,14 @@ class _FrontierState:
             self.found[key].append(rows)
             self.held += _nbytes(rows)
 
-    def masks(self, flo, fhi, codes, again=None):
+    def masks(self, flo, fhi, codes, again):
         """``(inner, boundary, rejected, bisected, again)`` masks of a classified frontier:
         UNDETERMINED and FAILED boxes are bisected while wider than ``eps``, else boundary;
         those of ``again`` (a contracting test's, :class:`Contracted`) go to the next
         level as they are instead (a box its contraction took below ``eps`` is tested
         once more before it is filed)."""
         und = (codes == UNDETERMINED) | (codes == FAILED)
-        redo = und & (np.zeros_like(und) if again is None else again)
+        redo = und & again
         small = und & ~redo & (np.max(fhi - flo, axis=1) <= self.eps)
         return codes == INNER, small, codes == REJECTED, und & ~small & ~redo, redo
 
