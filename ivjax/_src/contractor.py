@@ -215,10 +215,17 @@ def _sweep(constraint: _Constraint, box: Interval, target: Interval, mode: Arith
     return _where(infeasible, _empty_like(box), contracted)
 
 
-def _fixpoint(constraint: _Constraint, box: Interval, target: Interval, mode, sweeps: int, tol: float) -> Interval:
+def _fixpoint(
+    constraint: _Constraint, box: Interval, target: Interval, mode, sweeps: int, tol: float, values: dict
+) -> Interval:
     """Sweeps until no side shrinks by more than ``tol`` of its width (a stopping test,
-    not a bound: plain floats), or ``sweeps`` of them, or the box is empty."""
-    box = _where(_any_empty(box), _empty_like(box), box)
+    not a bound: plain floats), or ``sweeps`` of them, or the box is empty. ``values``:
+    the forward pass on ``box``, which the first sweep of every target shares."""
+    empty = _any_empty(box)
+    contracted, infeasible = _backward(constraint, values, target, mode)
+    first = _where(infeasible | empty, _empty_like(box), _meet(box, contracted))
+    if sweeps == 1:
+        return first
 
     def cond(carry):
         _, count, shrinking = carry
@@ -227,13 +234,22 @@ def _fixpoint(constraint: _Constraint, box: Interval, target: Interval, mode, sw
     def body(carry):
         old, count, _ = carry
         new = _sweep(constraint, old, target, mode)
-        shrank = jnp.any((new.hi - new.lo) < (1.0 - tol) * (old.hi - old.lo))
-        return new, count + 1, shrank & ~_any_empty(new)
+        return new, count + 1, _shrank(old, new, tol)
 
     like = jnp.concatenate([box.lo.reshape(-1)[:1], target.lo.reshape(-1)[:1]])
-    init = (box, jnp.zeros((), jnp.int32), ~_any_empty(box))
+    init = (first, jnp.ones((), jnp.int32), _shrank(box, first, tol))
     result, _, _ = batched_while_loop(cond, body, init, like=like)
     return result
+
+
+def _shrank(old: Interval, new: Interval, tol: float):
+    """Whether a sweep took more than ``tol`` of some side's width off a box still not empty."""
+    return jnp.any((new.hi - new.lo) < (1.0 - tol) * (old.hi - old.lo)) & ~_any_empty(new)
+
+
+# targets contracted for as unrolled copies of the sweeps, up to this many; beyond, one
+# vmapped copy (a vmap over a few targets costs twice the unrolled copies on XLA's CPU)
+_UNROLLED_TARGETS = 8
 
 
 def _half_lines(target: Interval) -> Interval:
@@ -296,7 +312,18 @@ def _contraction(f: Callable, Y, sweeps: int, tol: float, tight: bool, parts: tu
         rows = [Interval._raw(y.lo[None], y.hi[None])] if "in" in parts else []
         rows += [_half_lines(y)] if "out" in parts else []
         targets = Interval._raw(jnp.concatenate([r.lo for r in rows]), jnp.concatenate([r.hi for r in rows]))
-        boxes = jax.vmap(lambda t: _fixpoint(constraint, box, t, mode, int(sweeps), float(tol)))(targets)
+        # the box's forward pass is the same for every target: computed once
+        safe = _where(_any_empty(box), _entire_like(box), box)
+        values = _forward(constraint, safe, mode)
+
+        def contract_for(t):
+            return _fixpoint(constraint, box, t, mode, int(sweeps), float(tol), values)
+
+        if targets.shape[0] <= _UNROLLED_TARGETS:
+            each = [contract_for(Interval._raw(targets.lo[i], targets.hi[i])) for i in range(targets.shape[0])]
+            boxes = Interval._raw(jnp.stack([b.lo for b in each]), jnp.stack([b.hi for b in each]))
+        else:
+            boxes = jax.vmap(contract_for)(targets)
         results = []
         if "in" in parts:
             results.append(Interval._raw(boxes.lo[0], boxes.hi[0]))
