@@ -338,7 +338,12 @@ def _sample_problem(groups, rng, boxes=96, points=48):
     return lo, hi, ylo, yhi, pts, images, j
 
 
-def _check_separation(groups, tight, seed):
+def _one_constraint(x, xp):
+    x0, x1, x2 = x[..., 0], x[..., 1], x[..., 2]
+    return [xp.abs(x0) * x1 + xp.exp(x2 / 4) - xp.maximum(x0, x2)]
+
+
+def _check_separation(groups, tight, seed, sweeps=8):
     rng = np.random.default_rng(seed)
     lo, hi, ylo, yhi, pts, images, j = _sample_problem(groups, rng)
 
@@ -346,7 +351,7 @@ def _check_separation(groups, tight, seed):
         return jnp.stack(groups(x, jnp))
 
     def separate(blo, bhi, ylo, yhi):
-        return separator(f, I._raw(ylo, yhi), tight=tight)(I._raw(blo, bhi))
+        return separator(f, I._raw(ylo, yhi), tight=tight, sweeps=sweeps)(I._raw(blo, bhi))
 
     # XLA CPU's classic emitters, as ivjax's own kernels of small batches use: they compile
     # these programs in two thirds of the time
@@ -377,11 +382,15 @@ def _check_separation(groups, tight, seed):
 
 
 @pytest.mark.parametrize(
-    "groups, seed", [(_linear_and_structural, 1), (_nonsmooth, 2)], ids=["linear and structural", "non-smooth"]
+    "groups, seed, sweeps",
+    [(_linear_and_structural, 1, 8), (_nonsmooth, 2, 8), (_nonsmooth, 3, 1), (_one_constraint, 4, 1)],
+    ids=["linear and structural", "non-smooth", "non-smooth, one sweep", "one constraint, one sweep"],
 )
-def test_no_solution_is_ever_removed_by_a_contractor_or_its_complement(groups, seed):
-    # FAST arithmetic, the smaller programs: TIGHT is the exact tests' and the rule fuzz's
-    _check_separation(groups, tight=False, seed=seed)
+def test_no_solution_is_ever_removed_by_a_contractor_or_its_complement(groups, seed, sweeps):
+    # FAST arithmetic, the smaller programs: TIGHT is the exact tests' and the rule fuzz's.
+    # One sweep has its own program (the forward pass shared by the targets, unrolled for
+    # one constraint's three, vmapped for more)
+    _check_separation(groups, tight=False, seed=seed, sweeps=sweeps)
 
 
 def test_errors_say_what_to_do():

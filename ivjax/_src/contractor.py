@@ -215,17 +215,10 @@ def _sweep(constraint: _Constraint, box: Interval, target: Interval, mode: Arith
     return _where(infeasible, _empty_like(box), contracted)
 
 
-def _fixpoint(
-    constraint: _Constraint, box: Interval, target: Interval, mode, sweeps: int, tol: float, values: dict
-) -> Interval:
+def _fixpoint(constraint: _Constraint, box: Interval, target: Interval, mode, sweeps: int, tol: float) -> Interval:
     """Sweeps until no side shrinks by more than ``tol`` of its width (a stopping test,
-    not a bound: plain floats), or ``sweeps`` of them, or the box is empty. ``values``:
-    the forward pass on ``box``, which the first sweep of every target shares."""
-    empty = _any_empty(box)
-    contracted, infeasible = _backward(constraint, values, target, mode)
-    first = _where(infeasible | empty, _empty_like(box), _meet(box, contracted))
-    if sweeps == 1:
-        return first
+    not a bound: plain floats), or ``sweeps`` of them, or the box is empty."""
+    box = _where(_any_empty(box), _empty_like(box), box)
 
     def cond(carry):
         _, count, shrinking = carry
@@ -234,22 +227,37 @@ def _fixpoint(
     def body(carry):
         old, count, _ = carry
         new = _sweep(constraint, old, target, mode)
-        return new, count + 1, _shrank(old, new, tol)
+        shrank = jnp.any((new.hi - new.lo) < (1.0 - tol) * (old.hi - old.lo))
+        return new, count + 1, shrank & ~_any_empty(new)
 
     like = jnp.concatenate([box.lo.reshape(-1)[:1], target.lo.reshape(-1)[:1]])
-    init = (first, jnp.ones((), jnp.int32), _shrank(box, first, tol))
+    init = (box, jnp.zeros((), jnp.int32), ~_any_empty(box))
     result, _, _ = batched_while_loop(cond, body, init, like=like)
     return result
 
 
-def _shrank(old: Interval, new: Interval, tol: float):
-    """Whether a sweep took more than ``tol`` of some side's width off a box still not empty."""
-    return jnp.any((new.hi - new.lo) < (1.0 - tol) * (old.hi - old.lo)) & ~_any_empty(new)
+def _single_sweeps(constraint: _Constraint, box: Interval, targets: Interval, mode) -> Interval:
+    """One sweep for each target (rows of ``targets``) with the box's forward pass computed
+    once, the backward passes unrolled: half the run time of the vmapped fixed point for a
+    separator's three targets on XLA's CPU, and no loop to compile (twice the compile time
+    of one vmapped copy, hence the cap). With more sweeps the loop dominates and one
+    vmapped copy of it compiles faster."""
+    empty = _any_empty(box)
+    values = _forward(constraint, _where(empty, _entire_like(box), box), mode)
+
+    def backward(target):
+        contracted, infeasible = _backward(constraint, values, target, mode)
+        return _where(infeasible | empty, _empty_like(box), _meet(box, contracted))
+
+    if targets.shape[0] > _UNROLLED_TARGETS:  # many half-lines: one copy, compiled once
+        return jax.vmap(backward)(targets)
+    each = [backward(Interval._raw(targets.lo[i], targets.hi[i])) for i in range(targets.shape[0])]
+    return Interval._raw(jnp.stack([b.lo for b in each]), jnp.stack([b.hi for b in each]))
 
 
-# targets contracted for as unrolled copies of the sweeps, up to this many; beyond, one
-# vmapped copy (a vmap over a few targets costs twice the unrolled copies on XLA's CPU)
-_UNROLLED_TARGETS = 8
+# a single sweep's backward passes unrolled up to this many targets (a separator of one
+# constraint has three): each copy costs compile time
+_UNROLLED_TARGETS = 3
 
 
 def _half_lines(target: Interval) -> Interval:
@@ -312,18 +320,10 @@ def _contraction(f: Callable, Y, sweeps: int, tol: float, tight: bool, parts: tu
         rows = [Interval._raw(y.lo[None], y.hi[None])] if "in" in parts else []
         rows += [_half_lines(y)] if "out" in parts else []
         targets = Interval._raw(jnp.concatenate([r.lo for r in rows]), jnp.concatenate([r.hi for r in rows]))
-        # the box's forward pass is the same for every target: computed once
-        safe = _where(_any_empty(box), _entire_like(box), box)
-        values = _forward(constraint, safe, mode)
-
-        def contract_for(t):
-            return _fixpoint(constraint, box, t, mode, int(sweeps), float(tol), values)
-
-        if targets.shape[0] <= _UNROLLED_TARGETS:
-            each = [contract_for(Interval._raw(targets.lo[i], targets.hi[i])) for i in range(targets.shape[0])]
-            boxes = Interval._raw(jnp.stack([b.lo for b in each]), jnp.stack([b.hi for b in each]))
+        if int(sweeps) == 1:
+            boxes = _single_sweeps(constraint, box, targets, mode)
         else:
-            boxes = jax.vmap(contract_for)(targets)
+            boxes = jax.vmap(lambda t: _fixpoint(constraint, box, t, mode, int(sweeps), float(tol)))(targets)
         results = []
         if "in" in parts:
             results.append(Interval._raw(boxes.lo[0], boxes.hi[0]))
