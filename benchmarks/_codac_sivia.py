@@ -1,4 +1,5 @@
-"""Times codac's sivia on the benchmark problems. Run in its own process:
+"""Times codac's sivia, and its separator paving ``pave(X, SepInverse(f, Y), eps)`` (with
+its inner and outer areas), on the benchmark problems. Run in its own process:
 importing codac changes the FPU rounding mode of the whole process."""
 
 import json
@@ -18,7 +19,24 @@ def main():
         t = time.perf_counter()
         c.sivia(X0, f, c.Interval(1, 2), eps)
         dt = time.perf_counter() - t
-        out.append({"problem": "annulus", "eps": eps, "seconds": dt})
+        out.append({"problem": "annulus", "method": "sivia", "eps": eps, "seconds": dt})
+    sep = c.SepInverse(f, c.Interval(1, 2))
+    for eps in eps_list:
+        t = time.perf_counter()
+        pav = c.pave(X0, sep, eps)
+        dt = time.perf_counter() - t
+        inner = sum(b.volume() for b in pav.boxes(c.PavingInOut.inner))
+        outer = sum(b.volume() for b in pav.boxes(c.PavingInOut.outer))
+        out.append(
+            {
+                "problem": "annulus",
+                "method": "pave SepInverse",
+                "eps": eps,
+                "seconds": dt,
+                "inner_area": inner,
+                "outer_area": outer,
+            }  # fmt: skip
+        )
     p_ = c.VectorVar(2)
     comps = [20 * c.exp(-p_[0] * t) - 8 * c.exp(-p_[1] * t) for t in range(1, 11)]
     g = c.AnalyticFunction([p_], c.vec(*comps))
@@ -27,7 +45,7 @@ def main():
     Y = c.IntervalVector([[a, b] for a, b in zip(ylo, yhi)])
     t = time.perf_counter()
     c.sivia(c.IntervalVector([[0, 1], [0, 1]]), g, Y, 1e-3)
-    out.append({"problem": "expmodel", "eps": 1e-3, "seconds": time.perf_counter() - t})
+    out.append({"problem": "expmodel", "method": "sivia", "eps": 1e-3, "seconds": time.perf_counter() - t})
     print(json.dumps(out))
 
 

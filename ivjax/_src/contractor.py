@@ -287,7 +287,7 @@ def _check_settings(sweeps, tol, tight, outside) -> None:
             raise TypeError(f"contractor: {name} must be True or False, not {flag!r}")
 
 
-def _contraction(f: Callable, Y, sweeps: int, tol: float, tight: bool, parts: tuple) -> Callable:
+def contraction(f: Callable, Y, sweeps: int, tol: float, tight: bool, parts: tuple) -> Callable:
     """``box -> tuple``: for each of ``parts`` (``"in"``, ``"out"``), the contraction of the
     box for ``f(x) ∈ Y`` or ``f(x) ∉ Y``. All the targets (``Y`` and its ``2m`` half-lines)
     are contracted for by one ``vmap`` of the sweeps, one copy of the program."""
@@ -389,7 +389,7 @@ def contractor(
         C(iv.Interval(np.array([-2.0, -2.0]), np.array([2.0, 2.0])))  # within [-√2, √2]²
     """
     _check_settings(sweeps, tol, tight, outside)
-    contract = _contraction(f, Y, sweeps, tol, tight, ("out",) if outside else ("in",))
+    contract = contraction(f, Y, sweeps, tol, tight, ("out",) if outside else ("in",))
 
     def contract_box(box):
         """The box contracted (see :func:`ivjax.contractor`)."""
@@ -410,7 +410,7 @@ def separator(f: Callable, Y, *, sweeps: int = 8, tol: float = 0.01, tight: bool
     negative number, a division by zero) is in neither set, so it may be in neither box.
     Arguments as :func:`contractor`; shapes and batches too."""
     _check_settings(sweeps, tol, tight, False)
-    return _contraction(f, Y, sweeps, tol, tight, ("in", "out"))
+    return contraction(f, Y, sweeps, tol, tight, ("in", "out"))
 
 
 # --- backward rules: arithmetic ---------------------------------------------------------

@@ -66,6 +66,7 @@ from .arguments import (
     target_box,
 )
 from .cache import compiler_options, kernel_cache
+from .contractor import contraction
 from .errors import CheckpointMismatchError, SiviaLimitError
 from .files import atomic_write
 from .interval import Interval, disjoint, intersect, subset
@@ -120,14 +121,15 @@ class SiviaResult:
         )
 
 
-def bisect_boxes(lo: np.ndarray, hi: np.ndarray):
+def bisect_boxes(lo: np.ndarray, hi: np.ndarray, ratio: float = 0.5):
     """Bisect ``(N, n)`` boxes along their widest side (first one on ties); returns the
-    ``2N`` children, each pair adjacent. The split point is the rounded midpoint,
-    clipped into the side, so the two halves cover the parent exactly."""
+    ``2N`` children, each pair adjacent. The split point is the rounded point ``ratio`` of
+    the way along the side (the midpoint by default), clipped into the side, so the two
+    halves cover the parent exactly."""
     w = hi - lo
     k = np.argmax(w, axis=1)
     rows = np.arange(lo.shape[0])
-    m = 0.5 * lo[rows, k] + 0.5 * hi[rows, k]
+    m = (1.0 - ratio) * lo[rows, k] + ratio * hi[rows, k]
     m = np.clip(m, lo[rows, k], hi[rows, k])
     # each parent twice, then the split side cut: the children are the only copy made
     # (a fine-eps run bisects millions of boxes, and memory is what bounds it)
@@ -153,10 +155,12 @@ def _checked_codes(out, size: int) -> np.ndarray:
 
 
 class _ChunkRunner:
-    """Runs a batched test on arrays of boxes in fixed-size padded chunks."""
+    """Runs a batched test on arrays of boxes in fixed-size padded chunks: ``256 growth^k``
+    boxes up to ``chunk_size``, each size compiled once (a kernel that is slow to compile, a
+    separator's, takes a larger ``growth``: fewer shapes, more padding)."""
 
-    def __init__(self, test: Callable, chunk_size: int, args: tuple = (), devices: int | None = None):
-        self.chunk_size = int(chunk_size)
+    def __init__(self, test: Callable, chunk_size: int, args: tuple = (), devices: int | None = None, growth: int = 4):
+        self.chunk_size, self.growth = int(chunk_size), int(growth)
         self.args = tuple(args)
         available = jax.local_devices()  # ``devices`` checked by the public entry point
         devices = available if devices is None else available[:devices]
@@ -172,14 +176,17 @@ class _ChunkRunner:
         self.kernel = test if hasattr(test, "lower") else _test_kernel(test)
 
     def _size_for(self, n: int) -> int:
-        # chunk sizes 256 * 4^k: few distinct shapes, so few compilations
-        k = max(0, int(np.ceil(np.log(max(n, 1) / 256) / np.log(4))))
-        size = min(256 * 4**k, self.chunk_size)
+        # chunk sizes 256 * growth^k: few distinct shapes, so few compilations
+        k = max(0, int(np.ceil(np.log(max(n, 1) / 256) / np.log(self.growth))))
+        size = min(256 * self.growth**k, self.chunk_size)
         return max(size, self.n_dev) // self.n_dev * self.n_dev
 
-    def __call__(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    def __call__(self, lo: np.ndarray, hi: np.ndarray):
+        """The codes of the boxes; for a separating kernel (which returns ``(codes,
+        kept_lo, kept_hi, core_lo, core_hi)``), a :class:`Contracted`."""
         n = lo.shape[0]
         codes = np.empty(n, dtype=np.int8)
+        boxes = None
         size = self._size_for(n)
         for s in range(0, n, size):
             clo, chi = lo[s : s + size], hi[s : s + size]
@@ -191,8 +198,17 @@ class _ChunkRunner:
                 clo = jax.device_put(clo, self.sharding)
                 chi = jax.device_put(chi, self.sharding)
             out = self.kernel(Interval._raw(clo, chi), *self.args)
+            if isinstance(out, tuple):
+                if boxes is None:
+                    boxes = [np.empty_like(lo) for _ in range(4)]
+                out, *parts = out
+                for whole, part in zip(boxes, parts):
+                    whole[s : s + m] = np.asarray(part)[:m]
             codes[s : s + m] = _checked_codes(out, size)[:m]
-        return codes
+        if boxes is None:
+            return codes
+        kept_lo, kept_hi, core_lo, core_hi = boxes
+        return Contracted(codes, kept_lo, kept_hi, core_lo=core_lo, core_hi=core_hi)
 
 
 def sivia_test(
@@ -276,13 +292,17 @@ def _run_test(
     progress,
     test_args,
     devices,
+    growth=4,
+    split_ratio=0.5,
 ) -> SiviaResult:
-    """:func:`sivia_test` on checked arguments."""
-    run = _ChunkRunner(test, chunk_size, test_args, devices)
+    """:func:`sivia_test` on checked arguments (``growth``: :class:`_ChunkRunner`'s,
+    ``split_ratio``: :func:`frontier_sivia`'s)."""
+    run = _ChunkRunner(test, chunk_size, test_args, devices, growth)
     return frontier_sivia(
         run,
         box,
         eps,
+        split_ratio=split_ratio,
         max_frontier=max_frontier,
         keep_rejected=keep_rejected,
         max_boxes=max_boxes,
@@ -400,8 +420,9 @@ class _FrontierState:
     with it the totals of the runs before (seconds, lookahead counts, the caller's
     counters), so a resumed run reports totals over all runs."""
 
-    def __init__(self, lo0, hi0, eps, keep_rejected, fingerprint=None):
+    def __init__(self, lo0, hi0, eps, keep_rejected, fingerprint=None, ratio=0.5):
         self.lo0, self.hi0, self.eps, self.keep_rejected = lo0, hi0, float(eps), keep_rejected
+        self.ratio = float(ratio)  # where boxes are split (:func:`bisect_boxes`)
         self.fingerprint = "" if fingerprint is None else str(fingerprint)
         self.stack: list = []
         self.held = 0
@@ -477,6 +498,21 @@ class _FrontierState:
             self._file("rej_lo", slo)
             self._file("rej_hi", shi)
 
+    def peel(self, klo, khi, clo, chi):
+        """File ``[x'] \\ [x'']`` of a separated frontier (:class:`Contracted`'s core) as
+        inner boxes."""
+        if clo is klo and chi is khi:
+            return
+        slo, shi = removed_slabs(klo, khi, clo, chi)
+        self._file("inner_lo", slo)
+        self._file("inner_hi", shi)
+
+    def file_removed(self, box, filed: _Filed):
+        """File what a contracting classifier removed from its boxes: the rejected parts,
+        then the inner ones."""
+        self.remove(*box, *filed.kept)
+        self.peel(*filed.kept, *filed.core)
+
     def record(self, depth, flo, fhi, codes, masks):
         """File the boxes of one classified frontier; push the ones to bisect (their
         children) and to classify again (themselves) as the next level."""
@@ -504,7 +540,7 @@ class _FrontierState:
         st["frontier"] += int(flo.shape[0])
         self.evaluated += int(flo.shape[0])
         if split.any() or redo.any():
-            clo, chi = bisect_boxes(flo[split], fhi[split])
+            clo, chi = bisect_boxes(flo[split], fhi[split], self.ratio)
             self.push(depth + 1, np.concatenate([flo[redo], clo]), np.concatenate([fhi[redo], chi]))
 
     def _compact(self):
@@ -662,35 +698,78 @@ class Contracted:
     undetermined boxes to classify again as they are, at the next level, instead of
     bisecting them (a contraction that paid: the next one may too); the classifier must
     ask only while each contraction shrinks the box by a fixed fraction, so that a box
-    cannot come back forever."""
+    cannot come back forever.
+
+    ``core_lo``, ``core_hi`` ``(N, n)`` (optional, both or neither; a separator's answer):
+    a box ``[x''] ⊆ [x']`` such that every point of ``[x'] \\ [x'']`` is proved inside the
+    solution set. ``[x'] \\ [x'']`` is then filed as inner boxes (at most ``2 n`` of
+    them), and ``codes`` apply to ``[x'']`` (a REJECTED core leaves its inner part inner;
+    an INNER one makes all of ``[x']`` one inner box)."""
 
     codes: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
     again: np.ndarray | None = None
+    core_lo: np.ndarray | None = None
+    core_hi: np.ndarray | None = None
 
 
-def _contracted_frontier(raw, flo, fhi, label):
-    """``(codes, lo, hi, again)`` of a classifier's answer: the frontier itself (and no box
-    to classify again) for plain codes, the contracted boxes (checked: inside their box,
-    not empty unless rejected) for a :class:`Contracted` one."""
+@dataclass(frozen=True)
+class _Filed:
+    """A classified frontier as the engine files it: ``box`` ``\\`` ``kept`` is rejected,
+    ``kept`` ``\\`` ``core`` inner, and ``codes`` / ``again`` apply to ``core`` (each a pair
+    ``(lo, hi)`` of ``(N, n)`` arrays; the same objects where nothing was removed)."""
+
+    codes: np.ndarray
+    kept: tuple
+    core: tuple
+    again: np.ndarray
+
+
+def _contracted_frontier(raw, flo, fhi, label) -> _Filed:
+    """A classifier's answer as a :class:`_Filed`: the frontier itself (and no box to
+    classify again) for plain codes, the contracted boxes (checked: each inside the one
+    before, not empty unless rejected) for a :class:`Contracted` one."""
     none = np.zeros(flo.shape[0], bool)
     if not isinstance(raw, Contracted):
-        return _valid_codes(raw, flo.shape[0], label), flo, fhi, none
+        return _Filed(_valid_codes(raw, flo.shape[0], label), (flo, fhi), (flo, fhi), none)
     codes = _valid_codes(raw.codes, flo.shape[0], label)
-    clo, chi = np.asarray(raw.lo, np.float64), np.asarray(raw.hi, np.float64)
-    if clo.shape != flo.shape or chi.shape != fhi.shape:
-        raise ValueError(f"{label}: a contracting test must return boxes of shape {flo.shape}; got {clo.shape}")
     kept = codes != REJECTED
-    inside = (clo >= flo) & (chi <= fhi) & (clo <= chi)
-    if not np.all(inside[kept]):
-        raise ValueError(f"{label}: a contracting test returned a box that is not a non-empty sub-box of its box")
+    clo, chi, valid = _sub_boxes(raw.lo, raw.hi, flo, fhi, kept, label)
     again = none if raw.again is None else np.asarray(raw.again, bool).reshape(-1)
     if again.shape != none.shape:
         raise ValueError(f"{label}: a contracting test's 'again' must have one flag per box, shape {none.shape}")
     again = again & ((codes == UNDETERMINED) | (codes == FAILED))
-    # a rejected box is filed whole
-    return codes, np.where(kept[:, None], clo, flo), np.where(kept[:, None], chi, fhi), again
+    if (raw.core_lo is None) != (raw.core_hi is None):
+        raise ValueError(f"{label}: a contracting test gives both core_lo and core_hi, or neither")
+    if raw.core_lo is None:
+        # a rejected box is filed whole
+        clo, chi = np.where(kept[:, None], clo, flo), np.where(kept[:, None], chi, fhi)
+        return _Filed(codes, (clo, chi), (clo, chi), again)
+    # a rejected box with a valid kept part and core: its inner part stays inner
+    klo, khi, core_valid = _sub_boxes(raw.core_lo, raw.core_hi, clo, chi, kept, label)
+    peeled = valid & core_valid & np.any((klo > clo) | (khi < chi), axis=1)
+    rejected_whole = (codes == REJECTED) & ~peeled
+    one_box = (codes == INNER) | rejected_whole  # no inner slabs to file
+
+    def pick(mask, a, b):
+        return np.where(mask[:, None], a, b)
+
+    clo, chi = pick(rejected_whole, flo, clo), pick(rejected_whole, fhi, chi)
+    klo, khi = pick(one_box, clo, klo), pick(one_box, chi, khi)
+    return _Filed(codes, (clo, chi), (klo, khi), again)
+
+
+def _sub_boxes(lo, hi, outer_lo, outer_hi, required, label):
+    """``(lo, hi, valid)``: the boxes as float64 ``(N, n)`` arrays and which rows are
+    non-empty sub-boxes of ``[outer_lo, outer_hi]``, which every row of ``required`` must be."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    if lo.shape != outer_lo.shape or hi.shape != outer_hi.shape:
+        raise ValueError(f"{label}: a contracting test must return boxes of shape {outer_lo.shape}; got {lo.shape}")
+    valid = np.all((lo >= outer_lo) & (hi <= outer_hi) & (lo <= hi), axis=1)
+    if not np.all(valid[required]):
+        raise ValueError(f"{label}: a contracting test returned a box that is not a non-empty sub-box of its box")
+    return lo, hi, valid
 
 
 def removed_slabs(lo, hi, clo, chi):
@@ -738,8 +817,8 @@ class _Lookahead:
     one found without lookahead, box for box; only fewer calls run. A descendant of a box
     that is not bisected after all is forgotten when the search is past its depth."""
 
-    def __init__(self, classify: Callable, capacity: int, eps: float):
-        self.classify, self.capacity, self.eps = classify, int(capacity), float(eps)
+    def __init__(self, classify: Callable, capacity: int, eps: float, ratio: float = 0.5):
+        self.classify, self.capacity, self.eps, self.ratio = classify, int(capacity), float(eps), float(ratio)
         self.known: dict[int, dict] = {}  # depth -> {(lo bytes, hi bytes): code}
         self.speculated = 0  # descendants classified ahead
         self.reused = 0  # of which a level needed
@@ -753,8 +832,9 @@ class _Lookahead:
         found = [here.pop((a.tobytes(), b.tobytes()), None) for a, b in zip(flo, fhi)]
         miss = np.array([i for i, c in enumerate(found) if c is None], dtype=np.int64)
         self.reused += len(found) - miss.size
-        # an answer per box: (code,) or, from a contracting test, (code, lo, hi, again); a
-        # contracted box's children are not the speculated ones, which then go unused
+        # an answer per box: (code,) or, from a contracting test, (code, lo, hi, again,
+        # core_lo, core_hi); a contracted box's children are not the speculated ones, which
+        # then go unused
         if miss.size:
             room = (-miss.size) % self.capacity if self._pays() else 0
             ahead = self._descendants(depth, flo[miss], fhi[miss], room)
@@ -762,8 +842,8 @@ class _Lookahead:
             bhi = np.concatenate([fhi[miss]] + [hi for _, _, hi in ahead])
             raw = self.classify(blo, bhi)
             if isinstance(raw, Contracted):
-                codes, clo, chi, again = _contracted_frontier(raw, blo, bhi, "sivia")
-                answers = list(zip(codes, clo, chi, again))
+                filed = _contracted_frontier(raw, blo, bhi, "sivia")
+                answers = list(zip(filed.codes, *filed.kept, filed.again, *filed.core))
             else:
                 answers = [(c,) for c in _checked_codes(raw, blo.shape[0])]
             for i, k in enumerate(miss):
@@ -778,9 +858,9 @@ class _Lookahead:
         codes = np.array([a[0] for a in found], np.int8)
         if all(len(a) == 1 for a in found):
             return codes
-        full = [a if len(a) == 4 else (a[0], lo, hi, False) for a, lo, hi in zip(found, flo, fhi)]
-        return Contracted(codes, np.stack([a[1] for a in full]), np.stack([a[2] for a in full]),
-                          np.array([a[3] for a in full], bool))  # fmt: skip
+        full = [a if len(a) > 1 else (a[0], lo, hi, False, lo, hi) for a, lo, hi in zip(found, flo, fhi)]
+        lo, hi, again, core_lo, core_hi = (np.stack([a[k] for a in full]) for k in range(1, 6))
+        return Contracted(codes, lo, hi, again.astype(bool), core_lo, core_hi)
 
     def _pays(self) -> bool:
         """Whether to go on speculating: a filled call is not free when the boxes classified
@@ -797,7 +877,7 @@ class _Lookahead:
             wide = np.max(hi - lo, axis=1) > self.eps
             if not wide.any():
                 break
-            lo, hi = bisect_boxes(lo[wide], hi[wide])
+            lo, hi = bisect_boxes(lo[wide], hi[wide], self.ratio)
             depth += 1
             out.append((depth, lo[:count], hi[:count]))
             count -= out[-1][1].shape[0]
@@ -821,6 +901,7 @@ def frontier_sivia(
     lookahead: int | None = None,
     fingerprint: str | None = None,
     totals: Callable[[], dict] | None = None,
+    split_ratio: float = 0.5,
 ) -> SiviaResult:
     """The breadth-first frontier engine behind :func:`sivia_test` and
     :func:`ivjax.estimate_parameters`.
@@ -864,7 +945,9 @@ def frontier_sivia(
       of the level's boxes whose codes later levels reuse (:class:`_Lookahead`; the
       same paving, in fewer calls). ``result.levels`` then count the boxes each level
       filed, as without it, and ``paving.meta["lookahead"]`` how many were classified
-      ahead and how many of those a level used.
+      ahead and how many of those a level used;
+    - ``split_ratio``: where a box is split along its widest side (:func:`bisect_boxes`),
+      0.5 the midpoint.
 
     A limit (``max_boxes``, ``max_memory``) raises :class:`~ivjax.SiviaLimitError` whose
     ``partial`` attribute is the :class:`SiviaResult` so far: the frontier in hand filed
@@ -894,10 +977,10 @@ def frontier_sivia(
     if fingerprint is not None and not isinstance(fingerprint, str):
         raise TypeError(f"{label}: fingerprint must be a string (a hex digest of the problem) or None")
     t0 = time.perf_counter()
-    state = _FrontierState(lo0, hi0, eps, keep_rejected, fingerprint)
+    state = _FrontierState(lo0, hi0, eps, keep_rejected, fingerprint, split_ratio)
     if checkpoint is not None and os.path.exists(checkpoint):
         state.load(checkpoint, label)
-    ahead = _Lookahead(classify, lookahead, eps) if lookahead else None
+    ahead = _Lookahead(classify, lookahead, eps, split_ratio) if lookahead else None
     peak = state.held
 
     def lookahead_counts():
@@ -940,13 +1023,17 @@ def frontier_sivia(
         tl = time.perf_counter()
         raw = ahead(depth, flo, fhi) if ahead is not None else classify(flo, fhi)
         box_lo, box_hi = flo, fhi
-        codes, flo, fhi, again = _contracted_frontier(raw, flo, fhi, label)
+        filed = _contracted_frontier(raw, flo, fhi, label)
+        codes, (flo, fhi), again = filed.codes, filed.core, filed.again
         masks = state.masks(flo, fhi, codes, again)
         # counted before filing: the state held, this frontier, and what filing it adds
         # (its found boxes and the children of the bisected ones, not yet created)
         held, need = state.held + _nbytes(flo, fhi), state.need(flo, masks)
-        if state.keep_rejected and flo is not box_lo:  # the removed slabs, at most 2 n a box
-            need += 2 * 2 * flo.shape[1] * flo.size * flo.itemsize
+        slabs = 2 * 2 * flo.shape[1] * flo.size * flo.itemsize  # removed parts, at most 2 n boxes a box
+        if state.keep_rejected and filed.kept[0] is not box_lo:
+            need += slabs
+        if flo is not filed.kept[0]:
+            need += slabs
         over_boxes = max_boxes is not None and state.evaluated + flo.shape[0] > max_boxes
         if over_boxes or held + need > budget:
             if checkpoint is not None:
@@ -955,7 +1042,7 @@ def frontier_sivia(
                 save()
                 state.pop()
             peak = max(peak, held)
-            state.remove(box_lo, box_hi, flo, fhi)
+            state.file_removed((box_lo, box_hi), filed)
             partial = result(*state.stop(depth, flo, fhi, codes, masks))
             where = f"depth {depth}, {partial.boxes_evaluated} boxes evaluated, {held} bytes held"
             kept = (
@@ -984,7 +1071,7 @@ def frontier_sivia(
             err.partial = partial
             raise err
         peak = max(peak, held + need)
-        state.remove(box_lo, box_hi, flo, fhi)
+        state.file_removed((box_lo, box_hi), filed)
         state.record(depth, flo, fhi, codes, masks)
         ins, small, rej, split, redo = masks
         dt = time.perf_counter() - tl
@@ -1031,6 +1118,8 @@ def sivia(
     max_memory: int | None = None,
     progress: bool = False,
     devices: int | None = None,
+    contract: bool = False,
+    sweeps: int = 1,
 ) -> SiviaResult:
     """Set inversion ``f^{-1}(Y) ∩ X0`` (report Alg. II.1), breadth-first.
 
@@ -1049,6 +1138,15 @@ def sivia(
             kept (default: half of the machine's memory), one line per level, local
             devices to shard each chunk over). A limit raises
             :class:`~ivjax.SiviaLimitError` carrying the paving so far as ``.partial``.
+        contract: separate each box before classifying it (:func:`ivjax.separator`,
+            codac's ``pave(X, SepInverse(f, Y), eps)``): its contraction for
+            ``f(x) ∈ Y`` removes a part proved outside (filed as rejected), the one for
+            ``f(x) ∉ Y`` a part proved inside (filed as inner boxes, at most ``2 n`` per
+            box), and only what is left is classified and bisected. Fewer, costlier box
+            evaluations, and a thinner boundary at the same ``eps`` (on the annulus at
+            eps 1e-4, README "Contracting SIVIA").
+        sweeps: forward-backward sweeps per contraction (with ``contract`` only; one is
+            the cheapest program: more pay where a variable occurs several times in ``f``).
 
     Returns:
         :class:`SiviaResult` (its ``paving``: inner boxes proved in ``f^{-1}(Y)``).
@@ -1063,7 +1161,8 @@ def sivia(
     box = _checked_run("sivia", X0, eps, chunk_size, max_frontier, devices)
     check_map_shape(f, box.n, Yb, "sivia")
     _check_form(form)
-    kernel = _inclusion_kernel(f, form)
+    _check_contract(contract, sweeps)
+    kernel = _separator_kernel(f, form, int(sweeps)) if contract else _inclusion_kernel(f, form)
     return _run_test(
         kernel,
         box,
@@ -1076,6 +1175,10 @@ def sivia(
         progress=progress,
         test_args=(Yb.lo, Yb.hi),
         devices=devices,
+        growth=16 if contract else 4,  # a separator takes seconds to compile per shape
+        # off-centre splits, as codac's pave: midpoints of a symmetric prior put box ends on
+        # the symmetry axes at every level (the annulus's boundary is 4 % thicker at eps 1e-2)
+        split_ratio=_SEPARATOR_SPLIT if contract else 0.5,
     )
 
 
@@ -1085,6 +1188,19 @@ def _check_form(form):
             f"form must be 'natural', 'centered' or 'both', got {form!r} (natural: lift(f); centered: the "
             "mean-value form; both: their intersection)"
         )
+
+
+# where a contracting sivia splits its boxes (codac's pave bisects at 0.49 too)
+_SEPARATOR_SPLIT = 0.49
+
+
+def _check_contract(contract, sweeps):
+    if not isinstance(contract, (bool, np.bool_)):
+        raise TypeError(f"sivia: contract must be True or False, not {contract!r}")
+    if isinstance(sweeps, bool) or not isinstance(sweeps, (int, np.integer)) or sweeps < 1:
+        raise ValueError(f"sivia: sweeps must be a positive integer, not {sweeps!r}")
+    if sweeps != 1 and not contract:
+        raise ValueError("sivia: sweeps is the separator's, with contract=True only")
 
 
 def _batched_inclusion(f: Callable, form: str) -> Callable:
@@ -1111,6 +1227,42 @@ def _inclusion_kernel(f: Callable, form: str):
 
     def kernel(boxes: Interval, ylo, yhi):
         return inclusion_test(F, Interval._raw(ylo, yhi))(boxes)
+
+    return jax.jit(kernel, compiler_options=compiler_options())
+
+
+@kernel_cache(32)
+def _separator_kernel(f: Callable, form: str, sweeps: int):
+    """One compiled separating classifier per ``(f, form, sweeps)`` (the target box a
+    runtime argument): ``(codes, kept_lo, kept_hi, core_lo, core_hi)`` for a batch of boxes,
+    as a :class:`Contracted` wants them. ``kept``: the box contracted for ``f(x) ∈ Y``;
+    ``core``: ``kept`` met with the contraction for ``f(x) ∉ Y``, classified by the form's
+    inclusion test. REJECTED when ``kept`` is empty, INNER when ``core`` is."""
+    F = None if form == "natural" else _batched_inclusion(f, form)
+
+    def g(x):
+        return jnp.atleast_1d(f(x))
+
+    def kernel(boxes: Interval, ylo, yhi):
+        Y = Interval._raw(ylo, yhi)
+        # FAST arithmetic: as rigorous, an ulp wider, two thirds of TIGHT's compile and run
+        # time. Both contractions of the same box share its forward pass; contracting the
+        # kept part for f(x) ∉ Y instead gave the same pavings on the annulus, 1.5x slower
+        kept, outside = contraction(g, Y, sweeps, 0.01, False, ("in", "out"))(boxes)
+        core = intersect(kept, outside)
+        rejected = jnp.any(kept.lo > kept.hi, axis=-1)
+        inner = ~rejected & jnp.any(core.lo > core.hi, axis=-1)
+        codes = select(rejected, REJECTED, select(inner, INNER, UNDETERMINED))
+        # the rows a Contracted does not read still hold sub-boxes: the box, or its kept part
+        kept = Interval._raw(
+            jnp.where(rejected[:, None], boxes.lo, kept.lo), jnp.where(rejected[:, None], boxes.hi, kept.hi)
+        )
+        done = (rejected | inner)[:, None]
+        core = Interval._raw(jnp.where(done, kept.lo, core.lo), jnp.where(done, kept.hi, core.hi))
+        if F is not None:  # the centred form may decide what the natural one did not
+            more = inclusion_test(F, Y)(core)
+            codes = select(codes == UNDETERMINED, more, codes)
+        return codes, kept.lo, kept.hi, core.lo, core.hi
 
     return jax.jit(kernel, compiler_options=compiler_options())
 
