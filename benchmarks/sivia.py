@@ -1,11 +1,13 @@
 """SIVIA benchmarks: annulus at eps = 1e-2, 1e-3, 1e-4 and the IBEX exponential model.
 
-For each problem: wall time of the first call (compilation included) and of
-a second call (kernels compiled), boxes evaluated, boxes/s, leaf boxes,
-inner/outer areas; the report's one-box-at-a-time stack algorithm (Python
-loop over the same compiled test) for the largest eps only; and codac's
-``sivia`` when the ``codac`` package is installed, in a separate process.
-Writes benchmarks/results/sivia.json.
+For each problem, plain (``iv.sivia``) and contracting (``iv.sivia(..., contract=True)``,
+a separator before each classification): wall time of the first call (compilation
+included) and of a second call (kernels compiled), boxes evaluated, boxes/s, leaf boxes,
+inner/outer areas; the report's one-box-at-a-time stack algorithm (Python loop over the
+same compiled test) for the largest eps only; and, when the ``codac`` package is
+installed, in a separate process, codac's ``sivia`` (against the plain runs) and its
+separator paving ``pave(X0, SepInverse(f, Y), eps)`` (against the contracting ones: time
+and outer - inner area). Writes benchmarks/results/sivia.json.
 
     python benchmarks/sivia.py
 """
@@ -59,18 +61,19 @@ def expmodel(p):
     return 20.0 * jnp.exp(-p[0] * EXP_T) - 8.0 * jnp.exp(-p[1] * EXP_T)
 
 
-def run(name, f, X0, Y, eps, rows):
+def run(name, f, X0, Y, eps, rows, contract=False):
     """Times the public ``iv.sivia`` call (what users call): first call (compiles) and a
     second call with the same ``f`` (must not recompile)."""
     t = time.perf_counter()
-    iv.sivia(f, X0, Y, eps)
+    iv.sivia(f, X0, Y, eps, contract=contract)
     first = time.perf_counter() - t
     t = time.perf_counter()
-    res = iv.sivia(f, X0, Y, eps)
+    res = iv.sivia(f, X0, Y, eps, contract=contract)
     warm = time.perf_counter() - t
     p = res.paving
     row = {
         "problem": name,
+        "contract": contract,
         "eps": eps,
         "first_call_s": first,
         "warm_s": warm,
@@ -79,13 +82,15 @@ def run(name, f, X0, Y, eps, rows):
         "leaf_boxes": p.n_boxes,
         "inner_area": p.inner_volume,
         "outer_area": p.outer_volume,
+        "outer_minus_inner": p.boundary_volume,
         "volume_error": res.volume_error,
     }
     rows.append(row)
     print(
-        f"{name:9s} eps={eps:<7g} first {first:7.3f} s  warm {warm:7.3f} s  {res.boxes_evaluated:9d} boxes "
+        f"{name:9s} {'contract' if contract else 'plain':8s} eps={eps:<7g} first {first:7.3f} s  warm {warm:7.3f} s  "
+        f"{res.boxes_evaluated:9d} boxes "
         f"({res.boxes_evaluated / warm:.3e}/s)  leaves {p.n_boxes:8d}  "
-        f"inner {p.inner_volume:.6f}  outer {p.outer_volume:.6f}"
+        f"inner {p.inner_volume:.6f}  outer {p.outer_volume:.6f}  outer-inner {p.boundary_volume:.3e}"
     )
     return row
 
@@ -101,19 +106,21 @@ def main():
     X0 = iv.Interval(np.array([-3.0, -3.0]), np.array([3.0, 3.0]))
     Y_ring = iv.Interval(np.array([1.0]), np.array([2.0]))
     ring = inclusion_test(jax.vmap(iv.lift(lambda x: jnp.atleast_1d(annulus(x)))), Y_ring)  # for the stack loop
-    for eps in eps_list:
-        run("annulus", annulus, X0, Y_ring, eps, rows)
+    for contract in (False, True):
+        for eps in eps_list:
+            run("annulus", annulus, X0, Y_ring, eps, rows, contract)
     Y = iv.Interval(
         np.array([4.5, 0.67, -1, -1.7, -1.9, -1.8, -1.6, -1.4, -1.2, -1]),
         np.array([7.5, 4.6, 2.8, 1.7, 0.93, 0.5, 0.24, 0.09, 0.0089, -0.031]),
     )
-    run("expmodel", expmodel, iv.Interval(np.zeros(2), np.ones(2)), Y, 1e-3, rows)
+    for contract in (False, True):
+        run("expmodel", expmodel, iv.Interval(np.zeros(2), np.ones(2)), Y, 1e-3, rows, contract)
 
     stack_loop(ring, X0, 0.1)  # compile
     t0 = time.perf_counter()
     n_eval, leaves = stack_loop(ring, X0, 1e-2)
     loop_s = time.perf_counter() - t0
-    ours = next(r for r in rows if r["problem"] == "annulus" and r["eps"] == 1e-2)
+    ours = next(r for r in rows if r["problem"] == "annulus" and r["eps"] == 1e-2 and not r["contract"])
     loop = {
         "problem": "annulus",
         "eps": 1e-2,
@@ -138,13 +145,20 @@ def main():
         if out.returncode == 0:
             codac = json.loads(out.stdout.strip().splitlines()[-1])
             for c in codac:
-                ours = next(r for r in rows if r["problem"] == c["problem"] and r["eps"] == c["eps"])
+                separator = c["method"] != "sivia"  # against the contracting runs
+                ours = next(
+                    r
+                    for r in rows
+                    if r["problem"] == c["problem"] and r["eps"] == c["eps"] and r["contract"] == separator
+                )
                 c["ivjax_warm_s"] = ours["warm_s"]
                 c["speedup"] = c["seconds"] / ours["warm_s"]
-                print(
-                    f"codac {c['problem']:9s} eps={c['eps']:<7g} {c['seconds']:7.3f} s  "
-                    f"-> ivjax {c['speedup']:.1f}x faster"
-                )
+                line = f"codac {c['method']:15s} {c['problem']:9s} eps={c['eps']:<7g} {c['seconds']:7.3f} s"
+                if separator:
+                    c["outer_minus_inner"] = c["outer_area"] - c["inner_area"]
+                    c["ivjax_outer_minus_inner"] = ours["outer_minus_inner"]
+                    line += f"  outer-inner {c['outer_minus_inner']:.3e} (ivjax {ours['outer_minus_inner']:.3e})"
+                print(f"{line}  -> ivjax {c['speedup']:.1f}x faster")
         else:
             print("codac not available:", out.stderr.strip().splitlines()[-1] if out.stderr else out.returncode)
     except Exception as e:  # noqa: BLE001

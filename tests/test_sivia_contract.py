@@ -25,6 +25,10 @@ def pair(x):  # two constraints (the separator's five targets, vmapped)
     return jnp.stack([x[0] * x[1], jnp.sin(x[0]) + x[1]])
 
 
+def triple(x):  # three: only the contraction for f(x) in Y, then the inclusion test
+    return jnp.stack([x[0] * x[1], jnp.sin(x[0]) + x[1], x[0] - x[1] ** 2])
+
+
 def ring_np(p):
     return (p[:, 0] ** 2 + p[:, 1] ** 2)[:, None]
 
@@ -38,10 +42,15 @@ def pair_np(p):
     return np.stack([p[:, 0] * p[:, 1], np.sin(p[:, 0]) + p[:, 1]], axis=1)
 
 
+def triple_np(p):
+    return np.concatenate([pair_np(p), (p[:, 0] - p[:, 1] ** 2)[:, None]], axis=1)
+
+
 PROBLEMS = {
     "annulus": (ring, ring_np, RING, 0.02),
     "non-smooth": (kinked, kinked_np, Interval(np.array([0.5]), np.array([1.5])), 0.02),
     "two constraints": (pair, pair_np, Interval(np.array([-0.5, -0.5]), np.array([0.5, 1.0])), 0.05),
+    "three constraints": (triple, triple_np, Interval(np.array([-0.5, -0.5, -2.0]), np.array([0.5, 1.0, 1.0])), 0.05),
 }
 
 

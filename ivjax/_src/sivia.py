@@ -1142,9 +1142,13 @@ def sivia(
             codac's ``pave(X, SepInverse(f, Y), eps)``): its contraction for
             ``f(x) ∈ Y`` removes a part proved outside (filed as rejected), the one for
             ``f(x) ∉ Y`` a part proved inside (filed as inner boxes, at most ``2 n`` per
-            box), and only what is left is classified and bisected. Fewer, costlier box
-            evaluations, and a thinner boundary at the same ``eps`` (on the annulus at
-            eps 1e-4, README "Contracting SIVIA").
+            box), and only what is left is classified and bisected; for ``f`` of more than
+            two outputs only the first contraction runs (the second takes a backward pass
+            per half-line of ``Y``'s complement, ``2 m`` of them). Fewer, costlier box
+            evaluations, and a thinner boundary at the same ``eps``: on the annulus at eps
+            1e-4, 1/3 of the boxes, the boundary 3.9x thinner, 1.8x the time; on IBEX's
+            exponential model (``m = 10``, eps 1e-3) 3/4 of the boxes, 2.1x thinner, 19x
+            the time (README "Contracting SIVIA"). Hence not the default.
         sweeps: forward-backward sweeps per contraction (with ``contract`` only; one is
             the cheapest program: more pay where a variable occurs several times in ``f``).
 
@@ -1189,6 +1193,11 @@ def _check_form(form):
             "mean-value form; both: their intersection)"
         )
 
+
+# the most outputs for which the complement f(x) ∉ Y is contracted for: it takes one
+# backward pass of the whole program per half-line, 2 m of them (IBEX's exponential model,
+# m = 10: 10 s instead of 0.96 s for a boundary 0.37e-3 instead of 0.76e-3 thick)
+_SEPARATED_OUTPUTS = 2
 
 # where a contracting sivia splits its boxes (codac's pave bisects at 0.49 too)
 _SEPARATOR_SPLIT = 0.49
@@ -1236,7 +1245,8 @@ def _separator_kernel(f: Callable, form: str, sweeps: int):
     """One compiled separating classifier per ``(f, form, sweeps)`` (the target box a
     runtime argument): ``(codes, kept_lo, kept_hi, core_lo, core_hi)`` for a batch of boxes,
     as a :class:`Contracted` wants them. ``kept``: the box contracted for ``f(x) ∈ Y``;
-    ``core``: ``kept`` met with the contraction for ``f(x) ∉ Y``, classified by the form's
+    ``core``: ``kept`` met with the contraction for ``f(x) ∉ Y`` (for ``f`` of at most
+    ``_SEPARATED_OUTPUTS`` outputs; ``kept`` itself beyond), classified by the form's
     inclusion test. REJECTED when ``kept`` is empty, INNER when ``core`` is."""
     F = None if form == "natural" else _batched_inclusion(f, form)
 
@@ -1248,8 +1258,12 @@ def _separator_kernel(f: Callable, form: str, sweeps: int):
         # FAST arithmetic: as rigorous, an ulp wider, two thirds of TIGHT's compile and run
         # time. Both contractions of the same box share its forward pass; contracting the
         # kept part for f(x) ∉ Y instead gave the same pavings on the annulus, 1.5x slower
-        kept, outside = contraction(g, Y, sweeps, 0.01, False, ("in", "out"))(boxes)
-        core = intersect(kept, outside)
+        if ylo.shape[-1] <= _SEPARATED_OUTPUTS:
+            kept, outside = contraction(g, Y, sweeps, 0.01, False, ("in", "out"))(boxes)
+            core = intersect(kept, outside)
+        else:
+            (kept,) = contraction(g, Y, sweeps, 0.01, False, ("in",))(boxes)
+            core = kept
         rejected = jnp.any(kept.lo > kept.hi, axis=-1)
         inner = ~rejected & jnp.any(core.lo > core.hi, axis=-1)
         codes = select(rejected, REJECTED, select(inner, INNER, UNDETERMINED))
@@ -1259,8 +1273,8 @@ def _separator_kernel(f: Callable, form: str, sweeps: int):
         )
         done = (rejected | inner)[:, None]
         core = Interval._raw(jnp.where(done, kept.lo, core.lo), jnp.where(done, kept.hi, core.hi))
-        if F is not None:  # the centred form may decide what the natural one did not
-            more = inclusion_test(F, Y)(core)
+        if F is not None or ylo.shape[-1] > _SEPARATED_OUTPUTS:
+            more = inclusion_test(F or _batched_inclusion(f, "natural"), Y)(core)
             codes = select(codes == UNDETERMINED, more, codes)
         return codes, kept.lo, kept.hi, core.lo, core.hi
 
