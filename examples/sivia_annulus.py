@@ -1,6 +1,8 @@
 """SIVIA on the annulus and on the IBEX exponential-model estimation problem.
 
-Writes out/sivia_annulus.png and out/sivia_expmodel.png.
+Writes out/sivia_annulus.png, out/sivia_contracted.png (plain and contracting SIVIA side
+by side: ``contract=True`` separates each box before classifying it, docs/sivia_contracted.png
+in the README) and out/sivia_expmodel.png.
 
     python examples/sivia_annulus.py [--out out]
 """
@@ -31,6 +33,19 @@ def main():
         f"< π < outer {res.paving.outer_volume:.4f}",
     )
     ax.figure.savefig(os.path.join(out, "sivia_annulus.png"), dpi=120)
+    fig, axs = plt.subplots(1, 2, figsize=(10, 5))
+    for ax, contract in zip(axs, (False, True)):
+        r = iv.sivia(
+            lambda x: x[0] ** 2 + x[1] ** 2, X0, iv.Interval(1.0, 2.0), 0.1, keep_rejected=True, contract=contract
+        )
+        plot_paving(
+            r.paving,
+            ax=ax,
+            title=f"{'contract=True' if contract else 'plain'}, eps = 0.1: {r.boxes_evaluated} boxes evaluated\n"
+            f"inner {r.paving.inner_volume:.3f}, boundary {r.paving.boundary_volume:.3f}",
+        )
+    fig.tight_layout()
+    fig.savefig(os.path.join(out, "sivia_contracted.png"), dpi=100)
     t = jnp.arange(1.0, 11.0)
     y = iv.Interval(
         np.array([4.5, 0.67, -1, -1.7, -1.9, -1.8, -1.6, -1.4, -1.2, -1]),
