@@ -270,6 +270,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "accuracy_halvings": Key(BOTH, _integer(1), "most step halvings of the step control", (), "call"),
         "unroll": Key(BOTH, _boolean, "unroll the Taylor orders (default: by batch size)", (), "call"),
         "contractor_depth": Key(BOTH, _integer(1), "bisections of the correction for a general g", (), "call"),
+        "correction": Key(
+            BOTH, _choice("sivia", "contractor", "both"), "correction for a general g (default both)", (), "call"
+        ),
         "chunk_size": Key(BOTH, _integer(1), "boxes per kernel call", (), "call"),
         "block": Key(BOTH, _integer(1), "measurement intervals between two compactions", (), "call"),
         "devices": Key(BOTH, _integer(1), "local devices sharing each chunk (default one)", (), "call"),

@@ -431,3 +431,56 @@ def test_estimators_refuse_traced_arguments_clearly():
     truth, y = rotation_data()
     with pytest.raises(TypeError, match="runs on the host"):
         jax.jit(lambda yy: iv.estimate_state(rotation, ROT_X0, ROT_T, yy, ROT_E, t0=0.0).sweeps)(y)
+
+
+# --- corrections with a general g ------------------------------------------------------
+
+
+def g_with_repeats(x):  # x0 three times: the contractor alone suffers from the dependency
+    return jnp.atleast_1d(x[0] * x[1] - x[0] ** 3 + 0.5 * x[1] * x[0] ** 2)
+
+
+def _repeats_data():
+    truth, _ = rotation_data()
+    x = truth[1:]
+    rng = np.random.default_rng(2)
+    y = x[:, 0] * x[:, 1] - x[:, 0] ** 3 + 0.5 * x[:, 1] * x[:, 0] ** 2 + rng.uniform(-0.01, 0.01, 30)
+    return truth, y[:, None], iv.Interval(np.full(1, -0.01), np.full(1, 0.01))
+
+
+@pytest.mark.parametrize(
+    "g, data",
+    [(g_radius_and_first, "radius"), (g_with_repeats, "repeats")],
+    ids=["radius and first state", "a state three times"],
+)
+def test_every_correction_keeps_the_truth_and_both_is_the_tightest(g, data):
+    if data == "radius":
+        truth, _ = rotation_data()
+        rng = np.random.default_rng(2)
+        y = np.stack([truth[1:, 0] ** 2 + truth[1:, 1] ** 2, truth[1:, 0]], 1) + rng.uniform(-0.02, 0.02, (30, 2))
+        e = iv.Interval(np.full(2, -0.02), np.full(2, 0.02))
+    else:
+        truth, y, e = _repeats_data()
+    mean = {}
+    for correction in iv.estimation.CORRECTIONS:
+        est = iv.estimate_state(
+            rotation, ROT_X0, ROT_T, y, e, t0=0.0, g=g, method="box", order=4, correction=correction
+        )
+        assert est.consistent and inside(est.boxes, truth).all(), correction
+        mean[correction] = np.mean(widths(est.boxes)[1:])
+    # measured: radius 0.0315 (sivia), 0.0244 (contractor, both); repeats 0.392, 1.28, 0.357
+    assert mean["both"] <= 1.001 * min(mean["sivia"], mean["contractor"]), mean
+    if data == "radius":
+        assert mean["contractor"] < 0.9 * mean["sivia"], mean  # HC4 is exact on a selection
+    else:
+        assert mean["both"] < 0.5 * mean["contractor"], mean  # the SIVIA beats the dependency
+
+
+def test_an_unknown_correction_is_refused_by_name():
+    truth, y, e = _repeats_data()
+    with pytest.raises(ValueError, match="correction must be one of"):
+        iv.estimate_state(rotation, ROT_X0, ROT_T, y, e, t0=0.0, g=g_with_repeats, correction="hc4")
+    with pytest.raises(ValueError, match="correction must be one of"):
+        iv.estimate_parameters(
+            lambda x, p: p * x, ROT_X0, iv.Interval(0.5, 1.5), ROT_T, y, e, 0.1, g=g_with_repeats, correction=None
+        )

@@ -25,12 +25,17 @@ QR / parallelepiped sets ``x̂ + A[r]``: ``[r] ∩= [A^{-1}]([x] - x̂)``. The b
 then intersected with the contracted set again.
 
 For a general ``g(x, p)`` (a selection of components, or nonlinear) the
-correction is a *small SIVIA on the state box*: the box is bisected
-``contractor_depth`` times along its widest side (``2^depth`` sub-boxes, fixed
-shapes, one vectorised evaluation of the natural inclusion of ``g``), the
-sub-boxes whose image misses ``Y_j`` are dropped, and the hull of the others is
-the corrected box. It is rigorous for any ``g`` the lifter accepts; its
-resolution is ``width / 2^(depth / n)`` per component.
+correction (``correction="both"``, the default) first contracts the extended state
+``z = (x, p)`` by the forward-backward contractor of ``g(z) ∈ Y_j``
+(:func:`ivjax.contractor`, HC4-revise over ``g``'s jaxpr: exact for a selection, and it
+shrinks the parameters too), then runs a *small SIVIA on what it kept*: the box is
+bisected ``contractor_depth`` times along its widest side (``2^depth`` sub-boxes, fixed
+shapes, one vectorised evaluation of the natural inclusion of ``g``), the sub-boxes
+whose image misses ``Y_j`` are dropped, and the hull of the others is the corrected
+box. Both are rigorous for any ``g`` the lifter accepts. The contractor suffers where a
+variable occurs several times in ``g`` (the dependency effect), the SIVIA where the box
+has many sides (its resolution is ``width / 2^(depth / n)`` per component);
+``correction="contractor"`` or ``"sivia"`` runs one alone.
 
 **Non-causal estimator** (Alg. IV.2): after the causal (forward) pass, a
 backward pass integrates from the last corrected box with ``-h`` and
@@ -96,6 +101,7 @@ from .arguments import (
     vector_box,
 )
 from .cache import compiler_options, kernel_cache
+from .contractor import contraction
 from .fingerprint import Fingerprint
 from .interval import (
     Interval,
@@ -139,10 +145,19 @@ __all__ = [
     "INCONSISTENT",
     "STATUS_MESSAGES",
     "CHUNK_SIZE",
+    "CORRECTIONS",
 ]
 
 
 # --- the correction ---------------------------------------------------------------
+
+
+def check_correction(correction, who) -> None:
+    if correction not in CORRECTIONS:
+        raise ValueError(
+            f"{who}: correction must be one of {CORRECTIONS} (the small SIVIA on the state box, the "
+            f"forward-backward contractor of g, or the contractor then the SIVIA); got {correction!r}"
+        )
 
 
 def _all_or_nothing(x: Interval) -> Interval:
@@ -167,9 +182,21 @@ def _sivia_contract(G: Callable, box: Interval, Y: Interval, depth: int) -> Inte
     return _all_or_nothing(intersect(box, out))
 
 
-def _correct(G, depth: int, nz: int, box: Interval, prior: Interval, ylo, yhi, has_y, gconsts):
-    """``box ∩ prior ∩ g^{-1}(Y)`` (module doc) for one time; ``Y`` ignored if not ``has_y``."""
+#: the corrections for a general ``g`` (``correction=``): the small SIVIA on the state box,
+#: the forward-backward contractor of ``g(z) ∈ Y``, or the contractor then the small SIVIA
+CORRECTIONS = ("sivia", "contractor", "both")
+
+# forward-backward sweeps of a correction's contractor (it stops earlier when a sweep
+# takes less than 1 % off every side)
+_CORRECTION_SWEEPS = 4
+
+
+def _correct(G, g_on_z, spec, nz: int, box: Interval, prior: Interval, ylo, yhi, has_y, gconsts):
+    """``box ∩ prior ∩ g^{-1}(Y)`` (module doc) for one time; ``Y`` ignored if not ``has_y``.
+    ``G``: the inclusion of ``g`` on the extended state; ``g_on_z``: ``g`` itself on it
+    (for the contractor), ``spec.correction`` and ``spec.depth`` choose the correction."""
     b = _all_or_nothing(intersect(box, prior))
+    Y = Interval._raw(ylo, yhi)
     if G is None:  # identity on the state part
         m = ylo.shape[-1]
         Yz = Interval._raw(
@@ -177,20 +204,39 @@ def _correct(G, depth: int, nz: int, box: Interval, prior: Interval, ylo, yhi, h
         )
         c = _all_or_nothing(intersect(b, Yz))
     else:
-        c = _sivia_contract(lambda z: G(z, *gconsts), b, Interval._raw(ylo, yhi), depth)
+        c = b
+        if spec.correction in ("contractor", "both"):
+            # FAST arithmetic, as G's: run at every correction of every box
+            (c,) = contraction(lambda z: g_on_z(z, *gconsts), Y, _CORRECTION_SWEEPS, 0.01, False, ("in",))(c)
+            c = _all_or_nothing(c)
+        if spec.correction in ("sivia", "both"):
+            c = _sivia_contract(lambda z: G(z, *gconsts), c, Y, spec.depth)
     return iv_where(has_y, c, b)
 
 
 def _measurement_inclusion(g: Callable | None, n: int, uncertain_p: bool, point_p: bool):
-    """``G(z, *consts)``: the natural inclusion of ``g`` on the (extended) state ``z``."""
+    """``(G, g_on_z)``: ``g`` on the (extended) state ``z`` as a function ``g_on_z(z,
+    *consts)`` of points (a 1-d output), and ``G``, its natural inclusion; ``(None, None)``
+    for the identity."""
     if g is None:
-        return None
-    # proof-free arithmetic (tight=False): evaluated on every sub-box of every correction
+        return None, None
     if uncertain_p:
-        return lift(lambda z: jnp.atleast_1d(g(z[:n], z[n:])), tight=False)
-    if point_p:
-        return lift(lambda z, p: jnp.atleast_1d(g(z, p)), tight=False)
-    return lift(lambda z: jnp.atleast_1d(g(z)), tight=False)
+
+        def g_on_z(z):
+            return jnp.atleast_1d(g(z[:n], z[n:]))
+
+    elif point_p:
+
+        def g_on_z(z, p):
+            return jnp.atleast_1d(g(z, p))
+
+    else:
+
+        def g_on_z(z):
+            return jnp.atleast_1d(g(z))
+
+    # proof-free arithmetic (tight=False): evaluated on every sub-box of every correction
+    return lift(g_on_z, tight=False), g_on_z
 
 
 def _parameters_kept(box: Interval, n: int) -> Interval:
@@ -214,6 +260,7 @@ class FilterSpec:
             ``"interval"`` (uncertain parameters, carried as extra states).
         has_u: whether there are piecewise-constant inputs.
         depth: bisection depth of the small SIVIA correction for a general ``g``.
+        correction: the correction for a general ``g``, one of :data:`CORRECTIONS`.
         n_devices: local devices sharing each chunk (``shard_map`` when ``> 1``).
         boxes_per_device: the chunk each device filters: it decides the XLA options
             (:func:`ivjax.compiler_options`) and the integrator's ``unroll=None``
@@ -227,6 +274,7 @@ class FilterSpec:
     depth: int = 8
     n_devices: int = 1
     boxes_per_device: int = CHUNK_SIZE
+    correction: str = "both"
 
 
 @kernel_cache(16)
@@ -249,13 +297,13 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
     devices: each device filters its slice of the chunk, with no communication (boxes
     are independent), so the results are those of one device.
     """
-    g, n, p_kind, has_u, depth = spec.g, spec.n, spec.p_kind, spec.has_u, spec.depth
+    g, n, p_kind, has_u = spec.g, spec.n, spec.p_kind, spec.has_u
     n_devices = spec.n_devices
     uncertain_p, point_p = p_kind == "interval", p_kind == "point"
     config = resolved_for_batch(config, spec.boxes_per_device)
     rhs = normalised_rhs(f, n, uncertain_p)
     F = lift(rhs, bulk=True)
-    G = _measurement_inclusion(g, n, uncertain_p, point_p)
+    G, g_on_z = _measurement_inclusion(g, n, uncertain_p, point_p)
 
     def output(z: Interval, gconsts) -> Interval:
         return Interval._raw(z.lo[:n], z.hi[:n]) if G is None else G(z, *gconsts)
@@ -265,7 +313,7 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
 
         def one(z, pr):
             nz = z.shape[-1]
-            first = _correct(G, depth, nz, z, pr, ylo, yhi, has_y, gconsts)
+            first = _correct(G, g_on_z, spec, nz, z, pr, ylo, yhi, has_y, gconsts)
             ok = ~jnp.any(is_empty(first))
             not_inner = has_y & ~jnp.all(subset(output(z, gconsts), Interval._raw(ylo, yhi)))
             state = initial_set(iv_where(ok, first, z), config.method)
@@ -293,7 +341,7 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
                 # states with p' = 0) keep their box, which holds at every time.
                 pbox = iv_where(proved, pbox, _parameters_kept(state.box, n))
                 not_inner = has_y[j] & ~(proved & jnp.all(subset(output(pbox, gconsts), Y)))
-                cbox = _correct(G, depth, nz, pbox, pr[j], ylo[j], yhi[j], has_y[j], gconsts)
+                cbox = _correct(G, g_on_z, spec, nz, pbox, pr[j], ylo[j], yhi[j], has_y[j], gconsts)
                 # The set is contracted only after a proved prediction: after a failed one, ``st``
                 # describes the state at the last proved sub-step, not at this time, and meeting it
                 # with this time's box could come out empty for a consistent trajectory ("could not
@@ -334,11 +382,13 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
     return jax.jit(start, compiler_options=options), jax.jit(block, compiler_options=options)
 
 
-def _build_filter(who, f, g, config, prob, consts, contractor_depth, nd, chunk_size, block) -> _Filter:
+def _build_filter(who, f, g, config, prob, consts, contractor_depth, nd, chunk_size, block, correction) -> _Filter:
     """The filter of one estimation: its compiled kernels (cached on ``f``, ``config``
     and :class:`FilterSpec`) over the problem's data, each chunk split over ``nd`` devices
     (checked: :func:`ivjax._src.arguments.devices_for_chunk`)."""
-    spec = FilterSpec(g, prob.n, prob.p_kind, prob.u is not None, int(contractor_depth), nd, chunk_size // nd)
+    spec = FilterSpec(
+        g, prob.n, prob.p_kind, prob.u is not None, int(contractor_depth), nd, chunk_size // nd, correction
+    )
     return _Filter(cached_build(_filter_kernels, who, f, config, spec), prob, consts, chunk_size, block)
 
 
@@ -704,6 +754,7 @@ def estimate_state(
     tol: float = 1e-3,
     contract_set: bool = True,
     contractor_depth: int = 8,
+    correction: str = "both",
     chunk_size: int | None = None,
     block: int = 10,
     devices: int | None = None,
@@ -733,6 +784,15 @@ def estimate_state(
         contract_set: contract the Lohner set by each correction (``False``: the box
             only, as a plain implementation of Alg. IV.1 would; for comparisons).
         contractor_depth: bisections of the small SIVIA correction for a general ``g``.
+        correction: how a general ``g`` corrects a box (:data:`CORRECTIONS`): ``"sivia"``
+            the small SIVIA on the state box (``2^contractor_depth`` sub-boxes, the hull
+            of those whose image meets ``Y_j``), ``"contractor"`` the forward-backward
+            contractor of ``g(z) ∈ Y_j`` (:func:`ivjax.contractor`, on the extended state:
+            it contracts uncertain parameters too), ``"both"`` (default) the contractor then
+            the small SIVIA on what it kept: the tightest of the three on every case
+            measured, the contractor alone failing where a state occurs several times in
+            ``g`` and the SIVIA alone where the box has many sides (README "Corrections
+            with a general g").
         chunk_size, block: the batch shape of the compiled filter. The state estimate is
             one box; ``chunk_size=None`` compiles the filter for that box alone (one per
             device), which is fastest when the state is all that is estimated, for the
@@ -774,7 +834,8 @@ def estimate_state(
     if p_kind == "interval":
         zlo, zhi = np.concatenate([zlo, np.asarray(p.lo)]), np.concatenate([zhi, np.asarray(p.hi)])
     consts = (np.asarray(p),) if p_kind == "point" else ()
-    flt = _build_filter(who, f, g, config, prob, consts, contractor_depth, nd, chunk_size, block)
+    check_correction(correction, who)
+    flt = _build_filter(who, f, g, config, prob, consts, contractor_depth, nd, chunk_size, block, correction)
     tic = time.perf_counter()
     plo, phi, clo, chi, codes = flt.run(zlo[None], zhi[None], contract=contract_set, keep_boxes=True).boxes
     first_pass = time.perf_counter() - tic
@@ -980,6 +1041,7 @@ def estimate_parameters(
     bisect_x0: bool = False,
     domain_reduction: bool = True,
     contractor_depth: int = 8,
+    correction: str = "both",
     chunk_size: int = CHUNK_SIZE,
     block: int = 10,
     max_boxes: int | None = None,
@@ -1015,7 +1077,7 @@ def estimate_parameters(
             box's parameters consistent with the data; DESIGN §7); the parts removed are
             proved inconsistent and filed as rejected (volumes still add up). ``False``:
             plain bisection.
-        contractor_depth: as in :func:`estimate_state` (general ``g`` only).
+        contractor_depth, correction: as in :func:`estimate_state` (general ``g`` only).
         chunk_size: boxes per kernel call (one compiled shape); block: measurement
             intervals integrated between two compactions of the batch.
         devices: local devices sharing each chunk (default one; see :func:`estimate_state`).
@@ -1029,7 +1091,8 @@ def estimate_parameters(
             checkpoint file (:func:`ivjax.sivia.frontier_sivia`). The checkpoint holds
             the fingerprint of the problem (the traced programs of ``f`` and ``g`` with
             the constants they capture, the data, ``e``, ``x0``, ``p0``, ``eps``, ``u``,
-            ``t0``, the integrator configuration, ``bisect_x0``, ``contractor_depth``): a
+            ``t0``, the integrator configuration, ``bisect_x0``, ``contractor_depth``,
+            ``correction``, ``domain_reduction``): a
             checkpoint of another problem raises :class:`ivjax.CheckpointMismatchError`
             instead of resuming.
         config, **integrator_options: as in :func:`estimate_state`.
@@ -1062,6 +1125,7 @@ def estimate_parameters(
     if not isinstance(domain_reduction, (bool, np.bool_)):
         raise TypeError(f"{who}: domain_reduction must be True or False, got {domain_reduction!r}")
     domain_reduction = bool(domain_reduction)
+    check_correction(correction, who)
     refuse_traced(who, x0, p0, t, y, e, u, t0)
     # the prior, checked once: the filter's uncertain parameters and SIVIA's search box
     p0 = vector_box("p0", p0, who, point=False)
@@ -1080,8 +1144,9 @@ def estimate_parameters(
             bisect_x0=bisect_x0,
             contractor_depth=int(contractor_depth),
             domain_reduction=bool(domain_reduction),
+            correction=correction,
         )
-    flt = _build_filter(who, f, g, config, prob, (), contractor_depth, nd, chunk_size, block)
+    flt = _build_filter(who, f, g, config, prob, (), contractor_depth, nd, chunk_size, block, correction)
     test = _ParameterTest(flt, x0, n, bisect_x0, domain_reduction, eps)
     # checked boxes (bounded, non-empty): SIVIA does not check them again
     parts = (p0,) if not bisect_x0 else (x0, p0)
