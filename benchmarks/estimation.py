@@ -12,7 +12,11 @@
   (both without domain reduction);
 - domain reduction (``estimate_parameters(domain_reduction=...)``) on and off, warm calls
   in the same run: the two-compartment model with three parameters and only x2 measured
-  (15 times, errors ±5e-3, prior [0.01, 1]^3).
+  (15 times, errors ±5e-3, prior [0.01, 1]^3);
+- the corrections for a general ``g`` (``correction="sivia" | "contractor" | "both"``): the
+  flight model's non-causal state estimation measuring airspeed, vertical speed
+  ``V sin(θ - α)``, pitch rate and pitch angle; the rotation with a ``g`` that holds a state
+  three times; the compartment model's parameter estimation with x2 measured.
 
 Writes ``benchmarks/results/estimation.json``. ``--quick`` runs only the stack comparison
 and the domain reduction at one eps (the flight kernel alone takes 90 s to compile).
@@ -192,11 +196,109 @@ def _measures_x2(x, p):
     return x[1:2]
 
 
+def _flight_vertical_speed(x, p):  # airspeed, vertical speed V sin(θ - α), pitch rate, pitch angle
+    import jax.numpy as jnp
+
+    return jnp.stack([x[0], x[0] * jnp.sin(x[3] - x[1]), x[2], x[3]])
+
+
+def _rotation(x):
+    import jax.numpy as jnp
+
+    return jnp.stack([x[1], -x[0]])
+
+
+def _rotation_repeats(x):
+    import jax.numpy as jnp
+
+    return jnp.atleast_1d(x[0] * x[1] - x[0] ** 3 + 0.5 * x[1] * x[0] ** 2)
+
+
+def correction_cases():
+    """The three corrections of a general g on three problems: first call (compiling) and
+    warm call, mean widths (states) or boxes and boundary (parameters), truth kept."""
+    rows = []
+
+    def state_row(name, f, x0, t, y, e, truth, **kw):
+        for correction in iv.estimation.CORRECTIONS:
+            tic = time.perf_counter()
+            iv.estimate_state(f, x0, t, y, e, correction=correction, **kw)
+            first = time.perf_counter() - tic
+            tic = time.perf_counter()
+            est = iv.estimate_state(f, x0, t, y, e, correction=correction, **kw)
+            warm = time.perf_counter() - tic
+            lo, hi = np.asarray(est.boxes.lo), np.asarray(est.boxes.hi)
+            row = {
+                "problem": name,
+                "correction": correction,
+                "first_s": first,
+                "warm_s": warm,
+                "mean_widths": (hi - lo)[1:].mean(0).tolist(),
+                "truth_kept": bool(np.all((lo <= truth) & (truth <= hi))),
+            }
+            rows.append(row)
+            print(
+                f"{name}, correction={correction:10s}: first {first:6.1f} s, warm {warm:6.3f} s, mean widths "
+                f"{np.array2string(np.array(row['mean_widths']), precision=4)}, truth kept: {row['truth_kept']}",
+                flush=True,
+            )
+
+    d = fl.simulate(seed=0)
+    truth = d["x_true"]
+    rng = np.random.default_rng(5)
+    E = iv.Interval(np.array([-0.15, -0.1, -0.0105, -0.0105]), np.array([0.15, 0.1, 0.0105, 0.0105]))
+    x = truth[1:]
+    clean = np.stack([x[:, 0], x[:, 0] * np.sin(x[:, 3] - x[:, 1]), x[:, 2], x[:, 3]], 1)
+    y = clean + rng.uniform(np.asarray(E.lo), np.asarray(E.hi), clean.shape)
+    kw = dict(p=fl.CZAD, u=d["u"], t0=0.0, g=_flight_vertical_speed, causal=False)
+    state_row("flight, V, V sin(θ-α), q, θ measured, non-causal", fl.rhs, fl.X0, d["t"], y, E, truth, **kw)
+
+    t = np.linspace(0.1, 3.0, 30)
+    grid = np.concatenate([[0.0], t])
+    truth = np.stack([np.sin(grid), np.cos(grid)], 1)
+    x = truth[1:]
+    rng = np.random.default_rng(2)
+    y = (x[:, 0] * x[:, 1] - x[:, 0] ** 3 + 0.5 * x[:, 1] * x[:, 0] ** 2 + rng.uniform(-0.01, 0.01, 30))[:, None]
+    x0 = iv.Interval(np.array([-0.2, 0.8]), np.array([0.2, 1.2]))
+    e = iv.Interval(np.full(1, -0.01), np.full(1, 0.01))
+    kw = dict(t0=0.0, g=_rotation_repeats, method="box", order=4)
+    state_row("rotation, x0 x1 - x0^3 + x1 x0^2 / 2 measured", _rotation, x0, t, y, e, truth, **kw)
+
+    d = cm.simulate(p=cm.P3_TRUE, n=15, t_end=15.0, noise=5e-3, seed=3)
+    y, e = d["y"][:, 1:2], iv.Interval(np.array([-5e-3]), np.array([5e-3]))
+    p0, x0 = iv.Interval(np.full(3, 0.01), np.full(3, 1.0)), iv.Interval(cm.X0_TRUE, cm.X0_TRUE)
+    for correction in iv.estimation.CORRECTIONS:
+        kw = dict(g=_measures_x2, t0=0.0, correction=correction)
+        tic = time.perf_counter()
+        iv.estimate_parameters(cm.rhs3, x0, p0, d["t"], y, e, 0.01, **kw)
+        first = time.perf_counter() - tic
+        tic = time.perf_counter()
+        r = iv.estimate_parameters(cm.rhs3, x0, p0, d["t"], y, e, 0.01, **kw)
+        warm = time.perf_counter() - tic
+        pav = r.paving
+        row = {
+            "problem": "compartment, x2 measured, eps 0.01",
+            "correction": correction,
+            "first_s": first,
+            "warm_s": warm,
+            "boxes": r.boxes_evaluated,
+            "boundary_volume": pav.boundary_volume,
+            "truth_kept": bool(pav.contains(cm.P3_TRUE[None])[0] > 0),
+        }
+        rows.append(row)
+        print(
+            f"{row['problem']}, correction={correction:10s}: first {first:6.1f} s, warm {warm:6.3f} s, "
+            f"{r.boxes_evaluated} boxes, boundary {pav.boundary_volume:.3e}, truth kept: {row['truth_kept']}",
+            flush=True,
+        )
+    return rows
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args()
-    res = {"state": [], "parameters": [], "stack": [], "domain_reduction": []}
+    res = {"state": [], "parameters": [], "stack": [], "domain_reduction": [], "corrections": []}
 
     if not args.quick:
         flight_cases(res)
@@ -210,6 +312,8 @@ def main():
     for eps in (0.005,) if args.quick else (0.02, 0.005):
         res["stack"].append(stack_comparison(eps))
     res["domain_reduction"] = reduction_cases((0.01,) if args.quick else (0.01, 0.0025))
+    if not args.quick:
+        res["corrections"] = correction_cases()
     print("wrote", write_json("estimation", res))
 
 
