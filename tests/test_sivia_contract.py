@@ -183,3 +183,25 @@ def test_a_core_outside_its_box_is_refused():
             Interval(np.array([0.0]), np.array([1.0])),
             0.1,
         )
+
+
+def test_a_user_separating_test_runs_in_sivia_test():
+    separate = iv.separator(ring, iv.Interval(1.0, 2.0), sweeps=1)
+
+    def test(boxes):
+        kept, outside = separate(boxes)
+        core = iv.intersect(kept, outside)
+        rejected = jnp.any(kept.lo > kept.hi, axis=-1)
+        inner = ~rejected & jnp.any(core.lo > core.hi, axis=-1)
+        codes = jnp.where(rejected, REJECTED, jnp.where(inner, INNER, UNDETERMINED))
+        kept_lo = jnp.where(rejected[:, None], boxes.lo, kept.lo)
+        kept_hi = jnp.where(rejected[:, None], boxes.hi, kept.hi)
+        done = (rejected | inner)[:, None]
+        return codes, kept_lo, kept_hi, jnp.where(done, kept_lo, core.lo), jnp.where(done, kept_hi, core.hi)
+
+    res = iv.sivia_test(test, X0, 0.05)
+    pav = res.paving
+    assert res.volume_error < 1e-12
+    assert pav.inner_volume < np.pi < pav.outer_volume
+    plain = iv.sivia(ring, X0, RING, 0.05).paving
+    assert pav.boundary_volume < 0.5 * plain.boundary_volume

@@ -233,7 +233,12 @@ def sivia_test(
             :data:`REJECTED` (0), :data:`INNER` (1), :data:`UNDETERMINED`
             (2) or :data:`FAILED` (3: the test could not be evaluated; treated
             as undetermined, counted in ``paving.meta["failed_boundary"]``).
-            Must be ``jit``-able (it is compiled once per chunk size).
+            Must be ``jit``-able (it is compiled once per chunk size). A separating
+            test returns ``(codes, kept_lo, kept_hi, core_lo, core_hi)`` instead, each
+            ``(batch, n)`` but the codes: the box's part proved outside removed
+            (``kept``), then its part proved inside (``core``, to which the codes
+            apply), as :func:`sivia`'s ``contract=True`` does; the removed parts are
+            filed as rejected and inner boxes.
         X0: prior box, an :class:`Interval` of shape ``(n,)``, bounded.
         eps: boxes narrower than this (widest side) are not bisected.
         chunk_size: boxes per kernel call (a power of two is best).
@@ -833,8 +838,8 @@ class _Lookahead:
         miss = np.array([i for i, c in enumerate(found) if c is None], dtype=np.int64)
         self.reused += len(found) - miss.size
         # an answer per box: (code,) or, from a contracting test, (code, lo, hi, again,
-        # core_lo, core_hi); a contracted box's children are not the speculated ones, which
-        # then go unused
+        # core_lo, core_hi), the core None from a test without one; a contracted box's
+        # children are not the speculated ones, which then go unused
         if miss.size:
             room = (-miss.size) % self.capacity if self._pays() else 0
             ahead = self._descendants(depth, flo[miss], fhi[miss], room)
@@ -843,7 +848,8 @@ class _Lookahead:
             raw = self.classify(blo, bhi)
             if isinstance(raw, Contracted):
                 filed = _contracted_frontier(raw, blo, bhi, "sivia")
-                answers = list(zip(filed.codes, *filed.kept, filed.again, *filed.core))
+                core = filed.core if raw.core_lo is not None else ([None] * blo.shape[0],) * 2
+                answers = list(zip(filed.codes, *filed.kept, filed.again, *core))
             else:
                 answers = [(c,) for c in _checked_codes(raw, blo.shape[0])]
             for i, k in enumerate(miss):
@@ -858,8 +864,11 @@ class _Lookahead:
         codes = np.array([a[0] for a in found], np.int8)
         if all(len(a) == 1 for a in found):
             return codes
-        full = [a if len(a) > 1 else (a[0], lo, hi, False, lo, hi) for a, lo, hi in zip(found, flo, fhi)]
-        lo, hi, again, core_lo, core_hi = (np.stack([a[k] for a in full]) for k in range(1, 6))
+        full = [a if len(a) > 1 else (a[0], lo, hi, False, None, None) for a, lo, hi in zip(found, flo, fhi)]
+        lo, hi, again = (np.stack([a[k] for a in full]) for k in range(1, 4))
+        if all(a[4] is None for a in full):  # no core to file: the rejected parts only
+            return Contracted(codes, lo, hi, again.astype(bool))
+        core_lo, core_hi = (np.stack([a[k] if a[k] is not None else a[k - 3] for a in full]) for k in (4, 5))
         return Contracted(codes, lo, hi, again.astype(bool), core_lo, core_hi)
 
     def _pays(self) -> bool:
