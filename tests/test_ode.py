@@ -73,6 +73,16 @@ SERIES_CASES = {
     "log": (jnp.log, mpmath.log, 2.5),
     "sqrt": (jnp.sqrt, mpmath.sqrt, 0.9),
     "div": (lambda t: 1.0 / (1.0 + t), lambda t: 1 / (1 + t), 0.25),
+    "expm1": (jnp.expm1, mpmath.expm1, -0.6),
+    "log1p": (jnp.log1p, mpmath.log1p, 0.4),
+    "logistic": (jax.nn.sigmoid, lambda t: 1 / (1 + mpmath.exp(-t)), 0.8),
+    "tan": (jnp.tan, mpmath.tan, 0.5),
+    "sinh": (jnp.sinh, mpmath.sinh, -0.9),
+    "cosh": (jnp.cosh, mpmath.cosh, 0.6),
+    "real power": (lambda t: t**1.5, lambda t: t ** mpmath.mpf(1.5), 0.7),
+    "negative real power": (lambda t: t**-0.3, lambda t: t ** mpmath.mpf(-0.3), 2.2),
+    "rsqrt": (jax.lax.rsqrt, lambda t: 1 / mpmath.sqrt(t), 1.4),
+    "float integer power": (lambda t: jnp.power(t, jnp.float64(3.0)), lambda t: t**3, -1.2),
 }
 
 
@@ -93,8 +103,11 @@ def test_each_series_rule_encloses_the_exact_taylor_coefficients(name):
     width = np.asarray(c.hi - c.lo)[:, 1]
     scale = np.array([1.0] + [float(abs(v)) + 1e-300 for v in exact[1:, 1]])
     # tight: the recurrences' rounding grows with the order (the division rule's fastest,
-    # about 3e-12 relative at order 7), far below the widths of an integration step
-    assert np.all(width <= 1e-11 * np.maximum(scale, 1e-3)), (width, scale)
+    # about 3e-12 relative at order 7), far below the widths of an integration step. The
+    # real power's recurrence gives t^3's exact zero coefficients as differences of two
+    # sums of size 1: 2.4e-14 wide, where the integer power's chain of products is exact
+    floor = 1e-2 if name == "float integer power" else 1e-3
+    assert np.all(width <= 1e-11 * np.maximum(scale, floor)), (width, scale)
 
 
 def smooth_rhs(x):
@@ -361,3 +374,44 @@ def test_a_series_rule_reading_a_series_its_table_entry_does_not_declare_is_a_cl
     monkeypatch.undo()
     c = taylor_coefficients(lambda x: 1.0 / x, point(1.0), 3)  # x = sqrt(1 + 2t)
     np.testing.assert_allclose(np.asarray(c.lo)[:, 0], [1.0, 1.0, -0.5, 0.5], rtol=1e-14)
+
+
+def _mixed_primitives(x):
+    return jnp.stack(
+        [
+            jax.nn.sigmoid(x[1]) - 0.5 + 0.1 * jnp.tan(0.3 * x[0]) + 0.05 * jnp.sinh(x[0]),
+            -0.5 * jnp.log1p(x[0] ** 2) + jnp.expm1(-0.2 * x[1]) - 0.05 * jnp.cosh(x[1])
+            + 0.1 * (1.5 + x[0]) ** 1.5 * jax.lax.rsqrt(2.0 + x[1]),
+        ]
+    )  # fmt: skip
+
+
+def _mixed_primitives_mp(y):
+    m = mpmath.mpf
+    return [
+        1 / (1 + mpmath.exp(-y[1])) - m("0.5") + m("0.1") * mpmath.tan(m("0.3") * y[0]) + m("0.05") * mpmath.sinh(y[0]),
+        -m("0.5") * mpmath.log1p(y[0] ** 2) + mpmath.expm1(-m("0.2") * y[1]) - m("0.05") * mpmath.cosh(y[1])
+        + m("0.1") * (m("1.5") + y[0]) ** m("1.5") / mpmath.sqrt(2 + y[1]),
+    ]  # fmt: skip
+
+
+def test_a_model_of_the_newer_series_rules_is_enclosed_with_its_jacobian_tangents():
+    # expm1, log1p, logistic, tan, sinh, cosh, a real power and rsqrt together, through the
+    # mean-value form (the series carry Jacobian tangents), against mpmath's ODE solver
+    c, w, t_end = np.array([0.3, -0.2]), 1e-2, 1.0
+    x0 = Interval(c - w / 2, c + w / 2)
+    res = iv.integrate(_mixed_primitives, x0, np.linspace(0, t_end, 6), method="mean_value", order=5)
+    check_contains(res, [mp_solve(_mixed_primitives_mp, q, t_end) for q in sample_corners(x0.lo, x0.hi, n_inner=1)])
+    assert np.all(np.asarray(res.boxes.hi - res.boxes.lo)[-1] < 3 * w)  # no blow-up: the tangents worked
+
+
+def test_a_point_parameter_exponent_runs_the_real_power_and_a_state_exponent_is_refused_clearly():
+    # x' = x^p, p = 1.5 a point parameter (traced in the kernel): x(t) = (x0^-1/2 - t/2)^-2
+    x0 = Interval(np.array([1.0]), np.array([1.01]))
+    t = np.linspace(0.0, 0.5, 6)
+    res = iv.integrate(lambda x, p: x ** p[0], x0, t, p=np.array([1.5]), method="box", order=4)
+    exact = [(float(v) ** -0.5 - 0.5 / 2) ** -2 for v in (1.0, 1.01)]
+    lo, hi = np.asarray(res.boxes.lo)[-1, 0], np.asarray(res.boxes.hi)[-1, 0]
+    assert lo <= exact[0] and exact[1] <= hi and hi - lo < 0.05
+    with pytest.raises(TaylorError, match=r"jnp.exp\(y \* jnp.log\(x\)\)"):
+        iv.integrate(lambda x: x ** (x + 0.5), x0, t, method="box", order=4)

@@ -357,6 +357,129 @@ def _tanh_series(ctx, eqn, ins, outs, i):
     return [ctx.coef(v, i)]
 
 
+@rules.defseries(lax.expm1_p)
+def _expm1_series(ctx, eqn, ins, outs, i):
+    # v = e^u - 1: v' = (v + 1) u', so i v_i = Σ_{j=1..i} j u_j v_{i-j} + i u_i
+    U, V, _, zero = _unary_parts(ctx, ins, outs, i, el.expm1, lambda v0, u0: ivm.add_bulk(as_interval(1.0), v0))
+    rec = add(div_index(conv(U, V, i, 1, 0, "j"), _index_over_i(i)), ctx.coef(ins[0], i))
+    return [where(i == 0, zero, rec)]
+
+
+def _log1p_factor(v0, u0):
+    return ivm.div_bulk(as_interval(1.0), ivm.add_bulk(as_interval(1.0), u0))
+
+
+@rules.defseries(lax.log1p_p)
+def _log1p_series(ctx, eqn, ins, outs, i):
+    # v = log(w), w = 1 + u: log's recurrence, whose sums read w_j = u_j (j >= 1) only
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.log1p, _log1p_factor)
+    acc = div_index(conv(V, U, i, 1, 1, "j"), _index_over_i(i))
+    rec = div(sub(ctx.coef(ins[0], i), acc), add(1.0, u0))
+    return [where(i == 0, zero, rec)]
+
+
+def _logistic(u):
+    """``1 / (1 + e^{-u})``, ``u`` occurring once: the hull up to rounding."""
+    return ivm.div_bulk(as_interval(1.0), ivm.add_bulk(as_interval(1.0), el.exp(-u)))
+
+
+@rules.defseries(lax.logistic_p, hidden=lambda eqn: {"logistic_g": _shape_of(eqn)})
+def _logistic_series(ctx, eqn, ins, outs, i):
+    # v = σ(u): v' = g u' with g = v - v^2 (tanh's pattern, g's coefficients < i first)
+    U, V, u0, zero = _unary_parts(
+        ctx, ins, outs, i, _logistic, lambda v0, u0: ivm.mul_bulk(v0, ivm.sub_bulk(as_interval(1.0), v0))
+    )
+    g = ctx.hidden_key(outs[0], "logistic_g")
+    (v,) = outs
+    ctx.write(v, i, where(i == 0, zero, div_index(conv(U, ctx.series[g], i, 1, 0, "j"), _index_over_i(i))))
+    V2 = ctx.series[v]
+    ctx.write(g, i, sub(ctx.coef(v, i), conv(V2, V2, i, 0, 0)))
+    return [ctx.coef(v, i)]
+
+
+@rules.defseries(lax.tan_p, hidden=lambda eqn: {"tan_g": _shape_of(eqn)})
+def _tan_series(ctx, eqn, ins, outs, i):
+    # v = tan(u): v' = g u' with g = 1 + v^2
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.tan, lambda v0, u0: ivm.add_bulk(as_interval(1.0), el.sqr(v0)))
+    g = ctx.hidden_key(outs[0], "tan_g")
+    (v,) = outs
+    ctx.write(v, i, where(i == 0, zero, div_index(conv(U, ctx.series[g], i, 1, 0, "j"), _index_over_i(i))))
+    V2 = ctx.series[v]
+    ctx.write(g, i, add(const_at(1.0, i), conv(V2, V2, i, 0, 0)))
+    return [ctx.coef(v, i)]
+
+
+@rules.defseries(lax.sinh_p, lax.cosh_p, hidden=lambda eqn: {"sinhcosh": _shape_of(eqn)})
+def _sinhcosh_series(ctx, eqn, ins, outs, i):
+    # sinh' = cosh u', cosh' = sinh u': the partner is a hidden series
+    (u,), (v,) = ins, outs
+    other = ctx.hidden_key(outs[0], "sinhcosh")
+    is_sinh = eqn.primitive is lax.sinh_p
+    s_key, c_key = (v, other) if is_sinh else (other, v)
+    U = ctx.series[u]
+    u0 = coef(U, 0)
+
+    def at_zero():
+        if not isinstance(u0, Dual):
+            return el.sinh(u0), el.cosh(u0)
+        s0, c0 = el.sinh(u0.vals), el.cosh(u0.vals)  # every value slot in one call each
+        ds = ivm.mul_fast(slot_axis(first_slot(c0)), u0.d)
+        dc = ivm.mul_fast(slot_axis(first_slot(s0)), u0.d)
+        return laid_out_as(u0, s0, ds), laid_out_as(u0, c0, dc)
+
+    def elsewhere():
+        z = zero_like(u0)
+        return z, z
+
+    z0 = _at_order_zero(i, at_zero, elsewhere)
+    ii = _index_over_i(i)
+    ctx.write(s_key, i, where(i == 0, z0[0], div_index(conv(U, ctx.series[c_key], i, 1, 0, "j"), ii)))
+    ctx.write(c_key, i, where(i == 0, z0[1], div_index(conv(U, ctx.series[s_key], i, 1, 0, "j"), ii)))
+    return [ctx.coef(v, i)]
+
+
+def _real_power_series(ctx, u, v, i, a, value):
+    """``v = u^a`` for a point exponent ``a``: ``u v' = a v u'``, so
+    ``i u_0 v_i = a Σ_{j=1..i} j u_j v_{i-j} - Σ_{k=1..i-1} k v_k u_{i-k}`` (the two sums
+    of ``jet``'s power rule kept apart: ``((a + 1) j - i)`` as one weight cancels more);
+    ``value(u0)`` encloses ``u_0^a``. A ``u_0`` holding 0 makes the coefficients the whole
+    line (the step is then refused: ``u^a`` is singular there)."""
+    U, V = ctx.series[u], ctx.series[v]
+    u0 = coef(U, 0)
+    aa = as_interval(a)
+    zero = _order_zero(i, u0, value, lambda v0, x0: ivm.div_bulk(ivm.mul_bulk(aa, v0), x0))
+    ii = _index_over_i(i)
+    num = sub(mul(conv(U, V, i, 1, 0, "j"), aa), conv(V, U, i, 1, 1, "j"))
+    rec = div(div_index(num, ii), u0)
+    return [where(i == 0, zero, rec)]
+
+
+@rules.defseries(lax.pow_p)
+def _pow_real_series(ctx, eqn, ins, outs, i):
+    u, b = ins
+    if not ctx.is_const(b):
+        raise TaylorError(
+            "ivjax.taylor: x ** y with an exponent that varies along the solution (a state or an uncertain "
+            "parameter) has no series rule: write jnp.exp(y * jnp.log(x)) (x > 0) instead"
+        )
+    if ctx.is_const(u):
+        return [const_at(eval_eqn(eqn, [ctx.val(u), ctx.val(b)])[0], i)]
+    a = ctx.val(b)
+    if isinstance(a, (Interval, Dual)):
+        raise TaylorError(
+            "ivjax.taylor: x ** y with an uncertain exponent y has no series rule: write jnp.exp(y * jnp.log(x)) "
+            "(x > 0) instead"
+        )
+    # lift's pow rule at order 0: it encloses XLA's real results at integer exponents of a
+    # negative base, traced exponents included
+    return _real_power_series(ctx, u, outs[0], i, a, lambda x: as_series_interval(eval_eqn(eqn, [x, a])[0]))
+
+
+@rules.defseries(lax.rsqrt_p)
+def _rsqrt_series(ctx, eqn, ins, outs, i):
+    return _real_power_series(ctx, ins[0], outs[0], i, -0.5, el.rsqrt)
+
+
 def _power_hidden(eqn):
     """``u^m`` is built by a chain of hidden series ``u^2, ..., u^m``."""
     m = 2 if eqn.primitive in rules.SQUARE else abs(int(eqn.params["y"]))

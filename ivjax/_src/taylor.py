@@ -21,6 +21,13 @@ log                    ``v_i = (u_i - (1/i) Σ_{j=1..i-1} j v_j u_{i-j}) / u_0``
 sqrt                   ``v_i = (u_i - Σ_{j=1..i-1} v_j v_{i-j}) / (2 v_0)``
 atan                   ``v_i = (i u_i - Σ_{j=1..i-1} j v_j g_{i-j}) / (i g_0)``, ``g = 1 + u²``
 tanh                   ``v_i = (1/i) Σ j u_j g_{i-j}``, ``g = 1 - v²``
+tan                    ``v_i = (1/i) Σ j u_j g_{i-j}``, ``g = 1 + v²``
+logistic               ``v_i = (1/i) Σ j u_j g_{i-j}``, ``g = v - v²``
+sinh, cosh             ``s_i = (1/i) Σ j u_j c_{i-j}``, ``c_i = (1/i) Σ j u_j s_{i-j}``
+expm1                  ``v_i = (1/i) Σ_{j=1..i} j u_j v_{i-j} + u_i``
+log1p                  log's, with ``1 + u_0`` for ``u_0``
+pow (point ``a``)      ``v_i = (a Σ_{j=1..i} j u_j v_{i-j} - Σ_{k=1..i-1} k v_k u_{i-k}) / (i u_0)``
+rsqrt                  pow's, ``a = -1/2``
 integer_pow            chained Cauchy products (``1/·`` for negative powers)
 =====================  =====================================================================
 
