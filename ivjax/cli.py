@@ -270,6 +270,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "accuracy_halvings": Key(BOTH, _integer(1), "most step halvings of the step control", (), "call"),
         "unroll": Key(BOTH, _boolean, "unroll the Taylor orders (default: by batch size)", (), "call"),
         "contractor_depth": Key(BOTH, _integer(1), "bisections of the correction for a general g", (), "call"),
+        "time_dependent": Key(BOTH, _boolean, "f takes the time first: f(t, x, p[, u]) (default false)", (), "call"),
         "correction": Key(
             BOTH, _choice("sivia", "contractor", "both"), "correction for a general g (default both)", (), "call"
         ),

@@ -421,7 +421,7 @@ def inputs(u, n_intervals: int, who: str):
 # --- the integrator's arguments ---------------------------------------------------------------
 
 
-def check_integration(f, x0: Interval, t, p, u, who: str) -> None:
+def check_integration(f, x0: Interval, t, p, u, who: str, time_dependent: bool = False) -> None:
     """The checks of :func:`ivjax.integrate` made before compiling (each names the
     argument): ``x0`` a box ``(n,)`` or a batch ``(B, n)``, bounded when concrete; ``u``
     one row per interval; a batch of parameter boxes only with a batch of initial boxes;
@@ -442,7 +442,7 @@ def check_integration(f, x0: Interval, t, p, u, who: str) -> None:
                 f"p has a NaN or infinite value at {np.argwhere(bad).ravel().tolist()}"
             )
     pshape = None if p is None else (p.shape[-1:] if isinstance(p, Interval) else np.shape(p))
-    check_rhs_shape(f, n, pshape, None if u is None else np.shape(u)[1:], who)
+    check_rhs_shape(f, n, pshape, None if u is None else np.shape(u)[1:], who, time_dependent)
     if isinstance(p, Interval) and p.ndim == 2 and x0.ndim == 1:
         raise ValueError(f"{who}: a batch of parameter boxes needs a batch of initial boxes")
 
@@ -450,24 +450,35 @@ def check_integration(f, x0: Interval, t, p, u, who: str) -> None:
 # --- model shapes ---------------------------------------------------------------------------
 
 
-def check_rhs_shape(f, n: int, p_shape, u_shape, who: str) -> None:
-    """``f(x[, p][, u])`` must accept ``x`` of shape ``(n,)`` and return a real float64
-    array of shape ``(n,)``: checked on shapes and dtypes only (``jax.eval_shape``), before
-    anything is compiled.
+def check_rhs_shape(f, n: int, p_shape, u_shape, who: str, time_dependent: bool = False) -> None:
+    """``f(x[, p][, u])`` (``f(t, x[, p][, u])`` when ``time_dependent``, ``t`` a float64
+    scalar) must accept ``x`` of shape ``(n,)`` and return a real float64 array of shape
+    ``(n,)``: checked on shapes and dtypes only (``jax.eval_shape``), before anything is
+    compiled.
 
     Any other output dtype is refused, integers included: with float64 ``x`` (and ``p``,
     ``u``) an integer or boolean output is a constant or comes from a rounding or a
     comparison of the state, with no Taylor series, and casting it to float would not
     make it one; a complex output has no interval enclosure; float32 would round."""
     args = [jax.ShapeDtypeStruct(tuple(sh), jnp.float64) for sh in (p_shape, u_shape) if sh is not None]
+    if time_dependent:
+        args = [jax.ShapeDtypeStruct((n,), jnp.float64), *args]
+        first, tail = jax.ShapeDtypeStruct((), jnp.float64), "t, x"
+    else:
+        first, tail = jax.ShapeDtypeStruct((n,), jnp.float64), "x"
     try:
-        out = jax.eval_shape(f, jax.ShapeDtypeStruct((n,), jnp.float64), *args)
+        out = jax.eval_shape(f, first, *args)
     except IndexError:
         raise
     except Exception as exc:  # noqa: BLE001 - re-raised with what was tried
+        hint = (
+            " (with time_dependent=True, f takes the time first: f(t, x), f(t, x, p), f(t, x, p, u))"
+            if time_dependent
+            else ""
+        )
         raise ValueError(
-            f"{who}: calling f(x{', p' if p_shape is not None else ''}"
-            f"{', u' if u_shape is not None else ''}) with x of shape ({n},) failed: {exc}"
+            f"{who}: calling f({tail}{', p' if p_shape is not None else ''}"
+            f"{', u' if u_shape is not None else ''}) with x of shape ({n},) failed: {exc}{hint}"
         ) from exc
     if getattr(out, "shape", None) != (n,):
         raise ValueError(
@@ -493,11 +504,11 @@ def check_rhs_shape(f, n: int, p_shape, u_shape, who: str) -> None:
         )
 
 
-def check_model_shapes(f, g, n: int, p, p_kind: str, u, m: int, who: str) -> None:
+def check_model_shapes(f, g, n: int, p, p_kind: str, u, m: int, who: str, time_dependent: bool = False) -> None:
     """An estimator's model: ``f`` (:func:`check_rhs_shape`) and the observation ``g(x[,
     p])``, which must return ``m`` real floats (a row of ``y``)."""
     p_shape = None if p_kind == "none" else np.shape(p.lo if isinstance(p, Interval) else p)
-    check_rhs_shape(f, n, p_shape, None if u is None else u.shape[1:], who)
+    check_rhs_shape(f, n, p_shape, None if u is None else u.shape[1:], who, time_dependent)
     if g is not None:
         gargs = [jax.ShapeDtypeStruct(p_shape, jnp.float64)] if p_shape is not None else []
         try:
@@ -531,3 +542,10 @@ def check_map_shape(f: Callable, n: int, Y: Interval, who: str) -> None:
         raise ValueError(
             f"{who}: f returns shape {out.shape} but Y has shape {Y.shape}; give Y one interval per output"
         )
+
+
+def check_flag(value, name: str, who: str) -> None:
+    """A ``True`` / ``False`` option (numpy booleans too); anything else is refused by name
+    (``"no"`` or ``1`` would otherwise pass as true)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{who}: {name} must be True or False, not {value!r}")

@@ -88,6 +88,7 @@ import numpy as np
 from .arguments import (
     HostBox,
     check_eps,
+    check_flag,
     check_model_shapes,
     check_positive_integers,
     check_tolerance,
@@ -120,6 +121,7 @@ from .ode import (
     OK,
     STATUS_MESSAGES,
     IntegratorConfig,
+    TimeAsState,
     cached_build,
     configured,
     failed,
@@ -723,6 +725,27 @@ def _concrete_problem(g, x0, t, y, e, p, u, t0, who, p_kind=None) -> _Problem:
     return _Problem(x0, grid, ylo, yhi, has_y, p, p_kind, inputs(u, grid.size - 1, who))
 
 
+@dataclass(frozen=True)
+class _WithoutTime:
+    """``g(x, *args)`` on the state with the time appended (:class:`~ivjax._src.ode.
+    TimeAsState`): ``g`` sees ``x`` only. Compared by ``g`` (a kernel cache key)."""
+
+    g: Callable
+
+    def __call__(self, z, *args):
+        return self.g(z[:-1], *args)
+
+
+def _with_time(f, g, prob: _Problem):
+    """A time-dependent problem as an autonomous one: ``f(t, x, ...)`` as
+    :class:`~ivjax._src.ode.TimeAsState`, ``g`` on ``x`` alone, and ``x0`` with the time of
+    ``x0`` (the grid's first, ``t0`` or ``t[0]``) as a last, exact component; the data are
+    unchanged (``g = None`` measures the first ``m`` components, the states)."""
+    t0 = prob.grid[0]
+    x0 = Interval._raw(np.append(np.asarray(prob.x0.lo), t0), np.append(np.asarray(prob.x0.hi), t0))
+    return TimeAsState(f), (None if g is None else _WithoutTime(g)), dataclasses.replace(prob, x0=x0)
+
+
 # --- the state estimator -----------------------------------------------------------------
 
 
@@ -755,6 +778,7 @@ def estimate_state(
     contract_set: bool = True,
     contractor_depth: int = 8,
     correction: str = "both",
+    time_dependent: bool = False,
     chunk_size: int | None = None,
     block: int = 10,
     devices: int | None = None,
@@ -793,6 +817,9 @@ def estimate_state(
             measured, the contractor alone failing where a state occurs several times in
             ``g`` and the SIVIA alone where the box has many sides (README "Corrections
             with a general g").
+        time_dependent: ``f`` takes the time first, ``f(t, x)``, ``f(t, x, p)``,
+            ``f(t, x, p, u)`` (:func:`ivjax.integrate`'s option: the time is carried as an
+            extra state from the time of ``x0``; ``g`` still takes ``x`` and ``p``).
         chunk_size, block: the batch shape of the compiled filter. The state estimate is
             one box; ``chunk_size=None`` compiles the filter for that box alone (one per
             device), which is fastest when the state is all that is estimated, for the
@@ -827,9 +854,13 @@ def estimate_state(
     )
     nd = devices_for_chunk(devices, count, chunk_size, who)
     check_tolerance(tol, who)
+    check_flag(time_dependent, "time_dependent", who)
     prob = _problem(g, x0, t, y, e, p, u, t0, who)
     x0, grid, p, p_kind, n = prob.x0, prob.grid, prob.p, prob.p_kind, prob.n
-    check_model_shapes(f, g, n, p, p_kind, prob.u, prob.m, who)
+    check_model_shapes(f, g, n, p, p_kind, prob.u, prob.m, who, time_dependent)
+    if time_dependent:  # the time as a last state (kept out of the results)
+        f, g, prob = _with_time(f, g, prob)
+        x0 = prob.x0
     zlo, zhi = np.asarray(x0.lo), np.asarray(x0.hi)
     if p_kind == "interval":
         zlo, zhi = np.concatenate([zlo, np.asarray(p.lo)]), np.concatenate([zhi, np.asarray(p.hi)])
@@ -874,13 +905,13 @@ def estimate_state(
     def box(lo, hi, sl):
         return Interval._raw(jnp.asarray(lo[0][:, sl]), jnp.asarray(hi[0][:, sl]))
 
-    xs = slice(0, n)
+    xs = slice(0, n)  # the states: the time (time_dependent) and the parameters follow
     return StateEstimate(
         t=grid,
         boxes=box(clo, chi, xs),
         predicted=box(plo, phi, xs),
         causal=box(causal_lo, causal_hi, xs),
-        parameters=box(clo, chi, slice(n, None)) if p_kind == "interval" else None,
+        parameters=box(clo, chi, slice(prob.n, None)) if p_kind == "interval" else None,
         status=codes,
         sweeps=sweeps,
         shrink=shrink,
@@ -1042,6 +1073,7 @@ def estimate_parameters(
     domain_reduction: bool = True,
     contractor_depth: int = 8,
     correction: str = "both",
+    time_dependent: bool = False,
     chunk_size: int = CHUNK_SIZE,
     block: int = 10,
     max_boxes: int | None = None,
@@ -1078,6 +1110,8 @@ def estimate_parameters(
             proved inconsistent and filed as rejected (volumes still add up). ``False``:
             plain bisection.
         contractor_depth, correction: as in :func:`estimate_state` (general ``g`` only).
+        time_dependent: as in :func:`estimate_state` (``f(t, x, p)``); not with
+            ``bisect_x0``.
         chunk_size: boxes per kernel call (one compiled shape); block: measurement
             intervals integrated between two compactions of the batch.
         devices: local devices sharing each chunk (default one; see :func:`estimate_state`).
@@ -1131,7 +1165,16 @@ def estimate_parameters(
     p0 = vector_box("p0", p0, who, point=False)
     prob = _concrete_problem(g, x0, t, y, e, p0, u, t0, who, p_kind="interval")
     x0, n = prob.x0, prob.n
-    check_model_shapes(f, g, n, p0, "interval", prob.u, prob.m, who)
+    check_flag(time_dependent, "time_dependent", who)
+    check_model_shapes(f, g, n, p0, "interval", prob.u, prob.m, who, time_dependent)
+    if time_dependent:
+        if bisect_x0:
+            raise ValueError(
+                f"{who}: bisect_x0=True with time_dependent=True is not supported (the search would run over the "
+                "time too); estimate with bisect_x0=False, or write the time as a state of f yourself"
+            )
+        f, g, prob = _with_time(f, g, prob)
+        x0, n = prob.x0, prob.n
     fingerprint = None
     if checkpoint is not None:
         fingerprint = _problem_fingerprint(
@@ -1145,6 +1188,7 @@ def estimate_parameters(
             contractor_depth=int(contractor_depth),
             domain_reduction=bool(domain_reduction),
             correction=correction,
+            time_dependent=bool(time_dependent),
         )
     flt = _build_filter(who, f, g, config, prob, (), contractor_depth, nd, chunk_size, block, correction)
     test = _ParameterTest(flt, x0, n, bisect_x0, domain_reduction, eps)

@@ -60,7 +60,7 @@ import numpy as np
 
 from . import elementary as el
 from . import interval as ivm
-from .arguments import check_input_rows, check_integration, output_times
+from .arguments import check_flag, check_input_rows, check_integration, output_times
 from .cache import SMALL_BATCH, at_top_level, compile_log, compiler_options, kernel_cache
 from .interval import Interval, as_interval, entire, hull, mid, subset
 from .lift import lift
@@ -771,6 +771,30 @@ def _integrate_one(rhs, cfg: IntegratorConfig, x0: Interval, s, sgn, consts, u):
     return boxes, tubes, status, fail_t, steps
 
 
+@dataclass(frozen=True)
+class TimeAsState:
+    """A time-dependent ``f(t, x, *args)`` as the autonomous right-hand side of
+    ``z = (x, τ)`` with ``τ' = 1`` (report Remark III.1): ``TimeAsState(f)(z, *args) =
+    (f(τ, x, *args), 1)``. Started at ``τ = t_0`` (a point), ``τ`` is the time along every
+    solution, and inside a step it is the step's time interval, validated like the state
+    (its a priori enclosure, series ``t_j, ±1, 0, ...``). Integrated backward
+    (:func:`normalised_rhs`'s ``sgn = -1`` on ``s = -t``), ``dτ/ds = -1`` keeps ``τ = t``.
+    Compared by ``f`` (a kernel cache key)."""
+
+    f: Callable
+
+    def __call__(self, z, *args):
+        dx = jnp.atleast_1d(self.f(z[-1], z[:-1], *args))
+        return jnp.concatenate([dx, jnp.ones((1,), dx.dtype)])
+
+
+def with_time_column(x0: Interval, t0) -> Interval:
+    """Boxes ``(..., n)`` with the point ``t0`` appended as a last component (the ``τ`` of
+    :class:`TimeAsState`)."""
+    t0 = jnp.broadcast_to(jnp.asarray(t0, jnp.float64), x0.shape[:-1] + (1,))
+    return Interval._raw(jnp.concatenate([x0.lo, t0], -1), jnp.concatenate([x0.hi, t0], -1))
+
+
 def normalised_rhs(f: Callable, n: int, uncertain_p: bool) -> Callable:
     """``rhs(z, sgn, *consts) = sgn · f(...)``: ``z = (x, p)`` with ``p' = 0`` for
     uncertain parameters (Remark III.2, a :class:`~ivjax.taylor.ConstantStates`);
@@ -789,7 +813,15 @@ def normalised_rhs(f: Callable, n: int, uncertain_p: bool) -> Callable:
 
 
 def integrate_boxes(
-    f: Callable, x0: Interval, t, *, p=None, u=None, config: IntegratorConfig | None = None, **integrator_options
+    f: Callable,
+    x0: Interval,
+    t,
+    *,
+    p=None,
+    u=None,
+    time_dependent: bool = False,
+    config: IntegratorConfig | None = None,
+    **integrator_options,
 ) -> ODEResult:
     """The batched, jit-safe integration core: one compiled program for a whole batch.
 
@@ -802,6 +834,8 @@ def integrate_boxes(
         p: ``None``; point parameters ``(m,)`` shared by the batch; or an
             ``Interval`` ``(m,)`` / ``(B, m)`` of uncertain parameters (extra states).
         u: ``None`` or piecewise-constant inputs ``(T-1, q)``, row ``j`` on ``[t_j, t_{j+1}]``.
+        time_dependent: ``f`` takes the time first, ``f(t, x[, p][, u])`` (static; see
+            :func:`integrate`).
         config: :class:`IntegratorConfig` (static); or, instead, its fields as keywords
             (``order=4``), as for :func:`integrate`.
 
@@ -818,13 +852,18 @@ def integrate_boxes(
     config = configured("ivjax.integrate_boxes", config, integrator_options)
     if u is not None:  # static shapes: checked under jit too
         check_input_rows(np.shape(u), np.shape(t)[0], "ivjax.integrate_boxes")
-    return _integrate_batch(f, x0, t, p, u, config)
+    check_flag(time_dependent, "time_dependent", "ivjax.integrate_boxes")
+    return _integrate_batch(f, x0, t, p, u, config, bool(time_dependent))
 
 
-def _integrate_batch(f: Callable, x0, t, p, u, config: IntegratorConfig) -> ODEResult:
+def _integrate_batch(f: Callable, x0, t, p, u, config: IntegratorConfig, time_dependent=False) -> ODEResult:
     """:func:`integrate_boxes` on checked arguments (:func:`integrate`'s compiled core)."""
     x0 = as_interval(x0)
     B, n = x0.shape
+    if time_dependent:  # the time as a last state, started at t[0]; dropped from the results
+        x0 = with_time_column(x0, jnp.asarray(t, jnp.float64)[0])
+        res = _integrate_batch(TimeAsState(f), x0, t, p, u, config)
+        return replace(res, boxes=res.boxes[..., :n], tube=res.tube[..., :n])
     config = resolved_for_batch(config, B)
     t = jnp.asarray(t, jnp.float64)
     uncertain_p = isinstance(p, Interval)
@@ -858,7 +897,9 @@ def resolved_for_batch(config: IntegratorConfig, boxes_per_device: int) -> Integ
 
 
 @kernel_cache(32)
-def _compiled_core(f, config: IntegratorConfig, has_p: bool, uncertain_p: bool, has_u: bool, boxes: int | None):
+def _compiled_core(
+    f, config: IntegratorConfig, has_p: bool, uncertain_p: bool, has_u: bool, boxes: int | None, timed: bool = False
+):
     """One jitted core per ``(f, config, argument kinds, boxes)``
     (:class:`ivjax._src.cache.KernelCache`: an unhashable ``f`` by identity); bounded, so
     it keeps at most 32 of them alive. ``boxes``: the batch size, called outside any JAX
@@ -867,7 +908,7 @@ def _compiled_core(f, config: IntegratorConfig, has_p: bool, uncertain_p: bool, 
     are :func:`integrate`'s, checked."""
 
     def run(x0, t, p, u):
-        return _integrate_batch(f, x0, t, p if has_p else None, u if has_u else None, config)
+        return _integrate_batch(f, x0, t, p if has_p else None, u if has_u else None, config, timed)
 
     options = None if boxes is None else compiler_options(boxes)
     return jax.jit(run, compiler_options=options)
@@ -911,6 +952,7 @@ def integrate(
     *,
     p=None,
     u=None,
+    time_dependent: bool = False,
     config: IntegratorConfig | None = None,
     raise_on_failure: bool | None = None,
     **integrator_options,
@@ -925,6 +967,11 @@ def integrate(
         p: parameters: an array (exact) or an ``Interval`` (uncertain: extra
             states with ``p' = 0``).
         u: piecewise-constant inputs ``(T-1, m)``: ``u[j]`` holds on ``[t_j, t_{j+1}]``.
+        time_dependent: ``f`` depends on the time explicitly and takes it first:
+            ``f(t, x)``, ``f(t, x, p)``, ``f(t, x, p, u)`` (a forcing ``cos(ω t)``, a
+            time-varying gain). The time is carried as an extra state ``τ' = 1`` from
+            ``t[0]`` (:class:`TimeAsState`), so inside a step ``f`` sees the step's time
+            interval, validated like the state; the results hold the ``n`` states only.
         config: an :class:`IntegratorConfig`; or, instead, its fields as keywords:
         **integrator_options: ``order`` (Taylor order ``k``, default 8), ``method``
             (``"doubleton"``, the default: the initial box carried by an exact point
@@ -964,13 +1011,17 @@ def integrate(
     :func:`cached_build`); later calls with the same ``f`` and options reuse it. Under ``jax.jit``
     nothing can be raised: read ``status``.
     """
-    config = configured("ivjax.integrate", config, integrator_options, ("p", "u", "config", "raise_on_failure"))
+    config = configured(
+        "ivjax.integrate", config, integrator_options, ("p", "u", "time_dependent", "config", "raise_on_failure")
+    )
+    check_flag(time_dependent, "time_dependent", "ivjax.integrate")
+    time_dependent = bool(time_dependent)
     if not (raise_on_failure is None or isinstance(raise_on_failure, (bool, np.bool_))):
         raise ValueError(f"ivjax.integrate: raise_on_failure must be None, True or False, got {raise_on_failure!r}")
     raise_on_failure = None if raise_on_failure is None else bool(raise_on_failure)
     x0 = as_interval(x0)
     t = output_times(t, "ivjax.integrate")
-    check_integration(f, x0, t, p, u, "ivjax.integrate")
+    check_integration(f, x0, t, p, u, "ivjax.integrate", time_dependent)
     single = x0.ndim == 1
     xb = Interval._raw(x0.lo[None], x0.hi[None]) if single else x0
     uu = None if u is None else jnp.asarray(u, jnp.float64)
@@ -984,6 +1035,7 @@ def integrate(
         isinstance(p, Interval),
         u is not None,
         xb.shape[0] if at_top_level() else None,
+        time_dependent,
     )
     res = run(xb, t, pp if p is not None else 0.0, uu if u is not None else 0.0)
     if single:
