@@ -323,6 +323,36 @@ def check_pow(n: int, seed: int = 0) -> Report:
     return Report("pow", n, int(ok.sum()), len(todo[0]), fails)
 
 
+def check_atan2(n: int, seed: int = 0) -> Report:
+    """``atan2([y], [x])`` on boxes in every quadrant, across the axes, at the origin, with
+    a zero or infinite side; mpmath's ``atan2`` (``π`` on the negative x-axis) at sampled
+    points, the origin left out (undefined; every box holding it gets ``[-π, π]``)."""
+    rng = np.random.default_rng(seed)
+    corners = rng.uniform(-4, 4, (n, 4)) * 10.0 ** rng.uniform(-3, 2, (n, 1))
+    k = n // 8
+    corners[:k, 0] = 0.0  # y touching zero
+    corners[k : 2 * k, 1] = 0.0
+    corners[2 * k : 3 * k, 2] = 0.0  # x touching zero
+    corners[3 * k : 4 * k, :2] = 0.0  # y exactly zero
+    ylo, yhi = corners[:, :2].min(1), corners[:, :2].max(1)
+    xlo, xhi = corners[:, 2:].min(1), corners[:, 2:].max(1)
+    xlo[4 * k : 4 * k + k // 2] = -np.inf
+    yhi[4 * k + k // 2 : 5 * k] = np.inf
+    res = iv.elementary.atan2(iv.Interval(ylo, yhi), iv.Interval(xlo, xhi))
+    rlo, rhi = np.asarray(res.lo), np.asarray(res.hi)
+    fin = lambda a: np.where(np.isfinite(a), a, np.sign(a) * 1e300)  # noqa: E731
+    py = sample_points(fin(ylo), fin(yhi), rng, 3)
+    px = sample_points(fin(xlo), fin(xhi), rng, 3)
+    ok = (px != 0) | (py != 0)
+    fails, checked = [], 0
+    for i, j in zip(*np.nonzero(ok)):
+        checked += 1
+        v = mpmath.atan2(mpmath.mpf(float(py[i, j])), mpmath.mpf(float(px[i, j])))
+        if not (mpmath.mpf(float(rlo[i])) <= v <= mpmath.mpf(float(rhi[i]))):
+            fails.append(("atan2", py[i, j], px[i, j], (rlo[i], rhi[i])))
+    return Report("atan2", n, int(ok.sum()), checked, fails)
+
+
 # --- tightness -----------------------------------------------------------------------
 
 MONOTONE_UP = {"exp", "expm1", "log", "log1p", "sqrt", "atan", "tanh", "sinh", "asin"}

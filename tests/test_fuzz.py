@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import ivjax
+import ivjax as iv
 from ivjax._src import interval as ivm
 
 N = int(os.environ.get("IVJAX_FUZZ_N", "20000"))
@@ -145,6 +146,21 @@ def test_kernel_sincos_with_a_widened_reduction_contains_the_truth(which):
 def test_pown_containment(n):
     rep = fuzz.check_pown(n, N // 4, seed=13)
     assert not rep.failures, f"{rep}; first: {rep.failures[:3]}"
+
+
+def test_atan2_containment_and_tightness():
+    rep = fuzz.check_atan2(N // 4, seed=18)
+    assert not rep.failures, f"{rep}; first: {rep.failures[:3]}"
+    # tight in the first quadrant: the hull of the corners' angles, up to a few ulps
+    rng = np.random.default_rng(19)
+    lo = rng.uniform(0.1, 3, (200, 2))
+    hi = lo + rng.uniform(0, 1, (200, 2))
+    res = iv.elementary.atan2(iv.Interval(lo[:, 0], hi[:, 0]), iv.Interval(lo[:, 1], hi[:, 1]))
+    exact_lo = np.arctan2(lo[:, 0], hi[:, 1])
+    exact_hi = np.arctan2(hi[:, 0], lo[:, 1])
+    assert np.all(np.asarray(res.lo) <= exact_lo) and np.all(np.asarray(res.hi) >= exact_hi)
+    assert np.all(exact_lo - np.asarray(res.lo) <= 8 * np.spacing(exact_hi))
+    assert np.all(np.asarray(res.hi) - exact_hi <= 8 * np.spacing(exact_hi))
 
 
 def test_pow_containment():

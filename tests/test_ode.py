@@ -83,6 +83,16 @@ SERIES_CASES = {
     "negative real power": (lambda t: t**-0.3, lambda t: t ** mpmath.mpf(-0.3), 2.2),
     "rsqrt": (jax.lax.rsqrt, lambda t: 1 / mpmath.sqrt(t), 1.4),
     "float integer power": (lambda t: jnp.power(t, jnp.float64(3.0)), lambda t: t**3, -1.2),
+    "atan2 left of the origin": (
+        lambda t: jnp.arctan2(jnp.sin(t), -1.0 + 0.2 * t),
+        lambda t: mpmath.atan2(mpmath.sin(t), -1 + t / 5),
+        0.9,
+    ),
+    "atan2 below": (
+        lambda t: jnp.arctan2(-1.0 - t**2, jnp.cos(t)),
+        lambda t: mpmath.atan2(-1 - t**2, mpmath.cos(t)),
+        2.0,
+    ),
 }
 
 
@@ -381,7 +391,7 @@ def _mixed_primitives(x):
         [
             jax.nn.sigmoid(x[1]) - 0.5 + 0.1 * jnp.tan(0.3 * x[0]) + 0.05 * jnp.sinh(x[0]),
             -0.5 * jnp.log1p(x[0] ** 2) + jnp.expm1(-0.2 * x[1]) - 0.05 * jnp.cosh(x[1])
-            + 0.1 * (1.5 + x[0]) ** 1.5 * jax.lax.rsqrt(2.0 + x[1]),
+            + 0.1 * (1.5 + x[0]) ** 1.5 * jax.lax.rsqrt(2.0 + x[1]) + 0.1 * jnp.arctan2(x[0] + 2.0, 1.0 - x[1]),
         ]
     )  # fmt: skip
 
@@ -391,12 +401,12 @@ def _mixed_primitives_mp(y):
     return [
         1 / (1 + mpmath.exp(-y[1])) - m("0.5") + m("0.1") * mpmath.tan(m("0.3") * y[0]) + m("0.05") * mpmath.sinh(y[0]),
         -m("0.5") * mpmath.log1p(y[0] ** 2) + mpmath.expm1(-m("0.2") * y[1]) - m("0.05") * mpmath.cosh(y[1])
-        + m("0.1") * (m("1.5") + y[0]) ** m("1.5") / mpmath.sqrt(2 + y[1]),
+        + m("0.1") * (m("1.5") + y[0]) ** m("1.5") / mpmath.sqrt(2 + y[1]) + m("0.1") * mpmath.atan2(y[0] + 2, 1 - y[1]),
     ]  # fmt: skip
 
 
 def test_a_model_of_the_newer_series_rules_is_enclosed_with_its_jacobian_tangents():
-    # expm1, log1p, logistic, tan, sinh, cosh, a real power and rsqrt together, through the
+    # expm1, log1p, logistic, tan, sinh, cosh, a real power, rsqrt and atan2 together, through the
     # mean-value form (the series carry Jacobian tangents), against mpmath's ODE solver
     c, w, t_end = np.array([0.3, -0.2]), 1e-2, 1.0
     x0 = Interval(c - w / 2, c + w / 2)
@@ -415,3 +425,21 @@ def test_a_point_parameter_exponent_runs_the_real_power_and_a_state_exponent_is_
     assert lo <= exact[0] and exact[1] <= hi and hi - lo < 0.05
     with pytest.raises(TaylorError, match=r"jnp.exp\(y \* jnp.log\(x\)\)"):
         iv.integrate(lambda x: x ** (x + 0.5), x0, t, method="box", order=4)
+
+
+def test_a_trajectory_reaching_atan2s_branch_cut_stops_there_with_valid_boxes():
+    # (a, b) turns at unit speed from the angle 2.5; c' = atan2(b, a) jumps from π to -π
+    # when the angle passes π (t = π - 2.5): no step may be expanded across it
+    def f(x):
+        return jnp.stack([-x[1], x[0], jnp.arctan2(x[1], x[0])])
+
+    x0 = Interval(np.array([np.cos(2.5), np.sin(2.5), 0.0]), np.array([np.cos(2.5), np.sin(2.5), 0.0]))
+    t = np.linspace(0.0, 1.0, 11)
+    res = iv.integrate(f, x0, t, method="box", order=4, raise_on_failure=False)
+    assert res.status != iv.OK
+    cross = np.pi - 2.5
+    assert float(res.fail_time) <= cross + 1e-9
+    lo, hi = np.asarray(res.boxes.lo)[:, 2], np.asarray(res.boxes.hi)[:, 2]
+    for k, tk in enumerate(t):
+        if tk < float(res.fail_time):  # the boxes before the failure hold c(t) = 2.5 t + t^2 / 2
+            assert lo[k] <= 2.5 * tk + tk**2 / 2 <= hi[k], (tk, lo[k], hi[k])

@@ -82,6 +82,7 @@ from .interval import (  # the algebraic functions live in the interval layer, r
     mul_bounds,
     pown,
     sqr,
+    sub,
 )
 from .loops import batched_fori_loop, read_row
 from .rounding import (
@@ -106,6 +107,7 @@ __all__ = [
     "sincos",
     "tan",
     "atan",
+    "atan2",
     "tanh",
     "abs",
     "pown",
@@ -819,6 +821,40 @@ def tan(x) -> Interval:
 def atan(x) -> Interval:
     """``atan([x])``, increasing; ``atan([-inf, inf]) = [-π/2, π/2]`` (outward)."""
     return _increasing(_atan_point, x)
+
+
+@compiled_on_intervals(2)
+def atan2(y, x) -> Interval:
+    """``atan2([y], [x])``: the angles in ``[-π, π]`` of the points ``(x, y)`` of the box
+    (IEEE 1788: ``π`` on the negative x-axis, the origin left out; XLA's value there, 0 or
+    ``±π`` by the zeros' signs, lies in ``[-π, π]``, what any box holding the origin gets).
+
+    By the box's position, each operand once in a monotone expression (the hull up to
+    rounding): right of the y-axis (``x > 0``) ``atan(y / x)``; above the x-axis
+    (``y >= 0``) ``π/2 - atan(x / y)``, below (``y < 0``) ``-π/2 - atan(x / y)``, with the
+    extended division for a ``y`` reaching 0; ``y = [0, 0]`` exactly: ``π`` left of the
+    origin, ``[0, π]`` across it; a box across the negative x-axis, ``[-π, π]``."""
+    y, x = _broadcast(as_interval(y), as_interval(x))
+    half = Interval._raw(jnp.full(x.shape, HALF_PI[0]), jnp.full(x.shape, HALF_PI[1]))
+    whole = Interval._raw(jnp.full(x.shape, -PI[1]), jnp.full(x.shape, PI[1]))
+    right = atan(div(y, x))
+    q = atan(div(x, y))
+    upper = sub(half, q)
+    lower = sub(-half, q)
+    on_axis = Interval._raw(  # y = 0: π left of the origin, [0, π] across it (0 at x >= 0)
+        jnp.zeros(x.shape), select(x.hi < 0, PI[1], select(x.lo < 0, PI[1], 0.0))
+    )
+    on_axis = Interval._raw(select(x.hi < 0, PI[0], on_axis.lo), on_axis.hi)
+    zero_y = (y.lo == 0) & (y.hi == 0)
+
+    def pick(mask, a, b):
+        return Interval._raw(select(mask, a.lo, b.lo), select(mask, a.hi, b.hi))
+
+    out = pick(y.hi < 0, lower, whole)
+    out = pick(y.lo >= 0, upper, out)
+    out = pick(zero_y, on_axis, out)
+    out = pick(x.lo > 0, right, out)
+    return _with_empty(intersect(out, whole), y, x)
 
 
 @compiled_on_intervals(1)

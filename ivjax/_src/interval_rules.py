@@ -131,6 +131,7 @@ _BINARY = {
     lax.sub_p: ivm.sub,
     lax.mul_p: ivm.mul,
     lax.div_p: ivm.div,
+    lax.atan2_p: el.atan2,  # lax.atan2(y, x): the angle of (x, y)
 }
 # Proof-free variants for lift(f, tight=False). Not for div: with div_fast (quotients
 # widened without the exactness test) XLA CPU fuses the flight model's divisions into a

@@ -480,6 +480,58 @@ def _rsqrt_series(ctx, eqn, ins, outs, i):
     return _real_power_series(ctx, ins[0], outs[0], i, -0.5, el.rsqrt)
 
 
+def _entire_where(cut, x):
+    """``x`` (an interval or a :class:`Dual`, values and tangents) with every part the whole
+    line where ``cut`` (the shape of ``x``'s values, broadcast over trailing axes)."""
+
+    def part(z: Interval) -> Interval:
+        m = cut.reshape(cut.shape + (1,) * (z.ndim - cut.ndim))
+        return Interval._raw(select(m, -jnp.inf, z.lo), select(m, jnp.inf, z.hi))
+
+    return map_parts(part, x)
+
+
+@rules.defseries(lax.atan2_p, hidden=lambda eqn: {"atan2_g": _shape_of(eqn)})
+def _atan2_series(ctx, eqn, ins, outs, i):
+    # v = atan2(u, w), the angle of (w, u): g v' = w u' - u w' with g = u^2 + w^2, so
+    # i g_0 v_i = Σ_{m=1..i} m (u_m w_{i-m} - w_m u_{i-m}) - Σ_{m=1..i-1} m v_m g_{i-m}.
+    # The branch cut (w <= 0, u = 0) and the origin are not smooth: a box there gets the
+    # whole line at every order from 1 (its value at order 0 is still the hull), so a step
+    # whose a priori enclosure meets them is refused, never expanded across them.
+    a, b = ins
+    (v,) = outs
+    if ctx.is_const(a) or ctx.is_const(b):
+        raise TaylorError(
+            "ivjax.taylor: atan2 with a constant operand has no series rule: write jnp.arctan(y / c) for a "
+            "constant c > 0 (or the angle's other smooth forms) instead"
+        )
+    U, W = ctx.series[a], ctx.series[b]
+    u0, w0 = coef(U, 0), coef(W, 0)
+    uv, wv = as_iv(value_of(u0)), as_iv(value_of(w0))
+    cut = (wv.lo <= 0) & (uv.lo <= 0) & (uv.hi >= 0)
+
+    def at_zero():
+        if not isinstance(u0, Dual):
+            return el.atan2(uv, wv)
+        vals = el.atan2(u0.vals, w0.vals)  # every value slot in one call
+        g0 = ivm.add_bulk(el.sqr(uv), el.sqr(wv))
+        num = ivm.sub_bulk(ivm.mul_bulk(slot_axis(wv), u0.d), ivm.mul_bulk(slot_axis(uv), w0.d))
+        return laid_out_as(u0, vals, ivm.div_bulk(num, slot_axis(g0)))
+
+    zero = _at_order_zero(i, at_zero, lambda: zero_like(u0))
+    g = ctx.hidden_key(outs[0], "atan2_g")
+    ctx.write(g, i, add(conv(U, U, i, 0, 0), conv(W, W, i, 0, 0)))
+    G = ctx.series[g]
+    ii = _index_over_i(i)
+    num = sub(sub(conv(U, W, i, 1, 0, "j"), conv(W, U, i, 1, 0, "j")), conv(ctx.series[v], G, i, 1, 1, "j"))
+    rec = div(num, mul(coef(G, 0), ii))
+    out = where(i == 0, zero, rec)
+    guarded = _entire_where(cut, out)
+    if isinstance(out, Dual):  # at order 0 the value stays the hull, the tangents are unknown
+        return [where(i == 0, laid_out_as(out, out.vals, guarded.d), guarded)]
+    return [where(i == 0, out, guarded)]
+
+
 def _power_hidden(eqn):
     """``u^m`` is built by a chain of hidden series ``u^2, ..., u^m``."""
     m = 2 if eqn.primitive in rules.SQUARE else abs(int(eqn.params["y"]))
