@@ -140,10 +140,17 @@ def test_centered_is_tighter_on_small_boxes_and_contains_samples():
 
 
 def test_unsupported_primitive_is_named():
-    with pytest.raises(LiftError, match="'atan2'"):
-        iv.lift(lambda x: jnp.arctan2(x, 1.0 + x))(Interval(0.0, 1.0))
+    with pytest.raises(LiftError, match="'cbrt'"):
+        iv.lift(lambda x: jnp.cbrt(x))(Interval(0.0, 1.0))
     with pytest.raises(LiftError, match="'erf'"):
         iv.lift(lambda x: jax.scipy.special.erf(x))(Interval(0.0, 1.0))
+
+
+def test_atan2_is_lifted_as_the_angle_of_the_box():
+    # the angles of [1, 2] x [1, 2] (x first in the angle's (x, y), y the first operand)
+    r = iv.lift(lambda v: jnp.arctan2(v[1], v[0]))(Interval(np.array([1.0, 1.0]), np.array([2.0, 2.0])))
+    assert float(r.lo) <= np.arctan2(1.0, 2.0) and float(r.hi) >= np.arctan2(2.0, 1.0)
+    assert float(r.hi - r.lo) <= np.arctan2(2.0, 1.0) - np.arctan2(1.0, 2.0) + 1e-15
 
 
 def test_uncertain_branches_give_the_hull():

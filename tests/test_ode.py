@@ -401,7 +401,8 @@ def _mixed_primitives_mp(y):
     return [
         1 / (1 + mpmath.exp(-y[1])) - m("0.5") + m("0.1") * mpmath.tan(m("0.3") * y[0]) + m("0.05") * mpmath.sinh(y[0]),
         -m("0.5") * mpmath.log1p(y[0] ** 2) + mpmath.expm1(-m("0.2") * y[1]) - m("0.05") * mpmath.cosh(y[1])
-        + m("0.1") * (m("1.5") + y[0]) ** m("1.5") / mpmath.sqrt(2 + y[1]) + m("0.1") * mpmath.atan2(y[0] + 2, 1 - y[1]),
+        + m("0.1") * (m("1.5") + y[0]) ** m("1.5") / mpmath.sqrt(2 + y[1])
+        + m("0.1") * mpmath.atan2(y[0] + 2, 1 - y[1]),
     ]  # fmt: skip
 
 
