@@ -216,18 +216,35 @@ def test_extend_parameters_is_the_structured_right_hand_side():
     assert np.array_equal(np.asarray(g(z)), np.asarray(flat(every_rule, 3)(z)))
 
 
+def test_a_jump_in_the_parameters_is_refused_by_name():
+    """A jump with no series rule (floor) is refused, not treated as a constant."""
+    with pytest.raises(TaylorError, match="'floor'"):
+        box = Interval(np.array([1.0, 0.5]), np.array([1.1, 0.6]))
+        taylor_coefficients(ConstantStates(lambda x, p: jnp.floor(p) * x, 1), box, 3)
+
+
 @pytest.mark.parametrize(
-    "rhs, name",
+    "rhs, decided",
     [
-        (lambda x, p: -jnp.abs(p) * x, "abs"),
-        (lambda x, p: jnp.where(p > 0.55, 1.0, 0.0) * x, "gt"),
-        (lambda x, p: jnp.floor(p) * x, "floor"),
-        (lambda x, p: jnp.sign(p - 0.55) * x, "sign"),
+        (lambda x, p: -jnp.abs(p) * x, True),  # p > 0 on the box: abs(p) = p
+        (lambda x, p: jnp.where(p > 0.55, 1.0, 0.0) * x, False),
+        (lambda x, p: jnp.sign(p - 0.55) * x, False),
+        (lambda x, p: -jnp.maximum(p, 0.2) * x, True),
     ],
 )
-def test_a_non_smooth_primitive_on_the_parameters_is_refused_by_name(rhs, name):
-    """A jump or kink in the parameters has no series (nor tangent) valid over the box:
-    the interpreter must refuse it, not treat it as a constant."""
-    with pytest.raises(TaylorError, match=f"'{name}'"):
-        box = Interval(np.array([1.0, 0.5]), np.array([1.1, 0.6]))
-        taylor_coefficients(ConstantStates(rhs, 1), box, 3)
+def test_a_kink_or_jump_in_the_parameters_takes_its_branch_or_gives_no_bound(rhs, decided):
+    """A switch the parameter box decides is its branch (the smooth model's coefficients);
+    one inside the box gives no finite coefficient (with tangents too): never a constant
+    that would be false on part of the box."""
+    box = Interval(np.array([1.0, 0.5]), np.array([1.1, 0.6]))
+    for jacobians in (False, True):
+        res = taylor_coefficients(ConstantStates(rhs, 1), box, 3, jacobians=jacobians)
+        c = res[0] if jacobians else res
+        lo, hi = np.asarray(c.lo)[1:, 0], np.asarray(c.hi)[1:, 0]
+        if decided:
+            smooth = taylor_coefficients(ConstantStates(lambda x, p: -p * x, 1), box, 3, jacobians=jacobians)
+            s = smooth[0] if jacobians else smooth
+            np.testing.assert_allclose(lo, np.asarray(s.lo)[1:, 0], rtol=1e-12)
+            np.testing.assert_allclose(hi, np.asarray(s.hi)[1:, 0], rtol=1e-12)
+        else:
+            assert np.all(np.isinf(lo) | np.isinf(hi)), (lo, hi)

@@ -177,8 +177,8 @@ def test_jacobians_from_the_variational_equation():
 
 
 def test_non_smooth_primitive_is_named():
-    with pytest.raises(TaylorError, match="'abs'"):
-        taylor_coefficients(lambda x: jnp.abs(x), point(1.0), 3)
+    with pytest.raises(TaylorError, match="'floor'"):
+        taylor_coefficients(lambda x: jnp.floor(x) + x, point(1.0), 3)
 
 
 def _jumps_where(x):
@@ -193,16 +193,38 @@ def _jumps_sign(x):
     return jnp.sign(x) * x
 
 
-@pytest.mark.parametrize("f, primitive", [(_jumps_where, "gt"), (_jumps_floor, "floor"), (_jumps_sign, "sign")])
-def test_discontinuous_right_hand_sides_are_refused_by_name_under_jit_and_by_integrate(f, primitive):
-    """No series rule for a jump: one state, a traced box under ``jit`` (where concrete
+def test_a_jump_without_a_series_rule_is_refused_by_name_under_jit_and_by_integrate():
+    """No series rule for floor: one state, a traced box under ``jit`` (where concrete
     checks are skipped), and the integrator's first call, each a TaylorError that names
     the primitive (the series interpreter keeps only some series now; the check on the
     program still sees every equation)."""
-    with pytest.raises(TaylorError, match=f"'{primitive}'"):
-        jax.jit(lambda lo, hi: taylor_coefficients(f, Interval._raw(lo, hi), 3))(jnp.array([0.2]), jnp.array([0.4]))
-    with pytest.raises(TaylorError, match=f"'{primitive}'"):
-        iv.integrate(f, Interval(np.array([0.2]), np.array([0.4])), np.linspace(0.0, 1.0, 3))
+    with pytest.raises(TaylorError, match="'floor'"):
+        jax.jit(lambda lo, hi: taylor_coefficients(_jumps_floor, Interval._raw(lo, hi), 3))(
+            jnp.array([0.2]), jnp.array([0.4])
+        )
+    with pytest.raises(TaylorError, match="'floor'"):
+        iv.integrate(_jumps_floor, Interval(np.array([0.2]), np.array([0.4])), np.linspace(0.0, 1.0, 3))
+
+
+@pytest.mark.parametrize("f", [_jumps_where, _jumps_sign], ids=["where", "sign"])
+def test_a_switch_inside_the_box_gives_no_finite_coefficient_and_a_failed_step(f):
+    """A jump inside the box (x > 0.3 on [0.2, 0.4]; sign at 0 on [-0.1, 0.1]) has no
+    series there: every coefficient from order 1 is the whole line, under ``jit`` with a
+    traced box, and the integrator reports a failure at the start; on one side of it the
+    coefficients are the branch's."""
+    box = (jnp.array([0.2]), jnp.array([0.4])) if f is _jumps_where else (jnp.array([-0.1]), jnp.array([0.1]))
+    c = jax.jit(lambda lo, hi: taylor_coefficients(f, Interval._raw(lo, hi), 3))(*box)
+    assert np.all(np.isinf(np.asarray(c.lo)[2:])) and np.all(np.isinf(np.asarray(c.hi)[2:]))
+    res = iv.integrate(f, Interval(*box), np.linspace(0.0, 1.0, 3), method="box", order=3, raise_on_failure=False)
+    assert res.status == iv.ENCLOSURE_FAILED and float(res.fail_time) == 0.0
+    side = (jnp.array([0.35]), jnp.array([0.4])) if f is _jumps_where else (jnp.array([0.2]), jnp.array([0.4]))
+    branch = (lambda x: -x) if f is _jumps_where else (lambda x: x)  # x > 0.3: -x; sign(x) x = x for x > 0
+    c = taylor_coefficients(f, Interval(*side), 3)
+    ref = taylor_coefficients(branch, Interval(*side), 3)
+    # the branch's series (a product with sign's exact (1, 0, 0, ...) rounds outward)
+    np.testing.assert_allclose(np.asarray(c.lo), np.asarray(ref.lo), rtol=1e-14)
+    np.testing.assert_allclose(np.asarray(c.hi), np.asarray(ref.hi), rtol=1e-14)
+    assert np.all(np.asarray(c.lo) <= np.asarray(ref.lo)) and np.all(np.asarray(c.hi) >= np.asarray(ref.hi))
 
 
 # --- containment of true trajectories -----------------------------------------------------------

@@ -171,18 +171,30 @@ def _jump_sign(x):
     return jnp.sign(x) * x
 
 
-@pytest.mark.parametrize(
-    "f, primitive", [(_kink_abs, "abs"), (_jump_where, "gt"), (_jump_floor, "floor"), (_jump_sign, "sign")]
-)
-def test_unrolled_orders_refuse_kinks_and_jumps_by_name(f, primitive):
+def test_unrolled_orders_refuse_a_jump_without_a_series_rule_by_name():
     """The unrolled interpreter has the loop's rule table: a primitive without a series
     rule (no derivative over the box) is an error naming it, under ``jit`` with a traced
     box and in a batch large enough to unroll by default (n = 1), as in the loop."""
-    with pytest.raises(iv.TaylorError, match=f"'{primitive}'"):
-        coefficients_kernel(f, False, True)(jnp.array([0.2]), jnp.array([0.4]))
+    with pytest.raises(iv.TaylorError, match="'floor'"):
+        coefficients_kernel(_jump_floor, False, True)(jnp.array([0.2]), jnp.array([0.4]))
     boxes = Interval(np.full((SMALL_BATCH + 1, 1), 0.2), np.full((SMALL_BATCH + 1, 1), 0.4))
-    with pytest.raises(iv.TaylorError, match=f"'{primitive}'"):
-        iv.integrate_boxes(f, boxes, np.linspace(0.0, 1.0, 3))
+    with pytest.raises(iv.TaylorError, match="'floor'"):
+        iv.integrate_boxes(_jump_floor, boxes, np.linspace(0.0, 1.0, 3))
     # and the loop's one run for the step's point, enclosure and box
-    with pytest.raises(iv.TaylorError, match=f"'{primitive}'"):
-        iv.integrate_boxes(f, boxes, np.linspace(0.0, 1.0, 3), config=iv.IntegratorConfig(unroll=False))
+    with pytest.raises(iv.TaylorError, match="'floor'"):
+        iv.integrate_boxes(_jump_floor, boxes, np.linspace(0.0, 1.0, 3), config=iv.IntegratorConfig(unroll=False))
+
+
+@pytest.mark.parametrize("f", [_kink_abs, _jump_where, _jump_sign], ids=["abs", "where", "sign"])
+def test_unrolled_orders_give_no_finite_coefficient_across_a_switch(f):
+    """Across a switch (abs and sign at 0 on [-0.1, 0.1], x > 0.3 on [0.2, 0.4]) the unrolled
+    orders, like the looped ones, give the whole line from order 2 (no series), with
+    tangents too; on one side of it both give the branch's coefficients."""
+    lo, hi = (-0.1, 0.1) if f is not _jump_where else (0.2, 0.4)
+    for c, *_ in coefficients_both_ways(f, Interval(np.array([lo]), np.array([hi])), jacobians=True):
+        assert np.all(np.isinf(np.asarray(c.lo)[2:])) and np.all(np.isinf(np.asarray(c.hi)[2:]))
+    side = Interval(np.array([0.35]), np.array([0.4]))
+    looped, unrolled = coefficients_both_ways(f, side, jacobians=False)
+    assert np.all(np.isfinite(np.asarray(looped[0].lo))) and np.all(np.isfinite(np.asarray(unrolled[0].hi)))
+    assert np.all(np.asarray(unrolled[0].lo) <= np.asarray(looped[0].hi) + 1e-15)
+    assert np.all(np.asarray(looped[0].lo) <= np.asarray(unrolled[0].hi) + 1e-15)

@@ -80,7 +80,6 @@ rules.deflinear(
     lax.gather_p,
     lax.rev_p,
     lax.pad_p,
-    lax.select_n_p,
     *rules.MOVED_STRUCTURAL,
 )
 
@@ -103,9 +102,9 @@ NON_SMOOTH_HINTS = {
     lax.reduce_max_p: " (jax.nn.logsumexp and softmax subtract a max for float safety: write "
     "jnp.log(jnp.sum(jnp.exp(x))) and jnp.exp(x) / jnp.sum(jnp.exp(x)) instead)",
     **dict.fromkeys(
-        (lax.max_p, lax.min_p, lax.abs_p, lax.clamp_p, lax.sign_p, lax.select_n_p),
-        " (max/min/relu/clip/abs/sign/where switch between branches: the Taylor series of a step needs one "
-        "smooth branch on the whole a priori enclosure)",
+        (lax.floor_p, lax.ceil_p, lax.round_p),
+        " (floor/ceil/round jump at every integer: a piecewise-constant term of the state has no series "
+        "rule; where/max/min/abs/clip/sign have, on the steps whose enclosure decides them)",
     ),
 }
 
@@ -558,6 +557,137 @@ def _pow_series(ctx, eqn, ins, outs, i):
     num = const_at(1.0, i)
     acc = conv(ctx.series[q], prev, i, 0, 1)
     return [div(sub(num, acc), coef(prev, 0))]
+
+
+# --- piecewise-smooth primitives: one branch where the step's enclosure decides it ---------
+#
+# A comparison on the state (``x > c``), and the selections built on it (``where``, ``max``,
+# ``min``, ``abs``, ``clip``, ``sign``), are smooth wherever their decision is constant. A
+# validated step computes the coefficients over the box, a point and the a priori
+# enclosure of the whole step (the value slots of one run; the enclosure holds the other
+# two): each decision is taken on the hull of the order-0 values over all of them, that is
+# over every state the step can reach. Where it is decided, the function *is* one branch on
+# the whole tube, and that branch's series is the function's. Where it is not, every
+# coefficient is the whole line: the step is refused and the integrator shortens it, and
+# reports ENCLOSURE_FAILED if no step decides it; never a series across a switch.
+
+
+def _order0_hull(ctx, k):
+    """The value of key ``k`` that a decision is taken on: a constant as it is, a decision
+    as this order computed it, a float key's order-0 coefficient over every value slot
+    (their hull)."""
+    if ctx.is_const(k):
+        return ctx.val(k)
+    if k in ctx.fresh and not isinstance(ctx.fresh[k], (Interval, Dual)):
+        return ctx.fresh[k]  # a decision (bool or integer) of this order
+    c0 = coef(ctx.series[k], 0)
+    if isinstance(c0, Dual):
+        vals = c0.vals
+        return Interval._raw(jnp.min(vals.lo, axis=-1), jnp.max(vals.hi, axis=-1))
+    return c0
+
+
+def _reads_state_operands(ins, outs, is_const):
+    """A decision reads its float operands' order-0 coefficients (boolean ones have none)."""
+    return tuple(k for k in ins if not is_const(k))
+
+
+_DECISIONS = (
+    lax.gt_p,
+    lax.ge_p,
+    lax.lt_p,
+    lax.le_p,
+    lax.eq_p,
+    lax.ne_p,
+    lax.and_p,
+    lax.or_p,
+    lax.not_p,
+)
+
+
+@rules.defseries(*_DECISIONS, reads=_reads_state_operands)
+def _decision_series(ctx, eqn, ins, outs, i):
+    if eqn.primitive in (lax.eq_p, lax.ne_p) and len(ins) == 2 and ins[0] == ins[1]:
+        # x == x: true for every real x (a NaN test, as jnp.logaddexp's; no enclosure the
+        # integrator accepts holds a NaN)
+        return [jnp.full(_shape_of(eqn), eqn.primitive is lax.eq_p)]
+    return eval_eqn(eqn, [_order0_hull(ctx, k) for k in ins])
+
+
+def _certain(decision, shape):
+    """``(certainly true, possibly true)`` masks of a decision (a point or a BoolInterval)."""
+    if isinstance(decision, BoolInterval):
+        return jnp.broadcast_to(decision.certain, shape), jnp.broadcast_to(decision.possible, shape)
+    d = jnp.broadcast_to(jnp.asarray(decision, bool), shape)
+    return d, d
+
+
+def _decided(true, false, a, b):
+    """``a`` where ``true``, ``b`` where ``false``, the whole line elsewhere (masks of the
+    values' shape; ``a``, ``b`` coefficients, intervals or :class:`Dual` s)."""
+    return _entire_where(~(true | false), where(true, a, b))
+
+
+@rules.defseries(lax.select_n_p, reads=_reads_nothing)
+def _select_n_series(ctx, eqn, ins, outs, i):
+    pred, *cases = ins
+    if ctx.is_const(pred):  # a predicate off the state: coefficient by coefficient
+        return linear_eqn(eqn, [coef_or_const(ctx, k, i) for k in ins])
+    if len(cases) != 2:
+        raise TaylorError(
+            "ivjax.taylor: a select of more than two branches whose index depends on the state has no series "
+            "rule: write it as nested jnp.where"
+        )
+    decision = _order0_hull(ctx, pred)
+    if isinstance(decision, IntInterval):  # an integer 0/1 index: 1 picks the second case
+        decision = BoolInterval(decision.lo >= 1, decision.hi >= 1)
+    certain, possible = _certain(decision, _shape_of(eqn))
+    a, b = (coef_or_const(ctx, k, i) for k in cases)
+    return [_decided(certain, ~possible, b, a)]
+
+
+def _at_least(u: Interval, w: Interval):
+    """``u >= w`` for every pair of points (the masks of ``max``'s and ``min``'s branches)."""
+    return u.lo >= w.hi
+
+
+@rules.defseries(lax.max_p, lax.min_p, reads=_reads_state_operands)
+def _max_min_series(ctx, eqn, ins, outs, i):
+    a, b = ins
+    u, w = (as_iv(_order0_hull(ctx, k)) for k in ins)
+    shape = _shape_of(eqn)
+    a_above, b_above = (jnp.broadcast_to(m, shape) for m in (_at_least(u, w), _at_least(w, u)))
+    ca, cb = (coef_or_const(ctx, k, i) for k in ins)
+    if eqn.primitive is lax.max_p:
+        return [_decided(a_above, b_above, ca, cb)]
+    return [_decided(b_above, a_above, ca, cb)]
+
+
+@rules.defseries(lax.abs_p, reads=_reads_state_operands)
+def _abs_series(ctx, eqn, ins, outs, i):
+    u = as_iv(_order0_hull(ctx, ins[0]))
+    c = ctx.coef(ins[0], i)
+    return [_decided(u.lo >= 0, u.hi <= 0, c, neg(c))]
+
+
+@rules.defseries(lax.sign_p, reads=_reads_state_operands)
+def _sign_series(ctx, eqn, ins, outs, i):
+    u = as_iv(_order0_hull(ctx, ins[0]))
+    one = const_at(jnp.ones(_shape_of(eqn)), i)
+    return [_decided(u.lo > 0, u.hi < 0, one, neg(one))]
+
+
+@rules.defseries(lax.clamp_p, reads=_reads_state_operands)
+def _clamp_series(ctx, eqn, ins, outs, i):
+    lo_k, x_k, hi_k = ins  # lax.clamp(min, x, max)
+    lo, x, hi = (as_iv(_order0_hull(ctx, k)) for k in ins)
+    shape = _shape_of(eqn)
+    below, above = jnp.broadcast_to(x.hi <= lo.lo, shape), jnp.broadcast_to(x.lo >= hi.hi, shape)
+    inside = jnp.broadcast_to((x.lo >= lo.hi) & (x.hi <= hi.lo), shape)
+    clo, cx, chi = (coef_or_const(ctx, k, i) for k in ins)
+    # one of the three everywhere it is decided, the whole line elsewhere
+    out = _decided(below, ~below, clo, _decided(above, ~above, chi, cx))
+    return [_entire_where(~(below | above | inside), out)]
 
 
 def is_float_operand(c) -> bool:

@@ -74,6 +74,7 @@ from .program import dependents, flatten, partner_pairs
 from .rules import Arithmetic
 from .series_rules import NON_SMOOTH_HINTS, as_series_interval, coef_or_const, has_series_rule, linear_eqn
 from .tangents import Dual, DualLayout, all_stacked, as_iv, coef, div_index, map_parts, set_coef, value_of
+from .uncertain import BoolInterval, IntInterval
 
 __all__ = [
     "taylor_coefficients",
@@ -164,7 +165,14 @@ class _Ctx:
         return coef(self.series[k], i)
 
     def write(self, k, i, value, shape=None):
-        """Record coefficient ``i`` of ``k`` (and write it to ``k``'s series, if it has one)."""
+        """Record coefficient ``i`` of ``k`` (and write it to ``k``'s series, if it has one).
+        A boolean or integer key on the state (a comparison's decision) keeps its value for
+        this order only: it has no series."""
+        if isinstance(value, (BoolInterval, IntInterval)) or (
+            not isinstance(value, (Dual, Interval)) and not jnp.issubdtype(jnp.result_type(value), jnp.floating)
+        ):
+            self.fresh[k] = value
+            return
         r = value if isinstance(value, Dual) else as_series_interval(value)
         if shape is None:
             shape = value_of(self.series[k]).shape[1:] if k in self.series else r.shape
@@ -413,13 +421,20 @@ def _series_keys(prog, keys) -> dict:
     full-array row update per key and order in the loop carry."""
     out = {"x": None} if "x" in keys else {}
     is_const = lambda k: k not in keys  # noqa: E731
+    # only float keys have series: a comparison's decision is kept for its order alone
+    floats = {o for eqn, _ins, outs in prog.ops for o, v in zip(outs, eqn.outvars) if _is_float(v.aval.dtype)}
+    floats.update(("x", "q"))
     for eqn, ins, outs in prog.ops:
         info = rules.entry(eqn.primitive)
         if not _runs_on(outs, keys) or info.series is None:
             continue
         read = list(ins) + list(outs) if info.series_reads is None else info.series_reads(ins, outs, is_const)
-        out.update(dict.fromkeys(k for k in read if k in keys))
+        out.update(dict.fromkeys(k for k in read if k in keys and k in floats))
     return out
+
+
+def _is_float(dtype) -> bool:
+    return jnp.issubdtype(dtype, jnp.floating)
 
 
 # --- system transformations ---------------------------------------------------------
