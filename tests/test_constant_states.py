@@ -248,3 +248,25 @@ def test_a_kink_or_jump_in_the_parameters_takes_its_branch_or_gives_no_bound(rhs
             np.testing.assert_allclose(hi, np.asarray(s.hi)[1:, 0], rtol=1e-12)
         else:
             assert np.all(np.isinf(lo) | np.isinf(hi)), (lo, hi)
+
+
+def test_a_switch_of_the_parameters_selecting_state_terms_keeps_every_branch_and_no_false_tangent():
+    """``where(p > 0.55, x, -x)`` on p in [0.5, 0.6]: each parameter keeps one branch for all
+    time, so without tangents the coefficients are the hull of both branches'; with
+    tangents in p (the mean-value and Lohner steps) the jump has no derivative, so no
+    finite tangent; on [0.56, 0.6] the branch itself."""
+    f = ConstantStates(lambda x, p: jnp.where(p > 0.55, x, -x), 1)
+    box = Interval(np.array([1.0, 0.5]), np.array([1.1, 0.6]))
+    hull = taylor_coefficients(f, box, 3)
+    for sign in (1.0, -1.0):
+        branch = taylor_coefficients(ConstantStates(lambda x, p, s=sign: s * x, 1), box, 3)
+        slack = 1e-15 * np.abs(np.asarray(branch.hi))  # the branch's own product with s rounds outward
+        assert np.all(np.asarray(hull.lo) <= np.asarray(branch.lo) + slack)
+        assert np.all(np.asarray(branch.hi) - slack <= np.asarray(hull.hi))
+    c, J = taylor_coefficients(f, box, 3, jacobians=True)
+    assert np.all(np.isinf(np.asarray(J.lo)[1:, 0])) and np.all(np.isinf(np.asarray(J.hi)[1:, 0]))
+    decided = Interval(np.array([1.0, 0.56]), np.array([1.1, 0.6]))
+    c, J = taylor_coefficients(f, decided, 3, jacobians=True)
+    ref, Jref = taylor_coefficients(ConstantStates(lambda x, p: x, 1), decided, 3, jacobians=True)
+    np.testing.assert_allclose(np.asarray(c.lo), np.asarray(ref.lo), rtol=1e-14)
+    np.testing.assert_allclose(np.asarray(J.hi), np.asarray(Jref.hi), rtol=1e-14, atol=1e-300)

@@ -577,10 +577,11 @@ def _order0_hull(ctx, k):
     as this order computed it, a float key's order-0 coefficient over every value slot
     (their hull)."""
     if ctx.is_const(k):
-        return ctx.val(k)
-    if k in ctx.fresh and not isinstance(ctx.fresh[k], (Interval, Dual)):
+        c0 = ctx.val(k)  # a constant, or a function of the constant states (with tangents)
+    elif k in ctx.fresh and not isinstance(ctx.fresh[k], (Interval, Dual)):
         return ctx.fresh[k]  # a decision (bool or integer) of this order
-    c0 = coef(ctx.series[k], 0)
+    else:
+        c0 = coef(ctx.series[k], 0)
     if isinstance(c0, Dual):
         vals = c0.vals
         return Interval._raw(jnp.min(vals.lo, axis=-1), jnp.max(vals.hi, axis=-1))
@@ -631,8 +632,14 @@ def _decided(true, false, a, b):
 @rules.defseries(lax.select_n_p, reads=_reads_nothing)
 def _select_n_series(ctx, eqn, ins, outs, i):
     pred, *cases = ins
-    if ctx.is_const(pred):  # a predicate off the state: coefficient by coefficient
+    coefs = [coef_or_const(ctx, k, i) for k in cases]
+    decision = ctx.val(pred) if ctx.is_const(pred) else None
+    if ctx.is_const(pred) and not (isinstance(decision, BoolInterval) and any(isinstance(c, Dual) for c in coefs)):
+        # a predicate off the state, a point or one fixed for each value of the constants:
+        # every solution keeps one branch, so the hull of the branches' coefficients holds
         return linear_eqn(eqn, [coef_or_const(ctx, k, i) for k in ins])
+    # an uncertain predicate of the constant states with tangents in them: across its
+    # switch the derivative in them does not exist (a jump), so no tangent holds there
     if len(cases) != 2:
         raise TaylorError(
             "ivjax.taylor: a select of more than two branches whose index depends on the state has no series "
@@ -642,7 +649,7 @@ def _select_n_series(ctx, eqn, ins, outs, i):
     if isinstance(decision, IntInterval):  # an integer 0/1 index: 1 picks the second case
         decision = BoolInterval(decision.lo >= 1, decision.hi >= 1)
     certain, possible = _certain(decision, _shape_of(eqn))
-    a, b = (coef_or_const(ctx, k, i) for k in cases)
+    a, b = coefs
     return [_decided(certain, ~possible, b, a)]
 
 

@@ -322,8 +322,10 @@ def _taylor_coefficients(f, x: Interval, order: int, params, layout: DualLayout 
         tc_hidden = {spec: f"g{idx}" for idx, spec in enumerate(tc_specs)}
         tc_series = _zero_series(prog, prog.tc, tc_specs, tc_hidden, 1, n, layout)
         tc_series["q"] = set_coef(tc_series["q"], 0, q)
-        tc_series = _series_order(prog, consts, tc_hidden, tc_series, 0, prog.tc).series
-        consts.update({k: coef(tc_series[k], 0) for k in prog.tc})
+        tc_ctx = _series_order(prog, consts, tc_hidden, tc_series, 0, prog.tc)
+        # each key's coefficient 0 as the run computed it: a decision (a comparison of the
+        # parameters) has no series to read it from
+        consts.update({k: tc_ctx.fresh[k] if k in tc_ctx.fresh else coef(tc_ctx.series[k], 0) for k in prog.tc})
     specs = _hidden_specs(prog, prog.dep)
     hidden_keys = {spec: f"h{idx}" for idx, spec in enumerate(specs)}
     series = _zero_series(prog, _series_keys(prog, prog.dep), specs, hidden_keys, order + 1, n, layout)
