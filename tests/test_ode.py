@@ -83,6 +83,7 @@ SERIES_CASES = {
     "negative real power": (lambda t: t**-0.3, lambda t: t ** mpmath.mpf(-0.3), 2.2),
     "rsqrt": (jax.lax.rsqrt, lambda t: 1 / mpmath.sqrt(t), 1.4),
     "float integer power": (lambda t: jnp.power(t, jnp.float64(3.0)), lambda t: t**3, -1.2),
+    "power with a varying exponent": (lambda t: t ** (0.5 + t), lambda t: t ** (mpmath.mpf("0.5") + t), 1.3),
     "atan2 left of the origin": (
         lambda t: jnp.arctan2(jnp.sin(t), -1.0 + 0.2 * t),
         lambda t: mpmath.atan2(mpmath.sin(t), -1 + t / 5),
@@ -438,16 +439,25 @@ def test_a_model_of_the_newer_series_rules_is_enclosed_with_its_jacobian_tangent
     assert np.all(np.asarray(res.boxes.hi - res.boxes.lo)[-1] < 3 * w)  # no blow-up: the tangents worked
 
 
-def test_a_point_parameter_exponent_runs_the_real_power_and_a_state_exponent_is_refused_clearly():
-    # x' = x^p, p = 1.5 a point parameter (traced in the kernel): x(t) = (x0^-1/2 - t/2)^-2
+def test_a_point_and_an_uncertain_exponent_of_a_power_law():
+    # x' = x^p: x(t) = (x0^(1-p) + (1-p) t)^(1/(1-p)), increasing in x0 and in p for x > 1
     x0 = Interval(np.array([1.0]), np.array([1.01]))
     t = np.linspace(0.0, 0.5, 6)
+
+    def exact(x, q, s=0.5):
+        return (x ** (1 - q) + (1 - q) * s) ** (1 / (1 - q))
+
     res = iv.integrate(lambda x, p: x ** p[0], x0, t, p=np.array([1.5]), method="box", order=4)
-    exact = [(float(v) ** -0.5 - 0.5 / 2) ** -2 for v in (1.0, 1.01)]
     lo, hi = np.asarray(res.boxes.lo)[-1, 0], np.asarray(res.boxes.hi)[-1, 0]
-    assert lo <= exact[0] and exact[1] <= hi and hi - lo < 0.05
-    with pytest.raises(TaylorError, match=r"jnp.exp\(y \* jnp.log\(x\)\)"):
-        iv.integrate(lambda x: x ** (x + 0.5), x0, t, method="box", order=4)
+    assert lo <= exact(1.0, 1.5) and exact(1.01, 1.5) <= hi and hi - lo < 0.05
+    # an uncertain exponent (a constant state): x ** p as exp(p log x), with tangents in p
+    p = Interval(np.array([1.4]), np.array([1.6]))
+    res = iv.integrate(lambda x, p: x ** p[0], x0, t, p=p, method="mean_value", order=4)
+    lo, hi = np.asarray(res.boxes.lo)[-1, 0], np.asarray(res.boxes.hi)[-1, 0]
+    assert lo <= exact(1.0, 1.4) and exact(1.01, 1.6) <= hi
+    assert hi - lo < 3 * (exact(1.01, 1.6) - exact(1.0, 1.4))
+    with pytest.raises(TaylorError, match=r"jnp.exp\(y \* jnp.log\(c\)\)"):
+        iv.integrate(lambda x: 2.0**x, x0, t, method="box", order=4)
 
 
 def test_a_trajectory_reaching_atan2s_branch_cut_stops_there_with_valid_boxes():

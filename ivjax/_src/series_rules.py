@@ -453,22 +453,53 @@ def _real_power_series(ctx, u, v, i, a, value):
     return [where(i == 0, zero, rec)]
 
 
-@rules.defseries(lax.pow_p)
+def _pow_hidden(eqn):
+    """``x ** y`` with a varying or uncertain ``y`` runs as ``exp(y log x)``: the hidden
+    series of ``log x`` and ``y log x``."""
+    shape = _shape_of(eqn)
+    return {"pow_log": shape, "pow_ylog": shape}
+
+
+def _pow_by_logarithm(ctx, eqn, ins, outs, i):
+    """``v = exp(m)``, ``m = y l``, ``l = log x`` (``x > 0``; a base reaching 0 or below has
+    no real power for a non-integer exponent: its log, and every coefficient, is not
+    finite there, and the step is refused). Each by its recurrence, ``l`` and ``m`` hidden."""
+    u, b = ins
+    (v,) = outs
+    U = ctx.series[u]
+    u0 = coef(U, 0)
+    lk, mk = ctx.hidden_key(v, "pow_log"), ctx.hidden_key(v, "pow_ylog")
+    L = ctx.series[lk]
+    ii = _index_over_i(i)
+    l0 = _order_zero(i, u0, el.log, _log_factor)
+    ctx.write(lk, i, where(i == 0, l0, div(sub(ctx.coef(u, i), div_index(conv(L, U, i, 1, 1, "j"), ii)), u0)))
+    L = ctx.series[lk]
+    if ctx.is_const(b):  # an uncertain constant exponent: one term
+        m = mul(ctx.coef(lk, i), _const_operand(ctx.val(b)))
+    else:
+        m = conv(ctx.series[b], L, i, 0, 0)
+    ctx.write(mk, i, m)
+    M = ctx.series[mk]
+    m0 = coef(M, 0)
+    v0 = _order_zero(i, m0, el.exp, lambda e0, _m0: e0)
+    ctx.write(v, i, where(i == 0, v0, div_index(conv(M, ctx.series[v], i, 1, 0, "j"), ii)))
+    return [ctx.coef(v, i)]
+
+
+@rules.defseries(lax.pow_p, hidden=_pow_hidden)
 def _pow_real_series(ctx, eqn, ins, outs, i):
     u, b = ins
-    if not ctx.is_const(b):
-        raise TaylorError(
-            "ivjax.taylor: x ** y with an exponent that varies along the solution (a state or an uncertain "
-            "parameter) has no series rule: write jnp.exp(y * jnp.log(x)) (x > 0) instead"
-        )
-    if ctx.is_const(u):
+    if ctx.is_const(u) and ctx.is_const(b):
         return [const_at(eval_eqn(eqn, [ctx.val(u), ctx.val(b)])[0], i)]
-    a = ctx.val(b)
-    if isinstance(a, (Interval, Dual)):
-        raise TaylorError(
-            "ivjax.taylor: x ** y with an uncertain exponent y has no series rule: write jnp.exp(y * jnp.log(x)) "
-            "(x > 0) instead"
-        )
+    a = ctx.val(b) if ctx.is_const(b) else None
+    if ctx.is_const(u) or not ctx.is_const(b) or isinstance(a, (Interval, Dual)):
+        if ctx.is_const(u):
+            raise TaylorError(
+                "ivjax.taylor: c ** y for a constant base c and an exponent on the state has no series rule: "
+                "write jnp.exp(y * jnp.log(c)) instead"
+            )
+        # an exponent that varies along the solution, or an uncertain one
+        return _pow_by_logarithm(ctx, eqn, ins, outs, i)
     # lift's pow rule at order 0: it encloses XLA's real results at integer exponents of a
     # negative base, traced exponents included
     return _real_power_series(ctx, u, outs[0], i, a, lambda x: as_series_interval(eval_eqn(eqn, [x, a])[0]))

@@ -27,6 +27,7 @@ sinh, cosh             ``s_i = (1/i) Σ j u_j c_{i-j}``, ``c_i = (1/i) Σ j u_j 
 expm1                  ``v_i = (1/i) Σ_{j=1..i} j u_j v_{i-j} + u_i``
 log1p                  log's, with ``1 + u_0`` for ``u_0``
 pow (point ``a``)      ``v_i = (a Σ_{j=1..i} j u_j v_{i-j} - Σ_{k=1..i-1} k v_k u_{i-k}) / (i u_0)``
+pow (varying ``y``)    ``exp(m)``, ``m = y l``, ``l = log x``: the three recurrences, ``l``, ``m`` hidden
 rsqrt                  pow's, ``a = -1/2``
 integer_pow            chained Cauchy products (``1/·`` for negative powers)
 =====================  =====================================================================
