@@ -47,3 +47,19 @@ def mp_solution(f_mp, x0, times):
 def mp_solve(f_mp, x0, t_end):
     """:func:`mp_solution` at the one time ``t_end``, as a list of doubles."""
     return list(mp_solution(f_mp, x0, [t_end])[0])
+
+
+def sample_corners(lo, hi, n_inner=3, seed=0):
+    """The corners of the box ``[lo, hi]``, ``n_inner`` random points of it and its centre."""
+    lo, hi = np.asarray(lo), np.asarray(hi)
+    d = lo.shape[0]
+    corners = [lo + (hi - lo) * np.array([(k >> i) & 1 for i in range(d)]) for k in range(2**d)]
+    inner = list(np.random.default_rng(seed).uniform(lo, hi, (n_inner, d)))
+    return corners + inner + [(lo + hi) / 2]
+
+
+def check_contains(res, pts_at_end, k=-1):
+    """Every point lies in the result's box at output ``k``."""
+    lo, hi = np.asarray(res.boxes.lo)[k], np.asarray(res.boxes.hi)[k]
+    for p in pts_at_end:
+        assert np.all(lo <= p) and np.all(p <= hi), (lo, hi, p)

@@ -450,9 +450,9 @@ def _repeats_data():
 
 @pytest.mark.parametrize(
     "g, data",
-    [(g_radius_and_first, "radius"), (g_with_repeats, "repeats")],
+    [pytest.param(g_radius_and_first, "radius", marks=pytest.mark.slow), (g_with_repeats, "repeats")],
     ids=["radius and first state", "a state three times"],
-)
+)  # the radius case measures the contractor's gain on a selection; containment is in both
 def test_every_correction_keeps_the_truth_and_both_is_the_tightest(g, data):
     if data == "radius":
         truth, _ = rotation_data()

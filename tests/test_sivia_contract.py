@@ -1,6 +1,8 @@
 """Contracting SIVIA (``sivia(..., contract=True)``): a separator shrinks each box before it
 is classified; the parts it removes are filed as rejected and inner boxes."""
 
+import functools
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -54,11 +56,16 @@ PROBLEMS = {
 }
 
 
+@functools.cache
+def separated_paving(name):
+    f, _, Y, eps = PROBLEMS[name]
+    return iv.sivia(f, X0, Y, eps, contract=True, keep_rejected=True)
+
+
 @pytest.fixture(scope="module", params=list(PROBLEMS))
 def separated(request):
-    f, f_np, Y, eps = PROBLEMS[request.param]
-    res = iv.sivia(f, X0, Y, eps, contract=True, keep_rejected=True)
-    return request.param, f_np, Y, eps, res
+    _, f_np, Y, eps = PROBLEMS[request.param]
+    return request.param, f_np, Y, eps, separated_paving(request.param)
 
 
 def _points_in(lo, hi, rng, count):
@@ -90,9 +97,12 @@ def test_the_paving_conserves_volume_and_classifies_sampled_points_correctly(sep
     assert np.all(np.any((rejected < ylo + margin) | (rejected > yhi - margin), axis=1)), name
 
 
-def test_contraction_thins_the_boundary_with_fewer_evaluations(separated):
-    name, _, Y, eps, res = separated
-    f = PROBLEMS[name][0]
+@pytest.mark.parametrize(
+    "name", [n if n == "annulus" else pytest.param(n, marks=pytest.mark.slow) for n in PROBLEMS]
+)  # a measure of the gain, not of rigour: the annulus in the default run
+def test_contraction_thins_the_boundary_with_fewer_evaluations(name):
+    f, _, Y, eps = PROBLEMS[name]
+    res = separated_paving(name)
     plain = iv.sivia(f, X0, Y, eps)
     assert res.boxes_evaluated < plain.boxes_evaluated, name
     assert res.paving.boundary_volume < plain.paving.boundary_volume, name

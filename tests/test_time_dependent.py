@@ -106,7 +106,11 @@ def test_state_and_parameter_estimation_of_a_forced_model():
     for lo_, hi_ in zip(pav.inner_lo[:, 0], pav.inner_hi[:, 0]):
         for q in (lo_, hi_, 0.5 * (lo_ + hi_)):
             assert np.all(np.abs(exact_decay(T_DATA, q)[:, None] - y) <= 0.02 + 1e-9)
-    # the same data read without the forcing are inconsistent: the time reached f
+
+
+@pytest.mark.slow  # a second filter to compile; the Duffing test shows the time reaching f too
+def test_the_forced_data_read_without_the_forcing_are_inconsistent():
+    y, e = data(), (-0.02, 0.02)
     unforced = iv.estimate_parameters(
         lambda x, p: -p[0] * x,
         Interval(np.array([1.0]), np.array([1.0])),
