@@ -100,7 +100,7 @@ SERIES_CASES = {
 @pytest.mark.parametrize("name", list(SERIES_CASES))
 def test_each_series_rule_encloses_the_exact_taylor_coefficients(name):
     """State (t, y) with t' = 1, y' = g(t): y[i + 1] = g_i / (i + 1), where g_i are the
-    Taylor coefficients of g at t0, from mpmath in 30 digits."""
+    Taylor coefficients of g at t0, from mpmath in 30 digits; and their tangents in t(0)."""
     g, g_mp, t0 = SERIES_CASES[name]
     order = 7
     c = taylor_coefficients(lambda x: jnp.stack([jnp.ones_like(x[0]), g(x[0])]), point(t0, 0.0), order)
@@ -111,6 +111,14 @@ def test_each_series_rule_encloses_the_exact_taylor_coefficients(name):
     for i in range(1, order):
         exact[i + 1] = [0, gi[i] / (i + 1)]
     contains_exact(c, exact)
+    # the tangents: ∂y[i+1]/∂t(0) = d/dt0 (g_i / (i + 1)) = g_{i+1}, the next coefficient
+    _, J = taylor_coefficients(
+        lambda x: jnp.stack([jnp.ones_like(x[0]), g(x[0])]), point(t0, 0.0), order, jacobians=True
+    )
+    dg = mpmath.taylor(g_mp, mpmath.mpf(t0), order)
+    for i in range(order):
+        lo, hi = float(J.lo[i + 1, 1, 0]), float(J.hi[i + 1, 1, 0])
+        assert mpmath.mpf(lo) <= dg[i + 1] <= mpmath.mpf(hi), (i, lo, hi, dg[i + 1])
     width = np.asarray(c.hi - c.lo)[:, 1]
     scale = np.array([1.0] + [float(abs(v)) + 1e-300 for v in exact[1:, 1]])
     # tight: the recurrences' rounding grows with the order (the division rule's fastest,

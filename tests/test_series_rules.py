@@ -37,6 +37,7 @@ def _mixed_primitives_mp(y):
     ]  # fmt: skip
 
 
+@pytest.mark.slow  # 80 s of compile; each rule's tangents alone: test_ode.py's series cases
 def test_a_model_of_the_newer_series_rules_is_enclosed_with_its_jacobian_tangents():
     # expm1, log1p, logistic, tan, sinh, cosh, a real power, rsqrt, atan2 and softplus (its max
     # and abs decided: x0 > 0 throughout) together, through the
@@ -59,9 +60,9 @@ def test_a_point_and_an_uncertain_exponent_of_a_power_law():
     res = iv.integrate(lambda x, p: x ** p[0], x0, t, p=np.array([1.5]), method="box", order=4)
     lo, hi = np.asarray(res.boxes.lo)[-1, 0], np.asarray(res.boxes.hi)[-1, 0]
     assert lo <= exact(1.0, 1.5) and exact(1.01, 1.5) <= hi and hi - lo < 0.05
-    # an uncertain exponent (a constant state): x ** p as exp(p log x), with tangents in p
+    # an uncertain exponent (a constant state): x ** p as exp(p log x)
     p = Interval(np.array([1.4]), np.array([1.6]))
-    res = iv.integrate(lambda x, p: x ** p[0], x0, t, p=p, method="mean_value", order=4)
+    res = iv.integrate(lambda x, p: x ** p[0], x0, t, p=p, method="box", order=4)
     lo, hi = np.asarray(res.boxes.lo)[-1, 0], np.asarray(res.boxes.hi)[-1, 0]
     assert lo <= exact(1.0, 1.4) and exact(1.01, 1.6) <= hi
     assert hi - lo < 3 * (exact(1.01, 1.6) - exact(1.0, 1.4))

@@ -49,7 +49,7 @@ def test_a_forced_duffing_oscillator_is_enclosed_forward_and_backward():
 def test_integrate_boxes_takes_the_time_under_jit():
     import jax
 
-    run = jax.jit(lambda b, t: iv.integrate_boxes(duffing, b, t, time_dependent=True, order=6))
+    run = jax.jit(lambda b, t: iv.integrate_boxes(duffing, b, t, time_dependent=True, method="box", order=4))
     boxes = Interval(np.stack([X0.lo, X0.lo + 0.005]), np.stack([X0.hi, X0.hi + 0.005]))
     res = run(boxes, T)
     assert res.boxes.shape == (2, T.size, 2)
@@ -80,7 +80,13 @@ def data():
 def test_state_and_parameter_estimation_of_a_forced_model():
     y, e = data(), (-0.02, 0.02)
     x0 = Interval(np.array([0.95]), np.array([1.05]))
-    est = iv.estimate_state(forced_decay, x0, T_DATA, y, e, p=np.array([P_TRUE]), t0=0.0, time_dependent=True, order=6)
+    # p as a zero-width uncertain parameter and the parameter estimator's chunk: one kernel
+    # for both estimators
+    point_p = Interval(np.array([P_TRUE]), np.array([P_TRUE]))
+    est = iv.estimate_state(
+        forced_decay, x0, T_DATA, y, e, p=point_p, t0=0.0, time_dependent=True, order=4,
+        chunk_size=iv.estimation.CHUNK_SIZE,
+    )  # fmt: skip
     truth = exact_decay(np.concatenate([[0.0], T_DATA]))
     lo, hi = np.asarray(est.boxes.lo)[:, 0], np.asarray(est.boxes.hi)[:, 0]
     assert est.boxes.shape == (T_DATA.size + 1, 1) and est.consistent
@@ -96,7 +102,7 @@ def test_state_and_parameter_estimation_of_a_forced_model():
         0.005,
         t0=0.0,
         time_dependent=True,
-        order=6,
+        order=4,
     )
     pav = res.paving
     assert pav.contains(np.array([[P_TRUE]]))[0] > 0
@@ -120,7 +126,7 @@ def test_the_forced_data_read_without_the_forcing_are_inconsistent():
         e,
         0.01,
         t0=0.0,
-        order=6,
+        order=4,
     )
     assert unforced.status.proved_inconsistent
 

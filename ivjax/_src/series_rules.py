@@ -274,16 +274,23 @@ def _sincos_series(ctx, eqn, ins, outs, i):
     other = pair[0] if pair is not None else ctx.hidden_key(outs[0], "sincos")
     is_sin = eqn.primitive is lax.sin_p
     s_key, c_key = (v, other) if is_sin else (other, v)
+    return _paired_series(ctx, u, v, s_key, c_key, i, lambda x: el.sincos(x, tight=False), -1.0)
+
+
+def _paired_series(ctx, u, v, s_key, c_key, i, values, sign):
+    """The pair ``s' = c u'``, ``c' = sign · s u'`` (sin and cos: ``sign = -1``; sinh and
+    cosh: ``+1``), both coefficients ``i`` written; ``values(u0) -> (s0, c0)`` (bulk, like the
+    rest of the series). Returns coefficient ``i`` of ``v``, one of them."""
     U = ctx.series[u]
     u0 = coef(U, 0)
 
     def at_zero():
         if not isinstance(u0, Dual):
-            return el.sincos(u0, tight=False)  # bulk, like the rest of the series
-        s0, c0 = el.sincos(u0.vals, tight=False)  # every value slot in one call
+            return values(u0)
+        s0, c0 = values(u0.vals)  # every value slot in one call
         ds = ivm.mul_fast(slot_axis(first_slot(c0)), u0.d)
-        dc = -ivm.mul_fast(slot_axis(first_slot(s0)), u0.d)
-        return laid_out_as(u0, s0, ds), laid_out_as(u0, c0, dc)
+        dc = ivm.mul_fast(slot_axis(first_slot(s0)), u0.d)
+        return laid_out_as(u0, s0, ds), laid_out_as(u0, c0, dc if sign > 0 else -dc)
 
     def elsewhere():
         z = zero_like(u0)
@@ -294,7 +301,8 @@ def _sincos_series(ctx, eqn, ins, outs, i):
     # c_i reads s_{<i} from the series s_i has been written to, so that every read of a
     # carried series comes before its row update in the data flow (else XLA copies it)
     ctx.write(s_key, i, where(i == 0, z0[0], div_index(conv(U, ctx.series[c_key], i, 1, 0, "j"), ii)))
-    ctx.write(c_key, i, where(i == 0, z0[1], neg(div_index(conv(U, ctx.series[s_key], i, 1, 0, "j"), ii))))
+    c_rec = div_index(conv(U, ctx.series[s_key], i, 1, 0, "j"), ii)
+    ctx.write(c_key, i, where(i == 0, z0[1], c_rec if sign > 0 else neg(c_rec)))
     return [ctx.coef(v, i)]
 
 
@@ -415,26 +423,7 @@ def _sinhcosh_series(ctx, eqn, ins, outs, i):
     other = ctx.hidden_key(outs[0], "sinhcosh")
     is_sinh = eqn.primitive is lax.sinh_p
     s_key, c_key = (v, other) if is_sinh else (other, v)
-    U = ctx.series[u]
-    u0 = coef(U, 0)
-
-    def at_zero():
-        if not isinstance(u0, Dual):
-            return el.sinh(u0), el.cosh(u0)
-        s0, c0 = el.sinh(u0.vals), el.cosh(u0.vals)  # every value slot in one call each
-        ds = ivm.mul_fast(slot_axis(first_slot(c0)), u0.d)
-        dc = ivm.mul_fast(slot_axis(first_slot(s0)), u0.d)
-        return laid_out_as(u0, s0, ds), laid_out_as(u0, c0, dc)
-
-    def elsewhere():
-        z = zero_like(u0)
-        return z, z
-
-    z0 = _at_order_zero(i, at_zero, elsewhere)
-    ii = _index_over_i(i)
-    ctx.write(s_key, i, where(i == 0, z0[0], div_index(conv(U, ctx.series[c_key], i, 1, 0, "j"), ii)))
-    ctx.write(c_key, i, where(i == 0, z0[1], div_index(conv(U, ctx.series[s_key], i, 1, 0, "j"), ii)))
-    return [ctx.coef(v, i)]
+    return _paired_series(ctx, u, v, s_key, c_key, i, lambda x: (el.sinh(x), el.cosh(x)), 1.0)
 
 
 def _real_power_series(ctx, u, v, i, a, value):
