@@ -79,6 +79,14 @@ def test_a_trajectory_reaching_atan2s_branch_cut_stops_there_with_valid_boxes():
     x0 = Interval(np.array([np.cos(2.5), np.sin(2.5), 0.0]), np.array([np.cos(2.5), np.sin(2.5), 0.0]))
     t = np.linspace(0.0, 1.0, 11)
     res = iv.integrate(f, x0, t, method="box", order=4, raise_on_failure=False)
+    _stops_before_the_cut(res, t)
+    # the Lohner methods decide over the box, the point and the a priori enclosure in one run:
+    # a cut missed by the box alone once let their steps cross it with status OK
+    res = iv.integrate(f, x0, t, method="doubleton", order=4, raise_on_failure=False)
+    _stops_before_the_cut(res, t)
+
+
+def _stops_before_the_cut(res, t):
     assert res.status != iv.OK
     cross = np.pi - 2.5
     assert float(res.fail_time) <= cross + 1e-9

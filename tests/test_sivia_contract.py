@@ -215,3 +215,12 @@ def test_a_user_separating_test_runs_in_sivia_test():
     assert pav.inner_volume < np.pi < pav.outer_volume
     plain = iv.sivia(ring, X0, RING, 0.05).paving
     assert pav.boundary_volume < 0.5 * plain.boundary_volume
+
+
+def test_a_saturated_function_on_a_bound_of_y_is_inner_as_without_contraction():
+    # clip(x0 + x1, -0.2, 0.4) is in Y = [-0.2, 0.4] everywhere; the complement's closed
+    # half-lines keep the points where it sits on 0.4, so the inclusion test must decide
+    f = lambda x: jnp.clip(x[0] + x[1], -0.2, 0.4)  # noqa: E731
+    box = Interval(np.array([-1.0, -1.0]), np.array([1.0, 2.0]))
+    res = iv.sivia(f, box, Interval(np.array([-0.2]), np.array([0.4])), 0.1, contract=True)
+    assert res.boxes_evaluated == 1 and res.paving.inner_volume == 6.0

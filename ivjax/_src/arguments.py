@@ -471,11 +471,12 @@ def check_rhs_shape(f, n: int, p_shape, u_shape, who: str, time_dependent: bool 
     except IndexError:
         raise
     except Exception as exc:  # noqa: BLE001 - re-raised with what was tried
-        hint = (
-            " (with time_dependent=True, f takes the time first: f(t, x), f(t, x, p), f(t, x, p, u))"
-            if time_dependent
-            else ""
-        )
+        if time_dependent:
+            hint = " (with time_dependent=True, f takes the time first: f(t, x), f(t, x, p), f(t, x, p, u))"
+        elif isinstance(exc, TypeError) and "positional argument" in str(exc):
+            hint = " (an f that takes the time first, f(t, x[, p][, u]), needs time_dependent=True)"
+        else:
+            hint = ""
         raise ValueError(
             f"{who}: calling f({tail}{', p' if p_shape is not None else ''}"
             f"{', u' if u_shape is not None else ''}) with x of shape ({n},) failed: {exc}{hint}"

@@ -526,8 +526,11 @@ def _atan2_series(ctx, eqn, ins, outs, i):
         )
     U, W = ctx.series[a], ctx.series[b]
     u0, w0 = coef(U, 0), coef(W, 0)
-    uv, wv = as_iv(value_of(u0)), as_iv(value_of(w0))
-    cut = (wv.lo <= 0) & (uv.lo <= 0) & (uv.hi >= 0)
+    uv, wv = as_iv(value_of(u0)), as_iv(value_of(w0))  # the tangents' box (slot 0)
+    # the cut is decided over every box of the run, the step's a priori enclosure with them
+    # (as the piecewise rules decide): slot 0 alone let a step cross it
+    uh, wh = (as_iv(_order0_hull(ctx, k)) for k in ins)
+    cut = (wh.lo <= 0) & (uh.lo <= 0) & (uh.hi >= 0)
 
     def at_zero():
         if not isinstance(u0, Dual):

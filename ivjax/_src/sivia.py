@@ -1257,7 +1257,7 @@ def _separator_kernel(f: Callable, form: str, sweeps: int):
     ``core``: ``kept`` met with the contraction for ``f(x) ∉ Y`` (for ``f`` of at most
     ``_SEPARATED_OUTPUTS`` outputs; ``kept`` itself beyond), classified by the form's
     inclusion test. REJECTED when ``kept`` is empty, INNER when ``core`` is."""
-    F = None if form == "natural" else _batched_inclusion(f, form)
+    F = _batched_inclusion(f, form)
 
     def g(x):
         return jnp.atleast_1d(f(x))
@@ -1282,9 +1282,10 @@ def _separator_kernel(f: Callable, form: str, sweeps: int):
         )
         done = (rejected | inner)[:, None]
         core = Interval._raw(jnp.where(done, kept.lo, core.lo), jnp.where(done, kept.hi, core.hi))
-        if F is not None or ylo.shape[-1] > _SEPARATED_OUTPUTS:
-            more = inclusion_test(F or _batched_inclusion(f, "natural"), Y)(core)
-            codes = select(codes == UNDETERMINED, more, codes)
+        # the inclusion test on what is left: the complement's half-lines are closed, so a
+        # core where f sits on a bound of Y (a saturation) is never emptied by them
+        more = inclusion_test(F, Y)(core)
+        codes = select(codes == UNDETERMINED, more, codes)
         return codes, kept.lo, kept.hi, core.lo, core.hi
 
     return jax.jit(kernel, compiler_options=compiler_options())
