@@ -97,6 +97,25 @@ SERIES_CASES = {
 }
 
 
+# the rules whose tangents nothing else checks against a reference (the older ones' are in
+# the jet comparisons below and in tests/test_unroll.py)
+TANGENT_CASES = {
+    "expm1",
+    "log1p",
+    "logistic",
+    "tan",
+    "sinh",
+    "cosh",
+    "real power",
+    "negative real power",
+    "rsqrt",
+    "float integer power",
+    "power with a varying exponent",
+    "atan2 left of the origin",
+    "atan2 below",
+}
+
+
 @pytest.mark.parametrize("name", list(SERIES_CASES))
 def test_each_series_rule_encloses_the_exact_taylor_coefficients(name):
     """State (t, y) with t' = 1, y' = g(t): y[i + 1] = g_i / (i + 1), where g_i are the
@@ -111,6 +130,8 @@ def test_each_series_rule_encloses_the_exact_taylor_coefficients(name):
     for i in range(1, order):
         exact[i + 1] = [0, gi[i] / (i + 1)]
     contains_exact(c, exact)
+    if name not in TANGENT_CASES:
+        return
     # the tangents: ∂y[i+1]/∂t(0) = d/dt0 (g_i / (i + 1)) = g_{i+1}, the next coefficient
     _, J = taylor_coefficients(
         lambda x: jnp.stack([jnp.ones_like(x[0]), g(x[0])]), point(t0, 0.0), order, jacobians=True

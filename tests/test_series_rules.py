@@ -100,7 +100,7 @@ def test_a_draining_tank_h_prime_equals_q_minus_k_h_to_the_three_halves():
     # Torricelli's tank: h' = q - k h^1.5, filling from h = 0.3 towards (q / k)^(2/3)
     q, k = 0.5, 0.8
     x0 = Interval(np.array([0.3]), np.array([0.31]))
-    res = iv.integrate(lambda h: q - k * h**1.5, x0, np.linspace(0.0, 2.0, 9), order=6)
+    res = iv.integrate(lambda h: q - k * h**1.5, x0, np.linspace(0.0, 2.0, 9), method="mean_value", order=5)
     lo, hi = np.asarray(res.boxes.lo)[-1, 0], np.asarray(res.boxes.hi)[-1, 0]
     for h0 in (0.3, 0.305, 0.31):
         exact = mp_solve(lambda y: [mpmath.mpf(q) - mpmath.mpf(k) * y[0] ** mpmath.mpf(1.5)], [h0], 2.0)[0]

@@ -120,6 +120,7 @@ def test_the_annulus_matches_codacs_separator_paving():
     assert pav.inner_volume < np.pi < pav.outer_volume
 
 
+@pytest.mark.slow  # options of the same kernel: the default path is checked above
 def test_the_centred_form_classifies_what_is_left_and_more_sweeps_run():
     plain = iv.sivia(ring, X0, RING, 0.05, contract=True)
     for kwargs in ({"form": "both"}, {"sweeps": 3}):
@@ -195,6 +196,7 @@ def test_a_core_outside_its_box_is_refused():
         )
 
 
+@pytest.mark.slow  # the runner's separating path is sivia(contract=True)'s, checked above
 def test_a_user_separating_test_runs_in_sivia_test():
     separate = iv.separator(ring, iv.Interval(1.0, 2.0), sweeps=1)
 

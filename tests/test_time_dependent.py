@@ -30,7 +30,7 @@ T = np.linspace(0.5, 3.5, 11)  # starts at t = 0.5: the forcing's phase matters
 
 
 def test_a_forced_duffing_oscillator_is_enclosed_forward_and_backward():
-    res = iv.integrate(duffing, X0, T, time_dependent=True)
+    res = iv.integrate(duffing, X0, T, time_dependent=True, order=6)
     lo, hi = np.asarray(res.boxes.lo)[-1], np.asarray(res.boxes.hi)[-1]
     for c in ([0.99, -0.01], [1.01, 0.01], [0.99, 0.01], [1.01, -0.01], [1.0, 0.0]):
         exact = mp_at(c, T[0], T[-1])
@@ -41,7 +41,7 @@ def test_a_forced_duffing_oscillator_is_enclosed_forward_and_backward():
     frozen = mp_at([1.0, 0.0], 0.0, 3.0)
     assert not np.all((lo <= frozen) & (frozen <= hi))
     # backward from the final box, on the reversed grid, back to the start time
-    back = iv.integrate(duffing, Interval(lo, hi), T[::-1], time_dependent=True)
+    back = iv.integrate(duffing, Interval(lo, hi), T[::-1], time_dependent=True, order=6)
     assert np.all(np.asarray(back.boxes.lo)[-1] <= np.asarray(X0.lo))
     assert np.all(np.asarray(back.boxes.hi)[-1] >= np.asarray(X0.hi))
 
