@@ -25,6 +25,17 @@ def best_time(fn, *args, repeat: int = 5, number: int = 1) -> float:
     return best
 
 
+def first_and_warm(call):
+    """``(result of the second call, first call's seconds, second call's seconds)`` of a public
+    call made twice: the first compiles, the second must not."""
+    t = time.perf_counter()
+    call()
+    first = time.perf_counter() - t
+    t = time.perf_counter()
+    out = call()
+    return out, first, time.perf_counter() - t
+
+
 def write_json(name: str, payload: dict) -> str:
     os.makedirs(RESULTS, exist_ok=True)
     payload = dict(payload)

@@ -38,7 +38,7 @@ from ivjax.ode import IntegratorConfig
 from ivjax.sivia import INNER, REJECTED
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
-from _common import write_json  # noqa: E402
+from _common import first_and_warm, write_json  # noqa: E402
 
 
 def _parameter_case(name, f, x0, p0, data, e, eps, **kw):
@@ -221,12 +221,7 @@ def correction_cases():
 
     def state_row(name, f, x0, t, y, e, truth, **kw):
         for correction in iv.estimation.CORRECTIONS:
-            tic = time.perf_counter()
-            iv.estimate_state(f, x0, t, y, e, correction=correction, **kw)
-            first = time.perf_counter() - tic
-            tic = time.perf_counter()
-            est = iv.estimate_state(f, x0, t, y, e, correction=correction, **kw)
-            warm = time.perf_counter() - tic
+            est, first, warm = first_and_warm(lambda: iv.estimate_state(f, x0, t, y, e, correction=correction, **kw))
             lo, hi = np.asarray(est.boxes.lo), np.asarray(est.boxes.hi)
             row = {
                 "problem": name,
@@ -269,12 +264,7 @@ def correction_cases():
     p0, x0 = iv.Interval(np.full(3, 0.01), np.full(3, 1.0)), iv.Interval(cm.X0_TRUE, cm.X0_TRUE)
     for correction in iv.estimation.CORRECTIONS:
         kw = dict(g=_measures_x2, t0=0.0, correction=correction)
-        tic = time.perf_counter()
-        iv.estimate_parameters(cm.rhs3, x0, p0, d["t"], y, e, 0.01, **kw)
-        first = time.perf_counter() - tic
-        tic = time.perf_counter()
-        r = iv.estimate_parameters(cm.rhs3, x0, p0, d["t"], y, e, 0.01, **kw)
-        warm = time.perf_counter() - tic
+        r, first, warm = first_and_warm(lambda: iv.estimate_parameters(cm.rhs3, x0, p0, d["t"], y, e, 0.01, **kw))
         pav = r.paving
         row = {
             "problem": "compartment, x2 measured, eps 0.01",

@@ -23,7 +23,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import write_json
+from _common import first_and_warm, write_json
 
 import ivjax as iv
 from ivjax.sivia import INNER, UNDETERMINED, bisect_boxes, inclusion_test
@@ -64,12 +64,7 @@ def expmodel(p):
 def run(name, f, X0, Y, eps, rows, contract=False):
     """Times the public ``iv.sivia`` call (what users call): first call (compiles) and a
     second call with the same ``f`` (must not recompile)."""
-    t = time.perf_counter()
-    iv.sivia(f, X0, Y, eps, contract=contract)
-    first = time.perf_counter() - t
-    t = time.perf_counter()
-    res = iv.sivia(f, X0, Y, eps, contract=contract)
-    warm = time.perf_counter() - t
+    res, first, warm = first_and_warm(lambda: iv.sivia(f, X0, Y, eps, contract=contract))
     p = res.paving
     row = {
         "problem": name,

@@ -550,3 +550,17 @@ def check_flag(value, name: str, who: str) -> None:
     (``"no"`` or ``1`` would otherwise pass as true)."""
     if not isinstance(value, (bool, np.bool_)):
         raise TypeError(f"{who}: {name} must be True or False, not {value!r}")
+
+
+#: the corrections of the estimators for a general ``g`` (``correction=``): the small SIVIA on
+#: the state box, the forward-backward contractor of ``g(z) ∈ Y``, or the contractor then the
+#: small SIVIA
+CORRECTIONS = ("sivia", "contractor", "both")
+
+
+def check_correction(correction, who: str) -> None:
+    if correction not in CORRECTIONS:
+        raise ValueError(
+            f"{who}: correction must be one of {CORRECTIONS} (the small SIVIA on the state box, the "
+            f"forward-backward contractor of g, or the contractor then the SIVIA); got {correction!r}"
+        )

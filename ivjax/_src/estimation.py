@@ -86,7 +86,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from .arguments import (
+    CORRECTIONS,
     HostBox,
+    check_correction,
     check_eps,
     check_flag,
     check_model_shapes,
@@ -154,14 +156,6 @@ __all__ = [
 # --- the correction ---------------------------------------------------------------
 
 
-def check_correction(correction, who) -> None:
-    if correction not in CORRECTIONS:
-        raise ValueError(
-            f"{who}: correction must be one of {CORRECTIONS} (the small SIVIA on the state box, the "
-            f"forward-backward contractor of g, or the contractor then the SIVIA); got {correction!r}"
-        )
-
-
 def _all_or_nothing(x: Interval) -> Interval:
     """A box with one empty component is empty."""
     return iv_where(jnp.any(is_empty(x)), empty(x.shape), x)
@@ -183,10 +177,6 @@ def _sivia_contract(G: Callable, box: Interval, Y: Interval, depth: int) -> Inte
     )
     return _all_or_nothing(intersect(box, out))
 
-
-#: the corrections for a general ``g`` (``correction=``): the small SIVIA on the state box,
-#: the forward-backward contractor of ``g(z) ∈ Y``, or the contractor then the small SIVIA
-CORRECTIONS = ("sivia", "contractor", "both")
 
 # forward-backward sweeps of a correction's contractor (it stops earlier when a sweep
 # takes less than 1 % off every side)
@@ -1156,8 +1146,7 @@ def estimate_parameters(
     check_positive_integers(who, contractor_depth=contractor_depth, chunk_size=chunk_size, block=block)
     nd = devices_for_chunk(devices, estimator_devices(devices, who), chunk_size, who)
     check_eps(eps, "estimate_parameters")
-    if not isinstance(domain_reduction, (bool, np.bool_)):
-        raise TypeError(f"{who}: domain_reduction must be True or False, got {domain_reduction!r}")
+    check_flag(domain_reduction, "domain_reduction", who)
     domain_reduction = bool(domain_reduction)
     check_correction(correction, who)
     refuse_traced(who, x0, p0, t, y, e, u, t0)

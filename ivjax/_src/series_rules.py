@@ -660,7 +660,7 @@ def _select_n_series(ctx, eqn, ins, outs, i):
     if ctx.is_const(pred) and not (isinstance(decision, BoolInterval) and any(isinstance(c, Dual) for c in coefs)):
         # a predicate off the state, a point or one fixed for each value of the constants:
         # every solution keeps one branch, so the hull of the branches' coefficients holds
-        return linear_eqn(eqn, [coef_or_const(ctx, k, i) for k in ins])
+        return linear_eqn(eqn, [coef_or_const(ctx, pred, i), *coefs])
     # an uncertain predicate of the constant states with tangents in them: across its
     # switch the derivative in them does not exist (a jump), so no tangent holds there
     if len(cases) != 2:

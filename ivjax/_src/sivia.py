@@ -60,6 +60,7 @@ from .arguments import (
     HostBox,
     check_devices,
     check_eps,
+    check_flag,
     check_map_shape,
     check_positive_integers,
     host_box,
@@ -1213,8 +1214,7 @@ _SEPARATOR_SPLIT = 0.49
 
 
 def _check_contract(contract, sweeps):
-    if not isinstance(contract, (bool, np.bool_)):
-        raise TypeError(f"sivia: contract must be True or False, not {contract!r}")
+    check_flag(contract, "contract", "sivia")
     if isinstance(sweeps, bool) or not isinstance(sweeps, (int, np.integer)) or sweeps < 1:
         raise ValueError(f"sivia: sweeps must be a positive integer, not {sweeps!r}")
     if sweeps != 1 and not contract:
