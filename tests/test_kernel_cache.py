@@ -6,6 +6,7 @@ checked once (``ivjax._src.arguments``)."""
 
 import dataclasses
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -261,3 +262,29 @@ def test_box_messages_say_what_to_give():
         arguments.check_box_bounds("e", [np.nan], [1.0])
     with pytest.raises(ValueError, match=r"p has infinite bounds in components \[\[0\]\]: give a bounded box"):
         arguments.check_box_bounds("p", [-np.inf], [1.0])
+
+
+def test_integrate_boxes_called_eagerly_runs_one_compiled_core_per_model_and_batch():
+    """Eager ``integrate_boxes`` runs the compiled core (not primitive by primitive): one
+    kernel per model, batch size and argument kinds, reused by a second call, and the
+    boxes of a jitted call bit for bit, the rotation's flow inside them."""
+    t = np.linspace(0.0, 1.0, 3)
+    c = np.array([[1.0, 0.0], [0.0, 1.0], [0.6, 0.8]])
+    boxes = iv.Interval(c - 0.01, c + 0.01)
+    model = Rotation(1.0)
+    misses = _compiled_core.cache_info().misses
+    eager = iv.integrate_boxes(model, boxes, t, order=4, method="box")
+    assert _compiled_core.cache_info().misses == misses + 1
+    again = iv.integrate_boxes(model, boxes, t, order=4, method="box")
+    assert _compiled_core.cache_info().misses == misses + 1
+    iv.integrate_boxes(model, iv.Interval(boxes.lo[:2], boxes.hi[:2]), t, order=4, method="box")
+    assert _compiled_core.cache_info().misses == misses + 2  # another batch size: its own program
+    jitted = jax.jit(lambda lo, hi: iv.integrate_boxes(model, iv.Interval(lo, hi), t, order=4, method="box"))(
+        boxes.lo, boxes.hi
+    )
+    for res in (again, jitted):
+        assert _same((res.boxes.lo, res.boxes.hi), (eager.boxes.lo, eager.boxes.hi))
+    assert np.all(np.asarray(eager.status) == iv.OK)
+    # x(1) = x0 rotated clockwise by 1 radian
+    truth = np.stack([c[:, 0] * np.cos(1.0) + c[:, 1] * np.sin(1.0), -c[:, 0] * np.sin(1.0) + c[:, 1] * np.cos(1.0)], 1)
+    assert np.all(np.asarray(eager.boxes.lo[:, -1]) <= truth) and np.all(truth <= np.asarray(eager.boxes.hi[:, -1]))

@@ -853,7 +853,26 @@ def integrate_boxes(
     if u is not None:  # static shapes: checked under jit too
         check_input_rows(np.shape(u), np.shape(t)[0], "ivjax.integrate_boxes")
     check_flag(time_dependent, "time_dependent", "ivjax.integrate_boxes")
-    return _integrate_batch(f, x0, t, p, u, config, bool(time_dependent))
+    time_dependent = bool(time_dependent)
+    if at_top_level():
+        # Called eagerly, the core would run primitive by primitive (seconds per call for a
+        # batch that takes milliseconds compiled): run the compiled core :func:`integrate`
+        # uses, one program per batch size and argument kinds.
+        x0 = as_interval(x0)
+        run = cached_build(
+            _compiled_core,
+            "ivjax.integrate_boxes",
+            f,
+            config,
+            p is not None,
+            isinstance(p, Interval),
+            u is not None,
+            x0.shape[0],
+            time_dependent,
+        )
+        pp = p if (p is None or isinstance(p, Interval)) else jnp.asarray(p, jnp.float64)
+        return run(x0, jnp.asarray(t, jnp.float64), pp if p is not None else 0.0, 0.0 if u is None else jnp.asarray(u))
+    return _integrate_batch(f, x0, t, p, u, config, time_dependent)
 
 
 def _integrate_batch(f: Callable, x0, t, p, u, config: IntegratorConfig, time_dependent=False) -> ODEResult:
