@@ -28,10 +28,19 @@ import argparse
 import sys
 import time
 
+import jax
 import numpy as np
 
 import ivjax as iv
-from ivjax._src.estimation import FilterSpec, _Filter, _filter_kernels, _ParameterTest, _problem
+from ivjax._src.estimation import (
+    FilterSpec,
+    _build_filter,
+    _concrete_problem,
+    _Filter,
+    _filter_kernels,
+    _ParameterTest,
+    _problem,
+)
 from ivjax.models import compartment as cm
 from ivjax.models import flight as fl
 from ivjax.ode import IntegratorConfig
@@ -192,6 +201,70 @@ def reduction_cases(eps_list):
     return rows
 
 
+def _boxes_near(prior: iv.Interval, truth, k: int, seed: int):
+    """``k`` parameter boxes of 1 % of the prior's widths, centred within 2 % of the truth:
+    boxes a search holds at its deep levels, consistent or boundary, so that every box runs
+    to the last measurement in the estimator as it does in ``integrate_boxes``."""
+    lo, hi = np.asarray(prior.lo), np.asarray(prior.hi)
+    w = hi - lo
+    c = np.asarray(truth) + np.random.default_rng(seed).uniform(-0.02, 0.02, (k, lo.size)) * w
+    return c - 0.005 * w, c + 0.005 * w
+
+
+def throughput_cases(batches):
+    """Box-intervals per second of the estimators' filter kernel (``_Filter.run``: predict
+    and correct every interval, the chunk the batch) against ``integrate_boxes`` (predict
+    only) on the same model, the same parameter boxes and the same batch size, warm calls
+    in one run (the issue's aim: within 2x)."""
+    data = fl.simulate(seed=0)
+    prior4 = fl.stability_prior(0.3)
+    d3 = cm.simulate(p=cm.P3_TRUE, n=6, t_end=6.0, noise=0.05, seed=3)
+    p3 = iv.Interval(np.array([0.3, 0.05, 0.0]), np.array([1.0, 0.4, 0.3]))
+    cases = [
+        ("compartment, 3 params", cm.rhs3, iv.Interval(cm.X0_TRUE, cm.X0_TRUE), p3, cm.P3_TRUE, d3, d3["e"], None),
+        ("flight, 4 derivatives", fl.rhs_stability, fl.X0, prior4, fl.STABILITY_TRUE, data, fl.ERROR, data["u"]),
+    ]
+    rows = []
+    for name, f, x0, prior, truth, d, e, u in cases:
+        t = np.concatenate([[0.0], np.asarray(d["t"])])
+        prob = _concrete_problem(None, x0, d["t"], d["y"], e, prior, u, 0.0, "benchmark", p_kind="interval")
+        for B in batches:
+            plo, phi = _boxes_near(prior, truth, B, seed=B)
+            x0b = iv.Interval(np.repeat(np.asarray(x0.lo)[None], B, 0), np.repeat(np.asarray(x0.hi)[None], B, 0))
+            pb = iv.Interval(plo, phi)
+            run = lambda: iv.integrate_boxes(f, x0b, t, p=pb, u=u)  # noqa: E731
+            r, first_int, warm_int = first_and_warm(lambda: jax.block_until_ready(run()))
+            flt = _build_filter("benchmark", f, None, IntegratorConfig(), prob, (), 8, 1, B, 10, "both")
+            zlo, zhi = np.concatenate([x0b.lo, plo], 1), np.concatenate([x0b.hi, phi], 1)
+            tic = time.perf_counter()
+            flt.run(zlo, zhi)
+            first_flt = time.perf_counter() - tic
+            flt.box_steps, flt.seconds = 0, 0.0
+            out = flt.run(zlo, zhi)
+            intervals = t.size - 1
+            row = {
+                "case": name,
+                "batch": B,
+                "integrate_boxes_box_intervals_per_s": B * intervals / warm_int,
+                "integrate_boxes_first_s": first_int,
+                "integrate_boxes_ok": float(np.mean(np.asarray(r.status) == iv.OK)),
+                "filter_box_intervals_per_s": flt.box_steps / flt.seconds,
+                "filter_first_s": first_flt,
+                "filter_box_intervals": flt.box_steps,
+                "filter_rejected": int(np.sum(out.rejected)),
+            }
+            row["ratio"] = row["integrate_boxes_box_intervals_per_s"] / row["filter_box_intervals_per_s"]
+            rows.append(row)
+            print(
+                f"{name}, batch {B}: integrate_boxes {row['integrate_boxes_box_intervals_per_s']:9.0f} box-intervals/s "
+                f"(first {first_int:5.1f} s), filter {row['filter_box_intervals_per_s']:9.0f} "
+                f"(first {first_flt:5.1f} s, {flt.box_steps} box-intervals, {row['filter_rejected']} rejected): "
+                f"ratio {row['ratio']:.2f}",
+                flush=True,
+            )
+    return rows
+
+
 def _measures_x2(x, p):
     return x[1:2]
 
@@ -287,8 +360,12 @@ def correction_cases():
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--throughput", action="store_true", help="only the filter against integrate_boxes")
     args = ap.parse_args()
-    res = {"state": [], "parameters": [], "stack": [], "domain_reduction": [], "corrections": []}
+    if args.throughput:
+        print("wrote", write_json("estimation_throughput", {"throughput": throughput_cases((64, 512, 4096))}))
+        return
+    res = {"state": [], "parameters": [], "stack": [], "domain_reduction": [], "corrections": [], "throughput": []}
 
     if not args.quick:
         flight_cases(res)
@@ -304,6 +381,7 @@ def main():
     res["domain_reduction"] = reduction_cases((0.01,) if args.quick else (0.01, 0.0025))
     if not args.quick:
         res["corrections"] = correction_cases()
+        res["throughput"] = throughput_cases((64, 512, 4096))
     print("wrote", write_json("estimation", res))
 
 

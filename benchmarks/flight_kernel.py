@@ -65,13 +65,14 @@ def measure() -> dict:
         E.CHUNK_SIZE,  # the kernel both estimators share
         defaults["block"],
     )
-    kernel, captured = flt.block, {}
+    start, kernel = flt.kernels(E.CHUNK_SIZE)
+    captured = {}
 
     def capture(*args):
         captured["args"] = args
         raise _Captured
 
-    flt.block = capture
+    flt._compiled[E.CHUNK_SIZE] = (start, capture)
     zlo = np.concatenate([np.asarray(fl.X0.lo), np.asarray(p.lo)])[None]
     zhi = np.concatenate([np.asarray(fl.X0.hi), np.asarray(p.hi)])[None]
     try:

@@ -274,7 +274,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "correction": Key(
             BOTH, _choice("sivia", "contractor", "both"), "correction for a general g (default both)", (), "call"
         ),
-        "chunk_size": Key(BOTH, _integer(1), "boxes per kernel call", (), "call"),
+        "chunk_size": Key(BOTH, _integer(1), "boxes per kernel call (the smallest batch shape)", (), "call"),
+        "max_chunk_size": Key(PAR, _integer(1), "the largest batch shape of the filter (default 4096)", (), "call"),
         "block": Key(BOTH, _integer(1), "measurement intervals between two compactions", (), "call"),
         "devices": Key(BOTH, _integer(1), "local devices sharing each chunk (default one)", (), "call"),
         "bisect_x0": Key(PAR, _boolean, "bisect the initial state too (paving projected onto p)", (), "call"),

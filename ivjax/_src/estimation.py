@@ -140,6 +140,19 @@ from .sivia import FAILED, INNER, REJECTED, UNDETERMINED, Contracted, SiviaResul
 #: ``chunk_size=CHUNK_SIZE``.
 CHUNK_SIZE = 64
 
+#: The ratio of one batch shape of :func:`estimate_parameters`' filter to the next
+#: (:func:`chunk_ladder`): ``64, 512, 4096`` by default.
+CHUNK_GROWTH = 8
+
+#: :func:`estimate_parameters`' largest batch shape by default.
+MAX_CHUNK_SIZE = 4096
+
+#: Box-intervals per box of a batch shape that a filter integrates before it compiles that
+#: shape (:meth:`_Filter.chunks`). Measured (2-core CPU, benchmarks/estimation.py): the
+#: 512-box flight filter took 87 s to compile while 64-box calls ran 4.2e3 box-intervals/s
+#: (3.7e5 box-intervals), the compartment one 13 s at 2.7e4/s (3.5e5): about 512 · 512.
+LADDER_WORK = 512
+
 __all__ = [
     "estimate_state",
     "estimate_parameters",
@@ -374,25 +387,49 @@ def _filter_kernels(f, config: IntegratorConfig, spec: FilterSpec):
     return jax.jit(start, compiler_options=options), jax.jit(block, compiler_options=options)
 
 
-def _build_filter(who, f, g, config, prob, consts, contractor_depth, nd, chunk_size, block, correction) -> _Filter:
+def chunk_ladder(chunk_size: int, max_chunk_size: int) -> tuple[int, ...]:
+    """The batch shapes of the filter: ``chunk_size · CHUNK_GROWTH^k`` up to
+    ``max_chunk_size`` (``chunk_size`` itself when it is larger)."""
+    sizes = [int(chunk_size)]
+    while sizes[-1] * CHUNK_GROWTH <= max_chunk_size:
+        sizes.append(sizes[-1] * CHUNK_GROWTH)
+    return tuple(sizes)
+
+
+def _build_filter(
+    who, f, g, config, prob, consts, contractor_depth, nd, chunk_size, block, correction, max_chunk_size=None
+) -> _Filter:
     """The filter of one estimation: its compiled kernels (cached on ``f``, ``config``
-    and :class:`FilterSpec`) over the problem's data, each chunk split over ``nd`` devices
-    (checked: :func:`ivjax._src.arguments.devices_for_chunk`)."""
+    and :class:`FilterSpec`, one pair per batch shape of :func:`chunk_ladder`, compiled
+    when a call first needs it) over the problem's data, each chunk split over ``nd``
+    devices (checked: :func:`ivjax._src.arguments.devices_for_chunk`)."""
     spec = FilterSpec(
         g, prob.n, prob.p_kind, prob.u is not None, int(contractor_depth), nd, chunk_size // nd, correction
     )
-    return _Filter(cached_build(_filter_kernels, who, f, config, spec), prob, consts, chunk_size, block)
+
+    def kernels(size: int):
+        return cached_build(_filter_kernels, who, f, config, dataclasses.replace(spec, boxes_per_device=size // nd))
+
+    sizes = chunk_ladder(chunk_size, chunk_size if max_chunk_size is None else max_chunk_size)
+    return _Filter(kernels, prob, consts, sizes, block)
 
 
 class _Filter:
-    """Runs the filter kernel over many boxes and all times on the host: chunks of
-    ``chunk`` boxes (padded with copies), blocks of ``L`` intervals (the last block
-    padded with zero-length intervals without measurements, which do no work)."""
+    """Runs the filter kernel over many boxes and all times on the host: chunks of one of
+    the batch shapes ``sizes`` (padded with copies; :meth:`chunks`), blocks of ``L``
+    intervals (the last block padded with zero-length intervals without measurements,
+    which do no work).
 
-    def __init__(self, kernels, prob: _Problem, consts, chunk: int, block: int):
+    ``kernels(size)`` gives the compiled ``(start, block)`` pair of a batch shape (or
+    ``kernels`` is that pair, for one shape ``sizes[0]``).
+    """
+
+    def __init__(self, kernels, prob: _Problem, consts, sizes, block: int):
         grid, ylo, yhi, has_y, u = prob.grid, prob.ylo, prob.yhi, prob.has_y, prob.u
-        self.start, self.block = kernels
-        self.chunk, self.L = int(chunk), int(block)
+        self.sizes = (int(sizes),) if np.ndim(sizes) == 0 else tuple(int(c) for c in sizes)
+        self._kernels = kernels if callable(kernels) else (lambda size, pair=kernels: pair)
+        self._compiled = {}
+        self.chunk, self.L = self.sizes[0], int(block)
         T = grid.size
         self.T = T
         self.blocks = -(-(T - 1) // self.L)
@@ -418,9 +455,33 @@ class _Filter:
         self.box_steps = 0
         self.seconds = 0.0
 
-    def _chunks(self, k):
-        for a in range(0, k, self.chunk):
-            yield a, min(k, a + self.chunk)
+    def kernels(self, size: int):
+        """The compiled ``(start, block)`` for chunks of ``size`` boxes."""
+        if size not in self._compiled:
+            self._compiled[size] = self._kernels(size)
+        return self._compiled[size]
+
+    def chunks(self, k: int):
+        """``(a, b, size)``: rows ``a:b`` of ``k`` boxes run as a chunk of ``size``.
+
+        A larger shape runs only where it is full (a frontier of thousands of boxes runs
+        in a few large calls, at a higher rate per box, and nothing pads more than with
+        the smallest shape); the rest runs in chunks of the smaller shapes in turn, the
+        last one padded with copies. And a larger shape ``s`` is used only once this
+        filter has integrated ``LADDER_WORK · s`` box-intervals: compiling it costs about
+        as much as that much work in the smaller shape, so the compile at most doubles
+        what the search had spent (a small search never compiles it). The plan depends
+        on the boxes and the work done only, so a search is repeatable box for box.
+        """
+        sizes = [c for c in self.sizes if c == self.sizes[0] or self.box_steps >= LADDER_WORK * c]
+        a = 0
+        while a < k:
+            left = k - a
+            full = [c for c in sizes if c <= left]
+            size = full[-1] if full else self.sizes[0]
+            b = min(k, a + size)
+            yield a, b, size
+            a = b
 
     def run(self, zlo, zhi, prior_lo=None, prior_hi=None, *, backward=False, contract=True, keep_boxes=False):
         """Filter ``k`` boxes ``(k, nz)`` over the grid (reversed if ``backward``). Returns a
@@ -481,10 +542,11 @@ class _Filter:
         _, _, ylo, yhi, has_y = data
         rejected, not_inner = np.zeros(k, bool), np.zeros(k, bool)
         carries = []
-        for a, b in self._chunks(k):
-            z = Interval._raw(_pad_rows(zlo[a:b], self.chunk), _pad_rows(zhi[a:b], self.chunk))
-            pr = Interval._raw(_pad_rows(plo[a:b, 0], self.chunk), _pad_rows(phi[a:b, 0], self.chunk))
-            c, first, code, rej, noti = self.start(z, pr, ylo[0], yhi[0], has_y[0], self.consts)
+        for a, b, size in self.chunks(k):
+            z = Interval._raw(_pad_rows(zlo[a:b], size), _pad_rows(zhi[a:b], size))
+            pr = Interval._raw(_pad_rows(plo[a:b, 0], size), _pad_rows(phi[a:b, 0], size))
+            start, _ = self.kernels(size)
+            c, first, code, rej, noti = start(z, pr, ylo[0], yhi[0], has_y[0], self.consts)
             carries.append(_take(c, slice(0, b - a)))
             rejected[a:b] = np.asarray(rej)[: b - a]
             not_inner[a:b] = np.asarray(noti)[: b - a]
@@ -501,11 +563,12 @@ class _Filter:
         L = self.L
         sl, ts = slice(j * L, (j + 1) * L + 1), slice(j * L + 1, (j + 1) * L + 1)
         outs = []
-        for a, b in self._chunks(alive.size):
+        for a, b, size in self.chunks(alive.size):
             idx = alive[a:b]
-            pr = Interval._raw(_pad_rows(plo[idx, ts], self.chunk), _pad_rows(phi[idx, ts], self.chunk))
-            res = self.block(
-                _pad_rows(_take(carry, slice(a, b)), self.chunk),
+            pr = Interval._raw(_pad_rows(plo[idx, ts], size), _pad_rows(phi[idx, ts], size))
+            _, block = self.kernels(size)
+            res = block(
+                _pad_rows(_take(carry, slice(a, b)), size),
                 s[sl],
                 sgn,
                 self.consts,
@@ -1065,6 +1128,7 @@ def estimate_parameters(
     correction: str = "both",
     time_dependent: bool = False,
     chunk_size: int = CHUNK_SIZE,
+    max_chunk_size: int = MAX_CHUNK_SIZE,
     block: int = 10,
     max_boxes: int | None = None,
     max_memory: int | None = None,
@@ -1102,8 +1166,13 @@ def estimate_parameters(
         contractor_depth, correction: as in :func:`estimate_state` (general ``g`` only).
         time_dependent: as in :func:`estimate_state` (``f(t, x, p)``); not with
             ``bisect_x0``.
-        chunk_size: boxes per kernel call (one compiled shape); block: measurement
-            intervals integrated between two compactions of the batch.
+        chunk_size, max_chunk_size: boxes per kernel call: the filter is compiled for
+            ``chunk_size · 8^k`` boxes up to ``max_chunk_size`` (64, 512 and 4096 by
+            default), each shape when a level first fills it, so a frontier of thousands of
+            boxes runs in a few large calls (at up to 3x the rate per box of 64-box calls,
+            ``benchmarks/estimation.py``) and a small search compiles one shape only;
+            ``max_chunk_size=chunk_size`` keeps one shape. block: measurement intervals
+            integrated between two compactions of the batch.
         devices: local devices sharing each chunk (default one; see :func:`estimate_state`).
         lookahead: fill each kernel call's chunk with descendants of the level's boxes
             (their codes are reused by the levels that reach them): the same paving in
@@ -1143,7 +1212,9 @@ def estimate_parameters(
     """
     who = "ivjax.estimate_parameters"
     config = configured(who, config, integrator_options, _own_keywords(estimate_parameters))
-    check_positive_integers(who, contractor_depth=contractor_depth, chunk_size=chunk_size, block=block)
+    check_positive_integers(
+        who, contractor_depth=contractor_depth, chunk_size=chunk_size, max_chunk_size=max_chunk_size, block=block
+    )
     nd = devices_for_chunk(devices, estimator_devices(devices, who), chunk_size, who)
     check_eps(eps, "estimate_parameters")
     check_flag(domain_reduction, "domain_reduction", who)
@@ -1179,7 +1250,9 @@ def estimate_parameters(
             correction=correction,
             time_dependent=bool(time_dependent),
         )
-    flt = _build_filter(who, f, g, config, prob, (), contractor_depth, nd, chunk_size, block, correction)
+    flt = _build_filter(
+        who, f, g, config, prob, (), contractor_depth, nd, chunk_size, block, correction, max_chunk_size
+    )
     test = _ParameterTest(flt, x0, n, bisect_x0, domain_reduction, eps)
     # checked boxes (bounded, non-empty): SIVIA does not check them again
     parts = (p0,) if not bisect_x0 else (x0, p0)
