@@ -54,7 +54,13 @@ Exit codes (:data:`EXIT_CODES`): 0 done; 2 a bad problem or sweep file (one line
 the key, nothing written); 3 the data are proved inconsistent with the model, errors
 and prior (results and status written); 4 the estimation could not be completed (an
 enclosure failed, or ``max_boxes`` was reached). A sweep runs every case and exits with
-the largest code of its cases.
+the largest code of its cases; 5 ``sweep --merge`` found cases not finished.
+
+On a job scheduler, ``ivjax sweep SWEEP.toml --out DIR --shard K/N`` runs the cases
+``k`` with ``k % N == K`` (task ``K`` of a job array, ``0 <= K < N``), each resumable
+as above, its rows in ``table-shard-K-of-N.csv``; the shards share ``DIR`` (one folder
+per case). ``ivjax sweep SWEEP.toml --out DIR --merge`` then writes ``table.csv`` from the
+finished cases, the table an unsharded run writes, and lists the missing ones (exit 5).
 """
 
 from __future__ import annotations
@@ -85,6 +91,7 @@ __all__ = [
     "load_problem",
     "run_problem",
     "run_sweep",
+    "merge_sweep",
     "ProblemError",
     "SCHEMA",
     "EXIT_CODES",
@@ -96,6 +103,7 @@ EXIT_CODES = {
     2: "bad problem or sweep file (nothing written)",
     3: "data proved inconsistent (results and status written)",
     4: "the estimation could not be completed (enclosure failure, max_boxes reached)",
+    5: "sweep --merge: some cases are not finished (table.csv written with the others, the missing listed)",
 }
 _EXIT_OF_STATUS = {"consistent": 0, "undetermined": 0, "inconsistent": 3, "failed": 4}
 README_SECTION = "README.md, section 'Command line'"
@@ -906,9 +914,22 @@ def _saved_case(folder: str, fingerprint: str, overrides: dict) -> dict | None:
     return summary
 
 
-def run_sweep(path: str, out: str, *, quiet: bool = False) -> list[dict]:
-    """Run every case of a sweep file (module doc), skipping the cases finished before;
-    returns the rows of ``table.csv`` (each with the case's ``exit_code``)."""
+def parse_shard(text: str) -> tuple[int, int]:
+    """``"K/N"`` (``0 <= K < N``) as ``(K, N)``: shard ``K`` of a sweep split ``N`` ways,
+    for job arrays (SLURM's ``$SLURM_ARRAY_TASK_ID`` with ``--array=0-(N-1)``, a Kubernetes
+    indexed job's ``$JOB_COMPLETION_INDEX``)."""
+    try:
+        k, n = (int(v) for v in str(text).split("/"))
+    except ValueError:
+        raise ProblemError(f"--shard {text!r}: give K/N, shard K (0 to N-1) of N, e.g. --shard 0/4") from None
+    if not (n >= 1 and 0 <= k < n):
+        raise ProblemError(f"--shard {text!r}: shards are numbered 0 to N-1 (N >= 1), e.g. --shard 0/{max(n, 1)}")
+    return k, n
+
+
+def _sweep_cases(path: str, out: str) -> tuple[list[dict], list[dict]]:
+    """The cases of a sweep file and their checked problems (every case is checked before
+    anything runs); the output folder is refused if it is a file."""
     cfg = _toml(path)
     for key in cfg:
         if key not in SWEEP_KEYS:
@@ -929,15 +950,35 @@ def run_sweep(path: str, out: str, *, quiet: bool = False) -> list[dict]:
             raise ProblemError(f"case {case}: {exc}") from None
     if os.path.exists(out) and not os.path.isdir(out):
         raise ProblemError(f"--out {out}: a file, not a folder")
+    return cases, problems
+
+
+def _case_row(k: int, case: dict, name: str, summary: dict) -> dict:
+    row: dict[str, Any] = {"case": k, **case, "folder": name}
+    row.update({key: summary.get(key) for key in TABLE_KEYS if key in summary})
+    row["exit_code"] = summary.get("exit_code", 0)
+    return row
+
+
+def run_sweep(path: str, out: str, *, quiet: bool = False, shard: tuple[int, int] | None = None) -> list[dict]:
+    """Run every case of a sweep file (module doc), skipping the cases finished before;
+    returns the rows of ``table.csv`` (each with the case's ``exit_code``).
+
+    ``shard=(K, N)``: only the cases ``k`` with ``k % N == K`` (a job array's task ``K``),
+    their rows in ``table-shard-K-of-N.csv``; the shards may run at the same time on one
+    output folder (each case has its own), and :func:`merge_sweep` then writes ``table.csv``.
+    """
+    cases, problems = _sweep_cases(path, out)
     os.makedirs(out, exist_ok=True)
     rows = []
     for k, (case, problem) in enumerate(zip(cases, problems)):
+        if shard is not None and k % shard[1] != shard[0]:
+            continue
         fp = problem["fingerprint"]
         name = f"case-{case_id(fp, case)}"
         folder = os.path.join(out, name)
         label = f"case {k + 1}/{len(cases)}"
         summary = _saved_case(folder, fp, case)
-        row: dict[str, Any] = {"case": k, **case, "folder": name}
         if summary is not None:
             if not quiet:
                 print(f"[sweep] {label} {case}: done before ({name}), skipped", file=sys.stderr, flush=True)
@@ -960,11 +1001,40 @@ def run_sweep(path: str, out: str, *, quiet: bool = False) -> list[dict]:
             else:
                 if os.path.exists(ck):
                     os.remove(ck)
-        row.update({key: summary.get(key) for key in TABLE_KEYS if key in summary})
-        row["exit_code"] = summary.get("exit_code", 0)
-        rows.append(row)
-        _write_table(os.path.join(out, "table.csv"), rows)
+        rows.append(_case_row(k, case, name, summary))
+        table = "table.csv" if shard is None else f"table-shard-{shard[0]}-of-{shard[1]}.csv"
+        _write_table(os.path.join(out, table), rows)
     return rows
+
+
+def merge_sweep(path: str, out: str, *, quiet: bool = False) -> tuple[list[dict], list[int]]:
+    """``table.csv`` of a sweep from its finished cases in ``out`` (each read from its own
+    ``summary.json``, checked against the case: :func:`_saved_case`), in the sweep's case
+    order, as one unsharded run writes it. Returns ``(rows, missing)``, ``missing`` the
+    indices of the cases not finished (none run, or stopped: run their shard again to
+    resume them), each reported on stderr."""
+    cases, problems = _sweep_cases(path, out)
+    rows, missing = [], []
+    for k, (case, problem) in enumerate(zip(cases, problems)):
+        fp = problem["fingerprint"]
+        name = f"case-{case_id(fp, case)}"
+        summary = _saved_case(os.path.join(out, name), fp, case)
+        if summary is None:
+            missing.append(k)
+            started = os.path.exists(os.path.join(out, name, "checkpoint.npz"))
+            why = "stopped, a checkpoint to resume from" if started else "not run"
+            print(f"[sweep] case {k + 1}/{len(cases)} {case}: missing ({name}: {why})", file=sys.stderr, flush=True)
+        else:
+            rows.append(_case_row(k, case, name, summary))
+    os.makedirs(out, exist_ok=True)
+    _write_table(os.path.join(out, "table.csv"), rows)
+    if not quiet:
+        print(
+            f"[sweep] table.csv: {len(rows)} of {len(cases)} cases" + (f", {len(missing)} missing" if missing else ""),
+            file=sys.stderr,
+            flush=True,
+        )
+    return rows, missing
 
 
 def _write_table(path, rows):
@@ -1028,6 +1098,18 @@ def main(argv=None) -> int:
     sw.add_argument("sweep")
     sw.add_argument("--out", default=None, help="output folder (default: next to the sweep file, <name>_out)")
     sw.add_argument("--quiet", action="store_true")
+    sw.add_argument(
+        "--shard",
+        default=None,
+        metavar="K/N",
+        help="run only the cases k with k %% N == K (0 <= K < N): one task of a job array; "
+        "then --merge writes table.csv",
+    )
+    sw.add_argument(
+        "--merge",
+        action="store_true",
+        help="write table.csv from the finished cases in --out (nothing is run); exit 5 if some are missing",
+    )
     for p in (est, sw):
         _cache_arguments(p)
     args = ap.parse_args(argv)
@@ -1040,8 +1122,14 @@ def main(argv=None) -> int:
             use_compilation_cache(args)
             return run_problem(problem, out, quiet=args.quiet)["exit_code"]
         out = args.out or os.path.splitext(args.sweep)[0] + "_out"
+        if args.merge:
+            if args.shard is not None:
+                raise ProblemError("--merge reads every shard's cases: give it without --shard")
+            rows, missing = merge_sweep(args.sweep, out, quiet=args.quiet)
+            return 5 if missing else max([r["exit_code"] for r in rows], default=0)
+        shard = None if args.shard is None else parse_shard(args.shard)
         use_compilation_cache(args)
-        rows = run_sweep(args.sweep, out, quiet=args.quiet)
+        rows = run_sweep(args.sweep, out, quiet=args.quiet, shard=shard)
         return max([r["exit_code"] for r in rows], default=0)
     except ProblemError as exc:
         print(f"ivjax {args.command}: error: {exc}", file=sys.stderr)

@@ -182,3 +182,49 @@ def test_compiled_programs_are_the_same_in_every_process_so_the_cache_can_hit():
         assert r.returncode == 0, r.stderr
         outs.append(r.stdout)
     assert outs[0] == outs[1]
+
+
+def _table(path):
+    """table.csv's rows without the timings (a run's own)."""
+    with open(path, newline="") as fh:
+        return [{k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(fh)]
+
+
+def test_sweep_shards_run_in_parallel_and_merged_give_the_unsharded_table(tmp_path, capsys):
+    for name in ("decay.py", "decay.csv", "decay.toml"):
+        shutil.copy(os.path.join(PROBLEMS, name), tmp_path / name)
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('problem = "decay.toml"\n[grid]\n"settings.eps" = [0.1, 0.05, 0.03]\n')
+    out, plain, cache = tmp_path / "sharded", tmp_path / "plain", tmp_path / "xla"
+    # nothing run yet: every case is missing, an empty table, exit 5
+    assert main(["sweep", str(sweep), "--out", str(out), "--merge", "--quiet"]) == 5
+    assert capsys.readouterr().err.count("missing") == 3 and _table(out / "table.csv") == []
+    shards = [_sweep([str(sweep), "--out", str(out), "--shard", f"{k}/2"], cache) for k in (0, 1)]
+    assert [p.wait(timeout=300) for p in shards] == [0, 0]
+    assert len(_table(out / "table-shard-0-of-2.csv")) == 2 and len(_table(out / "table-shard-1-of-2.csv")) == 1
+    assert main(["sweep", str(sweep), "--out", str(out), "--merge", "--quiet"]) == 0
+    assert "missing" not in capsys.readouterr().err
+    assert main(["sweep", str(sweep), "--out", str(plain), "--quiet", "--no-cache"]) == 0
+    merged = _table(out / "table.csv")
+    assert merged == _table(plain / "table.csv") and [r["case"] for r in merged] == ["0", "1", "2"]
+    for row in merged:
+        a = iv.Paving.load(str(out / row["folder"] / "paving.npz"))
+        b = iv.Paving.load(str(plain / row["folder"] / "paving.npz"))
+        for k in ("inner_lo", "inner_hi", "boundary_lo", "boundary_hi"):
+            np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
+    # a case removed: reported missing again, the others kept
+    shutil.rmtree(out / merged[1]["folder"])
+    assert main(["sweep", str(sweep), "--out", str(out), "--merge", "--quiet"]) == 5
+    assert capsys.readouterr().err.count("missing") == 1
+    assert [r["case"] for r in _table(out / "table.csv")] == ["0", "2"]
+
+
+@pytest.mark.parametrize("shard", ["2/2", "-1/2", "1", "a/b", "0/0"])
+def test_a_bad_shard_is_refused_by_name(tmp_path, capsys, shard):
+    sweep = _sweep_files(tmp_path)
+    assert main(["sweep", str(sweep), "--out", str(tmp_path / "o"), f"--shard={shard}", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "--shard" in err and "0 to N-1" in err, err
+    assert not (tmp_path / "o").exists()
+    assert main(["sweep", str(sweep), "--out", str(tmp_path / "o"), "--shard", "0/2", "--merge"]) == 2
+    assert "without --shard" in capsys.readouterr().err
