@@ -25,7 +25,6 @@ from . import (
     interval,
     lift,
     linalg,
-    models,
     ode,
     paving,
     rules,
@@ -210,3 +209,14 @@ __all__ = [
     "SiviaLimitError",
     "CheckpointMismatchError",
 ]
+
+
+def __getattr__(name):
+    # ``ivjax.models`` builds its models' boxes when imported, which starts JAX's backend: it is
+    # imported on first use, so that ``import ivjax`` can come before
+    # ``jax.distributed.initialize()`` (which must run before the backend starts).
+    if name == "models":
+        import importlib
+
+        return importlib.import_module(".models", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

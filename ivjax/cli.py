@@ -85,6 +85,7 @@ import numpy as np
 
 from ._src.cache import enable_compilation_cache
 from ._src.files import atomic_write
+from ._src.processes import ProcessLostError, barrier, initialize, is_leader
 
 __all__ = [
     "main",
@@ -104,6 +105,7 @@ EXIT_CODES = {
     3: "data proved inconsistent (results and status written)",
     4: "the estimation could not be completed (enclosure failure, max_boxes reached)",
     5: "sweep --merge: some cases are not finished (table.csv written with the others, the missing listed)",
+    6: "a process of a multi-process run was lost (start them all again: the run resumes from its checkpoint)",
 }
 _EXIT_OF_STATUS = {"consistent": 0, "undetermined": 0, "inconsistent": 3, "failed": 4}
 README_SECTION = "README.md, section 'Command line'"
@@ -283,7 +285,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
             BOTH, _choice("sivia", "contractor", "both"), "correction for a general g (default both)", (), "call"
         ),
         "chunk_size": Key(BOTH, _integer(1), "boxes per kernel call (the smallest batch shape)", (), "call"),
-        "max_chunk_size": Key(PAR, _integer(1), "the largest batch shape of the filter (default 4096)", (), "call"),
+        "max_chunk_size": Key(PAR, _integer(1), "the largest batch shape of the filter (default 512)", (), "call"),
         "block": Key(BOTH, _integer(1), "measurement intervals between two compactions", (), "call"),
         "devices": Key(BOTH, _integer(1), "local devices sharing each chunk (default one)", (), "call"),
         "bisect_x0": Key(PAR, _boolean, "bisect the initial state too (paving projected onto p)", (), "call"),
@@ -716,7 +718,9 @@ def run_problem(
             res = estimate(checkpoint)
         except iv.CheckpointMismatchError:
             aside = checkpoint + ".other-problem"
-            os.replace(checkpoint, aside)
+            if is_leader():
+                os.replace(checkpoint, aside)
+            barrier("the checkpoint set aside")
             print(
                 f"[{label}] the checkpoint {checkpoint} belonged to another problem: moved to {aside}; "
                 "running this one from scratch",
@@ -736,10 +740,13 @@ def run_problem(
         raise ProblemError(str(exc)) from None
     summary: dict[str, Any] = {"problem": problem["source"], "kind": problem["kind"], **(extra or {})}
     summary.update(settings=s, fingerprint=problem["fingerprint"])
-    os.makedirs(out, exist_ok=True)
+    leader = is_leader()  # a multi-process run: process 0 writes the results
+    if leader:
+        os.makedirs(out, exist_ok=True)
     if problem["kind"] == "parameters":
         pav = res.paving
-        pav.save(os.path.join(out, "paving.npz"))
+        if leader:
+            pav.save(os.path.join(out, "paving.npz"))
         code, message = res.status.code, res.status.message()
         if code == "undetermined" and res.status.failed_boundary:
             code = "failed"  # undetermined for want of an enclosure: exit 4, as for a state problem
@@ -762,8 +769,11 @@ def run_problem(
             parameter_names=problem["names"],
             **meta,
         )
-        _paving_figure(pav, os.path.join(out, "paving.png"), problem["names"])
+        if leader:
+            _paving_figure(pav, os.path.join(out, "paving.png"), problem["names"])
     else:
+        if not leader:
+            raise ProblemError("a state estimation runs in one process: give --processes only to parameter problems")
         np.savez_compressed(
             os.path.join(out, "boxes.npz"),
             t=res.t,
@@ -785,6 +795,8 @@ def run_problem(
         )
         _envelope_figure(res, problem, os.path.join(out, "envelopes.png"))
     summary["exit_code"] = _EXIT_OF_STATUS.get(code, 0)
+    if not leader:
+        return summary
     summary = write_summary(os.path.join(out, "summary.json"), summary)
     if code in ("inconsistent", "failed"):
         print(f"[{label}] {message}", file=sys.stderr, flush=True)
@@ -1082,6 +1094,32 @@ def main(argv=None) -> int:
     est.add_argument("problem")
     est.add_argument("--out", default=None, help="output folder (default: next to the problem, <name>_out)")
     est.add_argument("--quiet", action="store_true")
+    est.add_argument(
+        "--checkpoint",
+        default=None,
+        help="resumable checkpoint of a parameter estimation (a file; an existing one of this problem is resumed)",
+    )
+    est.add_argument(
+        "--processes",
+        type=int,
+        default=None,
+        metavar="N",
+        help="run the estimation in N local processes sharing each frontier level (JAX's multi-process runtime)",
+    )
+    est.add_argument(
+        "--coordinator",
+        default=None,
+        metavar="HOST:PORT",
+        help="one process of a multi-process run (with --num-processes and --process-id): process 0's address",
+    )
+    est.add_argument("--num-processes", type=int, default=None, metavar="N", help="processes of the run")
+    est.add_argument("--process-id", type=int, default=None, metavar="I", help="this process's index, 0 to N-1")
+    est.add_argument(
+        "--distributed",
+        action="store_true",
+        help="one process of a multi-process run started by a scheduler (SLURM): JAX reads the coordinator, the "
+        "number of processes and this one's index from the scheduler's environment",
+    )
     sweep_epilog = (
         "sweep file (TOML): "
         + "; ".join(f"{k}: {v}" for k, v in SWEEP_KEYS.items())
@@ -1116,11 +1154,14 @@ def main(argv=None) -> int:
     try:
         if args.command == "estimate":
             out = args.out or os.path.splitext(args.problem)[0] + "_out"
+            if args.processes is not None:
+                return _local_processes(args, argv if argv is not None else sys.argv[1:], out)
+            _join_processes(args)  # before anything starts JAX's backend
             problem = load_problem(args.problem)
             if os.path.exists(out) and not os.path.isdir(out):
                 raise ProblemError(f"--out {out}: a file, not a folder")
             use_compilation_cache(args)
-            return run_problem(problem, out, quiet=args.quiet)["exit_code"]
+            return run_problem(problem, out, quiet=args.quiet, checkpoint=args.checkpoint)["exit_code"]
         out = args.out or os.path.splitext(args.sweep)[0] + "_out"
         if args.merge:
             if args.shard is not None:
@@ -1137,6 +1178,102 @@ def main(argv=None) -> int:
     except LimitReached as exc:
         print(f"ivjax {args.command}: {exc}", file=sys.stderr)
         return 4
+    except ProcessLostError as exc:
+        print(f"ivjax {args.command}: {exc}", file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        # not a return: at exit JAX's runtime would wait for the lost process at its shutdown
+        # barrier, then abort this one with a stack trace instead of this exit code
+        os._exit(6)
+
+
+# --- several processes ----------------------------------------------------------------------
+
+#: Seconds without a heartbeat after which JAX declares a process of a run lost.
+HEARTBEAT_S = 20
+
+
+def _join_processes(args) -> None:
+    """Join a multi-process run (``--coordinator/--num-processes/--process-id`` or
+    ``--distributed``): :func:`ivjax._src.processes.initialize`."""
+    given = [args.coordinator, args.num_processes, args.process_id]
+    if args.distributed:
+        if any(v is not None for v in given):
+            raise ProblemError("--distributed reads the run from the scheduler: give it without --coordinator etc.")
+        initialize(None, None, None, HEARTBEAT_S)
+    elif any(v is not None for v in given):
+        if any(v is None for v in given):
+            raise ProblemError("a process of a multi-process run needs --coordinator, --num-processes and --process-id")
+        if not (args.num_processes >= 1 and 0 <= args.process_id < args.num_processes):
+            raise ProblemError(
+                f"--process-id {args.process_id} of --num-processes {args.num_processes}: give 0 <= I < N, N >= 1"
+            )
+        initialize(args.coordinator, args.num_processes, args.process_id, HEARTBEAT_S)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _without(argv: list, option: str) -> list:
+    """``argv`` without ``option`` and its value (``--opt V`` or ``--opt=V``)."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == option:
+            skip = True
+        elif not a.startswith(option + "="):
+            out.append(a)
+    return out
+
+
+def _local_processes(args, argv: list, out: str) -> int:
+    """``ivjax estimate --processes N``: the same command in ``N`` local processes joined by
+    JAX's runtime (coordinator on a free local port), process 0 writing the results. When
+    one process fails, the others stop within the heartbeat time (their gather fails) and
+    are ended after it; the exit code is process 0's, or the worst one."""
+    import subprocess
+
+    n = args.processes
+    if n < 1:
+        raise ProblemError(f"--processes {n}: give N >= 1")
+    if args.coordinator is not None or args.num_processes is not None or args.process_id is not None:
+        raise ProblemError("--processes starts the processes itself: give it without --coordinator etc.")
+    load_problem(args.problem)  # a bad file is refused once, before any process starts
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ProblemError(f"--out {out}: a file, not a folder")
+    base = _without(argv, "--processes")
+    address = f"127.0.0.1:{_free_port()}"
+    procs = []
+    for i in range(n):
+        cmd = [sys.executable, "-m", "ivjax.cli", *base, "--coordinator", address]
+        cmd += ["--num-processes", str(n), "--process-id", str(i)]
+        if i > 0 and "--quiet" not in cmd:
+            cmd.append("--quiet")
+        procs.append(subprocess.Popen(cmd))
+    codes: dict[int, int] = {}
+    failed_at = None
+    while len(codes) < n:
+        for i, p in enumerate(procs):
+            if i not in codes and p.poll() is not None:
+                codes[i] = p.returncode
+                if p.returncode != 0 and failed_at is None:
+                    failed_at = time.time()
+        if failed_at is not None and time.time() - failed_at > 2 * HEARTBEAT_S:
+            for i, p in enumerate(procs):
+                if i not in codes:
+                    p.kill()
+                    codes[i] = p.wait()
+        time.sleep(0.1)
+    if all(c == 0 for c in codes.values()):
+        return 0
+    if failed_at is not None and codes[0] in (0, 3, 4):
+        return codes[0] if codes[0] else 6
+    return codes[0] if codes[0] > 0 else 6
 
 
 if __name__ == "__main__":

@@ -141,11 +141,11 @@ from .sivia import FAILED, INNER, REJECTED, UNDETERMINED, Contracted, SiviaResul
 CHUNK_SIZE = 64
 
 #: The ratio of one batch shape of :func:`estimate_parameters`' filter to the next
-#: (:func:`chunk_ladder`): ``64, 512, 4096`` by default.
+#: (:func:`chunk_ladder`): ``64, 512`` by default.
 CHUNK_GROWTH = 8
 
 #: :func:`estimate_parameters`' largest batch shape by default.
-MAX_CHUNK_SIZE = 4096
+MAX_CHUNK_SIZE = 512
 
 #: Box-intervals per box of a batch shape that a filter integrates before it compiles that
 #: shape (:meth:`_Filter.chunks`). Measured (2-core CPU, benchmarks/estimation.py): the
@@ -1167,12 +1167,14 @@ def estimate_parameters(
         time_dependent: as in :func:`estimate_state` (``f(t, x, p)``); not with
             ``bisect_x0``.
         chunk_size, max_chunk_size: boxes per kernel call: the filter is compiled for
-            ``chunk_size · 8^k`` boxes up to ``max_chunk_size`` (64, 512 and 4096 by
-            default), each shape when a level first fills it, so a frontier of thousands of
-            boxes runs in a few large calls (at up to 3x the rate per box of 64-box calls,
-            ``benchmarks/estimation.py``) and a small search compiles one shape only;
-            ``max_chunk_size=chunk_size`` keeps one shape. block: measurement intervals
-            integrated between two compactions of the batch.
+            ``chunk_size · 8^k`` boxes up to ``max_chunk_size`` (64 and 512 by default),
+            a larger shape once the search has done the work its compile costs and where a
+            level fills it (:meth:`_Filter.chunks`): a frontier of thousands of boxes runs in
+            512-box calls, at 2x (compartment) to 3.6x (flight) the rate per box of 64-box
+            calls, and a small search compiles one shape only (``benchmarks/estimation.py
+            --throughput``; 4096-box calls ran faster again on the compartment model and
+            slower on the flight one). ``max_chunk_size=chunk_size`` keeps one shape.
+            block: measurement intervals integrated between two compactions of the batch.
         devices: local devices sharing each chunk (default one; see :func:`estimate_state`).
         lookahead: fill each kernel call's chunk with descendants of the level's boxes
             (their codes are reused by the levels that reach them): the same paving in

@@ -73,6 +73,7 @@ from .files import atomic_write
 from .interval import Interval, disjoint, intersect, subset
 from .lift import centered, lift
 from .paving import Paving, box_volumes
+from .processes import agreed, is_leader, process_count, shared_classifier
 from .rounding import select
 
 __all__ = [
@@ -990,6 +991,15 @@ def frontier_sivia(
     state = _FrontierState(lo0, hi0, eps, keep_rejected, fingerprint, split_ratio)
     if checkpoint is not None and os.path.exists(checkpoint):
         state.load(checkpoint, label)
+    if process_count() > 1:  # one search over several processes (ivjax._src.processes)
+        classify = shared_classifier(classify, label)
+        budget = int(agreed(budget, label, "the memory budget"))  # every process stops at the same level
+        evaluated = state.evaluated if state.resumed else -1
+        if agreed(evaluated, label, "the checkpoint", min) != agreed(evaluated, label, "the checkpoint", max):
+            raise CheckpointMismatchError(
+                f"{label}: the processes did not start from the same state (checkpoint {checkpoint!r} is not the "
+                "same file for all of them): give every process the same checkpoint path on a shared file system"
+            )
     ahead = _Lookahead(classify, lookahead, eps, split_ratio) if lookahead else None
     peak = state.held
 
@@ -998,6 +1008,8 @@ def frontier_sivia(
         return _add_totals(state.ahead_before, now)
 
     def save():
+        if not is_leader():  # process 0 writes the checkpoint of a multi-process search
+            return
         mine = _flat_numbers(totals(), label) if totals is not None else {}
         state.save(
             checkpoint,
