@@ -19,7 +19,7 @@ SRC = pathlib.Path(iv.__file__).parent / "_src"
 # DESIGN §1, bottom to top: a module may only import modules of a lower layer
 LAYERS = {
     "rounding": 0, "errors": 0, "modules": 0, "rules": 0, "files": 0, "loops": 0, "fingerprint": 0,
-    "cache": 1, "program": 1,
+    "cache": 1, "program": 1, "processes": 1,
     "interval": 2, "elementary": 3, "arguments": 3, "uncertain": 3, "interval_rules": 4,
     "lift": 5, "linalg": 5, "tangents": 5, "contractor": 6, "series_rules": 6, "taylor": 7, "ode": 8,
     "paving": 9, "sivia": 10, "estimation": 11,

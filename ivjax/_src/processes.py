@@ -22,6 +22,8 @@ run, started again with the same checkpoint, resumes from the last checkpoint.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import numpy as np
 
@@ -112,7 +114,6 @@ def shared_classifier(classify, label: str):
     gathered (module doc); ``classify`` itself when there is one process."""
     if process_count() == 1:
         return classify
-    from .sivia import Contracted
 
     def shared(lo, hi):
         P, i, k = process_count(), jax.process_index(), lo.shape[0]
@@ -123,9 +124,9 @@ def shared_classifier(classify, label: str):
         mine_lo = _rows_padded(lo[a:b] if b > a else lo[:1], per)
         mine_hi = _rows_padded(hi[a:b] if b > a else hi[:1], per)
         raw = classify(mine_lo, mine_hi)
-        if isinstance(raw, Contracted):
-            fields = {f: getattr(raw, f) for f in ("codes", "lo", "hi", "again", "core_lo", "core_hi")}
-            return Contracted(**{f: _gather_rows(v, per, k, label) for f, v in fields.items()})
+        if dataclasses.is_dataclass(raw):  # a contracting answer (ivjax.sivia.Contracted): row arrays or None
+            names = [f.name for f in dataclasses.fields(raw)]
+            return type(raw)(**{f: _gather_rows(getattr(raw, f), per, k, label) for f in names})
         return _gather_rows(np.asarray(raw), per, k, label)
 
     return shared
