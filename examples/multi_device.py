@@ -9,13 +9,15 @@ host devices (``--xla_force_host_platform_device_count=2``, set before JAX start
    communication (plain ``jit`` sharding of the batch axis replicated the QR custom calls
    and did not scale in our measurements, so use ``shard_map``).
 
-Several processes or GPUs: start every process with ``jax.distributed.initialize()``
-(coordinator address, number of processes, process id: see JAX's multi-process guide);
-``jax.devices()`` then lists the devices of all processes, and the same ``Mesh`` over
-``jax.devices()`` with the same ``shard_map`` runs the batch on all of them, each process
-feeding its addressable shard (``jax.make_array_from_process_local_data``). A parameter
-sweep is simpler still: ``ivjax sweep`` cases are independent, so run one sweep per
-machine on a slice of the grid, or share the output folder: finished cases are skipped.
+Several processes: ``estimate_parameters`` and ``sivia`` share each frontier level between
+the processes of a ``jax.distributed`` run by themselves (``ivjax._src.processes``; README,
+"One estimation over several processes"): call
+``jax.config.update("jax_cpu_collectives_implementation", "gloo")`` and
+``jax.distributed.initialize(...)`` first in every process, then the same call in each, or
+use ``ivjax estimate PROBLEM.toml --processes N``. A batch of ``integrate_boxes`` runs on all
+of the run's devices with the same ``Mesh`` over ``jax.devices()`` and ``shard_map``, each
+process feeding its addressable shard (``jax.make_array_from_process_local_data``). Sweeps:
+``ivjax sweep SWEEP.toml --shard K/N`` on each machine (a job array), then ``--merge``.
 """
 
 import os
