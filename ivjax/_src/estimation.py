@@ -52,9 +52,12 @@ measurement times, and classified *inner* if every ``g([x_j], [p]) ⊆ Y_j``,
 *rejected* if some ``g([x_j], [p]) ∩ Y_j = ∅``, else undetermined. A box whose
 integration fails is undetermined, never rejected. A whole frontier level is
 integrated at once: the boxes go through one compiled, vmapped kernel in
-fixed-size chunks, in blocks of ``block`` measurement intervals; between
-blocks the rejected boxes are dropped and the batch is compacted, so they
-stop costing work.
+chunks of 64 boxes, and of 512 once the search has done the work that pays for
+compiling that shape (``max_chunk_size``), in blocks of ``block`` measurement
+intervals; between blocks the rejected boxes are dropped and the batch is
+compacted, so they stop costing work. With several processes
+(``jax.distributed``), each level's boxes are shared between them
+(:mod:`ivjax._src.processes`).
 
 Status per time (:data:`ivjax.STATUS_MESSAGES`): ``OK``; ``ENCLOSURE_FAILED`` or
 ``SUBSTEPS_EXHAUSTED`` (the prediction could not be proved: the box at that time is the
