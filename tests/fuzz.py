@@ -23,6 +23,7 @@ verdicts are mpmath's whether or not python-flint is there.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -61,6 +62,30 @@ MP = {
 }
 
 
+def _mp_erfc(x):
+    # mpmath overflows on erfc(1e300); beyond 30, erfc(x) <= erfc(30) < 3e-393, below every
+    # positive double, so erfc(30) stands in with the same verdicts on double bounds
+    # (lo <= v iff lo <= 0, v <= hi iff hi > 0)
+    return mpmath.erfc(min(x, mpmath.mpf(30)))
+
+
+def _mp_cbrt(x):
+    return mpmath.cbrt(x) if x >= 0 else -mpmath.cbrt(-x)  # the real root (mpmath's is complex)
+
+
+# the functions added later, fuzzed by tests/test_more_primitives.py (and benchmarks/fuzz_full.py
+# through UNARY): oracles and estimates
+MP_MORE = {
+    "erf": mpmath.erf,
+    "erfc": _mp_erfc,
+    "cbrt": _mp_cbrt,
+    "asinh": mpmath.asinh,
+    "acosh": mpmath.acosh,
+    "atanh": mpmath.atanh,
+}
+MP.update(MP_MORE)
+
+
 def _arb_value(fname: str, x: float):
     """``fname(x)`` as an Arb ball (python-flint's ``arb`` has methods of the same names)."""
     a = flint.arb(x)
@@ -68,6 +93,9 @@ def _arb_value(fname: str, x: float):
         return a * a
     if fname == "abs":
         return abs(a)
+    if fname == "cbrt":
+        r = abs(a).root(3)
+        return -r if x < 0 else r
     return getattr(a, fname)()
 
 
@@ -102,7 +130,20 @@ NP = {
     "sqr": np.square,
     "abs": np.abs,
 }
-# the unary functions fuzzed (tests/test_fuzz.py, benchmarks/fuzz_full.py)
+# the unary functions fuzzed by tests/test_fuzz.py
+UNARY_BASE = list(NP)
+# numpy has no erf: the C library's, element by element (a few ulps, as the estimates need)
+NP.update(
+    {
+        "erf": np.frompyfunc(math.erf, 1, 1),
+        "erfc": np.frompyfunc(math.erfc, 1, 1),
+        "cbrt": np.cbrt,
+        "asinh": np.arcsinh,
+        "acosh": np.arccosh,
+        "atanh": np.arctanh,
+    }
+)
+# every unary function fuzzed (benchmarks/fuzz_full.py)
 UNARY = list(NP)
 # domain of each function (closed), for samples
 DOMAIN = {
@@ -111,6 +152,8 @@ DOMAIN = {
     "log1p": (-1.0, np.inf),
     "asin": (-1.0, 1.0),
     "acos": (-1.0, 1.0),
+    "acosh": (1.0, np.inf),
+    "atanh": (np.nextafter(-1.0, 0.0), np.nextafter(1.0, 0.0)),  # open: no value at ±1
 }
 PERIODIC = {"sin", "cos", "tan"}
 
@@ -207,7 +250,7 @@ def check_unary(fname: str, n: int, seed: int = 0, inner: int = 3, impl=None) ->
     if fname == "tan":  # tan is undefined at the (non-representable) poles: every double is fine
         pass
     with np.errstate(all="ignore"):
-        est = NP[fname](pts)
+        est = np.asarray(NP[fname](pts), dtype=np.float64)
     near = _near(est, rlo[:, None], rhi[:, None]) | (rng.uniform(size=pts.shape) < 0.02)
     fails = []
     # an empty result must have no valid sample point
@@ -356,6 +399,7 @@ def check_atan2(n: int, seed: int = 0) -> Report:
 # --- tightness -----------------------------------------------------------------------
 
 MONOTONE_UP = {"exp", "expm1", "log", "log1p", "sqrt", "atan", "tanh", "sinh", "asin"}
+MONOTONE_UP |= {"erf", "cbrt", "asinh", "acosh", "atanh"}
 
 
 def _true_hull(fname: str, a: float, b: float):
@@ -363,7 +407,7 @@ def _true_hull(fname: str, a: float, b: float):
     A, B = mpmath.mpf(a), mpmath.mpf(b)
     if fname in MONOTONE_UP:
         return f(A), f(B)
-    if fname == "acos":
+    if fname in ("acos", "erfc"):
         return f(B), f(A)
     if fname == "cosh":
         m = 0 if a <= 0 <= b else min(abs(a), abs(b))
@@ -379,11 +423,12 @@ def _true_hull(fname: str, a: float, b: float):
     raise KeyError(fname)
 
 
-def tightness_ulps(fname: str, n: int, seed: int = 1, batch: int | None = None) -> float:
+def tightness_ulps(fname: str, n: int, seed: int = 1, batch: int | None = None, span=None) -> float:
     """Largest excess width, in ulps of the true bound, over well-conditioned intervals.
 
     ``batch``: evaluate the ``n`` intervals repeated to this many (elementwise, so the
-    same bounds), the shape of an earlier call whose compiled program is then reused."""
+    same bounds), the shape of an earlier call whose compiled program is then reused.
+    ``span``: ``(a, b)``, the range of the end points (default: the function's own below)."""
     rng = np.random.default_rng(seed)
     ranges = {
         "exp": (-700, 700),
@@ -399,8 +444,14 @@ def tightness_ulps(fname: str, n: int, seed: int = 1, batch: int | None = None) 
         "cosh": (-700, 700),
         "asin": (-1, 1),
         "acos": (-1, 1),
+        "erf": (-6.5, 6.5),
+        "erfc": (-3, 26),
+        "cbrt": (-1e6, 1e6),
+        "asinh": (-1e3, 1e3),
+        "acosh": (1, 1e3),
+        "atanh": (-1, 1),
     }
-    a, b = ranges[fname]
+    a, b = ranges[fname] if span is None else span
     x = rng.uniform(a, b, (n, 2))
     if fname in ("log", "sqrt", "log1p"):
         x = 10.0 ** rng.uniform(-5, 5, (n, 2)) + (a if fname == "log1p" else 0)

@@ -20,7 +20,7 @@ from ivjax._src import interval as ivm
 
 N = int(os.environ.get("IVJAX_FUZZ_N", "20000"))
 
-UNARY = fuzz.UNARY
+UNARY = fuzz.UNARY_BASE  # erf, erfc, cbrt, asinh, acosh, atanh: tests/test_more_primitives.py
 
 # Measured worst excess (ulps of the true bound) over well-conditioned random intervals,
 # with a little headroom; the table in ivjax/elementary.py states the same numbers.

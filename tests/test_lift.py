@@ -140,10 +140,10 @@ def test_centered_is_tighter_on_small_boxes_and_contains_samples():
 
 
 def test_unsupported_primitive_is_named():
-    with pytest.raises(LiftError, match="'cbrt'"):
-        iv.lift(lambda x: jnp.cbrt(x))(Interval(0.0, 1.0))
-    with pytest.raises(LiftError, match="'erf'"):
-        iv.lift(lambda x: jax.scipy.special.erf(x))(Interval(0.0, 1.0))
+    with pytest.raises(LiftError, match="'lgamma'"):
+        iv.lift(lambda x: jax.lax.lgamma(x))(Interval(1.0, 2.0))
+    with pytest.raises(LiftError, match="'erf_inv'"):
+        iv.lift(lambda x: jax.scipy.special.erfinv(x))(Interval(0.0, 0.5))
 
 
 def test_atan2_is_lifted_as_the_angle_of_the_box():

@@ -30,13 +30,21 @@ tanh              ``E/(E+2)`` or ``1 - 2/(E+2)``, ``E = expm1(2|x|)``     <= 9
 sinh              ``(E + E/(E+1))/2``, ``E = expm1(|x|)``                  <= 10
 cosh              ``(e + 1/e)/2``, ``e = exp(|x|)``                        <= 7
 asin, acos        via atan and sqrt                                      <= 9
+asinh             ``log1p(|x| + x²/(1 + √(1 + x²)))``, odd                 <= 13
+acosh             ``log1p(t + √(t (x + 1)))``, ``t = x - 1``               <= 14
+atanh             ``log1p(2|x| / (1 - |x|)) / 2``, odd                     <= 13
+erf               ``|x| < 1``: ``x Σ (-x²)^n/(n! (2n+1))``, else 1 - erfc  <= 8
+erfc              ``x >= 1``: continued fraction, ``e^{-x²}`` (exact x²)  <= 15 (x >= 1)
+                  below: ``1 - erf`` (absolute error)                    <= 30 (x < 1)
+cbrt              XLA's guess, each bound proved by an outward cube       <= 4
 sqrt              IEEE ``sqrt`` widened by one ulp (exact squares exact)  <= 2
 pow(x, y)         ``exp(y log x)`` (one occurrence of each variable)      grows with ``|y log x|``
 ================  =====================================================  ==================
 
 The last column is the largest excess over the true hull measured by the
 test-suite on random well-conditioned intervals (``tests/test_fuzz.py``
-asserts these bounds), in ulps of the true bound. Every widening step
+asserts these bounds, ``tests/test_more_primitives.py`` those of asinh, acosh,
+atanh, erf, erfc and cbrt), in ulps of the true bound. Every widening step
 costs one ulp (see :mod:`ivjax._rounding`), so these are the sums of a few
 such steps.
 (ulps of the larger bound, for well-conditioned arguments; near zeros of
@@ -45,8 +53,14 @@ reduction's ``1e-16·|k|·2^-66``.) The test-suite checks every function for
 containment against mpmath at 50 digits and for these width bounds.
 
 Domain rules (IEEE 1788): ``sqrt([-2, 4]) = [0, 2]``, ``log([-2, -1]) = ∅``,
-``log([0, 1]) = [-∞, 0]``, ``asin`` / ``acos`` restrict to ``[-1, 1]``,
+``log([0, 1]) = [-∞, 0]``, ``asin`` / ``acos`` restrict to ``[-1, 1]``, ``acosh`` to
+``[1, ∞]``, ``atanh`` to the open ``(-1, 1)`` (``atanh([0, 1]) = [0, ∞]``, ``atanh([1, 2]) = ∅``),
 ``pow`` to ``x >= 0``.
+
+``cbrt`` is the one function that asks XLA for a value: XLA's ``cbrt`` is a guess, and each
+bound is kept only once its cube, rounded outward, proves it (else a wider candidate, at last
+``[1, 2]`` for the reduced argument): the bound rests on ``*`` alone. ``erf``'s series and
+``erfc``'s continued fraction carry proven remainders, documented with their constants.
 
 Large arguments: ``sin``/``cos``/``tan`` reduce exactly for ``|x| < 2^22·π/2``
 (about 6.6e6), keep a rigorous but wider enclosure up to ``2^40``, and return
@@ -88,10 +102,12 @@ from .loops import batched_fori_loop, read_row
 from .rounding import (
     INF,
     MAX,
+    TINY,
     down,
     down_finite,
     enclose_fraction,
     is_exact_square_root,
+    product_equals,
     select,
     up,
     up_finite,
@@ -119,6 +135,12 @@ __all__ = [
     "cosh",
     "asin",
     "acos",
+    "erf",
+    "erfc",
+    "cbrt",
+    "asinh",
+    "acosh",
+    "atanh",
     "pow",
     "rsqrt",
     "PI",
@@ -239,6 +261,49 @@ _ATAN_TABLE = (
 _ATAN_TINY = 2.0**-30  # below: atan x in [x - |x|^3/3, x] ⊂ [down(x), x]
 
 
+def _sqrt_fraction_bounds(q: Fraction, digits: int = 80) -> tuple[Fraction, Fraction]:
+    """Rationals ``a <= sqrt(q) <= b`` (``q >= 0``), ``b - a = 10^-digits``, by integer square roots."""
+    scale = 10 ** (2 * digits)
+    r = math.isqrt(math.floor(q * scale))
+    return Fraction(r, 10**digits), Fraction(r + 1, 10**digits)
+
+
+# 2/√π from π's bounds: √π ∈ [s_lo, s_hi] with s_lo <= √(π_lo), s_hi >= √(π_hi)
+_SQRT_PI_LO = _sqrt_fraction_bounds(_PI_Q)[0]
+_SQRT_PI_HI = _sqrt_fraction_bounds(_PI_Q + _ULP80)[1]
+TWO_OVER_SQRT_PI = _enclose_between(2 / _SQRT_PI_HI, 2 / _SQRT_PI_LO)
+
+
+# erf x = (2/√π) Σ_n (-1)^n x^{2n+1}/(n! (2n+1)) (A&S 7.1.5) for |x| < 1: x P(w), w = -x², the
+# factor 2/√π folded into the coefficients (each enclosed from the rational bounds of 2/√π and
+# of 1/(n! (2n+1))). For w ∈ [-1.01, 0] the tail after N terms is w^N θ with
+# θ = (2/√π) Σ_m a_{N+m} w^m, a_n = 1/(n! (2n+1)): an alternating series whose terms decrease
+# (a_{n+1}/a_n < 1/2), so θ ∈ (2/√π) [0, a_N], a proven remainder, part of the polynomial;
+# a_20 < 1e-20: the truncation is far below an ulp on the whole range.
+_ERF_SERIES_MAX = 1.0
+_ERF_N = 20
+_TWO_OVER_SQRT_PI_Q = (2 / _SQRT_PI_HI, 2 / _SQRT_PI_LO)
+_ERF_A = [_F(1, _fact(n) * (2 * n + 1)) for n in range(_ERF_N + 1)]
+_ERF_C = (
+    np.array([enclose_fraction(_TWO_OVER_SQRT_PI_Q[0] * a)[0] for a in _ERF_A[:-1]] + [0.0]),
+    np.array([enclose_fraction(_TWO_OVER_SQRT_PI_Q[1] * a)[1] for a in _ERF_A]),
+)
+# erfc x = (2/√π) e^{-x²} r_0 for x > 0, where r_n = i^n erfc(x) / i^{n-1} erfc(x) > 0 (the
+# repeated integrals i^n erfc(x) = (2/√π) ∫_x^∞ (t - x)^n/n! e^{-t²} dt are positive, and
+# i^{-1} erfc(x) = (2/√π) e^{-x²}). Their recurrence 2n i^n erfc = i^{n-2} erfc - 2x i^{n-1} erfc
+# (A&S 7.2.5) gives r_{n-1} = 1/(2x + 2n r_n): the continued fraction of erfc. Since r_N > 0,
+# r_{N-1} ∈ (0, 1/(2x)]; running the recurrence down from that interval in outward-rounded
+# interval arithmetic (each step decreasing in the one before, so the interval maps to an
+# interval) encloses r_0 whatever N is: the enclosure is a proof at any depth, and N sets
+# only its width (3e-18 relative at x = 1 for N = 240, far less beyond; computed with mpmath).
+# Used for erfc on [1, 27) and erf = 1 - erfc on [1, 6).
+_ERF_CF_N = 240
+# the tails: erfc(x) = (2/√π) ∫_x^∞ e^{-t²} dt <= (2/√π) ∫_x^∞ (t/x) e^{-t²} dt = e^{-x²}/(x √π)
+_ERF_ONE = 6.0  # erfc(x) <= e^{-x²}/(x √π) <= 2.2e-17 < 2^-53 for x >= 6: erf x ∈ [1 - 2^-53, 1]
+_ERF_ONE_LO = 1.0 - 2.0**-53  # exactly representable (the double below 1)
+_ERFC_ZERO = 27.0  # erfc(x) <= e^{-729}/(27 √π) < 1e-318 < 2^-1022 for x >= 27
+
+
 # --- lean kernels on (lo, hi) pairs: finite values, no empties ------------------------
 
 
@@ -350,13 +415,18 @@ _EXP_CP = _pad(_EXP_C, _NCOEF)
 _EXPM1_CP = _pad(_EXPM1_C, _NCOEF)
 
 
-def _exp_family_point(x, minus_one: bool):
+def _exp_family_point(x, minus_one: bool, low=None):
     """Enclosure of ``exp(x)`` (``minus_one=False``) or ``expm1(x)`` for every double.
 
     One polynomial per element: for ``expm1`` with ``|x| <= 1.1`` the series
     ``x Σ x^k/(k+1)!`` (no cancellation), otherwise ``x = n ln2 + r`` with
     ``|r| <= 0.347``, ``Σ r^k/k!``, an exact scaling by ``2^n`` and, for
     ``expm1``, a final ``- 1`` (no harmful cancellation once ``|x| > 1.1``).
+
+    ``low`` (``exp`` only): an interval ``(lo, hi)`` with ``|low| <= 2^-10`` added to the
+    argument, ``exp(x + low)``, after the reduction (``r + low``, ``|r + low| <= 0.348``, where
+    ``e^ξ ∈ [0.70, 1.42]`` still bounds the remainder): the low part of an argument that
+    one double cannot hold (``-x²`` in ``erf``) costs no rounding of the argument.
     """
     xc = jnp.clip(x, -746.0, 710.0)
     series = (jnp.abs(xc) <= _EXPM1_MAX) if minus_one else jnp.zeros(xc.shape, bool)
@@ -370,6 +440,10 @@ def _exp_family_point(x, minus_one: bool):
     c3 = (jnp.minimum(n * _L2_3[0], n * _L2_3[1]), jnp.maximum(n * _L2_3[0], n * _L2_3[1]))
     r = _sub(r, (down(c3[0]), up(c3[1])))
     r = (select(n == 0, xc, r[0]), select(n == 0, xc, r[1]))
+    if low is not None:
+        if minus_one:
+            raise ValueError("_exp_family_point: a low part is for exp only")
+        r = _add(r, low)
     if minus_one:
         p = _horner(_EXP_CP, r, nonneg_z=False, choose=series, alt=_EXPM1_CP)
     else:
@@ -424,15 +498,18 @@ def _log_series(s):
     return 2.0 * r[0], 2.0 * r[1]
 
 
-def _log_point(x):
-    """Enclosure of ``log(x)`` for doubles ``x > 0`` (``+inf`` -> ``[MAX, inf]``)."""
+def _log_reduce(x):
+    """``x = 2^e m`` and ``s = (m - 1)/(m + 1)`` (an interval), ``log x = e ln2 + 2 atanh(s)``."""
     xs = select((x > 0) & (x < INF), x, 1.0)
     m, e = _split_exponent(xs)
     num = m - 1.0  # exact: m ∈ [0.7, 1.42] (Sterbenz)
     one = jnp.ones_like(m)
     den = add_bounds(m, m, one, one)
-    s = _div((num, num), den)
-    lm = _log_series(s)
+    return e, _div((num, num), den)
+
+
+def _log_finish(x, e, lm):
+    """``log x = e ln2 + lm`` (``lm`` the series' ``log m``), with the special values."""
     # e ln2 = e c1 + e c2 + e [c3]: e c1 and e c2 are exact (|e| <= 1024, 31-bit parts);
     # add the small parts first so that only the last sum rounds at full magnitude.
     ec1 = e * _L2_1
@@ -449,6 +526,12 @@ def _log_point(x):
     lo = select(x == INF, MAX, select(x == 0, -INF, lo))
     hi = select(x == INF, INF, select(x == 0, -MAX, hi))
     return lo, hi
+
+
+def _log_point(x):
+    """Enclosure of ``log(x)`` for doubles ``x > 0`` (``+inf`` -> ``[MAX, inf]``)."""
+    e, s = _log_reduce(x)
+    return _log_finish(x, e, _log_series(s))
 
 
 def _trig_reduce(x, tight: bool = True):
@@ -689,6 +772,240 @@ def _acos_point(x):
     return lo, hi
 
 
+def _log1p_point(v):
+    """Enclosure of ``log(1 + v)`` for doubles ``v >= -1``: ``2 atanh(v/(2+v))`` near 0 (no
+    cancellation), else ``log`` of ``1 + v`` rounded outward (its lower bound at ``down(1 + v)``,
+    its upper one at ``up(1 + v)``). The three series, joined, are one polynomial evaluation
+    (one copy of the kernel; the same bits as three)."""
+    small = (v >= -0.29) & (v <= 0.41)
+    vs = select(small, v, 0.0)
+    den = (down(2.0 + vs), up(2.0 + vs))
+    s = _div((vs, vs), den)
+    one_plus = select(small, 2.0, v)
+    a, b = jnp.maximum(down(1.0 + one_plus), 0.0), up(1.0 + one_plus)
+    e, t = _log_reduce(_join(a, b))
+    series = _log_series((_join(s[0], t[0]), _join(s[1], t[1])))
+    near_lo, lo_a, _ = _parts(series[0], v, 3)
+    near_hi, _, hi_b = _parts(series[1], v, 3)
+    e_a, e_b = _parts(e, v, 2)
+    lo1 = _log_finish(a, e_a, (lo_a, _parts(series[1], v, 3)[1]))[0]
+    hi1 = _log_finish(b, e_b, (_parts(series[0], v, 3)[2], hi_b))[1]
+    lo = select(small, near_lo, lo1)
+    hi = select(small, near_hi, hi1)
+    lo = select(v == -1, -INF, lo)
+    lo = select(v == 0, 0.0, lo)
+    hi = select(v == 0, 0.0, hi)
+    return lo, hi
+
+
+def _exp_minus_square(ax):
+    """``e^{-x²}`` enclosed for ``ax = |x| ∈ [0, 27]``, with ``x²`` held exactly: ``ax = a + b``,
+    ``a`` the leading 26 bits (by bits), ``b = ax - a`` (exact, at most 27 bits), so ``a²`` and
+    ``2ab`` are exact doubles and only ``b² < 2^-50 x²`` is rounded. Then ``e^{-a²}`` with the
+    low part ``-(2ab + b²)`` (``|2ab + b²| < 2^-24 x² < 2^-10``) added after exp's reduction: no
+    rounding of the argument (``x²`` rounded outward to doubles would cost about ``x² 2^-51`` of
+    relative width, hundreds of ulps at ``x = 25``). Below ``2^-20`` the argument is ``[x²]`` as
+    the low part."""
+    small = ax < 2.0**-20
+    bits = lax.bitcast_convert_type(ax, jnp.int64)
+    a = lax.bitcast_convert_type(bits & ~((1 << 27) - 1), jnp.float64)
+    b = ax - a
+    a2 = a * a  # exact: 52 bits, normal (ax >= 2^-20)
+    ab2 = (2.0 * a) * b  # exact: 26 + 27 bits, normal or 0
+    bb = _sqr_thin((b, b))
+    low = (down_finite(-ab2 - bb[1]), up_finite(-ab2 - bb[0]))
+    z = _sqr_thin((ax, ax))
+    low = (select(small, -z[1], low[0]), select(small, -z[0], low[1]))
+    lo, hi = _exp_family_point(select(small, 0.0, -a2), False, low)
+    return jnp.maximum(lo, 0.0), hi
+
+
+def _erfc_fraction(ax):
+    """``r_0`` of the continued fraction of ``erfc`` (see ``_ERF_CF_N``) for ``ax >= 1``."""
+    two_x = 2.0 * ax  # exact (ax <= 27)
+    start = (jnp.zeros_like(ax), up(0.5 / ax))  # r_{N-1} ∈ (0, 1/(2x)]
+
+    def body(j, r):
+        k = 2.0 * (_ERF_CF_N - 1 - j).astype(jnp.float64)  # r_{n-1} = 1/(2x + 2n r_n), 2n = k
+        den_lo = down_finite(two_x + down_finite(k * r[0]))
+        den_hi = up_finite(two_x + up_finite(k * r[1]))
+        return jnp.maximum(down_finite(1.0 / den_hi), 0.0), up_finite(1.0 / den_lo)
+
+    return batched_fori_loop(0, _ERF_CF_N - 1, body, start, like=ax)
+
+
+def _erf_parts(x):
+    """``(erf|x|, erfc|x|)`` enclosed at every double ``x``: the series for ``|x| < 1`` (its
+    ``erfc`` as ``1 - erf``), the continued fraction of ``erfc`` for ``1 <= |x| < 27`` (its
+    ``erf`` as ``1 - erfc``, used below 6), and the tails' bounds beyond (``erf`` in
+    ``[1 - 2^-53, 1]`` from 6 on, ``erfc`` in ``[0, 2^-1022]`` from 27 on)."""
+    ax = jnp.abs(x)
+    series = ax < _ERF_SERIES_MAX
+    a_s = select(series, ax, 0.0)
+    a_f = jnp.clip(ax, _ERF_SERIES_MAX, _ERFC_ZERO)
+    z = _sqr_thin((a_s, a_s))
+    p = _horner(_ERF_C, (-z[1], -z[0]), nonneg_z=False)
+    near = _mul_nonneg((a_s, a_s), p)  # erf; exact 0 at x = 0
+    c = (jnp.full_like(ax, TWO_OVER_SQRT_PI[0]), jnp.full_like(ax, TWO_OVER_SQRT_PI[1]))
+    far = _mul_nonneg(_mul_nonneg(c, _exp_minus_square(a_f)), _erfc_fraction(a_f))  # erfc
+    one = (jnp.ones_like(ax),) * 2
+    erf_far, erfc_near = _sub(one, far), _sub(one, near)
+    erf_lo = select(series, near[0], erf_far[0])
+    erf_hi = select(series, near[1], erf_far[1])
+    erfc_lo = select(series, erfc_near[0], far[0])
+    erfc_hi = select(series, erfc_near[1], far[1])
+    erf_lo = select(ax >= _ERF_ONE, _ERF_ONE_LO, jnp.clip(erf_lo, 0.0, 1.0))
+    erf_hi = select(ax >= _ERF_ONE, 1.0, jnp.clip(erf_hi, 0.0, 1.0))
+    erfc_lo = select(ax >= _ERFC_ZERO, 0.0, jnp.clip(erfc_lo, 0.0, 1.0))
+    erfc_hi = select(ax >= _ERFC_ZERO, TINY, jnp.clip(erfc_hi, 0.0, 1.0))
+    return (erf_lo, erf_hi), (erfc_lo, erfc_hi)
+
+
+def _erf_point(x):
+    """``erf`` at every double ``x``: odd, from :func:`_erf_parts`."""
+    lo, hi = _erf_parts(x)[0]
+    neg = x < 0
+    return select(neg, -hi, lo), select(neg, -lo, hi)
+
+
+def _erfc_point(x):
+    """``erfc`` at every double ``x``: ``erfc|x|`` for ``x >= 0``, ``1 + erf|x|`` below."""
+    (elo, ehi), (clo, chi) = _erf_parts(x)
+    neg = x < 0
+    lo = select(neg, down(1.0 + elo), clo)
+    hi = select(neg, jnp.minimum(up(1.0 + ehi), 2.0), chi)
+    return select(x == 0, 1.0, lo), select(x == 0, 1.0, hi)
+
+
+def _cube_up(y):
+    """A double ``>= y³`` (``y ∈ [1, 2]``: no overflow, no underflow)."""
+    return up_finite(up_finite(y * y) * y)
+
+
+def _cube_down(y):
+    return down_finite(down_finite(y * y) * y)
+
+
+def _cbrt_reduced(m, candidate):
+    """``cbrt(m)`` enclosed for ``m ∈ [1, 8)``: ``candidate(m)`` (XLA's ``cbrt``) is only a
+    guess. A lower bound ``l`` is proved by ``l³ <= up(up(l l) l) <= m``, an upper bound ``h``
+    by ``h³ >= down(down(h h) h) >= m`` (cubing is increasing): the guess moved out by 1 to 4
+    ulps (the cube's rounding costs up to about 3 ulps of ``m``, 1 of the root), else by a
+    relative ``2^-40``, else the sure ``1 <= cbrt(m) < 2``. A root that is exact,
+    ``y · y · y = m`` decided on the bits (:func:`product_equals`, never a floating product,
+    which XLA may rewrite), is returned as the point it is."""
+    y = jnp.clip(candidate(m), 1.0, 2.0)
+
+    def candidates(step, far):
+        out = [step(y)]
+        for _ in range(3):
+            out.append(step(out[-1]))
+        return out + [step(far)]
+
+    lo = jnp.ones_like(m)
+    for c in reversed(candidates(down_finite, y * (1.0 - 2.0**-40))):  # the closest proved one wins
+        lo = select(_cube_up(c) <= m, jnp.maximum(c, 1.0), lo)
+    hi = jnp.full_like(m, 2.0)
+    for c in reversed(candidates(up_finite, y * (1.0 + 2.0**-40))):
+        hi = select(_cube_down(c) >= m, jnp.minimum(c, 2.0), hi)
+    sq = y * y
+    exact = product_equals(y, y, sq) & product_equals(sq, y, m)
+    return select(exact, y, lo), select(exact, y, hi)
+
+
+def _cbrt_point(x, candidate=None):
+    """``cbrt`` at every double ``x`` (odd): ``|x| = m 2^{3k}`` with ``m ∈ [1, 8)`` (exact, by
+    bits), ``cbrt|x| = cbrt(m) 2^k`` (an exact scaling, ``|k| <= 341``)."""
+    candidate = jnp.cbrt if candidate is None else candidate
+    ax = jnp.abs(x)
+    normal = (ax > 0) & (ax < INF)
+    xs = select(normal, ax, 1.0)
+    bits = lax.bitcast_convert_type(xs, jnp.int64)
+    e = ((bits >> 52) & 0x7FF) - 1023  # xs = 1.f 2^e
+    k = jnp.floor_divide(e, 3)
+    m = lax.bitcast_convert_type((bits & ((1 << 52) - 1)) | ((e - 3 * k + 1023) << 52), jnp.float64)
+    lo, hi = _cbrt_reduced(m, candidate)
+    s = _pow2(k.astype(jnp.float64))
+    lo, hi = lo * s, hi * s  # exact: powers of two, normal results
+    lo = select(ax == 0, 0.0, select(ax == INF, MAX, lo))
+    hi = select(ax == 0, 0.0, select(ax == INF, INF, hi))
+    neg = x < 0
+    return select(neg, -hi, lo), select(neg, -lo, hi)
+
+
+_ASINH_BIG = 2.0**60  # beyond: asinh x ∈ [log 2x, log 2x + 1/(4x²)], acosh x ∈ [log 2x - 1/x², log 2x]
+_LN32 = _enclose_between(5 * _LN2_Q, 5 * (_LN2_Q + _ULP80))  # log 32
+
+
+def _log_twice_from_log1p(v, big):
+    """``log1p`` bounds ``v`` at ``ax/16`` (exact, and ``1 + ax/16`` does not overflow) turned
+    into bounds of ``log(2 ax)`` where ``big`` (``ax >= 2^60``): ``log(ax/16) ∈
+    [log1p(ax/16) - 16/ax, log1p(ax/16)]``, ``16/ax <= 2^-56``, then ``+ log 32``; the sums
+    rounded outward and the lower bound moved down one ulp more (at least 2^-47, as
+    ``log(2 ax) >= 42``), which covers ``16/ax`` and acosh's correction (below 2^-120)."""
+    lo = down(down(v[0] + _LN32[0]))
+    hi = up(v[1] + _LN32[1])
+    return select(big, lo, v[0]), select(big, hi, v[1])
+
+
+def _asinh_point(x):
+    """``asinh|x| = log1p(|x| + x²/(1 + √(1 + x²)))`` (no cancellation), ``log(2|x|)`` plus
+    ``[0, 1/(4x²)]`` for ``|x| >= 2^60``; odd. One ``log1p`` evaluation for both bounds."""
+    ax = jnp.abs(x)
+    big = ax >= _ASINH_BIG
+    a = select(big, 1.0, ax)
+    one = (jnp.ones_like(a),) * 2
+    s = _sqr_thin((a, a))
+    d = _add(_sqrt_pair(_add(s, one)), one)
+    w = _add((a, a), _div(s, d))
+    w = (select(a == 0, 0.0, jnp.maximum(w[0], 0.0)), select(a == 0, 0.0, w[1]))
+    w = (select(big, ax * 0.0625, w[0]), select(big, ax * 0.0625, w[1]))
+    v = _log1p_point(_join(w[0], w[1]))
+    (lo, _), (_, hi) = _parts(v[0], a, 2), _parts(v[1], a, 2)
+    lo, hi = _log_twice_from_log1p((lo, hi), big)
+    lo = jnp.maximum(lo, 0.0)
+    neg = x < 0
+    return select(neg, -hi, lo), select(neg, -lo, hi)
+
+
+def _acosh_point(x):
+    """``acosh`` at ``x >= 1``: ``log1p(t + √(t (x + 1)))``, ``t = x - 1`` (exact for ``x <= 2``),
+    ``log(2x)`` less ``[0, 1/x²]`` for ``x >= 2^60``."""
+    big = x >= _ASINH_BIG
+    a = select(big, 1.0, jnp.maximum(x, 1.0))
+    t = (jnp.maximum(down(a - 1.0), 0.0), up(a - 1.0))
+    t = (select(a <= 2.0, a - 1.0, t[0]), select(a <= 2.0, a - 1.0, t[1]))  # Sterbenz: exact
+    one = (jnp.ones_like(a),) * 2
+    root = _sqrt_pair(_mul_nonneg(t, _add((a, a), one)))
+    w = _add(t, root)
+    w = (select(a == 1, 0.0, w[0]), select(a == 1, 0.0, w[1]))
+    w = (select(big, x * 0.0625, w[0]), select(big, x * 0.0625, w[1]))
+    v = _log1p_point(_join(w[0], w[1]))
+    (lo, _), (_, hi) = _parts(v[0], a, 2), _parts(v[1], a, 2)
+    lo, hi = _log_twice_from_log1p((lo, hi), big)
+    return jnp.maximum(lo, 0.0), hi
+
+
+def _atanh_point(x):
+    """``atanh`` at ``x ∈ [-1, 1]``: ``log1p(2|x| / (1 - |x|)) / 2`` (``1 - |x|`` exact for
+    ``|x| >= 1/2``, Sterbenz), ``±inf`` at ``±1``; odd."""
+    ax = jnp.minimum(jnp.abs(x), 1.0)
+    inner = ax < 1.0
+    a = select(inner, ax, 0.5)
+    den = (down(1.0 - a), up(1.0 - a))
+    den = (select(a >= 0.5, 1.0 - a, den[0]), select(a >= 0.5, 1.0 - a, den[1]))
+    q = _div((2.0 * a, 2.0 * a), den)  # 2a exact
+    q = (select(a == 0, 0.0, q[0]), select(a == 0, 0.0, q[1]))
+    v = _log1p_point(_join(q[0], q[1]))
+    (lo, _), (_, hi) = _parts(v[0], a, 2), _parts(v[1], a, 2)
+    # halving: exact, or a flushed subnormal (then below 2^-1022, which bounds it above)
+    lo, hi = jnp.maximum(lo * 0.5, 0.0), select(a == 0, 0.0, jnp.maximum(hi * 0.5, TINY))
+    lo = select(inner, lo, MAX)
+    hi = select(inner, hi, INF)
+    neg = x < 0
+    return select(neg, -hi, lo), select(neg, -lo, hi)
+
+
 # --- public interval functions ------------------------------------------------------
 
 
@@ -734,24 +1051,7 @@ def log1p(x) -> Interval:
     x = as_interval(x)
     xd = _restrict(x, -1.0, INF)
     xd = _empty_where(xd, xd.hi <= -1)
-
-    def point(v):
-        small = (v >= -0.29) & (v <= 0.41)
-        vs = select(small, v, 0.0)
-        den = (down(2.0 + vs), up(2.0 + vs))
-        s = _div((vs, vs), den)
-        near = _log_series(s)
-        one_plus = select(small, 2.0, v)
-        lo1 = _log_point(jnp.maximum(down(1.0 + one_plus), 0.0))[0]
-        hi1 = _log_point(up(1.0 + one_plus))[1]
-        lo = select(small, near[0], lo1)
-        hi = select(small, near[1], hi1)
-        lo = select(v == -1, -INF, lo)
-        lo = select(v == 0, 0.0, lo)
-        hi = select(v == 0, 0.0, hi)
-        return lo, hi
-
-    return _increasing(point, xd)
+    return _increasing(_log1p_point, xd)
 
 
 @compiled_on_intervals(1)
@@ -889,6 +1189,52 @@ def acos(x) -> Interval:
     x = _restrict(as_interval(x), -1.0, 1.0)
     (_, ahi), (blo, _) = _stacked(_acos_point, x)
     return _with_empty(Interval._raw(blo, ahi), x)
+
+
+@compiled_on_intervals(1)
+def erf(x) -> Interval:
+    """``erf([x])``, increasing, within ``[-1, 1]``; ``erf([0, 0]) = [0, 0]``."""
+    return _increasing(_erf_point, x)
+
+
+@compiled_on_intervals(1)
+def erfc(x) -> Interval:
+    """``erfc([x]) = 1 - erf([x])``, decreasing, within ``[0, 2]``: its own continued fraction
+    for ``x >= 2`` (relative accuracy in the tail), ``1 - erf`` below (absolute accuracy there)."""
+    x = as_interval(x)
+    (_, ahi), (blo, _) = _stacked(_erfc_point, x)
+    return _with_empty(Interval._raw(blo, ahi), x)
+
+
+@compiled_on_intervals(1)
+def cbrt(x) -> Interval:
+    """``cbrt([x])``, the real cube root (odd, increasing on the whole line)."""
+    return _increasing(_cbrt_point, x)
+
+
+@compiled_on_intervals(1)
+def asinh(x) -> Interval:
+    """``asinh([x])``, increasing on the whole line."""
+    return _increasing(_asinh_point, x)
+
+
+@compiled_on_intervals(1)
+def acosh(x) -> Interval:
+    """``acosh`` of the part of ``[x]`` in ``[1, +inf]`` (increasing): ``acosh([0, 2]) =
+    [0, acosh 2]``, ``acosh([-1, 0.5]) = ∅``."""
+    x = as_interval(x)
+    xd = _empty_where(_restrict(x, 1.0, INF), x.hi < 1)
+    return _increasing(_acosh_point, xd)
+
+
+@compiled_on_intervals(1)
+def atanh(x) -> Interval:
+    """``atanh`` of the part of ``[x]`` in the open ``(-1, 1)`` (increasing):
+    ``atanh([0, 1]) = [0, +inf]``, ``atanh([1, 2]) = ∅``."""
+    x = as_interval(x)
+    xd = _restrict(x, -1.0, 1.0)
+    xd = _empty_where(xd, (xd.hi <= -1) | (xd.lo >= 1))
+    return _increasing(_atanh_point, xd)
 
 
 def pow(x, y) -> Interval:
