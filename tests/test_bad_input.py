@@ -80,16 +80,17 @@ def test_integrate_refuses_a_right_hand_side_that_is_not_real_float64(f, kind):
         iv.integrate(f, BOX, [0.0, 1.0])
 
 
-def test_integrate_of_logsumexp_names_the_primitive_without_a_series():
-    """``jax.nn.logsumexp`` is lifted (its ``max(-inf, m)``, ``is_finite`` and
-    ``stop_gradient``: tests/test_lift.py), but its shift by the maximum has no Taylor
-    series: the integrator says so, not the ``[-inf, -inf]`` interval it once failed on."""
+def test_integrate_of_a_primitive_without_a_series_names_it_and_what_to_write():
+    """``floor`` of the state has no Taylor series: the integrator says so before compiling,
+    naming the primitive and the smooth alternatives. (``jax.nn.logsumexp``, which once
+    stopped here at its ``reduce_max``, now has its series where the maximum is decided:
+    tests/test_more_primitives.py.)"""
     from ivjax.errors import TaylorError
 
     def f(x):
-        return jnp.stack([-x[0] + 0.1 * jax.nn.logsumexp(x), -x[1]])
+        return jnp.stack([-x[0] + 0.1 * jnp.floor(x[1]), -x[1]])
 
-    with pytest.raises(TaylorError, match=r"no series rule for primitive 'reduce_max'.*jnp.log\(jnp.sum\(jnp.exp"):
+    with pytest.raises(TaylorError, match=r"no series rule for primitive 'floor'.*floor/ceil/round jump"):
         iv.integrate(f, BOX, [0.0, 1.0])
 
 

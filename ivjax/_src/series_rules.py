@@ -12,8 +12,11 @@ static in the unrolled ones).
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
 from . import elementary as el
@@ -23,7 +26,7 @@ from .errors import TaylorError
 from .interval import Interval, as_interval
 from .interval_rules import dot_general_intervals
 from .lift import eval_eqn
-from .rounding import select
+from .rounding import enclose_fraction, select
 from .tangents import (
     Dual,
     add,
@@ -99,8 +102,6 @@ def const_at(c, i):
 
 # what users most often write that reaches a primitive without a series, and the smooth form
 NON_SMOOTH_HINTS = {
-    lax.reduce_max_p: " (jax.nn.logsumexp and softmax subtract a max for float safety: write "
-    "jnp.log(jnp.sum(jnp.exp(x))) and jnp.exp(x) / jnp.sum(jnp.exp(x)) instead)",
     **dict.fromkeys(
         (lax.floor_p, lax.ceil_p, lax.round_p),
         " (floor/ceil/round jump at every integer: a piecewise-constant term of the state has no series "
@@ -339,11 +340,20 @@ def _sqrt_series(ctx, eqn, ins, outs, i):
     return [where(i == 0, zero, rec)]
 
 
-@rules.defseries(lax.atan_p, hidden=lambda eqn: {"atan_g": _shape_of(eqn)})
+def _atanh_factor(v0, u0):
+    return ivm.div_bulk(as_interval(1.0), ivm.sub_bulk(as_interval(1.0), el.sqr(u0)))
+
+
+@rules.defseries(lax.atan_p, lax.atanh_p, hidden=lambda eqn: {"atan_g": _shape_of(eqn)})
 def _atan_series(ctx, eqn, ins, outs, i):
-    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.atan, _atan_factor)
-    g = ctx.hidden_key(outs[0], "atan_g")  # g = 1 + u^2, coefficient i computed first
-    ctx.write(g, i, add(const_at(1.0, i), conv(U, U, i, 0, 0)))
+    # atan: g v' = u' with g = 1 + u^2; atanh: g = 1 - u^2 (a g_0 holding 0, |u| reaching 1,
+    # makes every coefficient the whole line: the step is refused)
+    is_atan = eqn.primitive is lax.atan_p
+    fn, factor = (el.atan, _atan_factor) if is_atan else (el.atanh, _atanh_factor)
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, fn, factor)
+    g = ctx.hidden_key(outs[0], "atan_g")  # g = 1 ± u^2, coefficient i computed first
+    square = conv(U, U, i, 0, 0)
+    ctx.write(g, i, add(const_at(1.0, i), square) if is_atan else sub(const_at(1.0, i), square))
     G = ctx.series[g]
     ii = _index_over_i(i)
     num = sub(mul(ctx.coef(ins[0], i), ii), conv(V, G, i, 1, 1, "j"))
@@ -424,6 +434,73 @@ def _sinhcosh_series(ctx, eqn, ins, outs, i):
     is_sinh = eqn.primitive is lax.sinh_p
     s_key, c_key = (v, other) if is_sinh else (other, v)
     return _paired_series(ctx, u, v, s_key, c_key, i, lambda x: (el.sinh(x), el.cosh(x)), 1.0)
+
+
+_TWO_OVER_SQRT_PI = Interval._raw(np.float64(el.TWO_OVER_SQRT_PI[0]), np.float64(el.TWO_OVER_SQRT_PI[1]))
+_THIRD = Interval._raw(*(np.float64(b) for b in enclose_fraction(Fraction(1, 3))))
+
+
+def _gauss(u):
+    """``e^{-u²}`` (``u`` once: the hull up to rounding)."""
+    return el.exp(-el.sqr(u))
+
+
+def _erf_hidden(eqn):
+    shape = _shape_of(eqn)
+    return {"erf_g": shape, "erf_w": shape}
+
+
+@rules.defseries(lax.erf_p, lax.erfc_p, hidden=_erf_hidden)
+def _erf_series(ctx, eqn, ins, outs, i):
+    # v = erf(u): v' = c w u' with w = e^{-u^2}, c = 2/√π (erfc: -c), so
+    # i v_i = c Σ_{j=1..i} j u_j w_{i-j}; w = e^g, g = -u^2, by exp's recurrence
+    # i w_i = Σ_{j=1..i} j g_j w_{i-j}; g and w are hidden series
+    c = _TWO_OVER_SQRT_PI if eqn.primitive is lax.erf_p else -_TWO_OVER_SQRT_PI
+    fn = el.erf if eqn.primitive is lax.erf_p else el.erfc
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, fn, lambda v0, x0: ivm.mul_bulk(c, _gauss(x0)))
+    gk, wk = ctx.hidden_key(outs[0], "erf_g"), ctx.hidden_key(outs[0], "erf_w")
+    ii = _index_over_i(i)
+    rec = mul(div_index(conv(U, ctx.series[wk], i, 1, 0, "j"), ii), c)  # reads w_{<i}
+    ctx.write(gk, i, neg(conv(U, U, i, 0, 0)))
+    w0 = _order_zero(i, u0, _gauss, lambda w, x0: ivm.mul_bulk(ivm.scale_bulk(x0, -2.0), w))
+    ctx.write(wk, i, where(i == 0, w0, div_index(conv(ctx.series[gk], ctx.series[wk], i, 1, 0, "j"), ii)))
+    return [where(i == 0, zero, rec)]
+
+
+def _root_hidden(eqn):
+    shape = _shape_of(eqn)
+    return {"root_g": shape, "root_q": shape}
+
+
+@rules.defseries(lax.asinh_p, lax.acosh_p, hidden=_root_hidden)
+def _asinh_series(ctx, eqn, ins, outs, i):
+    # v = asinh(u): q v' = u' with q = √g, g = u^2 + 1 (acosh: g = u^2 - 1); q by sqrt's
+    # recurrence q_i = (g_i - Σ_{j=1..i-1} q_j q_{i-j}) / (2 q_0), then atan's division
+    # i q_0 v_i = i u_i - Σ_{j=1..i-1} j v_j q_{i-j}. A q_0 holding 0 (acosh at u = 1, where
+    # the derivative is infinite) makes every coefficient the whole line: the step is refused.
+    one = 1.0 if eqn.primitive is lax.asinh_p else -1.0
+    fn = el.asinh if eqn.primitive is lax.asinh_p else el.acosh
+
+    def root(x):
+        return el.sqrt(ivm.add_bulk(el.sqr(x), as_interval(one)))
+
+    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, fn, lambda v0, x0: ivm.div_bulk(as_interval(1.0), root(x0)))
+    gk, qk = ctx.hidden_key(outs[0], "root_g"), ctx.hidden_key(outs[0], "root_q")
+    ctx.write(gk, i, add(const_at(one, i), conv(U, U, i, 0, 0)))
+    Q = ctx.series[qk]
+    q0 = _order_zero(i, u0, root, lambda q, x0: ivm.div_bulk(x0, q))
+    ctx.write(qk, i, where(i == 0, q0, div(sub(ctx.coef(gk, i), conv(Q, Q, i, 1, 1)), mul(coef(Q, 0), 2.0))))
+    Q = ctx.series[qk]
+    ii = _index_over_i(i)
+    num = sub(mul(ctx.coef(ins[0], i), ii), conv(V, Q, i, 1, 1, "j"))
+    return [where(i == 0, zero, div(num, mul(coef(Q, 0), ii)))]
+
+
+@rules.defseries(lax.cbrt_p)
+def _cbrt_series(ctx, eqn, ins, outs, i):
+    # u^(1/3) with 1/3 enclosed (a double 1/3 is not one third); a u_0 holding 0, where the
+    # derivative is infinite, makes the coefficients the whole line: the step is refused
+    return _real_power_series(ctx, ins[0], outs[0], i, _THIRD, el.cbrt)
 
 
 def _real_power_series(ctx, u, v, i, a, value):
@@ -626,6 +703,7 @@ _DECISIONS = (
     lax.and_p,
     lax.or_p,
     lax.not_p,
+    lax.is_finite_p,  # certain where the step's hull is bounded (jax.nn.logsumexp's guard)
 )
 
 
@@ -681,16 +759,83 @@ def _at_least(u: Interval, w: Interval):
     return u.lo >= w.hi
 
 
+def _order_operand(ctx, k, i, identity: float):
+    """``(hull, coefficient i, not real)`` of an operand of ``max``/``min``/``clamp``. A float
+    point constant may hold ``±inf`` or NaN (``jax.nn.logsumexp`` writes ``max(-inf, m)``,
+    ``jnp.clip(x, 0, inf)`` a ``min`` with ``inf``): its hull keeps the value (no interval
+    object refuses it), its coefficient is 0 there (a stand-in, never selected where the
+    decision is taken: at the operation's ``identity`` the other operand is above or below
+    it on every state), and the third entry marks the elements where it is neither a real
+    number nor the identity: the result is no real number there, the whole line."""
+    v = ctx.val(k) if ctx.is_const(k) else None
+    if v is None or isinstance(v, (Interval, Dual, BoolInterval, IntInterval)) or not is_float_key(ctx.consts, k):
+        return as_iv(_order0_hull(ctx, k)), coef_or_const(ctx, k, i), False
+    c = jnp.asarray(v, jnp.float64)
+    real = jnp.isfinite(c)
+    return Interval._raw(c, c), const_at(jnp.where(real, c, 0.0), i), ~real & (c != identity)
+
+
 @rules.defseries(lax.max_p, lax.min_p, reads=_reads_state_operands)
 def _max_min_series(ctx, eqn, ins, outs, i):
-    a, b = ins
-    u, w = (as_iv(_order0_hull(ctx, k)) for k in ins)
+    is_max = eqn.primitive is lax.max_p
+    (u, ca, bad_a), (w, cb, bad_b) = (_order_operand(ctx, k, i, -jnp.inf if is_max else jnp.inf) for k in ins)
     shape = _shape_of(eqn)
     a_above, b_above = (jnp.broadcast_to(m, shape) for m in (_at_least(u, w), _at_least(w, u)))
-    ca, cb = (coef_or_const(ctx, k, i) for k in ins)
-    if eqn.primitive is lax.max_p:
-        return [_decided(a_above, b_above, ca, cb)]
-    return [_decided(b_above, a_above, ca, cb)]
+    out = _decided(a_above, b_above, ca, cb) if is_max else _decided(b_above, a_above, ca, cb)
+    return [_entire_where(jnp.broadcast_to(bad_a | bad_b, shape), out)]
+
+
+@rules.defseries(lax.reduce_max_p, lax.reduce_min_p, reads=_reads_state_operands)
+def _reduce_max_min_series(ctx, eqn, ins, outs, i):
+    """``max`` (``min``) over ``axes``: where one element's order-0 hull (over every value
+    slot: the step's whole tube) lies above (below) every other element's, the maximum *is*
+    that element on the whole step, and its series is the maximum's; elsewhere every
+    coefficient is the whole line (the step is refused). The element tried is the largest
+    lower bound, the largest upper bound among ties: if any element is above all others,
+    that one is (a tie of equal points is the same function on the step, either series)."""
+    (k,) = ins
+    in_shape = tuple(eqn.invars[0].aval.shape)
+    if not jnp.issubdtype(eqn.invars[0].aval.dtype, jnp.floating):
+        raise TaylorError(f"ivjax.taylor: {eqn.primitive.name} of integers on the state has no series rule")
+    axes = tuple(int(a) for a in eqn.params["axes"])
+    kept = [d for d in range(len(in_shape)) if d not in axes]
+    out_shape = tuple(in_shape[d] for d in kept)
+    perm = kept + list(axes)
+    u = as_iv(_order0_hull(ctx, k))
+    if eqn.primitive is lax.reduce_min_p:
+        u = Interval._raw(-u.hi, -u.lo)
+
+    def grouped(a):  # the reduced axes as one trailing axis of n elements
+        a = jnp.transpose(a, perm + list(range(len(in_shape), a.ndim)))
+        return a.reshape(out_shape + (-1,) + a.shape[len(in_shape) :])
+
+    lo, hi = grouped(jnp.broadcast_to(u.lo, in_shape)), grouped(jnp.broadcast_to(u.hi, in_shape))
+    n = lo.shape[-1]
+    best_lo = jnp.max(lo, axis=-1, keepdims=True)
+    ties = lo == best_lo
+    best_hi = jnp.max(jnp.where(ties, hi, -jnp.inf), axis=-1, keepdims=True)
+    first = jnp.argmax(ties & (hi == best_hi), axis=-1)
+    chosen = jnp.arange(n) == first[..., None]
+    others = jnp.max(jnp.where(chosen, -jnp.inf, hi), axis=-1)
+    real = jnp.all(~jnp.isnan(lo) & ~jnp.isnan(hi), axis=-1)  # a NaN bound decides nothing
+    decided = real & (best_lo[..., 0] >= others)
+
+    def pick(a):
+        g = grouped(a)
+        extra = g.shape[len(out_shape) + 1 :]
+        idx = jnp.broadcast_to(first.reshape(out_shape + (1,) + (1,) * len(extra)), out_shape + (1,) + extra)
+        return jnp.take_along_axis(g, idx, axis=len(out_shape)).reshape(out_shape + extra)
+
+    c = map_parts(lambda z: Interval._raw(pick(z.lo), pick(z.hi)), ctx.coef(k, i))
+    return [_entire_where(~decided, c)]
+
+
+@rules.defseries(*rules.jax_primitives("stop_gradient_p"), reads=_reads_nothing)
+def _stop_gradient_series(ctx, eqn, ins, outs, i):
+    """The identity: ``stop_gradient`` changes no value, and the series (in time) and the
+    tangents (in the initial state) carried here are those of the values (it only hides its
+    operand from JAX's own differentiation, which the interpreter does not use)."""
+    return [coef_or_const(ctx, ins[0], i)]
 
 
 @rules.defseries(lax.abs_p, reads=_reads_state_operands)
@@ -709,15 +854,17 @@ def _sign_series(ctx, eqn, ins, outs, i):
 
 @rules.defseries(lax.clamp_p, reads=_reads_state_operands)
 def _clamp_series(ctx, eqn, ins, outs, i):
-    lo_k, x_k, hi_k = ins  # lax.clamp(min, x, max)
-    lo, x, hi = (as_iv(_order0_hull(ctx, k)) for k in ins)
+    lo_k, x_k, hi_k = ins  # lax.clamp(min, x, max); an infinite bound on its own side: no bound
+    (lo, clo, bad_lo), (x, cx, bad_x), (hi, chi, bad_hi) = (
+        _order_operand(ctx, k, i, ident) for k, ident in zip(ins, (-jnp.inf, jnp.nan, jnp.inf))
+    )
     shape = _shape_of(eqn)
     below, above = jnp.broadcast_to(x.hi <= lo.lo, shape), jnp.broadcast_to(x.lo >= hi.hi, shape)
     inside = jnp.broadcast_to((x.lo >= lo.hi) & (x.hi <= hi.lo), shape)
-    clo, cx, chi = (coef_or_const(ctx, k, i) for k in ins)
     # one of the three everywhere it is decided, the whole line elsewhere
     out = _decided(below, ~below, clo, _decided(above, ~above, chi, cx))
-    return [_entire_where(~(below | above | inside), out)]
+    bad = jnp.broadcast_to(bad_lo | bad_x | bad_hi, shape)
+    return [_entire_where(~(below | above | inside) | bad, out)]
 
 
 def is_float_operand(c) -> bool:
