@@ -8,7 +8,7 @@ import pytest
 
 import ivjax as iv
 from ivjax._src import estimation
-from ivjax._src.estimation import _filter_kernels, chunk_ladder
+from ivjax._src.estimation import chunk_ladder
 from ivjax.models import compartment as cm
 
 DATA = cm.simulate(n=6, t_end=6.0, noise=0.05, seed=3)
@@ -34,12 +34,25 @@ def one_shape():
     return _search(chunk_size=8, max_chunk_size=8)
 
 
+def _shapes_used(monkeypatch):
+    """The batch shapes the filters of the calls that follow run (``_Filter.kernels``)."""
+    used = set()
+    kernels = estimation._Filter.kernels
+
+    def recording(self, size):
+        used.add(size)
+        return kernels(self, size)
+
+    monkeypatch.setattr(estimation._Filter, "kernels", recording)
+    return used
+
+
 def test_larger_shapes_run_once_paid_for_and_give_the_same_paving(one_shape, monkeypatch):
-    misses = _filter_kernels.cache_info().misses
+    used = _shapes_used(monkeypatch)
     # no work required before a larger shape: a frontier of 64 boxes or more runs in 64-box chunks
     monkeypatch.setattr(estimation, "LADDER_WORK", 0)
     ladder = _search(chunk_size=8, max_chunk_size=64)
-    assert _filter_kernels.cache_info().misses == misses + 1  # the 64-box kernel (the 8-box one is built)
+    assert used == {8, 64}
     assert max(lv["frontier"] for lv in ladder.levels) >= 64
     pav, ref = ladder.paving, one_shape.paving
     for k in ("inner_lo", "inner_hi", "boundary_lo", "boundary_hi"):
@@ -48,9 +61,9 @@ def test_larger_shapes_run_once_paid_for_and_give_the_same_paving(one_shape, mon
     assert abs(pav.inner_volume + pav.boundary_volume + pav.meta["rejected_volume"] - np.prod(P0.hi - P0.lo)) < 1e-12
     # with the default work per shape this small search never compiles a larger one
     monkeypatch.undo()
-    misses = _filter_kernels.cache_info().misses
+    used = _shapes_used(monkeypatch)
     _search(chunk_size=8, max_chunk_size=4096)
-    assert _filter_kernels.cache_info().misses == misses
+    assert used == {8}
 
 
 def test_max_chunk_size_is_checked():
