@@ -448,9 +448,21 @@ def _repeats_data():
     return truth, y[:, None], iv.Interval(np.full(1, -0.01), np.full(1, 0.01))
 
 
+@pytest.mark.parametrize("correction", ["contractor", "sivia"])
+def test_each_correction_alone_keeps_the_truth(correction):
+    """The default run's check of the corrections other than the default "both" (which the
+    other tests of a general ``g`` run); the comparison of the three is slow-marked."""
+    truth, y, e = _repeats_data()
+    est = iv.estimate_state(
+        rotation, ROT_X0, ROT_T, y, e, t0=0.0, g=g_with_repeats, method="box", order=4, correction=correction
+    )
+    assert est.consistent and inside(est.boxes, truth).all()
+
+
+@pytest.mark.slow  # three kernels compiled (40-70 s): it measures the gain; containment of each is checked
 @pytest.mark.parametrize(
     "g, data",
-    [pytest.param(g_radius_and_first, "radius", marks=pytest.mark.slow), (g_with_repeats, "repeats")],
+    [(g_radius_and_first, "radius"), (g_with_repeats, "repeats")],
     ids=["radius and first state", "a state three times"],
 )  # the radius case measures the contractor's gain on a selection; containment is in both
 def test_every_correction_keeps_the_truth_and_both_is_the_tightest(g, data):

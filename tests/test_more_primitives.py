@@ -346,8 +346,8 @@ def _truth(model):
 @pytest.mark.parametrize(
     "model, method",
     [
-        ("erf, cbrt", None),  # None: the default method
-        pytest.param("erf, cbrt", "box", marks=pytest.mark.slow),
+        ("erf, cbrt", "box"),  # the smallest program; the rules' tangents are checked against mpmath above
+        pytest.param("erf, cbrt", None, marks=pytest.mark.slow),  # None: the default method
         pytest.param("erf, cbrt, asinh", None, marks=pytest.mark.slow),  # asinh: 6 s more to compile
         pytest.param("erf, cbrt, asinh", "box", marks=pytest.mark.slow),
     ],
