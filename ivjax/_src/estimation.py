@@ -419,9 +419,9 @@ def _build_filter(
 
 class _Filter:
     """Runs the filter kernel over many boxes and all times on the host: chunks of one of
-    the batch shapes ``sizes`` (padded with copies; :meth:`chunks`), blocks of ``L``
-    intervals (the last block padded with zero-length intervals without measurements,
-    which do no work).
+    the batch shapes ``sizes`` (padded with copies; :meth:`chunks`), blocks of at most
+    ``block`` intervals, as even as they can be (``L`` each, the last one padded with
+    zero-length intervals without measurements, which change nothing).
 
     ``kernels(size)`` gives the compiled ``(start, block)`` pair of a batch shape (or
     ``kernels`` is that pair, for one shape ``sizes[0]``).
@@ -436,6 +436,10 @@ class _Filter:
         T = grid.size
         self.T = T
         self.blocks = -(-(T - 1) // self.L)
+        # the blocks as even as they can be: a padded interval (zero length, no measurement) is
+        # not free in the compiled scan (six intervals in blocks of 10 ran 14 % slower than in
+        # one block of 6, benchmarks/estimation.py's compartment case)
+        self.L = -(-(T - 1) // self.blocks)
         pad = self.blocks * self.L + 1 - T
         self.pad = pad
         q = 0 if u is None else u.shape[1]
