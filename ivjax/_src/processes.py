@@ -17,7 +17,9 @@ for a contracting test, of ``k`` contracted boxes).
 
 A process that dies makes the gather fail in the others (gloo: the connection closed by
 the peer; otherwise JAX's heartbeat timeout): :class:`ProcessLostError` says so, and the
-run, started again with the same checkpoint, resumes from the last checkpoint.
+run, started again with the same checkpoint, resumes from the last checkpoint. (JAX's
+runtime may then end the surviving process at exit, when it waits for the lost one at its
+shutdown barrier: the command line exits at once with code 6 instead.)
 """
 
 from __future__ import annotations
@@ -77,8 +79,8 @@ def _gather(x: np.ndarray, label: str, what: str) -> np.ndarray:
 
 
 def agreed(value: float, label: str, what: str, reduce=min) -> float:
-    """``reduce`` of a number over the processes, after checking that it is finite on
-    every one (a decision every process must take the same way, such as a memory budget)."""
+    """``reduce`` (``min`` by default) of a number over the processes: what a decision every
+    process must take the same way is based on (a memory budget, the state resumed)."""
     got = _gather(np.array([float(value)]), label, what)[:, 0]
     return float(reduce(got))
 
