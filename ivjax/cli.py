@@ -772,8 +772,6 @@ def run_problem(
         if leader:
             _paving_figure(pav, os.path.join(out, "paving.png"), problem["names"])
     else:
-        if not leader:
-            raise ProblemError("a state estimation runs in one process: give --processes only to parameter problems")
         np.savez_compressed(
             os.path.join(out, "boxes.npz"),
             t=res.t,
@@ -1158,6 +1156,7 @@ def main(argv=None) -> int:
                 return _local_processes(args, argv if argv is not None else sys.argv[1:], out)
             _join_processes(args)  # before anything starts JAX's backend
             problem = load_problem(args.problem)
+            _one_process_if_state(problem, args.num_processes or 1)
             if os.path.exists(out) and not os.path.isdir(out):
                 raise ProblemError(f"--out {out}: a file, not a folder")
             use_compilation_cache(args)
@@ -1210,6 +1209,14 @@ def _join_processes(args) -> None:
         initialize(args.coordinator, args.num_processes, args.process_id, HEARTBEAT_S)
 
 
+def _one_process_if_state(problem: dict, processes: int) -> None:
+    if processes > 1 and problem["kind"] != "parameters":
+        raise ProblemError(
+            "a state estimation is one box through the filter: it runs in one process; give --processes (and "
+            "--num-processes) to parameter problems only"
+        )
+
+
 def _free_port() -> int:
     import socket
 
@@ -1243,7 +1250,7 @@ def _local_processes(args, argv: list, out: str) -> int:
         raise ProblemError(f"--processes {n}: give N >= 1")
     if args.coordinator is not None or args.num_processes is not None or args.process_id is not None:
         raise ProblemError("--processes starts the processes itself: give it without --coordinator etc.")
-    load_problem(args.problem)  # a bad file is refused once, before any process starts
+    _one_process_if_state(load_problem(args.problem), n)  # a bad file is refused once, before any process starts
     if os.path.exists(out) and not os.path.isdir(out):
         raise ProblemError(f"--out {out}: a file, not a folder")
     base = _without(argv, "--processes")

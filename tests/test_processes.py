@@ -93,10 +93,16 @@ def test_two_processes_give_the_paving_of_one_and_a_killed_one_stops_the_other_a
         (["--coordinator", "127.0.0.1:1", "--num-processes", "2"], "needs --coordinator, --num-processes and"),
         (["--coordinator", "127.0.0.1:1", "--num-processes", "2", "--process-id", "2"], "give 0 <= I < N"),
         (["--distributed", "--process-id", "0"], "--distributed reads the run from the scheduler"),
+        (["--processes", "2", "STATE"], "a state estimation is one box through the filter"),
     ],
 )
 def test_bad_process_options_are_refused_before_anything_runs(tmp_path, capsys, args, match):
     problem = _decay_problem(tmp_path, 0.05)
+    if "STATE" in args:  # the shipped state problem
+        args = [a for a in args if a != "STATE"]
+        problem = tmp_path / "flight.toml"
+        for name in ("flight.toml", "flight.csv"):
+            shutil.copy(os.path.join(PROBLEMS, name), tmp_path / name)
     assert main(["estimate", str(problem), "--out", str(tmp_path / "o"), *args]) == 2
     assert match in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
