@@ -63,7 +63,16 @@ from .elementary import (
     tan,
     tanh,
 )
-from .errors import CheckpointMismatchError, EnclosureError, IvjaxError, LiftError, SiviaLimitError, TaylorError
+from .errors import (
+    CheckpointMismatchError,
+    EnclosureError,
+    IvjaxError,
+    LiftError,
+    ProcessLostError,
+    ProcessMismatchError,
+    SiviaLimitError,
+    TaylorError,
+)
 from .estimation import ParameterEstimate, ParameterStatus, StateEstimate, estimate_parameters, estimate_state
 from .interval import (
     Interval,
@@ -220,6 +229,8 @@ __all__ = [
     "EnclosureError",
     "SiviaLimitError",
     "CheckpointMismatchError",
+    "ProcessLostError",
+    "ProcessMismatchError",
 ]
 
 

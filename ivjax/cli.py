@@ -84,8 +84,9 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ._src.cache import enable_compilation_cache
+from ._src.errors import ProcessLostError
 from ._src.files import atomic_write
-from ._src.processes import ProcessLostError, barrier, initialize, is_leader
+from ._src.processes import barrier, initialize, is_leader
 
 __all__ = [
     "main",
@@ -1276,11 +1277,9 @@ def _local_processes(args, argv: list, out: str) -> int:
                     p.kill()
                     codes[i] = p.wait()
         time.sleep(0.1)
-    if all(c == 0 for c in codes.values()):
-        return 0
-    if failed_at is not None and codes[0] in (0, 3, 4):
-        return codes[0] if codes[0] else 6
-    return codes[0] if codes[0] > 0 else 6
+    # process 0 finishes only if every level was gathered from every process: its code is
+    # the run's (a process lost after that changes nothing); a lost or killed process 0: 6
+    return codes[0] if codes[0] in (0, 2, 3, 4) else 6
 
 
 if __name__ == "__main__":

@@ -106,3 +106,26 @@ def test_bad_process_options_are_refused_before_anything_runs(tmp_path, capsys, 
     assert main(["estimate", str(problem), "--out", str(tmp_path / "o"), *args]) == 2
     assert match in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_processes_given_different_problems_are_refused(tmp_path):
+    """Each process's share of a search belongs to its own problem: processes started on two
+    different problems (other error bounds) must all refuse (exit 2), never file a paving."""
+    problem = _decay_problem(tmp_path, 0.05)
+    other = tmp_path / "other.toml"
+    other.write_text(problem.read_text().replace("lo = [-0.02]", "lo = [-0.03]"))
+    port = subprocess.check_output([sys.executable, "-c", "from ivjax.cli import _free_port; print(_free_port())"])
+    address = f"127.0.0.1:{int(port)}"
+    procs = [
+        _estimate(
+            [str(p), "--out", str(tmp_path / f"o{i}"), "--coordinator", address]
+            + ["--num-processes", "2", "--process-id", str(i)],
+            tmp_path / "xla",
+        )
+        for i, p in enumerate((problem, other))
+    ]
+    codes = [p.wait(timeout=300) for p in procs]
+    errs = [p.stderr.read() for p in procs]
+    assert codes == [2, 2], (codes, errs)
+    assert all("not given the same problem" in err for err in errs), errs
+    assert not (tmp_path / "o0" / "summary.json").exists() and not (tmp_path / "o0" / "paving.npz").exists()

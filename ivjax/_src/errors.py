@@ -3,7 +3,16 @@ failure that ivjax itself diagnoses (argument errors stay ``ValueError`` / ``Typ
 
 from __future__ import annotations
 
-__all__ = ["IvjaxError", "LiftError", "TaylorError", "EnclosureError", "SiviaLimitError", "CheckpointMismatchError"]
+__all__ = [
+    "IvjaxError",
+    "LiftError",
+    "TaylorError",
+    "EnclosureError",
+    "SiviaLimitError",
+    "CheckpointMismatchError",
+    "ProcessLostError",
+    "ProcessMismatchError",
+]
 
 
 class IvjaxError(Exception):
@@ -34,3 +43,14 @@ class CheckpointMismatchError(IvjaxError, ValueError):
     (model program, data, error bounds, prior, eps, integrator configuration) differs from
     the one of the run asked for, so resuming from it would report another problem's
     boxes. Delete the file, or give another path, to start again."""
+
+
+class ProcessLostError(IvjaxError, RuntimeError):
+    """A process of a multi-process run (``jax.distributed``) stopped answering: it died or
+    was preempted. Start every process again with the same checkpoint to resume."""
+
+
+class ProcessMismatchError(IvjaxError, ValueError):
+    """The processes of a multi-process run were not given the same problem (another model,
+    data, error bounds, prior, eps or configuration): their shares of a search would not
+    add up to the search of any one problem."""

@@ -135,6 +135,7 @@ from .ode import (
     output_interval,
     resolved_for_batch,
 )
+from .processes import process_count
 from .rounding import select
 from .sivia import FAILED, INNER, REJECTED, UNDETERMINED, Contracted, SiviaResult, frontier_sivia
 
@@ -1180,7 +1181,8 @@ def estimate_parameters(
             512-box calls, at 2x (compartment) to 3.6x (flight) the rate per box of 64-box
             calls, and a small search compiles one shape only (``benchmarks/estimation.py
             --throughput``; 4096-box calls ran faster again on the compartment model and
-            slower on the flight one). ``max_chunk_size=chunk_size`` keeps one shape.
+            slower on the flight one). ``max_chunk_size=chunk_size`` (or any value below
+            ``8 · chunk_size``) keeps one shape; a value between two shapes keeps those below it.
             block: measurement intervals integrated between two compactions of the batch.
         devices: local devices sharing each chunk (default one; see :func:`estimate_state`).
         lookahead: fill each kernel call's chunk with descendants of the level's boxes
@@ -1245,7 +1247,8 @@ def estimate_parameters(
         f, g, prob = _with_time(f, g, prob)
         x0, n = prob.x0, prob.n
     fingerprint = None
-    if checkpoint is not None:
+    # a checkpoint is bound to its problem, and so is each process's share of a search
+    if checkpoint is not None or process_count() > 1:
         fingerprint = _problem_fingerprint(
             f,
             g,

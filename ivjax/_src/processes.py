@@ -25,17 +25,14 @@ shutdown barrier: the command line exits at once with code 6 instead.)
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 
 import jax
 import numpy as np
 
-from .errors import IvjaxError
+from .errors import ProcessLostError, ProcessMismatchError
 
-__all__ = ["ProcessLostError", "agreed", "barrier", "initialize", "is_leader", "process_count", "shared_classifier"]
-
-
-class ProcessLostError(IvjaxError):
-    """A process of a multi-process run stopped answering (it died or was preempted)."""
+__all__ = ["agreed", "barrier", "initialize", "is_leader", "process_count", "same_problem", "shared_classifier"]
 
 
 def process_count() -> int:
@@ -83,6 +80,22 @@ def agreed(value: float, label: str, what: str, reduce=min) -> float:
     process must take the same way is based on (a memory budget, the state resumed)."""
     got = _gather(np.array([float(value)]), label, what)[:, 0]
     return float(reduce(got))
+
+
+def same_problem(description: str, label: str) -> None:
+    """Raise :class:`ProcessMismatchError` in every process unless every process describes
+    its problem by the same string (a fingerprint of the model, data, prior and settings):
+    each one compares the SHA-256 digests of all."""
+    if process_count() == 1:
+        return
+    digest = np.frombuffer(hashlib.sha256(description.encode()).digest(), np.uint8)
+    got = _gather(digest, label, "the problem's fingerprint")
+    differ = [i for i in range(got.shape[0]) if not np.array_equal(got[i], got[0])]
+    if differ:
+        raise ProcessMismatchError(
+            f"{label}: the processes of this run were not given the same problem: process(es) {differ} differ from "
+            "process 0 (model, data, error bounds, prior, eps or settings); give every process the same problem"
+        )
 
 
 def barrier(what: str) -> None:

@@ -73,7 +73,7 @@ from .files import atomic_write
 from .interval import Interval, disjoint, intersect, subset
 from .lift import centered, lift
 from .paving import Paving, box_volumes
-from .processes import agreed, is_leader, process_count, shared_classifier
+from .processes import agreed, is_leader, process_count, same_problem, shared_classifier
 from .rounding import select
 
 __all__ = [
@@ -992,6 +992,8 @@ def frontier_sivia(
     if checkpoint is not None and os.path.exists(checkpoint):
         state.load(checkpoint, label)
     if process_count() > 1:  # one search over several processes (ivjax._src.processes)
+        settings = (eps, max_frontier, max_boxes, keep_rejected, split_ratio, lookahead)
+        same_problem("|".join([str(fingerprint), lo0.tobytes().hex(), hi0.tobytes().hex(), repr(settings)]), label)
         classify = shared_classifier(classify, label)
         budget = int(agreed(budget, label, "the memory budget"))  # every process stops at the same level
         evaluated = state.evaluated if state.resumed else -1
