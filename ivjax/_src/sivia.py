@@ -68,7 +68,7 @@ from .arguments import (
 )
 from .cache import compiler_options, kernel_cache
 from .contractor import contraction
-from .errors import CheckpointMismatchError, SiviaLimitError
+from .errors import CheckpointMismatchError, ProcessMismatchError, SiviaLimitError
 from .files import atomic_write
 from .interval import Interval, disjoint, intersect, subset
 from .lift import centered, lift
@@ -998,7 +998,7 @@ def frontier_sivia(
         budget = int(agreed(budget, label, "the memory budget"))  # every process stops at the same level
         evaluated = state.evaluated if state.resumed else -1
         if agreed(evaluated, label, "the checkpoint", min) != agreed(evaluated, label, "the checkpoint", max):
-            raise CheckpointMismatchError(
+            raise ProcessMismatchError(
                 f"{label}: the processes did not start from the same state (checkpoint {checkpoint!r} is not the "
                 "same file for all of them): give every process the same checkpoint path on a shared file system"
             )
