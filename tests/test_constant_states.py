@@ -86,10 +86,9 @@ def assert_encloses(enc: Interval, ref, rel=1e-12):
     assert np.all(np.asarray(enc.lo) <= ref + tol) and np.all(ref - tol <= np.asarray(enc.hi))
 
 
-def test_coefficients_and_jacobians_enclose_the_point_series_and_are_no_wider_than_without_the_structure():
+def test_coefficients_and_jacobians_enclose_the_point_series():
     g = ConstantStates(every_rule, 3)
     c, J = jit_coefficients(g, BOX, jacobians=True)
-    c_flat, J_flat = jit_coefficients(flat(every_rule, 3), BOX, jacobians=True)
     plain = jit_coefficients(g, BOX, jacobians=False)
     for ref, jref in zip(*references(g, samples(BOX, 6), ORDER)):
         assert_encloses(Interval(np.asarray(c.lo)[1:], np.asarray(c.hi)[1:]), ref)
@@ -100,6 +99,14 @@ def test_coefficients_and_jacobians_enclose_the_point_series_and_are_no_wider_th
     assert np.all(np.asarray(c.lo)[1:, 3:] == 0) and np.all(np.asarray(c.hi)[1:, 3:] == 0)
     assert np.array_equal(np.asarray(J.lo)[0, 3:], np.eye(5)[3:]) and np.all(np.asarray(J.hi)[1:, 3:] == 0)
     assert np.array_equal(np.asarray(J.hi)[0, 3:], np.eye(5)[3:]) and np.all(np.asarray(J.lo)[1:, 3:] == 0)
+
+
+@pytest.mark.slow  # a measure of tightness (a third compile); containment is the test above
+def test_coefficients_and_jacobians_are_no_wider_than_without_the_structure():
+    g = ConstantStates(every_rule, 3)
+    c, J = jit_coefficients(g, BOX, jacobians=True)
+    c_flat, J_flat = jit_coefficients(flat(every_rule, 3), BOX, jacobians=True)
+    plain = jit_coefficients(g, BOX, jacobians=False)
     # no wider than the series of the unstructured right-hand side (a product with a
     # constant is one term instead of a Cauchy sum whose other terms are zeros)
     for a, b in ((c, c_flat), (plain, c_flat), (J, J_flat)):

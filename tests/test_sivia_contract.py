@@ -62,7 +62,11 @@ def separated_paving(name):
     return iv.sivia(f, X0, Y, eps, contract=True, keep_rejected=True)
 
 
-@pytest.fixture(scope="module", params=list(PROBLEMS))
+@pytest.fixture(
+    scope="module",
+    # two constraints take the path of one (the complement contracted up to two outputs): slow-marked
+    params=[n if n != "two constraints" else pytest.param(n, marks=pytest.mark.slow) for n in PROBLEMS],
+)
 def separated(request):
     _, f_np, Y, eps = PROBLEMS[request.param]
     return request.param, f_np, Y, eps, separated_paving(request.param)
