@@ -67,9 +67,17 @@ def test_two_processes_give_the_paving_of_one_and_a_killed_one_stops_the_other_a
         for i in (0, 1)
     ]
     deadline = time.time() + 240
-    while not ck.exists() and procs[0].poll() is None and time.time() < deadline:
+
+    def levels_saved():  # the checkpoint's levels: the search is under way, not just started
+        try:
+            with np.load(ck) as d:
+                return int(d["evaluated"])
+        except (OSError, ValueError, KeyError, EOFError):
+            return 0
+
+    while levels_saved() == 0 and procs[0].poll() is None and time.time() < deadline:
         time.sleep(0.05)
-    assert ck.exists(), "process 0 never wrote a checkpoint"
+    assert levels_saved() > 0, "process 0 never wrote a checkpoint of a level"
     procs[1].send_signal(signal.SIGKILL)
     tic = time.time()
     code = procs[0].wait(timeout=120)
