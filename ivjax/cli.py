@@ -1149,12 +1149,19 @@ def main(argv=None) -> int:
     )
     for p in (est, sw):
         _cache_arguments(p)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # "--shard -1/3": argparse takes a value that starts with "-" for an option; joined, the
+    # shard check names what is wrong with it
+    for i in range(len(argv) - 1):
+        if argv[i] == "--shard" and argv[i + 1].startswith("-"):
+            argv[i : i + 2] = [f"--shard={argv[i + 1]}"]
+            break
     args = ap.parse_args(argv)
     try:
         if args.command == "estimate":
             out = args.out or os.path.splitext(args.problem)[0] + "_out"
             if args.processes is not None:
-                return _local_processes(args, argv if argv is not None else sys.argv[1:], out)
+                return _local_processes(args, argv, out)
             _join_processes(args)  # before anything starts JAX's backend
             problem = load_problem(args.problem)
             _one_process_if_state(problem, args.num_processes or 1)

@@ -222,9 +222,10 @@ def test_sweep_shards_run_in_parallel_and_merged_give_the_unsharded_table(tmp_pa
 @pytest.mark.parametrize("shard", ["2/2", "-1/2", "1", "a/b", "0/0"])
 def test_a_bad_shard_is_refused_by_name(tmp_path, capsys, shard):
     sweep = _sweep_files(tmp_path)
-    assert main(["sweep", str(sweep), "--out", str(tmp_path / "o"), f"--shard={shard}", "--quiet"]) == 2
-    err = capsys.readouterr().err
-    assert "--shard" in err and "0 to N-1" in err, err
+    for given in ([f"--shard={shard}"], ["--shard", shard]):  # "--shard -1/2" too
+        assert main(["sweep", str(sweep), "--out", str(tmp_path / "o"), *given, "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert "--shard" in err and "0 to N-1" in err, err
     assert not (tmp_path / "o").exists()
     assert main(["sweep", str(sweep), "--out", str(tmp_path / "o"), "--shard", "0/2", "--merge"]) == 2
     assert "without --shard" in capsys.readouterr().err
