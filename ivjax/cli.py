@@ -907,6 +907,11 @@ def case_id(fingerprint: str, overrides: dict) -> str:
     return hashlib.sha256(_canonical({"fingerprint": fingerprint, "overrides": overrides}).encode()).hexdigest()[:16]
 
 
+def _case_name(problem: dict, overrides: dict) -> str:
+    """The folder of a sweep case: ``case-<id>``."""
+    return f"case-{case_id(problem['fingerprint'], overrides)}"
+
+
 def _saved_case(folder: str, fingerprint: str, overrides: dict) -> dict | None:
     """The summary saved in ``folder`` if it is the result of this very case, else None."""
     done = os.path.join(folder, "summary.json")
@@ -985,8 +990,7 @@ def run_sweep(path: str, out: str, *, quiet: bool = False, shard: tuple[int, int
     for k, (case, problem) in enumerate(zip(cases, problems)):
         if shard is not None and k % shard[1] != shard[0]:
             continue
-        fp = problem["fingerprint"]
-        name = f"case-{case_id(fp, case)}"
+        fp, name = problem["fingerprint"], _case_name(problem, case)
         folder = os.path.join(out, name)
         label = f"case {k + 1}/{len(cases)}"
         summary = _saved_case(folder, fp, case)
@@ -1027,9 +1031,8 @@ def merge_sweep(path: str, out: str, *, quiet: bool = False) -> tuple[list[dict]
     cases, problems = _sweep_cases(path, out)
     rows, missing = [], []
     for k, (case, problem) in enumerate(zip(cases, problems)):
-        fp = problem["fingerprint"]
-        name = f"case-{case_id(fp, case)}"
-        summary = _saved_case(os.path.join(out, name), fp, case)
+        name = _case_name(problem, case)
+        summary = _saved_case(os.path.join(out, name), problem["fingerprint"], case)
         if summary is None:
             missing.append(k)
             started = os.path.exists(os.path.join(out, name, "checkpoint.npz"))

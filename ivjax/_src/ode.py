@@ -859,20 +859,21 @@ def integrate_boxes(
         # batch that takes milliseconds compiled): run the compiled core :func:`integrate`
         # uses, one program per batch size and argument kinds.
         x0 = as_interval(x0)
-        run = cached_build(
-            _compiled_core,
-            "ivjax.integrate_boxes",
-            f,
-            config,
-            p is not None,
-            isinstance(p, Interval),
-            u is not None,
-            x0.shape[0],
-            time_dependent,
+        return _run_compiled_core(
+            "ivjax.integrate_boxes", f, config, x0, jnp.asarray(t, jnp.float64), p, u, x0.shape[0], time_dependent
         )
-        pp = p if (p is None or isinstance(p, Interval)) else jnp.asarray(p, jnp.float64)
-        return run(x0, jnp.asarray(t, jnp.float64), pp if p is not None else 0.0, 0.0 if u is None else jnp.asarray(u))
     return _integrate_batch(f, x0, t, p, u, config, time_dependent)
+
+
+def _run_compiled_core(who, f, config, xb, t, p, u, boxes, time_dependent) -> ODEResult:
+    """:func:`_compiled_core` for these argument kinds (``boxes``: the batch, or ``None``
+    under a transformation), from its cache, run on ``(B, n)`` boxes ``xb``."""
+    run = cached_build(
+        _compiled_core, who, f, config, p is not None, isinstance(p, Interval), u is not None, boxes, time_dependent
+    )
+    pp = p if (p is None or isinstance(p, Interval)) else jnp.asarray(p, jnp.float64)
+    uu = None if u is None else jnp.asarray(u, jnp.float64)
+    return run(xb, t, pp if p is not None else 0.0, uu if u is not None else 0.0)
 
 
 def _integrate_batch(f: Callable, x0, t, p, u, config: IntegratorConfig, time_dependent=False) -> ODEResult:
@@ -1043,20 +1044,8 @@ def integrate(
     check_integration(f, x0, t, p, u, "ivjax.integrate", time_dependent)
     single = x0.ndim == 1
     xb = Interval._raw(x0.lo[None], x0.hi[None]) if single else x0
-    uu = None if u is None else jnp.asarray(u, jnp.float64)
-    pp = p if (p is None or isinstance(p, Interval)) else jnp.asarray(p, jnp.float64)
-    run = cached_build(
-        _compiled_core,
-        "ivjax.integrate",
-        f,
-        config,
-        p is not None,
-        isinstance(p, Interval),
-        u is not None,
-        xb.shape[0] if at_top_level() else None,
-        time_dependent,
-    )
-    res = run(xb, t, pp if p is not None else 0.0, uu if u is not None else 0.0)
+    boxes = xb.shape[0] if at_top_level() else None
+    res = _run_compiled_core("ivjax.integrate", f, config, xb, t, p, u, boxes, time_dependent)
     if single:
         res = replace(jax.tree_util.tree_map(lambda a: a[0], res), t=t)
     traced = isinstance(res.status, jax.core.Tracer)

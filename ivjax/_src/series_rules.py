@@ -259,10 +259,23 @@ def _index_over_i(i):
     return jnp.maximum(i, 1).astype(jnp.float64)
 
 
+def _chain_coefficient(A, B, i):
+    """Coefficient ``i >= 1`` of ``v`` with ``v' = a' b`` (exp, sin/cos, erf, ...):
+    ``v_i = (1/i) Σ_{j=1..i} j a_j b_{i-j}``."""
+    return div_index(conv(A, B, i, 1, 0, "j"), _index_over_i(i))
+
+
+def _log_coefficient(ctx, u, L, i):
+    """Coefficient ``i >= 1`` of ``l = log u``, from ``u l' = u'``:
+    ``l_i = (u_i - (1/i) Σ_{j=1..i-1} j l_j u_{i-j}) / u_0``."""
+    U = ctx.series[u]
+    return div(sub(ctx.coef(u, i), div_index(conv(L, U, i, 1, 1, "j"), _index_over_i(i))), coef(U, 0))
+
+
 @rules.defseries(lax.exp_p)
 def _exp_series(ctx, eqn, ins, outs, i):
     U, V, _, zero = _unary_parts(ctx, ins, outs, i, el.exp, lambda v0, u0: v0)
-    rec = div_index(conv(U, V, i, 1, 0, "j"), _index_over_i(i))
+    rec = _chain_coefficient(U, V, i)
     return [where(i == 0, zero, rec)]
 
 
@@ -298,11 +311,10 @@ def _paired_series(ctx, u, v, s_key, c_key, i, values, sign):
         return z, z
 
     z0 = _at_order_zero(i, at_zero, elsewhere)
-    ii = _index_over_i(i)
     # c_i reads s_{<i} from the series s_i has been written to, so that every read of a
     # carried series comes before its row update in the data flow (else XLA copies it)
-    ctx.write(s_key, i, where(i == 0, z0[0], div_index(conv(U, ctx.series[c_key], i, 1, 0, "j"), ii)))
-    c_rec = div_index(conv(U, ctx.series[s_key], i, 1, 0, "j"), ii)
+    ctx.write(s_key, i, where(i == 0, z0[0], _chain_coefficient(U, ctx.series[c_key], i)))
+    c_rec = _chain_coefficient(U, ctx.series[s_key], i)
     ctx.write(c_key, i, where(i == 0, z0[1], c_rec if sign > 0 else neg(c_rec)))
     return [ctx.coef(v, i)]
 
@@ -325,11 +337,8 @@ def _atan_factor(v0, u0):
 
 @rules.defseries(lax.log_p)
 def _log_series(ctx, eqn, ins, outs, i):
-    U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.log, _log_factor)
-    ii = _index_over_i(i)
-    acc = div_index(conv(V, U, i, 1, 1, "j"), ii)
-    rec = div(sub(ctx.coef(ins[0], i), acc), u0)
-    return [where(i == 0, zero, rec)]
+    _, V, _, zero = _unary_parts(ctx, ins, outs, i, el.log, _log_factor)
+    return [where(i == 0, zero, _log_coefficient(ctx, ins[0], V, i))]
 
 
 @rules.defseries(lax.sqrt_p)
@@ -366,9 +375,8 @@ def _tanh_series(ctx, eqn, ins, outs, i):
     U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.tanh, lambda v0, u0: ivm.sub_fast(1.0, el.sqr(v0)))
     g = ctx.hidden_key(outs[0], "tanh_g")  # g = 1 - v^2, coefficients < i available
     G = ctx.series[g]
-    ii = _index_over_i(i)
     (v,) = outs
-    ctx.write(v, i, where(i == 0, zero, div_index(conv(U, G, i, 1, 0, "j"), ii)))
+    ctx.write(v, i, where(i == 0, zero, _chain_coefficient(U, G, i)))
     V2 = ctx.series[v]
     ctx.write(g, i, sub(const_at(1.0, i), conv(V2, V2, i, 0, 0)))
     return [ctx.coef(v, i)]
@@ -378,7 +386,7 @@ def _tanh_series(ctx, eqn, ins, outs, i):
 def _expm1_series(ctx, eqn, ins, outs, i):
     # v = e^u - 1: v' = (v + 1) u', so i v_i = Σ_{j=1..i} j u_j v_{i-j} + i u_i
     U, V, _, zero = _unary_parts(ctx, ins, outs, i, el.expm1, lambda v0, u0: ivm.add_bulk(as_interval(1.0), v0))
-    rec = add(div_index(conv(U, V, i, 1, 0, "j"), _index_over_i(i)), ctx.coef(ins[0], i))
+    rec = add(_chain_coefficient(U, V, i), ctx.coef(ins[0], i))
     return [where(i == 0, zero, rec)]
 
 
@@ -408,7 +416,7 @@ def _logistic_series(ctx, eqn, ins, outs, i):
     )
     g = ctx.hidden_key(outs[0], "logistic_g")
     (v,) = outs
-    ctx.write(v, i, where(i == 0, zero, div_index(conv(U, ctx.series[g], i, 1, 0, "j"), _index_over_i(i))))
+    ctx.write(v, i, where(i == 0, zero, _chain_coefficient(U, ctx.series[g], i)))
     V2 = ctx.series[v]
     ctx.write(g, i, sub(ctx.coef(v, i), conv(V2, V2, i, 0, 0)))
     return [ctx.coef(v, i)]
@@ -420,7 +428,7 @@ def _tan_series(ctx, eqn, ins, outs, i):
     U, V, u0, zero = _unary_parts(ctx, ins, outs, i, el.tan, lambda v0, u0: ivm.add_bulk(as_interval(1.0), el.sqr(v0)))
     g = ctx.hidden_key(outs[0], "tan_g")
     (v,) = outs
-    ctx.write(v, i, where(i == 0, zero, div_index(conv(U, ctx.series[g], i, 1, 0, "j"), _index_over_i(i))))
+    ctx.write(v, i, where(i == 0, zero, _chain_coefficient(U, ctx.series[g], i)))
     V2 = ctx.series[v]
     ctx.write(g, i, add(const_at(1.0, i), conv(V2, V2, i, 0, 0)))
     return [ctx.coef(v, i)]
@@ -459,11 +467,10 @@ def _erf_series(ctx, eqn, ins, outs, i):
     fn = el.erf if eqn.primitive is lax.erf_p else el.erfc
     U, V, u0, zero = _unary_parts(ctx, ins, outs, i, fn, lambda v0, x0: ivm.mul_bulk(c, _gauss(x0)))
     gk, wk = ctx.hidden_key(outs[0], "erf_g"), ctx.hidden_key(outs[0], "erf_w")
-    ii = _index_over_i(i)
-    rec = mul(div_index(conv(U, ctx.series[wk], i, 1, 0, "j"), ii), c)  # reads w_{<i}
+    rec = mul(_chain_coefficient(U, ctx.series[wk], i), c)  # reads w_{<i}
     ctx.write(gk, i, neg(conv(U, U, i, 0, 0)))
     w0 = _order_zero(i, u0, _gauss, lambda w, x0: ivm.mul_bulk(ivm.scale_bulk(x0, -2.0), w))
-    ctx.write(wk, i, where(i == 0, w0, div_index(conv(ctx.series[gk], ctx.series[wk], i, 1, 0, "j"), ii)))
+    ctx.write(wk, i, where(i == 0, w0, _chain_coefficient(ctx.series[gk], ctx.series[wk], i)))
     return [where(i == 0, zero, rec)]
 
 
@@ -513,8 +520,8 @@ def _real_power_series(ctx, u, v, i, a, value):
     u0 = coef(U, 0)
     aa = as_interval(a)
     zero = _order_zero(i, u0, value, lambda v0, x0: ivm.div_bulk(ivm.mul_bulk(aa, v0), x0))
-    ii = _index_over_i(i)
     num = sub(mul(conv(U, V, i, 1, 0, "j"), aa), conv(V, U, i, 1, 1, "j"))
+    ii = _index_over_i(i)
     rec = div(div_index(num, ii), u0)
     return [where(i == 0, zero, rec)]
 
@@ -536,9 +543,8 @@ def _pow_by_logarithm(ctx, eqn, ins, outs, i):
     u0 = coef(U, 0)
     lk, mk = ctx.hidden_key(v, "pow_log"), ctx.hidden_key(v, "pow_ylog")
     L = ctx.series[lk]
-    ii = _index_over_i(i)
     l0 = _order_zero(i, u0, el.log, _log_factor)
-    ctx.write(lk, i, where(i == 0, l0, div(sub(ctx.coef(u, i), div_index(conv(L, U, i, 1, 1, "j"), ii)), u0)))
+    ctx.write(lk, i, where(i == 0, l0, _log_coefficient(ctx, u, L, i)))
     L = ctx.series[lk]
     if ctx.is_const(b):  # an uncertain constant exponent: one term
         m = mul(ctx.coef(lk, i), _const_operand(ctx.val(b)))
@@ -548,7 +554,7 @@ def _pow_by_logarithm(ctx, eqn, ins, outs, i):
     M = ctx.series[mk]
     m0 = coef(M, 0)
     v0 = _order_zero(i, m0, el.exp, lambda e0, _m0: e0)
-    ctx.write(v, i, where(i == 0, v0, div_index(conv(M, ctx.series[v], i, 1, 0, "j"), ii)))
+    ctx.write(v, i, where(i == 0, v0, _chain_coefficient(M, ctx.series[v], i)))
     return [ctx.coef(v, i)]
 
 
@@ -621,8 +627,8 @@ def _atan2_series(ctx, eqn, ins, outs, i):
     g = ctx.hidden_key(outs[0], "atan2_g")
     ctx.write(g, i, add(conv(U, U, i, 0, 0), conv(W, W, i, 0, 0)))
     G = ctx.series[g]
-    ii = _index_over_i(i)
     num = sub(sub(conv(U, W, i, 1, 0, "j"), conv(W, U, i, 1, 0, "j")), conv(ctx.series[v], G, i, 1, 1, "j"))
+    ii = _index_over_i(i)
     rec = div(num, mul(coef(G, 0), ii))
     out = where(i == 0, zero, rec)
     guarded = _entire_where(cut, out)
